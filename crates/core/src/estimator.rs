@@ -1,0 +1,592 @@
+//! The streaming API shared by every estimator: measurements in one at a time, fused poses out
+//! at the rate of the fastest propagation sensor.
+//!
+//! An [`Estimator`] (the paper's method, [`crate::mse_fusion::MseFusion`], or the EKF) advances by
+//! *steps*: one [`StepInput`] holds everything that happened over one interval `dt`. A
+//! [`Stream`] turns a time-ordered sequence of stamped [`Measurement`]s from sensors running at
+//! different, jittery rates into such steps:
+//!
+//! - **Steps follow the IMU** (gyro and accelerometer) while it is alive: each IMU sample at `t`
+//!   is one step ending at `t`. The odometer's cumulative wheel distances are interpolated
+//!   linearly to `t`, so the wheel increments of a step cover exactly its interval. An IMU
+//!   sample whose time the odometer has not reached yet waits in a fixed queue
+//!   ([`IMU_QUEUE_LEN`]) until the next odometry sample arrives; with equal stamps the order in
+//!   which the two samples arrive does not matter.
+//! - **Without an IMU** (switched off, or silent for longer than
+//!   [`StreamParams::imu_timeout_secs`]) each odometry sample is one step.
+//! - **A sensor that stops sending is simply not fused.** Odometry silent for longer than
+//!   [`StreamParams::odometry_timeout_secs`] is treated as failed: IMU steps go on without wheel
+//!   increments. When it comes back, its first sample becomes the new reference (the distance
+//!   travelled during the gap cannot be placed in time and is dropped).
+//! - **Magnetometer samples and landmark fixes** are fused in the first step that ends at or
+//!   after their stamp; one stamped before the estimator's time (camera latency) goes into the
+//!   next step, its MSE aged by Eq. (51) over the age.
+//! - **Rejected** with a [`Rejection`] and no change of state: a measurement of a switched-off
+//!   sensor, one with a non-finite value, and one not newer than the previous one of its sensor.
+
+use nalgebra::Vector3;
+
+use crate::landmark::LandmarkFix;
+use crate::odometry::{OwnAcceleration, OwnMotion};
+use crate::pose::PoseMse;
+
+/// The sensors of the paper's robot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SensorKind {
+    /// Wheel encoders (cumulative wheel distances).
+    Odometry,
+    /// Three-axis gyroscope.
+    Gyro,
+    /// Three-axis accelerometer.
+    Accel,
+    /// Three-axis magnetometer.
+    Mag,
+    /// Landmark pose fixes (from ceiling marks or any external positioning).
+    Landmarks,
+}
+
+impl SensorKind {
+    /// All kinds, in the order of the paper's tables.
+    pub const ALL: [Self; 5] = [Self::Odometry, Self::Gyro, Self::Accel, Self::Mag, Self::Landmarks];
+
+    /// The lower-case name used on the command line (`odometry`, `gyro`, `accel`, `mag`,
+    /// `landmarks`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Odometry => "odometry",
+            Self::Gyro => "gyro",
+            Self::Accel => "accel",
+            Self::Mag => "mag",
+            Self::Landmarks => "landmarks",
+        }
+    }
+
+    const fn bit(self) -> u8 {
+        1 << (self as u8)
+    }
+}
+
+impl core::fmt::Display for SensorKind {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A set of sensors: which are switched on, or which were fused in a step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct SensorSet(u8);
+
+impl SensorSet {
+    /// No sensor.
+    pub const NONE: Self = Self(0);
+    /// Every sensor.
+    pub const ALL: Self = Self(0b1_1111);
+
+    /// The paper's cumulative sensor sets of Tables 4–5: 1 = odometer, 2 = + gyroscope,
+    /// 3 = + accelerometer, 4 = + magnetometer, 5 = + landmarks.
+    pub const fn cumulative(n: usize) -> Self {
+        let n = if n > 5 { 5 } else { n };
+        Self((1u8 << n) - 1)
+    }
+    /// `self` with `kind` added.
+    #[must_use]
+    pub const fn with(self, kind: SensorKind) -> Self {
+        Self(self.0 | kind.bit())
+    }
+    /// `self` with `kind` removed.
+    #[must_use]
+    pub const fn without(self, kind: SensorKind) -> Self {
+        Self(self.0 & !kind.bit())
+    }
+    /// Whether `kind` is in the set.
+    pub const fn contains(self, kind: SensorKind) -> bool {
+        self.0 & kind.bit() != 0
+    }
+    /// Whether the set is empty.
+    pub const fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+    fn insert(&mut self, kind: SensorKind) {
+        self.0 |= kind.bit();
+    }
+}
+
+/// One measurement of one sensor. Units: SI and radians, body FRD, world NED.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Measurement {
+    /// Cumulative wheel distances since any fixed origin (m) (positive forward).
+    Odometry {
+        /// Left wheel (m).
+        left_m: f64,
+        /// Right wheel (m).
+        right_m: f64,
+    },
+    /// An IMU sample: gyro and/or accelerometer sampled at the same instant.
+    Imu {
+        /// Body angular rate (rad/s).
+        gyro_rad_per_s: Option<Vector3<f64>>,
+        /// Specific force (m/s²) (level at rest ≈ `[0, 0, −9.81]`).
+        accel_m_per_s2: Option<Vector3<f64>>,
+    },
+    /// Magnetic field in body axes (µT).
+    Mag {
+        /// The field (µT).
+        field_ut: Vector3<f64>,
+    },
+    /// A landmark pose fix in world coordinates.
+    Landmark(LandmarkFix),
+}
+
+impl Measurement {
+    /// The sensor that produced it (the gyro for an IMU sample that has a gyro part).
+    pub fn kind(&self) -> SensorKind {
+        match self {
+            Self::Odometry { .. } => SensorKind::Odometry,
+            Self::Imu { gyro_rad_per_s: Some(_), .. } => SensorKind::Gyro,
+            Self::Imu { .. } => SensorKind::Accel,
+            Self::Mag { .. } => SensorKind::Mag,
+            Self::Landmark(_) => SensorKind::Landmarks,
+        }
+    }
+
+    fn is_finite(&self) -> bool {
+        let v = |x: &Vector3<f64>| x.iter().all(|c| c.is_finite());
+        match self {
+            Self::Odometry { left_m, right_m } => left_m.is_finite() && right_m.is_finite(),
+            Self::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
+                gyro_rad_per_s.as_ref().is_none_or(v) && accel_m_per_s2.as_ref().is_none_or(v)
+            }
+            Self::Mag { field_ut } => v(field_ut),
+            Self::Landmark(f) => {
+                [f.x_m, f.y_m, f.yaw_rad].iter().all(|c| c.is_finite())
+                    && [f.mse_x_m2, f.mse_y_m2, f.mse_yaw_rad2].iter().all(|m| *m >= 0.0)
+            }
+        }
+    }
+}
+
+/// Wheel distances travelled during one step (m).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WheelStep {
+    /// Left wheel (m).
+    pub ds_left_m: f64,
+    /// Right wheel (m).
+    pub ds_right_m: f64,
+}
+
+/// Everything an estimator fuses in one step; `None` means the sensor has no sample for it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepInput {
+    /// The step's end (ns).
+    pub t_nanos: i64,
+    /// The step's length (s) (0 for the first step).
+    pub dt_secs: f64,
+    /// Wheel increments over the step.
+    pub wheels: Option<WheelStep>,
+    /// Body rate over the step (rad/s).
+    pub gyro_rad_per_s: Option<Vector3<f64>>,
+    /// Specific force at the step's end (m/s²).
+    pub accel_m_per_s2: Option<Vector3<f64>>,
+    /// The robot's own acceleration from odometry, Eqs. (60)–(63), while the odometer works.
+    pub own_accel: Option<OwnAcceleration>,
+    /// A magnetometer sample (µT) and its age at the step's end (s).
+    pub mag: Option<(Vector3<f64>, f64)>,
+    /// A landmark fix and its age at the step's end (s).
+    pub landmark: Option<(LandmarkFix, f64)>,
+}
+
+/// A fused pose at the end of a step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutput {
+    /// Time (ns).
+    pub t_nanos: i64,
+    /// The estimate and its MSEs.
+    pub pose: PoseMse,
+    /// The sensors whose data entered this step.
+    pub fused: SensorSet,
+}
+
+/// A pose estimator driven by steps: the paper's method and the EKF implement it.
+pub trait Estimator {
+    /// Fuse one step; returns the sensors that contributed.
+    fn step(&mut self, input: &StepInput) -> SensorSet;
+    /// The current estimate.
+    fn pose(&self) -> PoseMse;
+}
+
+/// Why a measurement was not used. The estimator's state is unchanged.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum Rejection {
+    /// The sensor is switched off in the [`SensorSet`].
+    Disabled(SensorKind),
+    /// A value is NaN or infinite (or an MSE is negative).
+    NonFinite(SensorKind),
+    /// The stamp is not later than the previous accepted sample of the same sensor.
+    NotNewer {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The previous stamp (ns).
+        last_nanos: i64,
+    },
+    /// An IMU sample stamped before the estimator's current time.
+    BeforeEstimatorTime {
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The estimator's time (ns).
+        state_nanos: i64,
+    },
+}
+
+impl core::fmt::Display for Rejection {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Disabled(k) => write!(f, "{k} is switched off"),
+            Self::NonFinite(k) => write!(f, "{k} sample has a non-finite value or a negative MSE"),
+            Self::NotNewer { sensor, t_nanos, last_nanos } => write!(
+                f,
+                "{sensor} sample at {t_nanos} ns is not newer than the previous one at {last_nanos} ns"
+            ),
+            Self::BeforeEstimatorTime { t_nanos, state_nanos } => {
+                write!(f, "IMU sample at {t_nanos} ns is older than the estimator's time {state_nanos} ns")
+            }
+        }
+    }
+}
+
+impl core::error::Error for Rejection {}
+
+/// Settings of a [`Stream`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StreamParams {
+    /// The sensors to fuse. Default: all.
+    pub sensors: SensorSet,
+    /// Averaging window N of Eqs. (61)–(63) (samples). Default 10 (50 ms at 200 Hz).
+    pub speed_window: usize,
+    /// Odometry silent for longer than this is failed (s). Default 0.25.
+    pub odometry_timeout_secs: f64,
+    /// An IMU silent for longer than this is failed, and odometry drives the steps (s).
+    /// Default 0.25.
+    pub imu_timeout_secs: f64,
+    /// Odometric axle width b for Eq. (63) (m). Default 0.053 (e-puck).
+    pub axle_width_m: f64,
+}
+
+impl Default for StreamParams {
+    fn default() -> Self {
+        Self {
+            sensors: SensorSet::ALL,
+            speed_window: 10,
+            odometry_timeout_secs: 0.25,
+            imu_timeout_secs: 0.25,
+            axle_width_m: 0.053,
+        }
+    }
+}
+
+/// How many IMU samples may wait for the odometer (at 200 Hz: 0.32 s).
+pub const IMU_QUEUE_LEN: usize = 64;
+
+#[derive(Clone, Copy, Debug, Default)]
+struct ImuSample {
+    t_nanos: i64,
+    gyro: Option<Vector3<f64>>,
+    accel: Option<Vector3<f64>>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct OdoSample {
+    t_nanos: i64,
+    left_m: f64,
+    right_m: f64,
+}
+
+const NANOS: f64 = 1e9;
+
+fn secs(d_nanos: i64) -> f64 {
+    d_nanos as f64 / NANOS
+}
+
+/// Turns stamped measurements into estimator steps (see the module docs). No allocation.
+#[derive(Clone, Debug)]
+pub struct Stream<E> {
+    estimator: E,
+    params: StreamParams,
+    own: OwnMotion,
+    t_state: Option<i64>,
+    last: [Option<i64>; 5],
+    odo_prev: Option<OdoSample>,
+    odo_last: Option<OdoSample>,
+    odo_used: (f64, f64),
+    queue: [ImuSample; IMU_QUEUE_LEN],
+    q_head: usize,
+    q_len: usize,
+    imu_last: Option<i64>,
+    pending_mag: Option<(i64, Vector3<f64>)>,
+    pending_landmark: Option<(i64, LandmarkFix)>,
+}
+
+impl<E: Estimator> Stream<E> {
+    /// A stream feeding `estimator`.
+    pub fn new(estimator: E, params: StreamParams) -> Self {
+        Self {
+            estimator,
+            own: OwnMotion::new(params.speed_window, params.axle_width_m),
+            params,
+            t_state: None,
+            last: [None; 5],
+            odo_prev: None,
+            odo_last: None,
+            odo_used: (0.0, 0.0),
+            queue: [ImuSample::default(); IMU_QUEUE_LEN],
+            q_head: 0,
+            q_len: 0,
+            imu_last: None,
+            pending_mag: None,
+            pending_landmark: None,
+        }
+    }
+
+    /// The estimator.
+    pub fn estimator(&self) -> &E {
+        &self.estimator
+    }
+
+    /// The estimator's current pose.
+    pub fn pose(&self) -> PoseMse {
+        self.estimator.pose()
+    }
+
+    /// The time of the estimator's state (ns), once it has one.
+    pub fn time_nanos(&self) -> Option<i64> {
+        self.t_state
+    }
+
+    /// Feed one measurement stamped `t_nanos`; `on_step` receives every step it completes
+    /// (none, one, or several queued IMU steps at once).
+    ///
+    /// # Errors
+    /// A [`Rejection`] when the measurement is not used; the state is then unchanged.
+    pub fn push(
+        &mut self,
+        t_nanos: i64,
+        m: &Measurement,
+        mut on_step: impl FnMut(&StepOutput),
+    ) -> Result<(), Rejection> {
+        let m = self.filter(m)?;
+        let kind = m.kind();
+        if !m.is_finite() {
+            return Err(Rejection::NonFinite(kind));
+        }
+        let slot = kind as usize;
+        if let Some(last) = self.last[slot]
+            && t_nanos <= last
+        {
+            return Err(Rejection::NotNewer { sensor: kind, t_nanos, last_nanos: last });
+        }
+        if let (Measurement::Imu { .. }, Some(ts)) = (m, self.t_state)
+            && t_nanos < ts
+        {
+            return Err(Rejection::BeforeEstimatorTime { t_nanos, state_nanos: ts });
+        }
+        self.last[slot] = Some(t_nanos);
+        match m {
+            Measurement::Odometry { left_m, right_m } => {
+                self.on_odometry(OdoSample { t_nanos, left_m, right_m }, &mut on_step);
+            }
+            Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
+                self.on_imu(ImuSample { t_nanos, gyro: gyro_rad_per_s, accel: accel_m_per_s2 }, &mut on_step);
+            }
+            Measurement::Mag { field_ut } => self.pending_mag = Some((t_nanos, field_ut)),
+            Measurement::Landmark(fix) => self.pending_landmark = Some((t_nanos, fix)),
+        }
+        Ok(())
+    }
+
+    /// Emit the IMU steps still waiting for the odometer (at the end of a log).
+    pub fn flush(&mut self, mut on_step: impl FnMut(&StepOutput)) {
+        while let Some(s) = self.pop() {
+            let wheels = self.wheels_to(s.t_nanos);
+            self.emit(s.t_nanos, wheels, s.gyro, s.accel, &mut on_step);
+        }
+    }
+
+    /// Drop the parts of a measurement whose sensor is off.
+    fn filter(&self, m: &Measurement) -> Result<Measurement, Rejection> {
+        let on = |k| self.params.sensors.contains(k);
+        match *m {
+            Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
+                let g = gyro_rad_per_s.filter(|_| on(SensorKind::Gyro));
+                let a = accel_m_per_s2.filter(|_| on(SensorKind::Accel));
+                if g.is_none() && a.is_none() {
+                    Err(Rejection::Disabled(m.kind()))
+                } else {
+                    Ok(Measurement::Imu { gyro_rad_per_s: g, accel_m_per_s2: a })
+                }
+            }
+            _ if !on(m.kind()) => Err(Rejection::Disabled(m.kind())),
+            _ => Ok(*m),
+        }
+    }
+
+    fn imu_alive_at(&self, t_nanos: i64) -> bool {
+        self.imu_last.is_some_and(|l| secs(t_nanos - l) <= self.params.imu_timeout_secs)
+    }
+
+    fn odometry_covers(&self, t_nanos: i64) -> bool {
+        self.odo_last.is_some_and(|o| o.t_nanos >= t_nanos)
+    }
+
+    fn odometry_alive_at(&self, t_nanos: i64) -> bool {
+        self.odo_last.is_some_and(|o| secs(t_nanos - o.t_nanos) <= self.params.odometry_timeout_secs)
+    }
+
+    fn on_odometry(&mut self, s: OdoSample, on_step: &mut impl FnMut(&StepOutput)) {
+        let restart = match self.odo_last {
+            None => true,
+            Some(l) => secs(s.t_nanos - l.t_nanos) > self.params.odometry_timeout_secs,
+        };
+        self.odo_prev = if restart { None } else { self.odo_last };
+        self.odo_last = Some(s);
+        if restart {
+            // The first sample, or the first after a failure: the new reference.
+            self.odo_used = (s.left_m, s.right_m);
+            self.own.reset();
+        }
+        self.own.push(secs(s.t_nanos), s.left_m, s.right_m);
+        // Queued IMU steps the odometer now covers.
+        while let Some(q) = self.peek()
+            && q.t_nanos <= s.t_nanos
+        {
+            let q = self.pop().unwrap_or(q);
+            let wheels = self.wheels_to(q.t_nanos);
+            self.emit(q.t_nanos, wheels, q.gyro, q.accel, on_step);
+        }
+        if !self.imu_alive_at(s.t_nanos) && self.t_state.is_none_or(|t| s.t_nanos > t) {
+            let wheels = self.wheels_to(s.t_nanos);
+            self.emit(s.t_nanos, wheels, None, None, on_step);
+        }
+    }
+
+    fn on_imu(&mut self, s: ImuSample, on_step: &mut impl FnMut(&StepOutput)) {
+        self.imu_last = Some(s.t_nanos);
+        if !self.params.sensors.contains(SensorKind::Odometry) || !self.odometry_alive_at(s.t_nanos) {
+            // No odometer to wait for: release what waited for it, then step.
+            while let Some(q) = self.pop() {
+                let wheels = self.wheels_to(q.t_nanos);
+                self.emit(q.t_nanos, wheels, q.gyro, q.accel, on_step);
+            }
+            self.emit(s.t_nanos, None, s.gyro, s.accel, on_step);
+        } else if self.q_len == 0 && self.odometry_covers(s.t_nanos) {
+            let wheels = self.wheels_to(s.t_nanos);
+            self.emit(s.t_nanos, wheels, s.gyro, s.accel, on_step);
+        } else {
+            if self.q_len == IMU_QUEUE_LEN
+                && let Some(q) = self.pop()
+            {
+                let wheels = self.wheels_to(q.t_nanos);
+                self.emit(q.t_nanos, wheels, q.gyro, q.accel, on_step);
+            }
+            self.queue[(self.q_head + self.q_len) % IMU_QUEUE_LEN] = s;
+            self.q_len += 1;
+        }
+    }
+
+    fn peek(&self) -> Option<ImuSample> {
+        (self.q_len > 0).then(|| self.queue[self.q_head])
+    }
+
+    fn pop(&mut self) -> Option<ImuSample> {
+        let s = self.peek()?;
+        self.q_head = (self.q_head + 1) % IMU_QUEUE_LEN;
+        self.q_len -= 1;
+        Some(s)
+    }
+
+    /// The wheel increments from the state's time to `t_nanos`: cumulative distances
+    /// interpolated linearly between the two latest odometry samples, and held at the latest
+    /// beyond it (the odometer has failed or not reached `t_nanos` yet).
+    fn wheels_to(&mut self, t_nanos: i64) -> Option<WheelStep> {
+        let last = self.odo_last?;
+        if !self.params.sensors.contains(SensorKind::Odometry) {
+            return None;
+        }
+        let (l, r) = match self.odo_prev {
+            Some(p) if t_nanos < last.t_nanos && t_nanos > p.t_nanos => {
+                let f = (t_nanos - p.t_nanos) as f64 / (last.t_nanos - p.t_nanos) as f64;
+                (p.left_m + f * (last.left_m - p.left_m), p.right_m + f * (last.right_m - p.right_m))
+            }
+            Some(p) if t_nanos <= p.t_nanos => (p.left_m, p.right_m),
+            _ if t_nanos < last.t_nanos => return None,
+            _ => (last.left_m, last.right_m),
+        };
+        if !self.odometry_alive_at(t_nanos) && t_nanos > last.t_nanos {
+            return None;
+        }
+        let step = WheelStep { ds_left_m: l - self.odo_used.0, ds_right_m: r - self.odo_used.1 };
+        self.odo_used = (l, r);
+        Some(step)
+    }
+
+    fn emit(
+        &mut self,
+        t_nanos: i64,
+        wheels: Option<WheelStep>,
+        gyro: Option<Vector3<f64>>,
+        accel: Option<Vector3<f64>>,
+        on_step: &mut impl FnMut(&StepOutput),
+    ) {
+        let dt = self.t_state.map_or(0.0, |t| secs(t_nanos - t).max(0.0));
+        let mag = match self.pending_mag {
+            Some((tm, b)) if tm <= t_nanos => {
+                self.pending_mag = None;
+                Some((b, secs(t_nanos - tm)))
+            }
+            _ => None,
+        };
+        let landmark = match self.pending_landmark {
+            Some((tl, f)) if tl <= t_nanos => {
+                self.pending_landmark = None;
+                Some((f, secs(t_nanos - tl)))
+            }
+            _ => None,
+        };
+        let own_accel = if self.odometry_alive_at(t_nanos) { self.own.latest() } else { None };
+        let input = StepInput {
+            t_nanos,
+            dt_secs: dt,
+            wheels,
+            gyro_rad_per_s: gyro,
+            accel_m_per_s2: accel,
+            own_accel,
+            mag,
+            landmark,
+        };
+        let fused = self.estimator.step(&input);
+        self.t_state = Some(t_nanos);
+        on_step(&StepOutput { t_nanos, pose: self.estimator.pose(), fused });
+    }
+}
+
+/// Record which inputs of a step are present (helper for estimators).
+pub fn present(input: &StepInput) -> SensorSet {
+    let mut s = SensorSet::NONE;
+    if input.wheels.is_some() {
+        s.insert(SensorKind::Odometry);
+    }
+    if input.gyro_rad_per_s.is_some() {
+        s.insert(SensorKind::Gyro);
+    }
+    if input.accel_m_per_s2.is_some() {
+        s.insert(SensorKind::Accel);
+    }
+    if input.mag.is_some() {
+        s.insert(SensorKind::Mag);
+    }
+    if input.landmark.is_some() {
+        s.insert(SensorKind::Landmarks);
+    }
+    s
+}

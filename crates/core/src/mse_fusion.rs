@@ -1,0 +1,667 @@
+//! The paper's method: MSE-weighted adaptive complementary fusion, Algorithm 1 with
+//! Eqs. (64)–(68), at every step of a [`crate::Stream`].
+//!
+//! Two variants, chosen at run time ([`Variant`]):
+//!
+//! - [`Variant::Paper`] follows Algorithm 1 as printed. Odometry and gyro are both propagated
+//!   from the last fused `T` by Eqs. (24) and (34), their headings fused by Eq. (57) as if they
+//!   were independent, and the MSEs of the angles are read off the propagated `MSE(T)` by
+//!   Eqs. (9)–(11).
+//! - [`Variant::Consistent`] (the default) fixes two defects of that reading, both of which make
+//!   the estimate more confident than its data allow:
+//!   1. `γ_o` and `γ_g` share the error of the prior `T`; fusing them as independent halves the
+//!      shared part every step, so a robot standing still with no absolute sensor grows ever more
+//!      confident, and the magnetometer and landmarks lose their weight. Here only the step's own
+//!      increments are weighed against each other: `K = I_g/(I_o + I_g)` with `I_o`, `I_g` the
+//!      heading MSEs added by the step (the `T∘2·M` terms of (24) and (34) through (11)), and the
+//!      prior's MSE is carried once.
+//!   2. Element-wise MSEs lose the correlation between the entries of `R`: rebuilding `MSE(T)` from
+//!      the angle MSEs (step 6) and reading them back by (9)–(11) gives, for the heading,
+//!      `MSE(γ)·(cos⁴γ + sin⁴γ)`, half of it at γ = 45°. Here the fused angle MSEs are the state;
+//!      (9)–(11) only convert each step's increment.
+//!
+//! In both variants `MSE(T)` is rebuilt after step 6 by Eq. (8) applied to Eq. (1) with the fused
+//! angle and position MSEs ([`crate::pose::mse_from_euler`]).
+
+use nalgebra::Vector3;
+
+use crate::accel::{tilt_ignoring_own_accel, tilt_with_own_accel};
+use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
+use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
+use crate::math::{atan2, sin_cos};
+use crate::odometry::{self, OdometryParams};
+use crate::pose::{
+    AngleEntries, Euler, Mat4, PoseMse, SinCos, euler_mse_from_entries, euler_of, mse_from_euler_sc,
+    position_of, rotation_sc, spatial_from_rotation,
+};
+use crate::{gyro, mag};
+
+/// Which reading of Algorithm 1 to run (module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Variant {
+    /// Algorithm 1 as printed.
+    Paper,
+    /// Algorithm 1 without double-counting the prior (the default).
+    #[default]
+    Consistent,
+}
+
+/// Parameters of the fusion method. Every value in SI units; defaults are the paper's robot
+/// (e-puck odometry, Tables 1–3).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MseFusionParams {
+    /// Odometer geometry and error.
+    pub odometry: OdometryParams,
+    /// Gyro RMS error per axis, bias included (rad/s), Eq. (34). Default 0.7 °/s + 0.1 °/s
+    /// calibrated bias error in quadrature ≈ 0.01234 rad/s (Table 1).
+    pub gyro_rms_rad_per_s: f64,
+    /// Accelerometer RMS noise a_RMS (m/s²), Eqs. (40)–(44), (65)–(66). Default 0.11 (Table 2).
+    pub accel_rms_m_per_s2: f64,
+    /// The own acceleration assumed along x and y when no odometry can remove it (a_fwd and
+    /// a_rad of Eqs. (40)–(41)) (m/s²). Default 0.5.
+    pub own_accel_bound_m_per_s2: f64,
+    /// Magnetometer RMS noise per axis B_RMS (µT), Eqs. (48)–(49). Default 2 (Table 3).
+    pub mag_rms_ut: f64,
+    /// Magnetic declination added to the magnetic heading (rad). Default 0.
+    pub declination_rad: f64,
+    /// Which reading of Algorithm 1. Default [`Variant::Consistent`].
+    pub variant: Variant,
+}
+
+impl Default for MseFusionParams {
+    fn default() -> Self {
+        Self {
+            odometry: OdometryParams::default(),
+            gyro_rms_rad_per_s: libm::hypot(0.7f64.to_radians(), 0.1f64.to_radians()),
+            accel_rms_m_per_s2: 0.11,
+            own_accel_bound_m_per_s2: 0.5,
+            mag_rms_ut: 2.0,
+            declination_rad: 0.0,
+            variant: Variant::Consistent,
+        }
+    }
+}
+
+/// A parameter out of its physical range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum ParamError {
+    /// The named parameter must be finite and > 0.
+    NotPositive(&'static str),
+    /// The named parameter must be finite and ≥ 0.
+    Negative(&'static str),
+    /// The named value is not finite.
+    NonFinite(&'static str),
+}
+
+impl core::fmt::Display for ParamError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::NotPositive(n) => write!(f, "{n} must be a finite number > 0"),
+            Self::Negative(n) => write!(f, "{n} must be a finite number ≥ 0"),
+            Self::NonFinite(n) => write!(f, "{n} must be finite"),
+        }
+    }
+}
+
+impl core::error::Error for ParamError {}
+
+pub(crate) fn positive(v: f64, name: &'static str) -> Result<(), ParamError> {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(ParamError::NotPositive(name)) }
+}
+pub(crate) fn non_negative(v: f64, name: &'static str) -> Result<(), ParamError> {
+    if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(ParamError::Negative(name)) }
+}
+
+impl MseFusionParams {
+    /// Check every value once.
+    ///
+    /// # Errors
+    /// The first parameter out of range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive(self.odometry.axle_width_m, "odometry.axle_width_m")?;
+        non_negative(self.odometry.rel_error, "odometry.rel_error")?;
+        non_negative(self.odometry.epsilon_m, "odometry.epsilon_m")?;
+        positive(self.gyro_rms_rad_per_s, "gyro_rms_rad_per_s")?;
+        positive(self.accel_rms_m_per_s2, "accel_rms_m_per_s2")?;
+        non_negative(self.own_accel_bound_m_per_s2, "own_accel_bound_m_per_s2")?;
+        positive(self.mag_rms_ut, "mag_rms_ut")?;
+        if !self.declination_rad.is_finite() {
+            return Err(ParamError::NonFinite("declination_rad"));
+        }
+        Ok(())
+    }
+}
+
+/// Check an initial pose: finite values, MSEs ≥ 0 (+∞ allowed: unknown).
+pub(crate) fn validate_pose(p: &PoseMse) -> Result<(), ParamError> {
+    let vals = [
+        p.position_m.x,
+        p.position_m.y,
+        p.position_m.z,
+        p.attitude.roll_rad,
+        p.attitude.pitch_rad,
+        p.attitude.yaw_rad,
+    ];
+    if vals.iter().any(|v| !v.is_finite()) {
+        return Err(ParamError::NonFinite("initial pose"));
+    }
+    let m = [
+        p.mse_position_m2.x,
+        p.mse_position_m2.y,
+        p.mse_position_m2.z,
+        p.mse_attitude_rad2.roll_rad,
+        p.mse_attitude_rad2.pitch_rad,
+        p.mse_attitude_rad2.yaw_rad,
+    ];
+    if m.iter().any(|v| v.is_nan() || *v < 0.0) {
+        return Err(ParamError::Negative("initial pose MSE"));
+    }
+    Ok(())
+}
+
+/// The paper's fusion method (Algorithm 1).
+#[derive(Clone, Copy, Debug)]
+pub struct MseFusion {
+    p: MseFusionParams,
+    pose: PoseMse,
+    /// `T` of the state, Eq. (1), kept with the pose to avoid rebuilding it.
+    t: Mat4,
+    /// `T∘2`, used by every propagation (Eqs. (24), (34)).
+    t2: Mat4,
+    /// `MSE(T)`, rebuilt after every step by Eq. (8) on Eq. (1).
+    m: Mat4,
+}
+
+impl MseFusion {
+    /// The method with parameters `p`, starting at `initial`.
+    ///
+    /// # Errors
+    /// A parameter or the initial pose out of range.
+    pub fn new(p: MseFusionParams, initial: PoseMse) -> Result<Self, ParamError> {
+        p.validate()?;
+        validate_pose(&initial)?;
+        let mut s = Self { p, pose: initial, t: Mat4::identity(), t2: Mat4::identity(), m: Mat4::zeros() };
+        s.set_pose(initial);
+        Ok(s)
+    }
+
+    /// Replace the state (tests, resets).
+    pub fn set_pose(&mut self, pose: PoseMse) {
+        self.rebuild(pose, &SinCos::of(pose.attitude));
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &MseFusionParams {
+        &self.p
+    }
+
+    /// Step 6: `T` by Eq. (1) and `MSE(T)` by Eq. (8) on Eq. (1), from the sines and cosines of
+    /// the fused angles. An infinite (unknown) MSE would turn the propagation products into NaN
+    /// (∞·0), so it enters `MSE(T)` as a large finite number (1e6 rad² or m²); the pose keeps ∞.
+    fn rebuild(&mut self, pose: PoseMse, sc: &SinCos) {
+        let cap = |v: f64| if v.is_finite() { v } else { 1e6 };
+        let ma = pose.mse_attitude_rad2;
+        self.pose = pose;
+        self.t = spatial_from_rotation(&rotation_sc(sc), pose.position_m);
+        self.t2 = self.t.component_mul(&self.t);
+        self.m = mse_from_euler_sc(
+            sc,
+            Euler::new(cap(ma.roll_rad), cap(ma.pitch_rad), cap(ma.yaw_rad)),
+            pose.mse_position_m2.map(cap),
+        );
+    }
+}
+
+/// One propagated pose of step 1 with the MSEs that Algorithm 1 reads from it.
+struct Propagated {
+    /// `T·T_step`.
+    t: Mat4,
+    /// Euler-angle MSEs of the full `MSE(T·T_step)`, Eqs. (24)/(34) then (9)–(11).
+    full: Euler,
+    /// Euler-angle MSEs of the step's own term `T∘2·M_step` alone.
+    increment: Euler,
+}
+
+impl Propagated {
+    /// `t` = `T·T_step`; `t2_prev` = `T∘2`; the step's `T_step` and `M_step`.
+    fn new(t: Mat4, t2_prev: &Mat4, m_prev: &Mat4, t_step: &Mat4, m_step: &Mat4, need_full: bool) -> Self {
+        let inc = AngleEntries::of_product(t2_prev, m_step);
+        let full = if need_full {
+            let carried = AngleEntries::of_product(m_prev, &t_step.component_mul(t_step));
+            euler_mse_from_entries(&t, &AngleEntries(core::array::from_fn(|k| carried.0[k] + inc.0[k])))
+        } else {
+            Euler::default()
+        };
+        Self { t, full, increment: euler_mse_from_entries(&t, &inc) }
+    }
+}
+
+impl Estimator for MseFusion {
+    fn step(&mut self, input: &StepInput) -> SensorSet {
+        let p = &self.p;
+        let prev = self.pose;
+        let dt = input.dt_secs;
+        let mut fused = SensorSet::NONE;
+        let paper = p.variant == Variant::Paper;
+
+        // Step 1: odometry (17), (24) and gyro (32), (34), both from the last fused T.
+        let mut mse_pos = prev.mse_position_m2;
+        let mut pos = prev.position_m;
+        let odo = input.wheels.map(|w| {
+            let inc = odometry::increment(w.ds_left_m, w.ds_right_m, &p.odometry);
+            let (t_odo, m_odo) = (odometry::t_odo(&inc), odometry::m_odo(&inc));
+            let o = Propagated::new(odometry::apply(&self.t, &inc), &self.t2, &self.m, &t_odo, &m_odo, paper);
+            // x_o, y_o, z_o: column 4 of (17), its MSE column 4 of (24).
+            pos = position_of(&o.t);
+            let (c4, m4) = (t_odo.column(3).component_mul(&t_odo.column(3)), m_odo.column(3));
+            mse_pos = Vector3::from_fn(|i, _| {
+                self.m.row(i).dot(&c4.transpose()) + self.t2.row(i).dot(&m4.transpose())
+            });
+            fused = fused.with(SensorKind::Odometry);
+            o
+        });
+        let gyr = input.gyro_rad_per_s.map(|w| {
+            let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(p.gyro_rms_rad_per_s, dt));
+            fused = fused.with(SensorKind::Gyro);
+            Propagated::new(gyro::apply(&self.t, &w, dt), &self.t2, &self.m, &t_g, &m_g, paper)
+        });
+
+        // Attitude from the gyro if there is one, else from odometry, with the angle MSEs: read
+        // off the propagated MSE(T) (paper), or the prior's plus the step's increment.
+        let angles = |o: &Propagated| -> (Euler, Euler) {
+            let me = if paper {
+                o.full
+            } else {
+                let (a, i) = (prev.mse_attitude_rad2, o.increment);
+                Euler::new(a.roll_rad + i.roll_rad, a.pitch_rad + i.pitch_rad, a.yaw_rad + i.yaw_rad)
+            };
+            (euler_of(&o.t), me)
+        };
+        let (att, mse_att) = match (&gyr, &odo) {
+            (Some(g), _) => angles(g),
+            (None, Some(o)) => angles(o),
+            (None, None) => (prev.attitude, prev.mse_attitude_rad2),
+        };
+        let mut roll = Estimate::new(att.roll_rad, mse_att.roll_rad);
+        let mut pitch = Estimate::new(att.pitch_rad, mse_att.pitch_rad);
+        let mut yaw = Estimate::new(att.yaw_rad, mse_att.yaw_rad);
+
+        // Step 3 (heading): γ_og = fuse(γ_o, γ_g), Eq. (57).
+        if let (Some(o), Some(g)) = (&odo, &gyr) {
+            let yaw_o = atan2(o.t[(1, 0)], o.t[(0, 0)]); // Eq. (7)
+            if paper {
+                yaw = fuse2_angle(Estimate::new(yaw_o, o.full.yaw_rad), yaw);
+            } else {
+                // Weigh the increments only; the prior's MSE is carried once.
+                let (i_o, i_g) = (o.increment.yaw_rad, g.increment.yaw_rad);
+                yaw = Estimate::new(
+                    wrap_angle(yaw.value + gain(i_g, i_o) * angle_diff(yaw_o, yaw.value)),
+                    prev.mse_attitude_rad2.yaw_rad + fused_mse(i_o, i_g),
+                );
+            }
+        }
+
+        // Steps 2–3 (tilt): α_ao, β_ao by (64)–(66), or by (38), (40)–(44) when no odometry
+        // gives the own acceleration; then α_aog, β_aog by (67)–(68).
+        if let Some(a) = input.accel_m_per_s2 {
+            let (ra, pa) = match input.own_accel {
+                Some(own) => tilt_with_own_accel(&a, &own.body_m_per_s2(), p.accel_rms_m_per_s2),
+                None => tilt_ignoring_own_accel(
+                    &a,
+                    p.accel_rms_m_per_s2,
+                    p.own_accel_bound_m_per_s2,
+                    p.own_accel_bound_m_per_s2,
+                ),
+            };
+            roll = fuse2_angle(roll, ra);
+            pitch = fuse2_angle(pitch, pa);
+            fused = fused.with(SensorKind::Accel);
+        }
+        let (sc_roll, sc_pitch) = (sin_cos(roll.value), sin_cos(pitch.value));
+
+        let yaw_rate = if dt > 0.0 { angle_diff(yaw.value, prev.attitude.yaw_rad) / dt } else { 0.0 };
+
+        // Step 4: the magnetometer, tilt-compensated with α_aog, β_aog; aged by (51).
+        if let Some((b, age)) = input.mag {
+            let ym =
+                mag::heading_sc(&b, sc_roll, sc_pitch, roll.mse, pitch.mse, p.mag_rms_ut, p.declination_rad);
+            yaw = fuse2_angle(yaw, aged(ym, yaw_rate, age));
+            fused = fused.with(SensorKind::Mag);
+        }
+
+        // Step 5: a landmark fix (x, y, γ), aged by (51) with the step's own velocity.
+        if let Some((fix, age)) = input.landmark {
+            let v = if dt > 0.0 { (pos - prev.position_m) / dt } else { Vector3::zeros() };
+            let x =
+                fuse2(Estimate::new(pos.x, mse_pos.x), aged(Estimate::new(fix.x_m, fix.mse_x_m2), v.x, age));
+            let y =
+                fuse2(Estimate::new(pos.y, mse_pos.y), aged(Estimate::new(fix.y_m, fix.mse_y_m2), v.y, age));
+            (pos.x, pos.y, mse_pos.x, mse_pos.y) = (x.value, y.value, x.mse, y.mse);
+            yaw = fuse2_angle(yaw, aged(Estimate::new(fix.yaw_rad, fix.mse_yaw_rad2), yaw_rate, age));
+            fused = fused.with(SensorKind::Landmarks);
+        }
+
+        // Step 6: the new T from the fused angles and position by (1); MSE(T) by (8) on (1).
+        let yaw_value = wrap_angle(yaw.value);
+        let sc = SinCos { roll: sc_roll, pitch: sc_pitch, yaw: sin_cos(yaw_value) };
+        let pose = PoseMse {
+            position_m: pos,
+            attitude: Euler::new(wrap_angle(roll.value), pitch.value, yaw_value),
+            mse_position_m2: mse_pos,
+            mse_attitude_rad2: Euler::new(roll.mse, pitch.mse, yaw.mse),
+        };
+        self.rebuild(pose, &sc);
+        fused
+    }
+
+    fn pose(&self) -> PoseMse {
+        self.pose
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimator::{Measurement, Rejection, Stream, StreamParams};
+    use crate::fusion::angle_diff;
+    use crate::landmark::LandmarkFix;
+    use crate::testutil::{B, G, SlopeCircle, run_exact, stream_params};
+
+    fn params(variant: Variant) -> MseFusionParams {
+        MseFusionParams {
+            odometry: OdometryParams { axle_width_m: B, ..OdometryParams::default() },
+            variant,
+            ..MseFusionParams::default()
+        }
+    }
+
+    fn origin(mse: f64) -> PoseMse {
+        PoseMse {
+            position_m: Vector3::zeros(),
+            attitude: Euler::default(),
+            mse_position_m2: Vector3::repeat(mse),
+            mse_attitude_rad2: Euler::new(mse, mse, mse),
+        }
+    }
+
+    fn stream(variant: Variant, sensors: SensorSet, initial: PoseMse) -> Stream<MseFusion> {
+        Stream::new(
+            MseFusion::new(params(variant), initial).unwrap(),
+            StreamParams { sensors, ..stream_params() },
+        )
+    }
+
+    fn push_all(s: &mut Stream<MseFusion>, t: i64, ms: &[Measurement]) -> usize {
+        let mut n = 0;
+        for m in ms {
+            match s.push(t, m, |_| n += 1) {
+                Ok(()) | Err(Rejection::Disabled(_)) => {}
+                Err(e) => panic!("{e}"),
+            }
+        }
+        n
+    }
+
+    #[test]
+    fn exact_circle_on_a_15_degree_slope_is_followed_closely() {
+        let motion = SlopeCircle { slope_rad: 15f64.to_radians(), radius_m: 0.3, speed_m_per_s: 0.1 };
+        for variant in [Variant::Consistent, Variant::Paper] {
+            let mut s = stream(variant, SensorSet::ALL, motion.pose(0.0, 1e-6));
+            // One full circle and a half (28 s) at 200 Hz, magnetometer at 200/13 ≈ 15 Hz.
+            let (dp, da) = run_exact(&mut s, &motion, 5_600, 200.0, 13);
+            assert!(dp < 3e-3 && da < 3e-3, "{variant:?}: position {dp} m, angle {da} rad");
+        }
+    }
+
+    #[test]
+    fn straight_line_and_right_turn_on_odometry_only() {
+        let mut s = stream(Variant::Consistent, SensorSet::cumulative(1), origin(0.0));
+        for k in 0..=100 {
+            push_all(
+                &mut s,
+                k * 10_000_000,
+                &[Measurement::Odometry { left_m: 0.001 * k as f64, right_m: 0.001 * k as f64 }],
+            );
+        }
+        let p = s.pose();
+        assert!(
+            (p.position_m.x - 0.1).abs() < 1e-12 && p.position_m.y.abs() < 1e-15 && p.attitude.yaw_rad == 0.0
+        );
+        // Turn in place to the right: the heading increases.
+        let s0 = 0.1;
+        for k in 1..=10 {
+            let d = 0.001 * f64::from(k);
+            push_all(
+                &mut s,
+                1_000_000_000 + i64::from(k) * 10_000_000,
+                &[Measurement::Odometry { left_m: s0 + d, right_m: s0 - d }],
+            );
+        }
+        let p = s.pose();
+        assert!((p.attitude.yaw_rad - 0.02 / B).abs() < 1e-12, "{p:?}");
+        assert!((p.position_m.x - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn level_static_imu_gives_zero_roll_and_pitch_and_recovers_a_tilt() {
+        // Start with a wrong tilt estimate; a level accelerometer pulls it to zero.
+        let mut init = origin(0.01);
+        init.attitude = Euler::new(0.05, -0.04, 0.0);
+        let mut s = stream(Variant::Consistent, SensorSet::cumulative(3), init);
+        for k in 0..2_000 {
+            push_all(
+                &mut s,
+                k * 5_000_000,
+                &[
+                    Measurement::Odometry { left_m: 0.0, right_m: 0.0 },
+                    Measurement::Imu {
+                        gyro_rad_per_s: Some(Vector3::zeros()),
+                        accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+                    },
+                ],
+            );
+        }
+        let a = s.pose().attitude;
+        assert!(a.roll_rad.abs() < 1e-4 && a.pitch_rad.abs() < 1e-4, "{a:?}");
+    }
+
+    /// Without any absolute sensor a robot at rest must not become more confident.
+    #[test]
+    fn standing_still_does_not_grow_confident() {
+        for sensors in [SensorSet::cumulative(1), SensorSet::cumulative(2)] {
+            let mut init = origin(1e-3);
+            init.attitude = Euler::new(0.0, 0.0, core::f64::consts::FRAC_PI_4);
+            let mut s = stream(Variant::Consistent, sensors, init);
+            for k in 0..2_000 {
+                push_all(
+                    &mut s,
+                    k * 5_000_000,
+                    &[
+                        Measurement::Odometry { left_m: 0.0, right_m: 0.0 },
+                        Measurement::Imu { gyro_rad_per_s: Some(Vector3::zeros()), accel_m_per_s2: None },
+                    ],
+                );
+            }
+            let m = s.pose().mse_attitude_rad2;
+            assert!(m.yaw_rad >= 1e-3 * (1.0 - 1e-12), "{sensors:?}: {m:?}");
+            assert!(s.pose().mse_position_m2.x >= 1e-3 * (1.0 - 1e-12));
+        }
+    }
+
+    /// The paper's reading does grow confident at rest (the defect the consistent variant fixes):
+    /// fusing γ_o and γ_g as independent halves their shared prior every step.
+    #[test]
+    fn paper_variant_grows_confident_at_rest() {
+        let mut s = stream(Variant::Paper, SensorSet::cumulative(2), origin(1e-3));
+        for k in 0..200 {
+            push_all(
+                &mut s,
+                k * 5_000_000,
+                &[
+                    Measurement::Odometry { left_m: 0.0, right_m: 0.0 },
+                    Measurement::Imu { gyro_rad_per_s: Some(Vector3::zeros()), accel_m_per_s2: None },
+                ],
+            );
+        }
+        assert!(s.pose().mse_attitude_rad2.yaw_rad < 1e-5);
+    }
+
+    #[test]
+    fn heading_from_odometry_without_gyro_and_gyro_gets_its_weight() {
+        // Odometry says 0.02 rad right turn; the gyro says 0.
+        let run = |sensors| {
+            let mut s = stream(Variant::Consistent, sensors, origin(0.0));
+            for k in 0..=10 {
+                let d = 0.001 * k as f64 * 0.053;
+                push_all(
+                    &mut s,
+                    k * 5_000_000,
+                    &[
+                        Measurement::Odometry { left_m: d, right_m: -d },
+                        Measurement::Imu { gyro_rad_per_s: Some(Vector3::zeros()), accel_m_per_s2: None },
+                    ],
+                );
+            }
+            s.pose().attitude.yaw_rad
+        };
+        let odo_only = run(SensorSet::cumulative(1));
+        assert!((odo_only - 0.02).abs() < 1e-12, "{odo_only}");
+        // Each step: odometry MSE δ²(2·(0.053e-3)²)/b² = 2δ²·1e-6 = 1.46e-9 rad²; gyro
+        // (ω_RMS·Δt)² = 3.8e-9 rad² per step in (9)-(11) terms: the fused turn lies in between, nearer
+        // the odometer's.
+        let fused = run(SensorSet::cumulative(2));
+        assert!(fused > 0.01 && fused < 0.02, "{fused}");
+    }
+
+    #[test]
+    fn stale_and_invalid_measurements_are_rejected_and_leave_the_state() {
+        let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-4));
+        push_all(&mut s, 1_000, &[Measurement::Odometry { left_m: 0.0, right_m: 0.0 }]);
+        push_all(&mut s, 2_000, &[Measurement::Odometry { left_m: 0.01, right_m: 0.01 }]);
+        let before = s.pose();
+        let r = s.push(1_500, &Measurement::Odometry { left_m: 5.0, right_m: 5.0 }, |_| ());
+        assert_eq!(
+            r,
+            Err(Rejection::NotNewer { sensor: SensorKind::Odometry, t_nanos: 1_500, last_nanos: 2_000 })
+        );
+        let r = s.push(3_000, &Measurement::Odometry { left_m: f64::NAN, right_m: 0.0 }, |_| ());
+        assert_eq!(r, Err(Rejection::NonFinite(SensorKind::Odometry)));
+        let r = s.push(3_000, &Measurement::Mag { field_ut: Vector3::new(f64::INFINITY, 0.0, 0.0) }, |_| ());
+        assert_eq!(r, Err(Rejection::NonFinite(SensorKind::Mag)));
+        assert_eq!(s.pose(), before);
+        // A stale sample of one sensor does not block another.
+        push_all(&mut s, 3_000, &[Measurement::Odometry { left_m: 0.02, right_m: 0.02 }]);
+        assert!(s.pose().position_m.x > before.position_m.x);
+        // A switched-off sensor is reported.
+        let mut s = stream(Variant::Consistent, SensorSet::cumulative(1), origin(1e-4));
+        let r = s.push(1, &Measurement::Mag { field_ut: Vector3::new(20.0, 0.0, 40.0) }, |_| ());
+        assert_eq!(r, Err(Rejection::Disabled(SensorKind::Mag)));
+    }
+
+    #[test]
+    fn output_at_the_imu_rate_with_slower_jittery_odometry() {
+        // IMU at 200 Hz, odometry at ~50 Hz with jitter, driving straight at 0.1 m/s.
+        let mut s = stream(Variant::Consistent, SensorSet::cumulative(3), origin(1e-6));
+        let mut out: std::vec::Vec<(i64, f64)> = std::vec::Vec::new();
+        let mut last_odo = 0;
+        for k in 0..400i64 {
+            let t = (k * 5_000_000).max(1);
+            if k % 4 == 0 {
+                let to = (t + [0, 700_000, -300_000, 1_100_000][usize::try_from(k / 4 % 4).unwrap()]).max(1);
+                let d = 0.1 * to as f64 / 1e9;
+                s.push(to, &Measurement::Odometry { left_m: d, right_m: d }, |o| {
+                    out.push((o.t_nanos, o.pose.position_m.x));
+                })
+                .unwrap();
+                last_odo = to;
+            }
+            let imu = Measurement::Imu {
+                gyro_rad_per_s: Some(Vector3::zeros()),
+                accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+            };
+            s.push(t, &imu, |o| out.push((o.t_nanos, o.pose.position_m.x))).unwrap();
+        }
+        s.flush(|o| out.push((o.t_nanos, o.pose.position_m.x)));
+        // The first odometry sample, before any IMU sample, is a step of its own; then one step per
+        // IMU sample, in time order.
+        assert_eq!(out.len(), 401);
+        assert!(out.windows(2).all(|w| w[1].0 >= w[0].0));
+        // Up to the last odometry sample the cumulative distance is interpolated exactly; after
+        // it (the end of the log) the position is held.
+        for &(t, x) in &out {
+            let expected = 0.1 * t.min(last_odo) as f64 / 1e9;
+            assert!((x - expected).abs() < 1e-9, "t = {t}: {x} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn odometry_and_imu_order_at_equal_stamps_does_not_matter() {
+        let motion = SlopeCircle { slope_rad: 0.2, radius_m: 0.4, speed_m_per_s: 0.12 };
+        let run = |imu_first: bool| {
+            let mut s = stream(Variant::Consistent, SensorSet::ALL, motion.pose(0.0, 1e-6));
+            for k in 0..500 {
+                let t = f64::from(k) / 200.0;
+                let tr = motion.at(t);
+                let o = Measurement::Odometry { left_m: tr.left_m, right_m: tr.right_m };
+                let i = Measurement::Imu {
+                    gyro_rad_per_s: Some(tr.rate),
+                    accel_m_per_s2: Some(tr.specific_force),
+                };
+                let ms = if imu_first { [i, o] } else { [o, i] };
+                push_all(&mut s, i64::from(k) * 5_000_000 + 1, &ms);
+            }
+            s.pose()
+        };
+        assert_eq!(run(true), run(false));
+    }
+
+    #[test]
+    fn late_magnetometer_and_landmark_are_aged_and_fused() {
+        let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-2));
+        push_all(&mut s, 10_000_000, &[Measurement::Odometry { left_m: 0.0, right_m: 0.0 }]);
+        push_all(&mut s, 20_000_000, &[Measurement::Odometry { left_m: 0.0, right_m: 0.0 }]);
+        // A fix stamped 15 ms before the state's time, 0.1 m north of the estimate.
+        let fix = LandmarkFix {
+            x_m: 0.1,
+            y_m: 0.0,
+            yaw_rad: 0.0,
+            mse_x_m2: 1e-2,
+            mse_y_m2: 1e-2,
+            mse_yaw_rad2: 1e-2,
+        };
+        s.push(5_000_000, &Measurement::Landmark(fix), |_| ()).unwrap();
+        let mut fused = SensorSet::NONE;
+        s.push(30_000_000, &Measurement::Odometry { left_m: 0.0, right_m: 0.0 }, |o| fused = o.fused)
+            .unwrap();
+        assert!(fused.contains(SensorKind::Landmarks));
+        let p = s.pose();
+        assert!((p.position_m.x - 0.05).abs() < 1e-9, "{p:?}");
+    }
+
+    #[test]
+    fn the_magnetometer_pulls_the_heading() {
+        let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-2));
+        // Robot faces 0.3 rad east of north; the estimate starts at 0.
+        let field = crate::pose::rotation_from_euler(Euler::new(0.0, 0.0, 0.3)).transpose()
+            * crate::mag::earth_field_ned_ut(49.0, 1.13);
+        for k in 0..400 {
+            push_all(
+                &mut s,
+                k * 5_000_000,
+                &[
+                    Measurement::Odometry { left_m: 0.0, right_m: 0.0 },
+                    Measurement::Imu {
+                        gyro_rad_per_s: Some(Vector3::zeros()),
+                        accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+                    },
+                ],
+            );
+            if k % 13 == 0 {
+                push_all(&mut s, k * 5_000_000 + 1, &[Measurement::Mag { field_ut: field }]);
+            }
+        }
+        let yaw = s.pose().attitude.yaw_rad;
+        assert!(angle_diff(yaw, 0.3).abs() < 0.01, "{yaw}");
+    }
+}

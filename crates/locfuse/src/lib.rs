@@ -1,0 +1,1 @@
+//! locfuse (in progress).

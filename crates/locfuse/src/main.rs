@@ -1,0 +1,2 @@
+//! The `locfuse` command line (in progress).
+fn main() {}
