@@ -1,1 +1,8 @@
-//! locfuse (in progress).
+//! # locfuse
+//!
+//! The library behind the `locfuse` command line: the log directory format ([`log`]), the
+//! simulator's output ([`simulate`]), fusing logs with either estimator, evaluation and the
+//! reproduction of the paper's tables. The estimators themselves live in `locfuse-core`.
+
+pub mod log;
+pub mod simulate;

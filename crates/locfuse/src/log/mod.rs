@@ -1,0 +1,416 @@
+//! The log directory (format v1, `docs/log-format.md`): `robot.toml` and one CSV file per
+//! sensor, read as one stream merged by time without loading any file whole.
+
+pub mod csvfile;
+pub mod robot;
+pub mod write;
+
+use std::collections::BinaryHeap;
+use std::path::{Path, PathBuf};
+
+use locfuse_core::landmark::{CameraParams, Detection, LandmarkFix, Mark, fix_from_detection};
+use locfuse_core::{Measurement, SensorKind, SensorSet};
+use nalgebra::Vector3;
+
+pub use csvfile::CsvFile;
+pub use robot::RobotConfig;
+
+/// Anything wrong with a log directory, naming the file and where in it.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// The file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// `robot.toml` is malformed or a value is out of range.
+    #[error("{}{}: {}{reason}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default(), if key.is_empty() { String::new() } else { format!("key `{key}`: ") })]
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line, where known.
+        line: Option<usize>,
+        /// `section.key`, where known.
+        key: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A field of a CSV row is wrong.
+    #[error("{}:{line}: column `{column}`: {reason}", path.display())]
+    Field {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: u64,
+        /// Column name.
+        column: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A CSV row or the file as a whole is wrong.
+    #[error("{}:{line}: {reason}", path.display())]
+    Row {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: u64,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// The sensor files of a log directory.
+pub const SENSOR_FILES: [(&str, SensorKind); 5] = [
+    ("odometry.csv", SensorKind::Odometry),
+    ("imu.csv", SensorKind::Gyro),
+    ("magnetometer.csv", SensorKind::Mag),
+    ("landmarks.csv", SensorKind::Landmarks),
+    ("markers.csv", SensorKind::Landmarks),
+];
+
+/// Column sets accepted per file (the first is what the simulator writes).
+pub mod columns {
+    /// `odometry.csv`, cumulative distances (m).
+    pub const ODOMETRY_M: &[&str] = &["t", "left", "right"];
+    /// `odometry.csv`, cumulative encoder counts.
+    pub const ODOMETRY_TICKS: &[&str] = &["t", "ticks_left", "ticks_right"];
+    /// `imu.csv`.
+    pub const IMU: &[&str] = &["t", "gx", "gy", "gz", "ax", "ay", "az"];
+    /// `magnetometer.csv`.
+    pub const MAG: &[&str] = &["t", "mx", "my", "mz"];
+    /// `landmarks.csv`.
+    pub const LANDMARKS: &[&str] = &["t", "x", "y", "yaw"];
+    /// `markers.csv`.
+    pub const MARKERS: &[&str] = &["t", "id", "u", "v", "psi"];
+    /// `ground_truth.csv`, full pose.
+    pub const TRUTH: &[&str] = &["t", "x", "y", "z", "roll", "pitch", "yaw"];
+    /// `ground_truth.csv`, attitude only.
+    pub const TRUTH_ATTITUDE: &[&str] = &["t", "roll", "pitch", "yaw"];
+    /// Estimates written by `locfuse fuse`.
+    pub const ESTIMATE: &[&str] = &[
+        "t",
+        "x",
+        "y",
+        "z",
+        "roll",
+        "pitch",
+        "yaw",
+        "mse_x",
+        "mse_y",
+        "mse_z",
+        "mse_roll",
+        "mse_pitch",
+        "mse_yaw",
+    ];
+}
+
+/// Physical plausibility limits of readings (beyond them a value is an error, not a sample).
+pub mod limits {
+    /// |specific force| per axis: 100 g (m/s²).
+    pub const ACCEL_M_PER_S2: f64 = 100.0 * 9.806_65;
+    /// |rate| per axis (rad/s): 100 rad/s ≈ 5700 °/s.
+    pub const GYRO_RAD_PER_S: f64 = 100.0;
+    /// |field| per axis (µT): 5 mT, a hundred times the Earth field.
+    pub const MAG_UT: f64 = 5000.0;
+}
+
+/// One source file and its next sample.
+struct Source {
+    file: CsvFile,
+    kind: Kind,
+    next: Option<(i64, Measurement)>,
+    /// Order among sources for equal stamps.
+    rank: usize,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    OdometryM,
+    OdometryTicks,
+    Imu,
+    Mag,
+    Landmarks,
+    Markers,
+}
+
+/// A heap entry: the earliest stamp first, then the source rank.
+#[derive(PartialEq, Eq)]
+struct Next(i64, usize, usize);
+impl Ord for Next {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        (o.0, o.1).cmp(&(self.0, self.1))
+    }
+}
+impl PartialOrd for Next {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+/// A log directory opened for streaming.
+pub struct LogDir {
+    /// The directory.
+    pub dir: PathBuf,
+    /// `robot.toml`.
+    pub robot: RobotConfig,
+    /// The sensors with a file in the directory.
+    pub present: SensorSet,
+    sources: Vec<Source>,
+    heap: BinaryHeap<Next>,
+    marks: Vec<Mark>,
+    camera: Option<CameraParams>,
+    /// Detections whose id is not in the map, and why (the first few).
+    pub rejected_markers: u64,
+}
+
+impl LogDir {
+    /// Open `dir`: read `robot.toml`, open the sensor files of `wanted` that are present.
+    ///
+    /// # Errors
+    /// A missing or invalid `robot.toml`, a section missing for a present sensor, a file whose
+    /// header or first row is wrong.
+    #[expect(clippy::too_many_lines, reason = "one check per sensor file, in the format's order")]
+    pub fn open(dir: &Path, wanted: SensorSet) -> Result<Self, LogError> {
+        let robot_path = dir.join("robot.toml");
+        if !robot_path.exists() {
+            return Err(LogError::Config {
+                path: robot_path,
+                line: None,
+                key: String::new(),
+                reason: "missing: every log directory needs a robot.toml".into(),
+            });
+        }
+        let robot = RobotConfig::load(&robot_path)?;
+        let need = |section: &str, ok: bool, file: &str| -> Result<(), LogError> {
+            if ok {
+                Ok(())
+            } else {
+                Err(LogError::Config {
+                    path: robot_path.clone(),
+                    line: None,
+                    key: section.to_owned(),
+                    reason: format!("section [{section}] is required because {file} is present"),
+                })
+            }
+        };
+        let mut sources = Vec::new();
+        let mut present = SensorSet::NONE;
+        let open =
+            |name: &str, sets: &[&[&str]], kinds: &[Kind]| -> Result<Option<(CsvFile, Kind)>, LogError> {
+                let p = dir.join(name);
+                if !p.exists() {
+                    return Ok(None);
+                }
+                let (f, which) = CsvFile::open(&p, sets)?;
+                Ok(Some((f, kinds[which])))
+            };
+        let add = |f: Option<(CsvFile, Kind)>, sources: &mut Vec<Source>| {
+            if let Some((file, kind)) = f {
+                let rank = sources.len();
+                sources.push(Source { file, kind, next: None, rank });
+            }
+        };
+        let has = |k| wanted.contains(k);
+        if has(SensorKind::Odometry) {
+            let f = open(
+                "odometry.csv",
+                &[columns::ODOMETRY_M, columns::ODOMETRY_TICKS],
+                &[Kind::OdometryM, Kind::OdometryTicks],
+            )?;
+            if f.is_some() {
+                need("odometry", robot.odometry.is_some(), "odometry.csv")?;
+                need("robot", robot.robot.is_some(), "odometry.csv")?;
+                present = present.with(SensorKind::Odometry);
+            }
+            add(f, &mut sources);
+        }
+        if has(SensorKind::Gyro) || has(SensorKind::Accel) {
+            let f = open("imu.csv", &[columns::IMU], &[Kind::Imu])?;
+            if f.is_some() {
+                if has(SensorKind::Gyro) {
+                    need("gyro", robot.gyro.is_some(), "imu.csv")?;
+                    present = present.with(SensorKind::Gyro);
+                }
+                if has(SensorKind::Accel) {
+                    need("accelerometer", robot.accelerometer.is_some(), "imu.csv")?;
+                    present = present.with(SensorKind::Accel);
+                }
+            }
+            add(f, &mut sources);
+        }
+        if has(SensorKind::Mag) {
+            let f = open("magnetometer.csv", &[columns::MAG], &[Kind::Mag])?;
+            if f.is_some() {
+                need("magnetometer", robot.magnetometer.is_some(), "magnetometer.csv")?;
+                present = present.with(SensorKind::Mag);
+            }
+            add(f, &mut sources);
+        }
+        let mut camera = None;
+        if has(SensorKind::Landmarks) {
+            let f = open("landmarks.csv", &[columns::LANDMARKS], &[Kind::Landmarks])?;
+            if f.is_some() {
+                need("landmarks", robot.landmarks.is_some(), "landmarks.csv")?;
+                present = present.with(SensorKind::Landmarks);
+            }
+            add(f, &mut sources);
+            let f = open("markers.csv", &[columns::MARKERS], &[Kind::Markers])?;
+            if f.is_some() {
+                need("camera", robot.camera.is_some(), "markers.csv")?;
+                need("marks", !robot.marks.is_empty(), "markers.csv")?;
+                present = present.with(SensorKind::Landmarks);
+                camera = robot.camera.map(|c| CameraParams {
+                    m_per_px: c.m_per_px,
+                    mark_size_m: c.mark_size_m,
+                    x_m: c.x_m,
+                    y_m: c.y_m,
+                    yaw_rad: c.yaw_rad,
+                });
+            }
+            add(f, &mut sources);
+        }
+        let marks = robot
+            .marks
+            .iter()
+            .map(|m| Mark { id: m.id, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
+            .collect();
+        let mut log = Self {
+            dir: dir.to_path_buf(),
+            robot,
+            present,
+            sources,
+            heap: BinaryHeap::new(),
+            marks,
+            camera,
+            rejected_markers: 0,
+        };
+        for i in 0..log.sources.len() {
+            log.fill(i)?;
+        }
+        Ok(log)
+    }
+
+    /// The paths of the sensor files being read.
+    pub fn files(&self) -> Vec<PathBuf> {
+        self.sources.iter().map(|s| s.file.path().to_path_buf()).collect()
+    }
+
+    /// Total size of the sensor files (bytes) and the bytes read so far, for progress.
+    pub fn progress_bytes(&self) -> (u64, u64) {
+        self.sources.iter().fold((0, 0), |(t, r), s| (t + s.file.len_bytes(), r + s.file.position_bytes()))
+    }
+
+    fn fill(&mut self, i: usize) -> Result<(), LogError> {
+        let s = &mut self.sources[i];
+        s.next = None;
+        while let Some(row) = s.file.next_row()? {
+            let t = row.t_nanos;
+            let v = row.values;
+            let m = match s.kind {
+                Kind::OdometryM => Measurement::Odometry { left_m: v[0], right_m: v[1] },
+                Kind::OdometryTicks => {
+                    let r = self
+                        .robot
+                        .robot
+                        .ok_or_else(|| s.file.row_error("[robot] is needed for encoder counts".into()))?;
+                    let k = 2.0 * std::f64::consts::PI * r.wheel_radius_m / r.ticks_per_turn;
+                    Measurement::Odometry { left_m: v[0] * k, right_m: v[1] * k }
+                }
+                Kind::Imu => {
+                    for (j, lim) in [
+                        (0, limits::GYRO_RAD_PER_S),
+                        (1, limits::GYRO_RAD_PER_S),
+                        (2, limits::GYRO_RAD_PER_S),
+                        (3, limits::ACCEL_M_PER_S2),
+                        (4, limits::ACCEL_M_PER_S2),
+                        (5, limits::ACCEL_M_PER_S2),
+                    ] {
+                        if v[j].abs() > lim {
+                            return Err(s.file.field_error(
+                                j + 1,
+                                format!("{} is beyond the physical limit ±{lim}", v[j]),
+                            ));
+                        }
+                    }
+                    Measurement::Imu {
+                        gyro_rad_per_s: Some(Vector3::new(v[0], v[1], v[2])),
+                        accel_m_per_s2: Some(Vector3::new(v[3], v[4], v[5])),
+                    }
+                }
+                Kind::Mag => {
+                    for (j, b) in v.iter().take(3).enumerate() {
+                        if b.abs() > limits::MAG_UT {
+                            let reason = format!("{b} µT is beyond the physical limit ±{}", limits::MAG_UT);
+                            return Err(s.file.field_error(j + 1, reason));
+                        }
+                    }
+                    Measurement::Mag { field_ut: Vector3::new(v[0], v[1], v[2]) }
+                }
+                Kind::Landmarks => {
+                    let l = self
+                        .robot
+                        .landmarks
+                        .ok_or_else(|| s.file.row_error("[landmarks] is needed".into()))?;
+                    let (p2, h2) =
+                        (l.position_rms_m * l.position_rms_m, l.heading_rms_rad * l.heading_rms_rad);
+                    Measurement::Landmark(LandmarkFix {
+                        x_m: v[0],
+                        y_m: v[1],
+                        yaw_rad: v[2],
+                        mse_x_m2: p2,
+                        mse_y_m2: p2,
+                        mse_yaw_rad2: h2,
+                    })
+                }
+                Kind::Markers => {
+                    let id = v[0];
+                    if id.fract() != 0.0 || !(0.0..=f64::from(u32::MAX)).contains(&id) {
+                        return Err(s
+                            .file
+                            .field_error(1, format!("{id} is not a mark id (a whole number ≥ 0)")));
+                    }
+                    #[expect(
+                        clippy::cast_possible_truncation,
+                        clippy::cast_sign_loss,
+                        reason = "checked to be a whole number in range"
+                    )]
+                    let det = Detection { id: id as u32, u_px: v[1], v_px: v[2], psi_rad: v[3] };
+                    let cam = self.camera.ok_or_else(|| s.file.row_error("[camera] is needed".into()))?;
+                    match fix_from_detection(&det, &self.marks, &cam) {
+                        Ok(fix) => Measurement::Landmark(fix),
+                        Err(e) => {
+                            self.rejected_markers += 1;
+                            if self.rejected_markers <= 5 {
+                                eprintln!(
+                                    "warning: {}:{}: {e}; detection skipped",
+                                    s.file.path().display(),
+                                    s.file.line()
+                                );
+                            }
+                            continue;
+                        }
+                    }
+                }
+            };
+            s.next = Some((t, m));
+            self.heap.push(Next(t, s.rank, i));
+            break;
+        }
+        Ok(())
+    }
+
+    /// The next measurement in time order (ties broken by file order: odometry, IMU,
+    /// magnetometer, landmarks), with the file and line it came from.
+    ///
+    /// # Errors
+    /// A malformed row in any file.
+    pub fn next_measurement(&mut self) -> Result<Option<(i64, Measurement)>, LogError> {
+        let Some(Next(_, _, i)) = self.heap.pop() else { return Ok(None) };
+        let m = self.sources[i].next.take();
+        self.fill(i)?;
+        Ok(m)
+    }
+}

@@ -1,0 +1,327 @@
+//! `robot.toml`: the robot's geometry, its sensors' noise, the Earth field, the camera and its
+//! mark map, and the initial pose. See `docs/log-format.md`.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::LogError;
+
+/// `[robot]`: odometer geometry.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// Wheel radius (m), > 0.
+    pub wheel_radius_m: f64,
+    /// Odometric axle width b (m), > 0.
+    pub axle_width_m: f64,
+    /// Encoder counts per wheel turn, N_odo of Eq. (69), > 0.
+    pub ticks_per_turn: f64,
+}
+
+/// `[odometry]`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OdometrySection {
+    /// Relative error δ of each wheel distance, Eqs. (19)–(21) (-), in [0, 1).
+    pub relative_error: f64,
+}
+
+/// `[gyro]`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GyroSection {
+    /// RMS error per axis, bias included, ω_RMS of Eq. (34) (rad/s), > 0.
+    pub rms_rad_per_s: f64,
+}
+
+/// `[accelerometer]`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AccelSection {
+    /// RMS noise per axis, a_RMS of Eqs. (40)–(44) (m/s²), > 0.
+    pub rms_m_per_s2: f64,
+    /// Bound on the own acceleration assumed when no odometry removes it, a_fwd and a_rad of
+    /// Eqs. (40)–(41) (m/s²), ≥ 0. Optional, default 0.5.
+    #[serde(default = "default_own_accel", skip_serializing_if = "is_default_own_accel")]
+    pub own_accel_bound_m_per_s2: f64,
+}
+
+fn default_own_accel() -> f64 {
+    0.5
+}
+#[expect(
+    clippy::trivially_copy_pass_by_ref,
+    clippy::float_cmp,
+    reason = "serde's skip_serializing_if signature"
+)]
+fn is_default_own_accel(v: &f64) -> bool {
+    *v == default_own_accel()
+}
+
+/// `[magnetometer]`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MagSection {
+    /// RMS noise per axis, B_RMS of Eqs. (48)–(49) (µT), > 0.
+    pub rms_ut: f64,
+    /// Inclination (dip) of the Earth field, positive down (rad), in [−π/2, π/2]; used by the
+    /// EKF, Eq. (74).
+    pub inclination_rad: f64,
+    /// Declination: magnetic north east of the map's north (rad).
+    pub declination_rad: f64,
+}
+
+/// `[landmarks]`: noise of the pose fixes in `landmarks.csv`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandmarkSection {
+    /// RMS position error of a fix (m), > 0.
+    pub position_rms_m: f64,
+    /// RMS heading error of a fix (rad), > 0.
+    pub heading_rms_rad: f64,
+}
+
+/// `[camera]`: for `markers.csv`, Eqs. (26)–(31).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSection {
+    /// C_cam, metres per pixel at the ceiling, Eq. (29) (m/px), > 0.
+    pub m_per_px: f64,
+    /// Side of the square mark, a_mark of Eq. (31) (m), > 0.
+    pub mark_size_m: f64,
+    /// Camera position in the body frame, forward (m) (`robot_from_camera`).
+    pub x_m: f64,
+    /// Camera position in the body frame, right (m).
+    pub y_m: f64,
+    /// Camera yaw relative to the body (rad).
+    pub yaw_rad: f64,
+}
+
+/// One `[[marks]]` entry: a ceiling mark of the map, Eq. (27).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MarkEntry {
+    /// Id reported by the detector.
+    pub id: u32,
+    /// North (m).
+    pub x_m: f64,
+    /// East (m).
+    pub y_m: f64,
+    /// Orientation from north (rad).
+    pub yaw_rad: f64,
+}
+
+/// `[initial]`: the pose at the first sample, and how well it is known.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialSection {
+    /// North (m).
+    pub x_m: f64,
+    /// East (m).
+    pub y_m: f64,
+    /// Down (m).
+    pub z_m: f64,
+    /// Roll (rad).
+    pub roll_rad: f64,
+    /// Pitch (rad).
+    pub pitch_rad: f64,
+    /// Heading (rad).
+    pub yaw_rad: f64,
+    /// RMS error of each position component (m), ≥ 0. Optional, default 0.
+    #[serde(default)]
+    pub position_rms_m: f64,
+    /// RMS error of roll and of pitch (rad), ≥ 0. Optional, default 0.
+    #[serde(default)]
+    pub roll_pitch_rms_rad: f64,
+    /// RMS error of the heading (rad), ≥ 0. Optional, default 0.
+    #[serde(default)]
+    pub yaw_rms_rad: f64,
+}
+
+/// The whole `robot.toml`. A section is needed only when its sensor's file is in the log
+/// (checked by the log reader); `[initial]` always.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// `[robot]`.
+    pub robot: Option<RobotSection>,
+    /// `[odometry]`.
+    pub odometry: Option<OdometrySection>,
+    /// `[gyro]`.
+    pub gyro: Option<GyroSection>,
+    /// `[accelerometer]`.
+    pub accelerometer: Option<AccelSection>,
+    /// `[magnetometer]`.
+    pub magnetometer: Option<MagSection>,
+    /// `[landmarks]`.
+    pub landmarks: Option<LandmarkSection>,
+    /// `[camera]`.
+    pub camera: Option<CameraSection>,
+    /// `[[marks]]`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub marks: Vec<MarkEntry>,
+    /// `[initial]`.
+    pub initial: InitialSection,
+}
+
+/// A checked value: finite and within its range.
+struct Check<'a> {
+    path: &'a Path,
+    text: &'a str,
+}
+
+impl Check<'_> {
+    fn err(&self, section: &str, key: &str, reason: String) -> LogError {
+        LogError::Config {
+            path: self.path.to_path_buf(),
+            line: find_key_line(self.text, section, key),
+            key: format!("{section}.{key}"),
+            reason,
+        }
+    }
+    fn range(
+        &self,
+        section: &str,
+        key: &str,
+        v: f64,
+        lo: f64,
+        hi: f64,
+        lo_open: bool,
+    ) -> Result<(), LogError> {
+        let ok = v.is_finite() && v <= hi && if lo_open { v > lo } else { v >= lo };
+        if ok {
+            Ok(())
+        } else {
+            let bound = if lo_open { format!("> {lo}") } else { format!("≥ {lo}") };
+            let hi = if hi.is_finite() { format!(" and ≤ {hi}") } else { String::new() };
+            Err(self.err(section, key, format!("{v} is out of range: must be finite, {bound}{hi}")))
+        }
+    }
+    fn positive(&self, section: &str, key: &str, v: f64) -> Result<(), LogError> {
+        self.range(section, key, v, 0.0, f64::INFINITY, true)
+    }
+    fn finite(&self, section: &str, key: &str, v: f64) -> Result<(), LogError> {
+        self.range(section, key, v, f64::NEG_INFINITY, f64::INFINITY, false)
+    }
+}
+
+/// The 1-based line of `key = …` inside `[section]` (or `[[section]]`), if found.
+fn find_key_line(text: &str, section: &str, key: &str) -> Option<usize> {
+    let mut in_section = false;
+    for (i, line) in text.lines().enumerate() {
+        let l = line.trim();
+        if l.starts_with('[') {
+            let name = l.trim_matches(|c| c == '[' || c == ']').trim();
+            in_section = name == section;
+        } else if in_section && l.split('=').next().is_some_and(|k| k.trim() == key) {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
+impl RobotConfig {
+    /// Read and check `path`.
+    ///
+    /// # Errors
+    /// A missing file, a TOML syntax error, an unknown or missing key (with its line), or a
+    /// value out of physical range (with its key and line).
+    pub fn load(path: &Path) -> Result<Self, LogError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parse and check the text of a `robot.toml` read from `path`.
+    ///
+    /// # Errors
+    /// As [`RobotConfig::load`].
+    pub fn parse(text: &str, path: &Path) -> Result<Self, LogError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            LogError::Config {
+                path: path.to_path_buf(),
+                line,
+                key: String::new(),
+                reason: e.message().to_owned(),
+            }
+        })?;
+        cfg.validate(&Check { path, text })?;
+        Ok(cfg)
+    }
+
+    fn validate(&self, c: &Check<'_>) -> Result<(), LogError> {
+        if let Some(r) = &self.robot {
+            c.positive("robot", "wheel_radius_m", r.wheel_radius_m)?;
+            c.positive("robot", "axle_width_m", r.axle_width_m)?;
+            c.positive("robot", "ticks_per_turn", r.ticks_per_turn)?;
+        }
+        if let Some(o) = &self.odometry {
+            c.range("odometry", "relative_error", o.relative_error, 0.0, 1.0, false)?;
+        }
+        if let Some(g) = &self.gyro {
+            c.positive("gyro", "rms_rad_per_s", g.rms_rad_per_s)?;
+        }
+        if let Some(a) = &self.accelerometer {
+            c.positive("accelerometer", "rms_m_per_s2", a.rms_m_per_s2)?;
+            c.range(
+                "accelerometer",
+                "own_accel_bound_m_per_s2",
+                a.own_accel_bound_m_per_s2,
+                0.0,
+                f64::INFINITY,
+                false,
+            )?;
+        }
+        if let Some(m) = &self.magnetometer {
+            c.positive("magnetometer", "rms_ut", m.rms_ut)?;
+            let half = std::f64::consts::FRAC_PI_2;
+            c.range("magnetometer", "inclination_rad", m.inclination_rad, -half, half, false)?;
+            c.finite("magnetometer", "declination_rad", m.declination_rad)?;
+        }
+        if let Some(l) = &self.landmarks {
+            c.positive("landmarks", "position_rms_m", l.position_rms_m)?;
+            c.positive("landmarks", "heading_rms_rad", l.heading_rms_rad)?;
+        }
+        if let Some(cam) = &self.camera {
+            c.positive("camera", "m_per_px", cam.m_per_px)?;
+            c.positive("camera", "mark_size_m", cam.mark_size_m)?;
+            c.finite("camera", "x_m", cam.x_m)?;
+            c.finite("camera", "y_m", cam.y_m)?;
+            c.finite("camera", "yaw_rad", cam.yaw_rad)?;
+        }
+        for m in &self.marks {
+            c.finite("marks", "x_m", m.x_m)?;
+            c.finite("marks", "y_m", m.y_m)?;
+            c.finite("marks", "yaw_rad", m.yaw_rad)?;
+        }
+        let i = &self.initial;
+        for (k, v) in [
+            ("x_m", i.x_m),
+            ("y_m", i.y_m),
+            ("z_m", i.z_m),
+            ("roll_rad", i.roll_rad),
+            ("pitch_rad", i.pitch_rad),
+            ("yaw_rad", i.yaw_rad),
+        ] {
+            c.finite("initial", k, v)?;
+        }
+        for (k, v) in [
+            ("position_rms_m", i.position_rms_m),
+            ("roll_pitch_rms_rad", i.roll_pitch_rms_rad),
+            ("yaw_rms_rad", i.yaw_rms_rad),
+        ] {
+            c.range("initial", k, v, 0.0, f64::INFINITY, false)?;
+        }
+        Ok(())
+    }
+
+    /// The TOML text.
+    ///
+    /// # Errors
+    /// Never for a valid config (serialisation of plain numbers).
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+        toml::to_string(self)
+    }
+}

@@ -1,0 +1,240 @@
+//! `locfuse simulate`: a complete log directory from the simulator.
+
+use std::path::Path;
+
+use locfuse_sim::config::LandmarkMode;
+use locfuse_sim::{Event, SimConfig, Simulator};
+
+use crate::log::LogError;
+use crate::log::columns;
+use crate::log::robot::{
+    AccelSection, CameraSection, GyroSection, InitialSection, LandmarkSection, MagSection, MarkEntry,
+    OdometrySection, RobotConfig, RobotSection,
+};
+use crate::log::write::{AtomicFile, write_text};
+
+/// The `robot.toml` an estimator should use for a simulation: the true geometry, the noise
+/// figures of the sensor models, and the initial pose as the paper's experiments imply it was
+/// known: true position and heading, roll and pitch 0 (the robot is not told the slope it
+/// starts on), with an RMS of the terrain's largest slope.
+pub fn robot_config(sim: &Simulator) -> RobotConfig {
+    let c = sim.config();
+    let t0 = sim.initial_truth();
+    let slope = match c.scenario {
+        locfuse_sim::Scenario::Flat => 0.0,
+        locfuse_sim::Scenario::Slope30 => c.plane_slope_rad,
+        locfuse_sim::Scenario::Hills => c.hills_max_slope_rad,
+    };
+    let marks = c.landmark_mode == LandmarkMode::Marks;
+    RobotConfig {
+        robot: Some(RobotSection {
+            wheel_radius_m: c.wheel_radius_m,
+            axle_width_m: c.axle_width_m,
+            ticks_per_turn: f64::from(c.ticks_per_turn),
+        }),
+        odometry: Some(OdometrySection { relative_error: c.slip_rms }),
+        gyro: Some(GyroSection { rms_rad_per_s: c.gyro.rms_error() }),
+        accelerometer: Some(AccelSection {
+            rms_m_per_s2: c.accel.rms_error(),
+            own_accel_bound_m_per_s2: 0.5,
+        }),
+        magnetometer: Some(MagSection {
+            rms_ut: c.mag.rms_error(),
+            inclination_rad: c.field_inclination_rad,
+            declination_rad: c.field_declination_rad,
+        }),
+        landmarks: Some(LandmarkSection {
+            position_rms_m: c.landmark_position_rms_m,
+            heading_rms_rad: c.landmark_heading_rms_rad,
+        }),
+        camera: marks.then(|| {
+            let cam = sim.camera();
+            CameraSection {
+                m_per_px: cam.m_per_px,
+                mark_size_m: cam.mark_size_m,
+                x_m: cam.x_m,
+                y_m: cam.y_m,
+                yaw_rad: cam.yaw_rad,
+            }
+        }),
+        marks: sim
+            .marks()
+            .iter()
+            .map(|m| MarkEntry { id: m.id, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
+            .collect(),
+        initial: InitialSection {
+            x_m: t0.position_m.x,
+            y_m: t0.position_m.y,
+            z_m: t0.position_m.z,
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad: t0.attitude.yaw_rad,
+            position_rms_m: 0.0,
+            roll_pitch_rms_rad: slope,
+            yaw_rms_rad: 0.0,
+        },
+    }
+}
+
+/// What a simulation wrote.
+#[derive(Clone, Debug, Default)]
+pub struct Written {
+    /// Rows per file, in the order odometry, imu, magnetometer, landmarks or markers, truth.
+    pub rows: [u64; 5],
+}
+
+/// Run `cfg` with `seed` and write the log directory `out` (which must exist). `progress` is
+/// called with the simulated time (s) now and then.
+///
+/// # Errors
+/// A file that cannot be written; nothing is left under a final name then.
+pub fn write_log(
+    cfg: &SimConfig,
+    seed: u64,
+    out: &Path,
+    mut progress: impl FnMut(f64),
+) -> Result<Written, LogError> {
+    let mut sim = Simulator::new(cfg, seed);
+    let robot = robot_config(&sim);
+    let marks = cfg.landmark_mode == LandmarkMode::Marks;
+    let mut odo = AtomicFile::create(&out.join("odometry.csv"), &columns::ODOMETRY_M.join(","))?;
+    let mut imu = AtomicFile::create(&out.join("imu.csv"), &columns::IMU.join(","))?;
+    let mut mag = AtomicFile::create(&out.join("magnetometer.csv"), &columns::MAG.join(","))?;
+    let mut lm = if marks {
+        AtomicFile::create(&out.join("markers.csv"), &columns::MARKERS.join(","))?
+    } else {
+        AtomicFile::create(&out.join("landmarks.csv"), &columns::LANDMARKS.join(","))?
+    };
+    let mut truth = AtomicFile::create(&out.join("ground_truth.csv"), &columns::TRUTH.join(","))?;
+    let mut w = Written::default();
+    let mut next_progress = 0i64;
+    while let Some(e) = sim.next_event() {
+        match e {
+            Event::Odometry { t_nanos, left_m, right_m } => {
+                odo.write_row(t_nanos, &[left_m, right_m])?;
+                w.rows[0] += 1;
+            }
+            Event::Imu { t_nanos, gyro_rad_per_s: g, accel_m_per_s2: a } => {
+                imu.write_row(t_nanos, &[g.x, g.y, g.z, a.x, a.y, a.z])?;
+                w.rows[1] += 1;
+            }
+            Event::Mag { t_nanos, field_ut: b } => {
+                mag.write_row(t_nanos, &[b.x, b.y, b.z])?;
+                w.rows[2] += 1;
+            }
+            Event::Landmark { t_nanos, fix } => {
+                lm.write_row(t_nanos, &[fix.x_m, fix.y_m, fix.yaw_rad])?;
+                w.rows[3] += 1;
+            }
+            Event::Marker { t_nanos, detection: d } => {
+                lm.write_row(t_nanos, &[f64::from(d.id), d.u_px, d.v_px, d.psi_rad])?;
+                w.rows[3] += 1;
+            }
+            Event::Truth(t) => {
+                let (p, e) = (t.position_m, t.attitude);
+                truth.write_row(t.t_nanos, &[p.x, p.y, p.z, e.roll_rad, e.pitch_rad, e.yaw_rad])?;
+                w.rows[4] += 1;
+                if t.t_nanos >= next_progress {
+                    progress(t.t_nanos as f64 * 1e-9);
+                    next_progress = t.t_nanos + 1_000_000_000;
+                }
+            }
+        }
+    }
+    let toml = robot.to_toml().map_err(|e| LogError::Config {
+        path: out.join("robot.toml"),
+        line: None,
+        key: String::new(),
+        reason: e.to_string(),
+    })?;
+    let header = format!(
+        "# locfuse simulate: scenario {}, duration {} s, seed {seed}.\n# The true geometry and the noise figures an estimator should assume (docs/log-format.md).\n",
+        cfg.scenario.name(),
+        cfg.duration_s
+    );
+    for f in [odo, imu, mag, lm, truth] {
+        f.finish()?;
+    }
+    write_text(&out.join("robot.toml"), &(header + &toml))?;
+    Ok(w)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::log::LogDir;
+    use locfuse_core::{Measurement, SensorSet};
+    use locfuse_sim::{LandmarkMode, Scenario};
+
+    fn tmp() -> tempfile::TempDir {
+        tempfile::tempdir().unwrap()
+    }
+
+    #[test]
+    fn a_log_written_and_read_back_gives_the_same_samples() {
+        for mode in [LandmarkMode::Fixes, LandmarkMode::Marks] {
+            let mut cfg = SimConfig::new(Scenario::Hills, 4.0);
+            cfg.landmark_mode = mode;
+            cfg.landmark_rate_hz = 5.0;
+            let dir = tmp();
+            write_log(&cfg, 11, dir.path(), |_| ()).unwrap();
+            let mut log = LogDir::open(dir.path(), SensorSet::ALL).unwrap();
+            let sim = Simulator::new(&cfg, 11);
+            let cam = sim.camera();
+            let marks = sim.marks().to_vec();
+            assert_eq!(log.robot, robot_config(&sim));
+            let mut n = 0;
+            for e in sim {
+                let expected = match e {
+                    Event::Truth(_) => continue,
+                    Event::Odometry { t_nanos, left_m, right_m } => {
+                        (t_nanos, Measurement::Odometry { left_m, right_m })
+                    }
+                    Event::Imu { t_nanos, gyro_rad_per_s, accel_m_per_s2 } => (
+                        t_nanos,
+                        Measurement::Imu {
+                            gyro_rad_per_s: Some(gyro_rad_per_s),
+                            accel_m_per_s2: Some(accel_m_per_s2),
+                        },
+                    ),
+                    Event::Mag { t_nanos, field_ut } => (t_nanos, Measurement::Mag { field_ut }),
+                    Event::Landmark { t_nanos, fix } => (t_nanos, Measurement::Landmark(fix)),
+                    Event::Marker { t_nanos, detection } => (
+                        t_nanos,
+                        Measurement::Landmark(
+                            locfuse_core::landmark::fix_from_detection(&detection, &marks, &cam).unwrap(),
+                        ),
+                    ),
+                };
+                let got = log.next_measurement().unwrap().expect("the log ended early");
+                assert_eq!(got, expected, "sample {n}");
+                n += 1;
+            }
+            assert!(log.next_measurement().unwrap().is_none());
+            assert!(n > 1600, "{n}");
+        }
+    }
+
+    #[test]
+    fn the_same_seed_gives_byte_identical_files() {
+        let cfg = SimConfig::new(Scenario::Slope30, 3.0);
+        let (a, b) = (tmp(), tmp());
+        write_log(&cfg, 5, a.path(), |_| ()).unwrap();
+        write_log(&cfg, 5, b.path(), |_| ()).unwrap();
+        for f in
+            ["robot.toml", "odometry.csv", "imu.csv", "magnetometer.csv", "landmarks.csv", "ground_truth.csv"]
+        {
+            assert_eq!(
+                std::fs::read(a.path().join(f)).unwrap(),
+                std::fs::read(b.path().join(f)).unwrap(),
+                "{f}"
+            );
+        }
+        let c = tmp();
+        write_log(&cfg, 6, c.path(), |_| ()).unwrap();
+        assert_ne!(
+            std::fs::read(a.path().join("imu.csv")).unwrap(),
+            std::fs::read(c.path().join("imu.csv")).unwrap()
+        );
+    }
+}
