@@ -1,10 +1,12 @@
-//! One fused step of each estimator with every sensor present, at 200 Hz.
+//! One step of each estimator (the paper's method and the EKF) with every sensor present, at
+//! 200 Hz.
 //!
 //! `cargo bench -p locfuse-core --bench step`. The allocation profiler reports the heap
 //! allocations per step (there must be none). Each sample times 200 steps, so the timer's
 //! resolution (about 20 ns here) does not dominate.
 
 use divan::{AllocProfiler, Bencher, black_box};
+use locfuse_core::ekf::{Ekf, EkfParams};
 use locfuse_core::estimator::{Measurement, Stream, StreamParams, WheelStep};
 use locfuse_core::landmark::LandmarkFix;
 use locfuse_core::mse_fusion::{MseFusion, MseFusionParams, Variant};
@@ -71,6 +73,17 @@ fn mse_fusion_step(bencher: Bencher<'_, '_>, variant: Variant) {
     let inputs = inputs();
     let mut f = MseFusion::new(MseFusionParams { variant, ..MseFusionParams::default() }, initial())
         .expect("default parameters are valid");
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % N;
+        black_box(f.step(black_box(&inputs[k])))
+    });
+}
+
+#[divan::bench(name = "step/ekf", sample_size = 200, sample_count = 500)]
+fn ekf_step(bencher: Bencher<'_, '_>) {
+    let inputs = inputs();
+    let mut f = Ekf::new(EkfParams::default(), initial()).expect("default parameters are valid");
     let mut k = 0;
     bencher.bench_local(|| {
         k = (k + 1) % N;

@@ -183,7 +183,8 @@ pub struct StepInput {
     pub dt_secs: f64,
     /// Wheel increments over the step.
     pub wheels: Option<WheelStep>,
-    /// Body rate over the step (rad/s).
+    /// Mean body rate over the step (rad/s) (the [`Stream`] gives the trapezoid of the gyro
+    /// samples at the step's two ends).
     pub gyro_rad_per_s: Option<Vector3<f64>>,
     /// Specific force at the step's end (m/s²).
     pub accel_m_per_s2: Option<Vector3<f64>>,
@@ -263,7 +264,8 @@ impl core::error::Error for Rejection {}
 pub struct StreamParams {
     /// The sensors to fuse. Default: all.
     pub sensors: SensorSet,
-    /// Averaging window N of Eqs. (61)–(63) (samples). Default 10 (50 ms at 200 Hz).
+    /// Averaging window N of Eqs. (61)–(63) (odometry samples). Default 3 (0.15 s at 20 Hz;
+    /// choose N·Δt_odo ≈ 0.1–0.2 s).
     pub speed_window: usize,
     /// Odometry silent for longer than this is failed (s). Default 0.25.
     pub odometry_timeout_secs: f64,
@@ -278,7 +280,7 @@ impl Default for StreamParams {
     fn default() -> Self {
         Self {
             sensors: SensorSet::ALL,
-            speed_window: 10,
+            speed_window: 3,
             odometry_timeout_secs: 0.25,
             imu_timeout_secs: 0.25,
             axle_width_m: 0.053,
@@ -324,6 +326,7 @@ pub struct Stream<E> {
     q_head: usize,
     q_len: usize,
     imu_last: Option<i64>,
+    gyro_prev: Option<(i64, Vector3<f64>)>,
     pending_mag: Option<(i64, Vector3<f64>)>,
     pending_landmark: Option<(i64, LandmarkFix)>,
 }
@@ -344,6 +347,7 @@ impl<E: Estimator> Stream<E> {
             q_head: 0,
             q_len: 0,
             imu_last: None,
+            gyro_prev: None,
             pending_mag: None,
             pending_landmark: None,
         }
@@ -539,6 +543,13 @@ impl<E: Estimator> Stream<E> {
         on_step: &mut impl FnMut(&StepOutput),
     ) {
         let dt = self.t_state.map_or(0.0, |t| secs(t_nanos - t).max(0.0));
+        // The body rate over the step: the trapezoid of the previous and this gyro sample (the
+        // rectangle would err by ω̇·Δt²/2 per step), the sample alone after a gap.
+        let gyro = gyro.map(|w| {
+            let prev = self.gyro_prev.filter(|(tp, _)| secs(t_nanos - tp) <= self.params.imu_timeout_secs);
+            self.gyro_prev = Some((t_nanos, w));
+            prev.map_or(w, |(_, wp)| (wp + w) * 0.5)
+        });
         let mag = match self.pending_mag {
             Some((tm, b)) if tm <= t_nanos => {
                 self.pending_mag = None;

@@ -54,3 +54,8 @@ pub fn round(x: f64) -> f64 {
 pub fn abs(x: f64) -> f64 {
     libm::fabs(x)
 }
+/// `x²`.
+#[inline]
+pub fn sq(x: f64) -> f64 {
+    x * x
+}

@@ -5,4 +5,6 @@
 //! reproduction of the paper's tables. The estimators themselves live in `locfuse-core`.
 
 pub mod log;
+pub mod run;
+pub mod setup;
 pub mod simulate;

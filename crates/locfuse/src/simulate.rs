@@ -211,7 +211,7 @@ mod tests {
                 n += 1;
             }
             assert!(log.next_measurement().unwrap().is_none());
-            assert!(n > 1600, "{n}");
+            assert!(n > 900, "{n}");
         }
     }
 

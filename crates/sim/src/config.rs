@@ -142,10 +142,12 @@ pub struct SimConfig {
 
     /// RMS of the multiplicative slip of each wheel (-). Default 0.027 (the paper's 2.7 %).
     pub slip_rms: f64,
-    /// Correlation time of the slip, an Ornstein–Uhlenbeck process per wheel (s). Default 0.5
-    /// (the paper says "low-frequency"; calibrated, see `docs/reproduction.md`).
+    /// Correlation time of the slip, an Ornstein–Uhlenbeck process per wheel (s). Default 0.04
+    /// (the paper says "low-frequency" and gives no figure; calibrated so that the odometer-only
+    /// row of Table 4 comes out near the paper's, see `docs/reproduction.md`).
     pub slip_correlation_s: f64,
-    /// Odometry sample rate (Hz). Default 200 (not stated; the IMU's).
+    /// Odometry sample rate (Hz). Default 20 (not stated; at 200 Hz an e-puck wheel advances
+    /// only about two encoder steps per sample, see `docs/reproduction.md`).
     pub odometry_rate_hz: f64,
 
     /// Gyroscope (Table 1).
@@ -222,8 +224,8 @@ impl SimConfig {
             speed_time_constant_s: 0.3,
             arena_radius_m: 1.0,
             slip_rms: 0.027,
-            slip_correlation_s: 0.5,
-            odometry_rate_hz: 200.0,
+            slip_correlation_s: 0.04,
+            odometry_rate_hz: 20.0,
             gyro: SensorSpec::itg3205(),
             accel: SensorSpec::adxl345(),
             mag: SensorSpec::hmc5883l(),

@@ -584,7 +584,7 @@ mod tests {
             assert!(t >= last, "events out of time order");
             last = t;
         }
-        assert_eq!((imu.len(), odo, truth, mag.len(), lm), (2001, 2001, 2001, 151, 11));
+        assert_eq!((imu.len(), odo, truth, mag.len(), lm), (2001, 201, 2001, 151, 11));
         assert!(imu.windows(2).all(|w| w[1] - w[0] == 5_000_000));
         // 15 Hz on a 600 Hz clock: exactly every 40 ticks.
         assert!(mag.windows(2).all(|w| (w[1] - w[0] - 66_666_667).abs() <= 1));

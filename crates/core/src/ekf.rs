@@ -1,0 +1,565 @@
+//! The EKF baseline of the paper's evaluation, Eqs. (70)–(81).
+//!
+//! State `x = [x, y, z, φ, θ, ψ]` (70) (position in the world, Z-Y-X Euler angles); input
+//! `u = [ΔsL, ΔsR, ωx, ωy, ωz]` (71). The prediction (72) moves the position by the wheel
+//! increments along the body axes (the ε-branch of Eqs. (15)–(16)) and the angles by the Euler
+//! rates `E(φ, θ)·ω·Δt`; without a gyro, the body yaw rate is the odometric `Δγ/Δt` of Eq. (13),
+//! so the odometer-only rows of both methods are the same model. Covariance by (76), updates by
+//! (77)–(81) in Joseph form, one sensor after the other:
+//!
+//! - **accelerometer**, Eq. (73) with the sign fixed (EQUATIONS.md, note under (73)): the
+//!   measurement is the gravity direction `−a/|a|`, the model `Rᵀ·[0, 0, 1]`, so a level robot at
+//!   rest has zero innovation. As in the fusion method, the own acceleration from odometry
+//!   (Eqs. (60)–(63)) is subtracted from `a` first when the odometer works. Noise: `a_RMS/|a|` per
+//!   component of the unit vector, plus, without odometry, the own-acceleration bound on x and y
+//!   (the counterpart of Eqs. (40)–(41)).
+//! - **magnetometer**, Eq. (74): `B/|B|` against `Rᵀ·[cos δ·cos D, cos δ·sin D, sin δ]` with the
+//!   inclination δ and the declination D; noise `B_RMS/|B|` per component.
+//! - **landmarks**, Eq. (75): `[x, y, ψ]` with their MSEs; the heading innovation is wrapped by
+//!   (58).
+//!
+//! A sample stamped before the step's end gets its noise aged by Eq. (51), as in the fusion method.
+
+use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
+
+use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
+use crate::fusion::{angle_diff, wrap_angle};
+use crate::math::{sin_cos, sq};
+use crate::mse_fusion::{MseFusionParams, ParamError, validate_pose};
+use crate::pose::{Euler, PoseMse, SinCos, rotation_partials_sc, rotation_sc};
+
+/// Index of x in the state (70).
+pub const IDX_X: usize = 0;
+/// Index of y.
+pub const IDX_Y: usize = 1;
+/// Index of z.
+pub const IDX_Z: usize = 2;
+/// Index of roll φ.
+pub const IDX_ROLL: usize = 3;
+/// Index of pitch θ.
+pub const IDX_PITCH: usize = 4;
+/// Index of yaw ψ.
+pub const IDX_YAW: usize = 5;
+
+/// `cos θ` is floored at this in `E(φ, θ)` (Eq. (72)), |θ| ≤ 89.99°.
+const COS_PITCH_FLOOR: f64 = 1.7e-4;
+/// An unknown (infinite) initial variance enters P as this (m² or rad²).
+const UNKNOWN_VARIANCE: f64 = 1e6;
+
+/// Parameters of the EKF: the same sensor figures as the fusion method, plus the Earth field's
+/// inclination that Eq. (74) needs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EkfParams {
+    /// Sensor noise and geometry, as for the fusion method (its `variant` is not used).
+    pub sensors: MseFusionParams,
+    /// Inclination δ of the Earth field, positive down (rad), Eq. (74). Default 65°.
+    pub mag_inclination_rad: f64,
+}
+
+impl Default for EkfParams {
+    fn default() -> Self {
+        Self { sensors: MseFusionParams::default(), mag_inclination_rad: 65f64.to_radians() }
+    }
+}
+
+type Mat6x5 = SMatrix<f64, 6, 5>;
+type Mat3x6 = SMatrix<f64, 3, 6>;
+type Mat6x3 = SMatrix<f64, 6, 3>;
+
+/// The EKF of Eqs. (70)–(81).
+#[derive(Clone, Copy, Debug)]
+pub struct Ekf {
+    p: EkfParams,
+    x: Vector6<f64>,
+    cov: Matrix6<f64>,
+    field_dir_world: Vector3<f64>,
+}
+
+/// The Euler-rate matrix `E(φ, θ)` of Eq. (72) and its partial derivatives by φ and θ.
+#[rustfmt::skip]
+pub fn euler_rate_matrix(roll_rad: f64, pitch_rad: f64) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>) {
+    let (sf, cf) = sin_cos(roll_rad);
+    let (st, ct) = sin_cos(pitch_rad);
+    let ct = if ct.abs() < COS_PITCH_FLOOR { COS_PITCH_FLOOR.copysign(ct) } else { ct };
+    let (tt, sec) = (st / ct, 1.0 / ct);
+    let e = Matrix3::new(
+        1.0, sf * tt, cf * tt,
+        0.0, cf,      -sf,
+        0.0, sf * sec, cf * sec,
+    );
+    let de_droll = Matrix3::new(
+        0.0, cf * tt,  -sf * tt,
+        0.0, -sf,      -cf,
+        0.0, cf * sec, -sf * sec,
+    );
+    // d tanθ/dθ = sec²θ, d secθ/dθ = secθ·tanθ.
+    let de_dpitch = Matrix3::new(
+        0.0, sf * sec * sec,  cf * sec * sec,
+        0.0, 0.0,             0.0,
+        0.0, sf * sec * tt,   cf * sec * tt,
+    );
+    (e, de_droll, de_dpitch)
+}
+
+impl Ekf {
+    /// The filter with parameters `p`, starting at `initial` (its MSEs become the diagonal of P).
+    ///
+    /// # Errors
+    /// A parameter or the initial pose out of range.
+    pub fn new(p: EkfParams, initial: PoseMse) -> Result<Self, ParamError> {
+        p.sensors.validate()?;
+        validate_pose(&initial)?;
+        if !(p.mag_inclination_rad.is_finite() && p.mag_inclination_rad.abs() <= core::f64::consts::FRAC_PI_2)
+        {
+            return Err(ParamError::NonFinite("mag_inclination_rad"));
+        }
+        let (si, ci) = sin_cos(p.mag_inclination_rad);
+        let (sd, cd) = sin_cos(p.sensors.declination_rad);
+        let mut s = Self {
+            p,
+            x: Vector6::zeros(),
+            cov: Matrix6::zeros(),
+            field_dir_world: Vector3::new(ci * cd, ci * sd, si),
+        };
+        s.set_pose(initial);
+        Ok(s)
+    }
+
+    /// Replace the state (tests, resets).
+    pub fn set_pose(&mut self, pose: PoseMse) {
+        let a = pose.attitude;
+        self.x = Vector6::new(
+            pose.position_m.x,
+            pose.position_m.y,
+            pose.position_m.z,
+            a.roll_rad,
+            a.pitch_rad,
+            a.yaw_rad,
+        );
+        let m = pose.mse_attitude_rad2;
+        let v = [
+            pose.mse_position_m2.x,
+            pose.mse_position_m2.y,
+            pose.mse_position_m2.z,
+            m.roll_rad,
+            m.pitch_rad,
+            m.yaw_rad,
+        ];
+        self.cov =
+            Matrix6::from_diagonal(&Vector6::from_fn(
+                |i, _| if v[i].is_finite() { v[i] } else { UNKNOWN_VARIANCE },
+            ));
+    }
+
+    /// The covariance P.
+    pub fn covariance(&self) -> &Matrix6<f64> {
+        &self.cov
+    }
+
+    /// The state vector (70).
+    pub fn state(&self) -> &Vector6<f64> {
+        &self.x
+    }
+
+    fn angles(&self) -> Euler {
+        Euler::new(self.x[IDX_ROLL], self.x[IDX_PITCH], self.x[IDX_YAW])
+    }
+
+    /// The prediction (72) and its Jacobians: returns `(f(x, u), F, G)` for the wheel increments
+    /// and body rate `ω` (already the odometric one when there is no gyro; `dyaw_from_wheels`
+    /// tells G that ω_z comes from the wheels).
+    pub fn predict_model(
+        &self,
+        x: &Vector6<f64>,
+        ds: (f64, f64),
+        w: &Vector3<f64>,
+        dt: f64,
+        dyaw_from_wheels: bool,
+    ) -> (Vector6<f64>, Matrix6<f64>, Mat6x5) {
+        let b = self.p.sensors.odometry.axle_width_m;
+        let (l, r) = ds;
+        let e = Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]);
+        let sc = SinCos::of(e);
+        let rot = rotation_sc(&sc);
+        let dr = rotation_partials_sc(&sc);
+        let d = Vector3::new(0.5 * (l + r), (l * l - r * r) / (4.0 * b), 0.0);
+        let (em, de_droll, de_dpitch) = euler_rate_matrix(e.roll_rad, e.pitch_rad);
+        let mut out = *x;
+        let dp = rot * d;
+        let da = em * w * dt;
+        for i in 0..3 {
+            out[i] += dp[i];
+            out[3 + i] += da[i];
+        }
+        let mut f = Matrix6::identity();
+        for i in 0..3 {
+            for k in 0..3 {
+                // ∂(R·d)_i/∂angle_k = Σ_j ∂R_ij/∂angle_k · d_j
+                f[(i, 3 + k)] = (0..3).map(|j| dr[i][j][k] * d[j]).sum();
+            }
+        }
+        let dar = de_droll * w * dt;
+        let dap = de_dpitch * w * dt;
+        for i in 0..3 {
+            f[(3 + i, IDX_ROLL)] += dar[i];
+            f[(3 + i, IDX_PITCH)] += dap[i];
+        }
+        let mut g = Mat6x5::zeros();
+        let dl = rot * Vector3::new(0.5, l / (2.0 * b), 0.0);
+        let drr = rot * Vector3::new(0.5, -r / (2.0 * b), 0.0);
+        for i in 0..3 {
+            g[(i, 0)] = dl[i];
+            g[(i, 1)] = drr[i];
+        }
+        let edt = em * dt;
+        for i in 0..3 {
+            for k in 0..3 {
+                g[(3 + i, 2 + k)] = edt[(i, k)];
+            }
+        }
+        if dyaw_from_wheels {
+            // ω_z = (ΔsL − ΔsR)/(b·Δt): the angles depend on the wheels through E·e_z/b.
+            // There is no gyro input then: its columns are zero.
+            for i in 0..3 {
+                g[(3 + i, 0)] = em[(i, 2)] / b;
+                g[(3 + i, 1)] = -em[(i, 2)] / b;
+                for k in 2..5 {
+                    g[(3 + i, k)] = 0.0;
+                }
+            }
+        }
+        (out, f, g)
+    }
+
+    /// A direction measurement `h(x) = Rᵀ·v_world` (Eqs. (73)–(74)) and its Jacobian H.
+    pub fn direction_model(x: &Vector6<f64>, v_world: &Vector3<f64>) -> (Vector3<f64>, Mat3x6) {
+        let sc = SinCos::of(Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]));
+        let rot = rotation_sc(&sc);
+        let dr = rotation_partials_sc(&sc);
+        let mut h = Mat3x6::zeros();
+        for k in 0..3 {
+            // ∂(Rᵀv)_i/∂angle_k = Σ_j ∂R_ji/∂angle_k · v_j
+            for i in 0..3 {
+                h[(i, 3 + k)] = (0..3).map(|j| dr[j][i][k] * v_world[j]).sum();
+            }
+        }
+        (rot.transpose() * v_world, h)
+    }
+
+    /// One update (77)–(81) in Joseph form; `wrap_last` wraps the third innovation component
+    /// (a heading) by (58). Skipped (false) when S is not invertible.
+    fn update(&mut self, innovation: &Vector3<f64>, h: &Mat3x6, r: &Matrix3<f64>) -> bool {
+        let s = h * self.cov * h.transpose() + r; // (78)
+        let Some(s_inv) = s.try_inverse() else { return false };
+        let k: Mat6x3 = self.cov * h.transpose() * s_inv; // (79)
+        self.x += k * innovation; // (80)
+        let ikh = Matrix6::identity() - k * h;
+        // (81) in Joseph form, then symmetrised: P stays symmetric positive semi-definite.
+        let p = ikh * self.cov * ikh.transpose() + k * r * k.transpose();
+        self.cov = (p + p.transpose()) * 0.5;
+        self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
+        self.x[IDX_YAW] = wrap_angle(self.x[IDX_YAW]);
+        true
+    }
+}
+
+impl Estimator for Ekf {
+    fn step(&mut self, input: &StepInput) -> SensorSet {
+        let sp = self.p.sensors;
+        let dt = input.dt_secs;
+        let mut fused = SensorSet::NONE;
+        let prev_pos = Vector3::new(self.x[IDX_X], self.x[IDX_Y], self.x[IDX_Z]);
+        let prev_yaw = self.x[IDX_YAW];
+
+        // Prediction (72), (76).
+        if input.wheels.is_some() || input.gyro_rad_per_s.is_some() {
+            let ds = input.wheels.map_or((0.0, 0.0), |w| (w.ds_left_m, w.ds_right_m));
+            let b = sp.odometry.axle_width_m;
+            let from_wheels = input.gyro_rad_per_s.is_none();
+            let w = match input.gyro_rad_per_s {
+                Some(w) => w,
+                None if dt > 0.0 => Vector3::new(0.0, 0.0, (ds.0 - ds.1) / (b * dt)), // Eq. (13)
+                None => Vector3::zeros(),
+            };
+            // With dt = 0 and no gyro, the odometric heading increment enters as a rotation
+            // over a nominal unit step so it is not lost.
+            let (w, dt_model) = if from_wheels && dt <= 0.0 {
+                (Vector3::new(0.0, 0.0, (ds.0 - ds.1) / b), 1.0)
+            } else {
+                (w, dt)
+            };
+            let (x_new, f, g) = self.predict_model(&self.x, ds, &w, dt_model, from_wheels);
+            let d2 = sp.odometry.rel_error * sp.odometry.rel_error;
+            let q = sp.gyro_rms_rad_per_s * sp.gyro_rms_rad_per_s;
+            let u = SMatrix::<f64, 5, 5>::from_diagonal(&nalgebra::Vector5::new(
+                d2 * ds.0 * ds.0,
+                d2 * ds.1 * ds.1,
+                q,
+                q,
+                q,
+            ));
+            let pc = f * self.cov * f.transpose() + g * u * g.transpose(); // (76)
+            self.cov = (pc + pc.transpose()) * 0.5;
+            self.x = x_new;
+            self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
+            self.x[IDX_YAW] = wrap_angle(self.x[IDX_YAW]);
+            if input.wheels.is_some() {
+                fused = fused.with(SensorKind::Odometry);
+            }
+            if input.gyro_rad_per_s.is_some() {
+                fused = fused.with(SensorKind::Gyro);
+            }
+        }
+        let yaw_rate = if dt > 0.0 { angle_diff(self.x[IDX_YAW], prev_yaw) / dt } else { 0.0 };
+
+        // Accelerometer (73), gravity direction with the own acceleration removed.
+        if let Some(a) = input.accel_m_per_s2 {
+            let own = input.own_accel.map(|o| o.body_m_per_s2());
+            let g = -(a - own.unwrap_or_else(Vector3::zeros));
+            let n = g.norm();
+            if n > 1e-3 {
+                let y = g / n;
+                let (h_x, h) = Self::direction_model(&self.x, &Vector3::z());
+                let s2 = sq(sp.accel_rms_m_per_s2 / n);
+                let own2 = if own.is_none() { sq(sp.own_accel_bound_m_per_s2 / n) } else { 0.0 };
+                let r = Matrix3::from_diagonal(&Vector3::new(s2 + own2, s2 + own2, s2));
+                if self.update(&(y - h_x), &h, &r) {
+                    fused = fused.with(SensorKind::Accel);
+                }
+            }
+        }
+
+        // Magnetometer (74), aged by (51) with the heading rate.
+        if let Some((b, age)) = input.mag {
+            let n = b.norm();
+            if n > 1e-6 {
+                let (h_x, h) = Self::direction_model(&self.x, &self.field_dir_world);
+                let s2 = sq(sp.mag_rms_ut / n) + sq(yaw_rate * age);
+                if self.update(&(b / n - h_x), &h, &Matrix3::from_diagonal_element(s2)) {
+                    fused = fused.with(SensorKind::Mag);
+                }
+            }
+        }
+
+        // Landmarks (75), aged by (51) with the step's velocity and heading rate.
+        if let Some((fix, age)) = input.landmark {
+            let v = if dt > 0.0 {
+                (Vector3::new(self.x[IDX_X], self.x[IDX_Y], self.x[IDX_Z]) - prev_pos) / dt
+            } else {
+                Vector3::zeros()
+            };
+            let mut h = Mat3x6::zeros();
+            h[(0, IDX_X)] = 1.0;
+            h[(1, IDX_Y)] = 1.0;
+            h[(2, IDX_YAW)] = 1.0;
+            let e = Vector3::new(
+                fix.x_m - self.x[IDX_X],
+                fix.y_m - self.x[IDX_Y],
+                angle_diff(fix.yaw_rad, self.x[IDX_YAW]),
+            );
+            let r = Matrix3::from_diagonal(&Vector3::new(
+                fix.mse_x_m2 + sq(v.x * age),
+                fix.mse_y_m2 + sq(v.y * age),
+                fix.mse_yaw_rad2 + sq(yaw_rate * age),
+            ));
+            if self.update(&e, &h, &r) {
+                fused = fused.with(SensorKind::Landmarks);
+            }
+        }
+        fused
+    }
+
+    fn pose(&self) -> PoseMse {
+        let d = self.cov.diagonal();
+        PoseMse {
+            position_m: Vector3::new(self.x[IDX_X], self.x[IDX_Y], self.x[IDX_Z]),
+            attitude: self.angles(),
+            mse_position_m2: Vector3::new(d[IDX_X], d[IDX_Y], d[IDX_Z]),
+            mse_attitude_rad2: Euler::new(d[IDX_ROLL], d[IDX_PITCH], d[IDX_YAW]),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimator::{Measurement, Stream, StreamParams, WheelStep};
+    use crate::mse_fusion::MseFusion;
+    use crate::odometry::OdometryParams;
+    use crate::testutil::{B, G, SlopeCircle, run_exact, stream_params};
+    use proptest::prelude::*;
+
+    fn params() -> EkfParams {
+        let mut p = EkfParams::default();
+        p.sensors.odometry = OdometryParams { axle_width_m: B, ..OdometryParams::default() };
+        p
+    }
+
+    fn pose0(mse: f64) -> PoseMse {
+        PoseMse {
+            position_m: Vector3::zeros(),
+            attitude: Euler::default(),
+            mse_position_m2: Vector3::repeat(mse),
+            mse_attitude_rad2: Euler::new(mse, mse, mse),
+        }
+    }
+
+    fn state() -> impl Strategy<Value = Vector6<f64>> {
+        (-1.0..1.0f64, -1.0..1.0f64, -0.5..0.5f64, -1.0..1.0f64, -1.2..1.2f64, -3.0..3.0f64)
+            .prop_map(|(a, b, c, d, e, f)| Vector6::new(a, b, c, d, e, f))
+    }
+
+    proptest! {
+        /// F and G of (76) against central differences of the prediction (72).
+        #[test]
+        fn prediction_jacobians_match_finite_differences(
+            x in state(), l in -0.002..0.002f64, r in -0.002..0.002f64,
+            wx in -1.0..1.0f64, wy in -1.0..1.0f64, wz in -3.0..3.0f64, from_wheels in any::<bool>(),
+        ) {
+            let ekf = Ekf::new(params(), pose0(1e-4)).unwrap();
+            let dt = 0.005;
+            let w_of = |l: f64, r: f64, w: Vector3<f64>| if from_wheels { Vector3::new(0.0, 0.0, (l - r) / (B * dt)) } else { w };
+            let w = Vector3::new(wx, wy, wz);
+            let (_, f, g) = ekf.predict_model(&x, (l, r), &w_of(l, r, w), dt, from_wheels);
+            let h = 1e-6;
+            for k in 0..6 {
+                let mut xp = x; xp[k] += h;
+                let mut xm = x; xm[k] -= h;
+                let d = (ekf.predict_model(&xp, (l, r), &w_of(l, r, w), dt, from_wheels).0
+                    - ekf.predict_model(&xm, (l, r), &w_of(l, r, w), dt, from_wheels).0) / (2.0 * h);
+                for i in 0..6 { prop_assert!((d[i] - f[(i, k)]).abs() < 1e-6, "F[{},{}]: {} vs {}", i, k, d[i], f[(i, k)]); }
+            }
+            for k in 0..5 {
+                let mut u = [l, r, wx, wy, wz];
+                let mut um = u;
+                u[k] += h; um[k] -= h;
+                let eval = |u: [f64; 5]| {
+                    let w = Vector3::new(u[2], u[3], u[4]);
+                    ekf.predict_model(&x, (u[0], u[1]), &w_of(u[0], u[1], w), dt, from_wheels).0
+                };
+                let d = (eval(u) - eval(um)) / (2.0 * h);
+                for i in 0..6 { prop_assert!((d[i] - g[(i, k)]).abs() < 1e-5, "G[{},{}]: {} vs {}", i, k, d[i], g[(i, k)]); }
+            }
+        }
+
+        /// H of (73)–(74) against central differences.
+        #[test]
+        fn direction_jacobian_matches_finite_differences(x in state(), vx in -1.0..1.0f64, vz in -1.0..1.0f64) {
+            let v = Vector3::new(vx, 0.3, vz);
+            let (_, hm) = Ekf::direction_model(&x, &v);
+            let h = 1e-6;
+            for k in 0..6 {
+                let mut xp = x; xp[k] += h;
+                let mut xm = x; xm[k] -= h;
+                let d = (Ekf::direction_model(&xp, &v).0 - Ekf::direction_model(&xm, &v).0) / (2.0 * h);
+                for i in 0..3 { prop_assert!((d[i] - hm[(i, k)]).abs() < 1e-7); }
+            }
+        }
+
+        /// P stays symmetric positive semi-definite over random steps and updates.
+        #[test]
+        fn covariance_stays_symmetric_psd(
+            steps in proptest::collection::vec(
+                (-0.003..0.003f64, -0.003..0.003f64, -2.0..2.0f64, -9.0..9.0f64, 0u8..8), 1..60),
+        ) {
+            let mut ekf = Ekf::new(params(), pose0(1e-2)).unwrap();
+            for (k, (l, r, w, a, which)) in steps.into_iter().enumerate() {
+                let input = StepInput {
+                    t_nanos: i64::try_from(k).unwrap() * 5_000_000,
+                    dt_secs: 0.005,
+                    wheels: (which & 1 == 0).then_some(WheelStep { ds_left_m: l, ds_right_m: r }),
+                    gyro_rad_per_s: (which & 2 == 0).then_some(Vector3::new(0.1 * w, -0.2 * w, w)),
+                    accel_m_per_s2: (which & 4 == 0).then_some(Vector3::new(a * 0.1, 0.3, -G + 0.1 * a)),
+                    mag: (which == 7).then_some((Vector3::new(20.0, 3.0 * w, 44.0), 0.01)),
+                    landmark: (which == 5).then_some((crate::landmark::LandmarkFix {
+                        x_m: l * 100.0, y_m: r * 100.0, yaw_rad: w, mse_x_m2: 1e-4, mse_y_m2: 1e-4, mse_yaw_rad2: 1e-2,
+                    }, 0.0)),
+                    own_accel: None,
+                };
+                ekf.step(&input);
+                let p = ekf.covariance();
+                prop_assert!((p - p.transpose()).norm() <= 1e-15 * p.norm());
+                let eig = p.symmetric_eigen().eigenvalues;
+                prop_assert!(eig.min() >= -1e-12 * p.trace().max(1e-300), "eigenvalues {:?}", eig);
+            }
+        }
+    }
+
+    #[test]
+    fn level_robot_at_rest_has_zero_accelerometer_innovation() {
+        let a = Vector3::new(0.0, 0.0, -G);
+        let y = -a / a.norm();
+        let (h, _) = Ekf::direction_model(&Vector6::zeros(), &Vector3::z());
+        assert!((y - h).norm() < 1e-15, "{y} vs {h}");
+        // And through a whole step: the state does not move.
+        let mut ekf = Ekf::new(params(), pose0(1e-2)).unwrap();
+        ekf.step(&StepInput { accel_m_per_s2: Some(a), ..StepInput::default() });
+        assert!(ekf.state().norm() < 1e-15);
+    }
+
+    #[test]
+    fn robot_at_rest_with_all_sensors_stays_put() {
+        let mut s = Stream::new(Ekf::new(params(), pose0(1e-4)).unwrap(), stream_params());
+        let field = crate::mag::earth_field_ned_ut(49.0, 65f64.to_radians());
+        for k in 0..2000i64 {
+            let t = k * 5_000_000 + 1;
+            let mut push = |m: Measurement| s.push(t, &m, |_| ()).unwrap();
+            push(Measurement::Odometry { left_m: 0.0, right_m: 0.0 });
+            push(Measurement::Imu {
+                gyro_rad_per_s: Some(Vector3::zeros()),
+                accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+            });
+            if k % 13 == 0 {
+                push(Measurement::Mag { field_ut: field });
+            }
+            if k % 200 == 0 {
+                push(Measurement::Landmark(crate::landmark::LandmarkFix {
+                    x_m: 0.0,
+                    y_m: 0.0,
+                    yaw_rad: 0.0,
+                    mse_x_m2: 2.5e-5,
+                    mse_y_m2: 2.5e-5,
+                    mse_yaw_rad2: 0.01,
+                }));
+            }
+        }
+        let p = s.pose();
+        assert!(
+            p.position_m.norm() < 1e-12
+                && p.attitude.yaw_rad.abs() < 1e-12
+                && p.attitude.roll_rad.abs() < 1e-12,
+            "{p:?}"
+        );
+        assert!(p.mse_attitude_rad2.yaw_rad < 1e-4, "the magnetometer must keep the heading known");
+    }
+
+    #[test]
+    fn exact_circle_on_a_15_degree_slope_is_followed_closely() {
+        let motion = SlopeCircle { slope_rad: 15f64.to_radians(), radius_m: 0.3, speed_m_per_s: 0.1 };
+        let mut s = Stream::new(Ekf::new(params(), motion.pose(0.0, 1e-6)).unwrap(), stream_params());
+        let (dp, da) = run_exact(&mut s, &motion, 5_600, 200.0, 13);
+        assert!(dp < 3e-3 && da < 3e-3, "position {dp} m, angle {da} rad");
+    }
+
+    /// The odometer-only estimates of both methods are the same model: they agree closely.
+    #[test]
+    fn odometer_only_rows_agree_with_the_fusion_method() {
+        let sensors = SensorSet::cumulative(1);
+        let sp = StreamParams { sensors, ..stream_params() };
+        let mut ekf = Stream::new(Ekf::new(params(), pose0(0.0)).unwrap(), sp);
+        let mut mse = Stream::new(MseFusion::new(params().sensors, pose0(0.0)).unwrap(), sp);
+        let (mut l, mut r) = (0.0, 0.0);
+        for k in 0..20_000i64 {
+            let t = f64::from(i32::try_from(k).unwrap()) * 0.005;
+            l += 0.0005 * (1.0 + (0.7 * t).sin());
+            r += 0.0005 * (1.0 + (0.3 * t).cos());
+            let m = Measurement::Odometry { left_m: l, right_m: r };
+            ekf.push(k * 5_000_000, &m, |_| ()).unwrap();
+            mse.push(k * 5_000_000, &m, |_| ()).unwrap();
+        }
+        let (a, b) = (ekf.pose(), mse.pose());
+        assert!((a.position_m - b.position_m).norm() < 1e-5, "{a:?}\n{b:?}");
+        assert!(angle_diff(a.attitude.yaw_rad, b.attitude.yaw_rad).abs() < 1e-9);
+        assert!(a.position_m.norm() > 1.0);
+    }
+}

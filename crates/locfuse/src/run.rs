@@ -1,0 +1,223 @@
+//! Running an estimator on a simulation in memory, with the errors against the truth: what the
+//! reproduction, the benchmarks and the consistency tests share.
+
+use locfuse_core::fusion::angle_diff;
+use locfuse_core::landmark::fix_from_detection;
+use locfuse_core::{Measurement, SensorSet, StepOutput, Stream};
+use locfuse_sim::{Event, SimConfig, Simulator, TruthSample};
+
+use crate::setup::{Method, estimator, stream_params};
+use crate::simulate::robot_config;
+
+/// Sums of squared errors of one run, Eq. (82), over the steps that have a truth sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ErrorSums {
+    /// Steps compared.
+    pub n: u64,
+    /// Σ |p − p_true|² (m²).
+    pub xyz: f64,
+    /// Σ (roll error)², wrapped (rad²).
+    pub roll: f64,
+    /// Σ (pitch error)² (rad²).
+    pub pitch: f64,
+    /// Σ (yaw error)², wrapped (rad²).
+    pub yaw: f64,
+}
+
+/// RMS errors of one run, Eq. (82).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Rmse {
+    /// Position (m).
+    pub xyz_m: f64,
+    /// Roll (rad).
+    pub roll_rad: f64,
+    /// Pitch (rad).
+    pub pitch_rad: f64,
+    /// Yaw (rad).
+    pub yaw_rad: f64,
+}
+
+impl ErrorSums {
+    /// Add one comparison.
+    pub fn add(&mut self, est: &StepOutput, truth: &TruthSample) {
+        let p = est.pose;
+        self.n += 1;
+        self.xyz += (p.position_m - truth.position_m).norm_squared();
+        self.roll += angle_diff(p.attitude.roll_rad, truth.attitude.roll_rad).powi(2);
+        self.pitch += angle_diff(p.attitude.pitch_rad, truth.attitude.pitch_rad).powi(2);
+        self.yaw += angle_diff(p.attitude.yaw_rad, truth.attitude.yaw_rad).powi(2);
+    }
+
+    /// The RMS errors.
+    pub fn rmse(&self) -> Rmse {
+        let n = self.n.max(1) as f64;
+        Rmse {
+            xyz_m: (self.xyz / n).sqrt(),
+            roll_rad: (self.roll / n).sqrt(),
+            pitch_rad: (self.pitch / n).sqrt(),
+            yaw_rad: (self.yaw / n).sqrt(),
+        }
+    }
+}
+
+/// The simulation's events as estimator measurements (`None` for truth samples and detections
+/// of unknown marks).
+pub fn measurement(sim: &Simulator, e: &Event) -> Option<(i64, Measurement)> {
+    match *e {
+        Event::Truth(_) => None,
+        Event::Odometry { t_nanos, left_m, right_m } => {
+            Some((t_nanos, Measurement::Odometry { left_m, right_m }))
+        }
+        Event::Imu { t_nanos, gyro_rad_per_s, accel_m_per_s2 } => Some((
+            t_nanos,
+            Measurement::Imu { gyro_rad_per_s: Some(gyro_rad_per_s), accel_m_per_s2: Some(accel_m_per_s2) },
+        )),
+        Event::Mag { t_nanos, field_ut } => Some((t_nanos, Measurement::Mag { field_ut })),
+        Event::Landmark { t_nanos, fix } => Some((t_nanos, Measurement::Landmark(fix))),
+        Event::Marker { t_nanos, detection } => fix_from_detection(&detection, sim.marks(), &sim.camera())
+            .ok()
+            .map(|f| (t_nanos, Measurement::Landmark(f))),
+    }
+}
+
+/// Run each of `methods` with `sensors` on one simulation of `cfg` with `seed` (one pass of the
+/// simulator feeds them all); `on_step(method index, output, truth)` sees every step that has a
+/// truth sample. Returns the error sums per method.
+///
+/// # Panics
+/// Never for the simulator's parameters (they are valid by construction).
+pub fn run_sim(
+    cfg: &SimConfig,
+    seed: u64,
+    sensors: SensorSet,
+    methods: &[Method],
+    mut on_step: impl FnMut(usize, &StepOutput, &TruthSample),
+) -> Vec<ErrorSums> {
+    let mut sim = Simulator::new(cfg, seed);
+    let robot = robot_config(&sim);
+    let mut streams: Vec<Stream<_>> = methods
+        .iter()
+        .map(|&m| {
+            let e = estimator(&robot, m).unwrap_or_else(|e| panic!("simulator parameters out of range: {e}"));
+            Stream::new(e, stream_params(&robot, sensors))
+        })
+        .collect();
+    let mut sums = vec![ErrorSums::default(); methods.len()];
+    let mut truth: Option<TruthSample> = None;
+    while let Some(e) = sim.next_event() {
+        if let Event::Truth(t) = e {
+            truth = Some(t);
+            continue;
+        }
+        let Some((t, m)) = measurement(&sim, &e) else { continue };
+        for (i, s) in streams.iter_mut().enumerate() {
+            let sum = &mut sums[i];
+            // Rejections (a switched-off sensor) are expected here.
+            let _ = s.push(t, &m, |o| {
+                if let Some(tr) = truth.as_ref().filter(|tr| tr.t_nanos == o.t_nanos) {
+                    sum.add(o, tr);
+                    on_step(i, o, tr);
+                }
+            });
+        }
+    }
+    sums
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use locfuse_core::SensorKind;
+    use locfuse_core::ekf::{Ekf, EkfParams, IDX_X, IDX_Y, IDX_YAW};
+    use locfuse_core::mse_fusion::Variant;
+    use locfuse_sim::Scenario;
+    use nalgebra::{Matrix3, Vector3};
+
+    use crate::setup::{initial_pose, mse_params};
+
+    /// A simulation whose errors are exactly those the EKF assumes: white slip per odometry
+    /// sample (RMS δ), white gyro and magnetometer noise, no bias, no scale error, no
+    /// quantisation.
+    fn matched(duration_s: f64) -> SimConfig {
+        let mut c = SimConfig::new(Scenario::Flat, duration_s);
+        c.tick_hz = 200.0;
+        c.odometry_rate_hz = 200.0;
+        c.slip_correlation_s = 0.0;
+        c.ticks_per_turn = u32::MAX;
+        for s in [&mut c.gyro, &mut c.accel, &mut c.mag] {
+            s.bias_max = 0.0;
+            s.sensitivity_error_max = 0.0;
+            s.bits = 31;
+        }
+        c
+    }
+
+    /// Mean over `runs` runs and over time of the NEES of (x, y, ψ) of the EKF.
+    fn ekf_nees(cfg: &SimConfig, runs: u64, sensors: SensorSet) -> f64 {
+        let (mut sum, mut n) = (0.0, 0.0);
+        for seed in 0..runs {
+            let mut sim = Simulator::new(cfg, seed);
+            let robot = robot_config(&sim);
+            let p = EkfParams {
+                sensors: mse_params(&robot, Variant::Consistent),
+                mag_inclination_rad: cfg.field_inclination_rad,
+            };
+            let mut s =
+                Stream::new(Ekf::new(p, initial_pose(&robot)).unwrap(), stream_params(&robot, sensors));
+            let mut truth = None;
+            while let Some(e) = sim.next_event() {
+                if let Event::Truth(t) = e {
+                    truth = Some(t);
+                    continue;
+                }
+                let Some((t, m)) = measurement(&sim, &e) else { continue };
+                let mut done = None;
+                let _ = s.push(t, &m, |o| done = Some(o.t_nanos));
+                if let (Some(t_out), Some(tr)) = (done, truth)
+                    && t_out == tr.t_nanos
+                    && t_out > 1_000_000_000
+                {
+                    let ekf = s.estimator();
+                    let x = ekf.state();
+                    let e = Vector3::new(
+                        x[IDX_X] - tr.position_m.x,
+                        x[IDX_Y] - tr.position_m.y,
+                        angle_diff(x[IDX_YAW], tr.attitude.yaw_rad),
+                    );
+                    let idx = [IDX_X, IDX_Y, IDX_YAW];
+                    let p = Matrix3::from_fn(|i, j| ekf.covariance()[(idx[i], idx[j])]);
+                    sum += (e.transpose() * p.try_inverse().unwrap() * e)[0];
+                    n += 1.0;
+                }
+            }
+        }
+        sum / n
+    }
+
+    /// With errors matched to its models, the EKF is consistent: the NEES of (x, y, ψ), 3
+    /// degrees of freedom, averaged over 20 runs lies in the two-sided 95 % band of χ²(60)/20,
+    /// [2.02, 4.16] (a single time; averaging over time only narrows the spread).
+    #[test]
+    fn ekf_is_consistent_when_its_models_hold() {
+        let sensors = SensorSet::ALL.without(SensorKind::Accel);
+        let nees = ekf_nees(&matched(40.0), 20, sensors);
+        eprintln!("EKF NEES (x, y, ψ), matched simulation: {nees:.3}");
+        assert!((2.02..=4.16).contains(&nees), "NEES {nees}");
+    }
+
+    #[test]
+    fn run_sim_gives_zero_tilt_error_on_flat_ground_without_inertial_sensors() {
+        let cfg = SimConfig::new(Scenario::Flat, 20.0);
+        let methods = [Method::Ekf, Method::Mse(Variant::Paper), Method::Mse(Variant::Consistent)];
+        let sums = run_sim(&cfg, 3, SensorSet::cumulative(1), &methods, |_, _, _| ());
+        for s in &sums {
+            let r = s.rmse();
+            assert!(r.roll_rad == 0.0 && r.pitch_rad == 0.0, "{r:?}");
+            assert!(r.xyz_m > 0.0 && r.yaw_rad > 0.0);
+            assert_eq!(s.n, sums[0].n);
+        }
+        // The odometer-only rows agree between the methods.
+        let (a, b) = (sums[0].rmse(), sums[2].rmse());
+        assert!((a.xyz_m - b.xyz_m).abs() < 1e-4 && (a.yaw_rad - b.yaw_rad).abs() < 1e-6, "{a:?} {b:?}");
+    }
+}

@@ -1,0 +1,120 @@
+//! From a `robot.toml` to configured estimators: one place where the log's figures become the
+//! parameters of the fusion method, the EKF and the stream.
+
+use locfuse_core::ekf::{Ekf, EkfParams};
+use locfuse_core::estimator::StreamParams;
+use locfuse_core::mse_fusion::{MseFusion, MseFusionParams, ParamError, Variant};
+use locfuse_core::odometry::OdometryParams;
+use locfuse_core::{Estimator, Euler, PoseMse, SensorSet, StepInput};
+use nalgebra::Vector3;
+
+use crate::log::RobotConfig;
+
+/// Which estimator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// The paper's method, Algorithm 1, in one of its readings.
+    Mse(Variant),
+    /// The EKF baseline.
+    Ekf,
+}
+
+impl Method {
+    /// The name used on the command line and in JSON: `mse`, `mse-paper`, `ekf`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Mse(Variant::Consistent) => "mse",
+            Self::Mse(Variant::Paper) => "mse-paper",
+            Self::Ekf => "ekf",
+        }
+    }
+}
+
+/// Either estimator behind one type, so a [`locfuse_core::Stream`] can run both.
+#[derive(Clone, Debug)]
+pub enum AnyEstimator {
+    /// The paper's method.
+    Mse(MseFusion),
+    /// The EKF.
+    Ekf(Ekf),
+}
+
+impl Estimator for AnyEstimator {
+    fn step(&mut self, input: &StepInput) -> SensorSet {
+        match self {
+            Self::Mse(e) => e.step(input),
+            Self::Ekf(e) => e.step(input),
+        }
+    }
+    fn pose(&self) -> PoseMse {
+        match self {
+            Self::Mse(e) => e.pose(),
+            Self::Ekf(e) => e.pose(),
+        }
+    }
+}
+
+/// The fusion method's parameters from `robot.toml` (absent sections keep their defaults:
+/// their sensors are not in the log).
+pub fn mse_params(robot: &RobotConfig, variant: Variant) -> MseFusionParams {
+    let mut p = MseFusionParams { variant, ..MseFusionParams::default() };
+    if let Some(r) = robot.robot {
+        p.odometry = OdometryParams { axle_width_m: r.axle_width_m, ..p.odometry };
+    }
+    if let Some(o) = robot.odometry {
+        p.odometry.rel_error = o.relative_error;
+    }
+    if let Some(g) = robot.gyro {
+        p.gyro_rms_rad_per_s = g.rms_rad_per_s;
+    }
+    if let Some(a) = robot.accelerometer {
+        p.accel_rms_m_per_s2 = a.rms_m_per_s2;
+        p.own_accel_bound_m_per_s2 = a.own_accel_bound_m_per_s2;
+    }
+    if let Some(m) = robot.magnetometer {
+        p.mag_rms_ut = m.rms_ut;
+        p.declination_rad = m.declination_rad;
+    }
+    p
+}
+
+/// The initial pose of `[initial]`.
+pub fn initial_pose(robot: &RobotConfig) -> PoseMse {
+    let i = robot.initial;
+    let (p2, rp2, y2) = (i.position_rms_m.powi(2), i.roll_pitch_rms_rad.powi(2), i.yaw_rms_rad.powi(2));
+    PoseMse {
+        position_m: Vector3::new(i.x_m, i.y_m, i.z_m),
+        attitude: Euler::new(i.roll_rad, i.pitch_rad, i.yaw_rad),
+        mse_position_m2: Vector3::repeat(p2),
+        mse_attitude_rad2: Euler::new(rp2, rp2, y2),
+    }
+}
+
+/// The stream's parameters for `robot.toml` and a sensor set.
+pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
+    StreamParams {
+        sensors,
+        axle_width_m: robot.robot.map_or(StreamParams::default().axle_width_m, |r| r.axle_width_m),
+        ..StreamParams::default()
+    }
+}
+
+/// A configured estimator.
+///
+/// # Errors
+/// A parameter out of range.
+pub fn estimator(robot: &RobotConfig, method: Method) -> Result<AnyEstimator, ParamError> {
+    let init = initial_pose(robot);
+    Ok(match method {
+        Method::Mse(v) => AnyEstimator::Mse(MseFusion::new(mse_params(robot, v), init)?),
+        Method::Ekf => AnyEstimator::Ekf(Ekf::new(
+            EkfParams {
+                sensors: mse_params(robot, Variant::Consistent),
+                mag_inclination_rad: robot
+                    .magnetometer
+                    .map_or(EkfParams::default().mag_inclination_rad, |m| m.inclination_rad),
+            },
+            init,
+        )?),
+    })
+}
