@@ -5,6 +5,8 @@
 //! reproduction of the paper's tables. The estimators themselves live in `locfuse-core`.
 
 pub mod log;
+pub mod plots;
+pub mod reproduce;
 pub mod run;
 pub mod setup;
 pub mod simulate;

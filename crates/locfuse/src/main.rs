@@ -69,16 +69,82 @@ enum Command {
         #[arg(long)]
         print_params: bool,
     },
+    /// Reproduce the paper's Tables 4, 5 and 6 on simulated random trajectories.
+    ///
+    /// For slopes 0° and 30°, the five cumulative sensor sets and the three methods (the EKF,
+    /// the paper's method as printed, its consistent reading), the mean over the trajectories of
+    /// the RMSE of position and angles, beside the paper's values; then the time each method
+    /// takes over one long record (Table 6). The same seed gives the same output whatever the
+    /// number of threads.
+    Reproduce {
+        /// Random trajectories per table cell (the paper: 20).
+        #[arg(long, default_value_t = 20)]
+        trajectories: u64,
+        /// Duration of each trajectory (s) (the paper: 100).
+        #[arg(long, default_value_t = 100.0)]
+        duration: f64,
+        /// Base seed: trajectory k uses seed + k.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Length of the record timed for Table 6 (s); 0 skips it.
+        #[arg(long, default_value_t = 10_000.0)]
+        record: f64,
+        /// Print one JSON object instead of the tables (docs/reproduction.md has the schema).
+        #[arg(long)]
+        json: bool,
+        /// Also write SVG plots into this directory.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+        /// Override a simulation parameter, NAME=VALUE (repeatable); see `simulate --print-params`.
+        #[arg(long = "set", value_name = "NAME=VALUE")]
+        set: Vec<String>,
+        /// Worker threads (default: all cores). The output does not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Time both methods over a simulated record held in memory (the simulation is not timed).
+    Bench {
+        /// Length of the record (s).
+        #[arg(long, default_value_t = 10_000.0)]
+        duration: f64,
+        /// Which methods.
+        #[arg(long, value_enum, default_value = "both")]
+        method: BenchMethod,
+        /// Passes over the record; the median is reported (and instruction counters see K
+        /// passes per run).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        /// Seed of the record.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print one JSON object: steps, mse_ns_per_step, ekf_ns_per_step, ratio.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum BenchMethod {
+    /// The fusion method (consistent reading).
+    Mse,
+    /// The EKF.
+    Ekf,
+    /// Both, and their ratio.
+    Both,
 }
 
 fn main() -> ExitCode {
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            if e.chain().any(|c| {
-                c.downcast_ref::<std::io::Error>()
-                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
-            }) {
+            let broken_pipe = |c: &(dyn std::error::Error + 'static)| {
+                let kind = c.downcast_ref::<std::io::Error>().map(std::io::Error::kind);
+                let kind = kind.or_else(|| {
+                    c.downcast_ref::<serde_json::Error>().and_then(serde_json::Error::io_error_kind)
+                });
+                kind == Some(std::io::ErrorKind::BrokenPipe)
+            };
+            if e.chain().any(broken_pipe) {
                 return ExitCode::SUCCESS;
             }
             eprintln!("error: {e:#}");
@@ -120,12 +186,22 @@ fn sim_config(
         LandmarkArg::Fixes => locfuse_sim::LandmarkMode::Fixes,
         LandmarkArg::Marks => locfuse_sim::LandmarkMode::Marks,
     };
-    for s in set {
-        let (name, value) = s.split_once('=').with_context(|| format!("--set {s}: expected NAME=VALUE"))?;
-        let v: f64 = value.trim().parse().with_context(|| format!("--set {s}: `{value}` is not a number"))?;
-        cfg.set(name.trim(), v).map_err(|e| anyhow::anyhow!("--set {s}: {e}"))?;
+    for (name, v) in parse_sets(set)? {
+        cfg.set(&name, v).map_err(|e| anyhow::anyhow!("--set {name}: {e}"))?;
     }
     Ok(cfg)
+}
+
+fn parse_sets(set: &[String]) -> Result<Vec<(String, f64)>> {
+    set.iter()
+        .map(|s| {
+            let (name, value) =
+                s.split_once('=').with_context(|| format!("--set {s}: expected NAME=VALUE"))?;
+            let v: f64 =
+                value.trim().parse().with_context(|| format!("--set {s}: `{value}` is not a number"))?;
+            Ok((name.trim().to_owned(), v))
+        })
+        .collect()
 }
 
 fn print_params(cfg: &locfuse_sim::SimConfig) -> Result<()> {
@@ -140,37 +216,137 @@ fn print_params(cfg: &locfuse_sim::SimConfig) -> Result<()> {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Simulate { scenario, duration, seed, out, force, landmarks, set, print_params: show } => {
-            let cfg = sim_config(scenario, duration, landmarks, &set)?;
-            if show {
-                print_params(&cfg)?;
-            }
-            if locfuse::log::write::is_non_empty_dir(&out) && !force {
-                bail!("{}: the directory is not empty (use --force to overwrite its files)", out.display());
-            }
-            locfuse::log::write::create_dir(&out)?;
-            #[expect(
-                clippy::cast_possible_truncation,
-                clippy::cast_sign_loss,
-                reason = "a positive duration in whole seconds"
-            )]
-            let bar = progress_bar(duration.ceil() as u64, "s simulated");
-            #[expect(
-                clippy::cast_possible_truncation,
-                clippy::cast_sign_loss,
-                reason = "a positive time in whole seconds"
-            )]
-            let w = locfuse::simulate::write_log(&cfg, seed, &out, |t| bar.set_position(t as u64))?;
-            bar.finish_and_clear();
-            eprintln!(
-                "wrote {}: {} odometry, {} IMU, {} magnetometer, {} landmark and {} truth rows",
-                out.display(),
-                w.rows[0],
-                w.rows[1],
-                w.rows[2],
-                w.rows[3],
-                w.rows[4]
-            );
+        Command::Simulate { scenario, duration, seed, out, force, landmarks, set, print_params } => {
+            simulate(scenario, duration, seed, out, force, landmarks, set, print_params)
+        }
+        Command::Reproduce { trajectories, duration, seed, record, json, plots, set, threads } => {
+            reproduce(trajectories, duration, seed, record, json, plots, set, threads)
+        }
+        Command::Bench { duration, method, repeat, seed, json } => {
+            bench(duration, method, repeat, seed, json)
+        }
+    }
+}
+
+#[expect(clippy::too_many_arguments, clippy::needless_pass_by_value, reason = "the command's options")]
+fn simulate(
+    scenario: ScenarioArg,
+    duration: f64,
+    seed: u64,
+    out: PathBuf,
+    force: bool,
+    landmarks: LandmarkArg,
+    set: Vec<String>,
+    show: bool,
+) -> Result<()> {
+    let cfg = sim_config(scenario, duration, landmarks, &set)?;
+    if show {
+        print_params(&cfg)?;
+    }
+    if locfuse::log::write::is_non_empty_dir(&out) && !force {
+        bail!("{}: the directory is not empty (use --force to overwrite its files)", out.display());
+    }
+    locfuse::log::write::create_dir(&out)?;
+    #[expect(
+        clippy::cast_possible_truncation,
+        clippy::cast_sign_loss,
+        reason = "a positive duration in whole seconds"
+    )]
+    let bar = progress_bar(duration.ceil() as u64, "s simulated");
+    #[expect(
+        clippy::cast_possible_truncation,
+        clippy::cast_sign_loss,
+        reason = "a positive time in whole seconds"
+    )]
+    let w = locfuse::simulate::write_log(&cfg, seed, &out, |t| bar.set_position(t as u64))?;
+    bar.finish_and_clear();
+    eprintln!(
+        "wrote {}: {} odometry, {} IMU, {} magnetometer, {} landmark and {} truth rows",
+        out.display(),
+        w.rows[0],
+        w.rows[1],
+        w.rows[2],
+        w.rows[3],
+        w.rows[4]
+    );
+    Ok(())
+}
+
+#[expect(clippy::too_many_arguments, clippy::needless_pass_by_value, reason = "the command's options")]
+fn reproduce(
+    trajectories: u64,
+    duration: f64,
+    seed: u64,
+    record: f64,
+    json: bool,
+    plots: Option<PathBuf>,
+    set: Vec<String>,
+    threads: Option<usize>,
+) -> Result<()> {
+    if let Some(n) = threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("--threads")?;
+    }
+    if trajectories == 0 {
+        bail!("--trajectories must be at least 1");
+    }
+    if !(duration.is_finite() && duration > 0.0 && record.is_finite() && record >= 0.0) {
+        bail!("--duration must be > 0 and --record ≥ 0 seconds");
+    }
+    let overrides = parse_sets(&set)?;
+    let opts =
+        locfuse::reproduce::Options { trajectories, duration_s: duration, seed, record_s: record, overrides };
+    let bar = progress_bar(0, "trajectories");
+    let report = locfuse::reproduce::reproduce(&opts, &|done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })
+    .map_err(|e| anyhow::anyhow!("--set: {e}"))?;
+    bar.finish_and_clear();
+    let mut out = std::io::stdout().lock();
+    if json {
+        serde_json::to_writer_pretty(&mut out, &report)?;
+        writeln!(out)?;
+    } else {
+        write!(out, "{}", locfuse::reproduce::render(&report, &opts))?;
+    }
+    if let Some(dir) = plots {
+        let files = locfuse::plots::write_all(&dir, &report, &opts)?;
+        eprintln!("wrote {} plots into {}", files.len(), dir.display());
+    }
+    Ok(())
+}
+
+fn bench(duration: f64, method: BenchMethod, repeat: usize, seed: u64, json: bool) -> Result<()> {
+    if !(duration.is_finite() && duration > 0.0) {
+        bail!("--duration must be a positive number of seconds");
+    }
+    let cfg = locfuse_sim::SimConfig::new(locfuse_sim::Scenario::Flat, duration);
+    eprintln!("simulating a {duration} s record (not timed)…");
+    let rec = locfuse::reproduce::record(&cfg, seed, duration);
+    let steps = rec.steps as f64;
+    let ns = |m| locfuse::reproduce::time_method(&rec, m, repeat) * 1e9 / steps;
+    let mse = (method != BenchMethod::Ekf)
+        .then(|| ns(locfuse::setup::Method::Mse(locfuse_core::mse_fusion::Variant::Consistent)));
+    let ekf = (method != BenchMethod::Mse).then(|| ns(locfuse::setup::Method::Ekf));
+    let ratio = mse.zip(ekf).map(|(m, e)| e / m);
+    let mut out = std::io::stdout().lock();
+    if json {
+        let v = serde_json::json!({"steps": rec.steps, "mse_ns_per_step": mse, "ekf_ns_per_step": ekf, "ratio": ratio, "repeat": repeat, "record_s": duration});
+        writeln!(out, "{v}")?;
+    } else {
+        writeln!(
+            out,
+            "record: {duration} s, {} steps (IMU samples), every sensor on; median of {repeat} passes",
+            rec.steps
+        )?;
+        if let Some(m) = mse {
+            writeln!(out, "mse: {m:8.1} ns per step")?;
+        }
+        if let Some(e) = ekf {
+            writeln!(out, "ekf: {e:8.1} ns per step")?;
+        }
+        if let Some(r) = ratio {
+            writeln!(out, "ratio ekf/mse: {r:.2} (the paper's Table 6: 17.33 s / 4.01 s = 4.32)")?;
         }
     }
     Ok(())

@@ -103,6 +103,9 @@ pub fn run_sim(
         })
         .collect();
     let mut sums = vec![ErrorSums::default(); methods.len()];
+    // The last output at each stamp counts (a stamp can see two steps: an odometry sample that
+    // arrives before the IMU sample of the same instant, then that IMU sample).
+    let mut pending: Vec<Option<(StepOutput, TruthSample)>> = vec![None; methods.len()];
     let mut truth: Option<TruthSample> = None;
     while let Some(e) = sim.next_event() {
         if let Event::Truth(t) = e {
@@ -111,14 +114,23 @@ pub fn run_sim(
         }
         let Some((t, m)) = measurement(&sim, &e) else { continue };
         for (i, s) in streams.iter_mut().enumerate() {
-            let sum = &mut sums[i];
+            let (sum, slot) = (&mut sums[i], &mut pending[i]);
             // Rejections (a switched-off sensor) are expected here.
             let _ = s.push(t, &m, |o| {
+                if let Some((p, tr)) = slot.take_if(|(p, _)| p.t_nanos != o.t_nanos) {
+                    sum.add(&p, &tr);
+                    on_step(i, &p, &tr);
+                }
                 if let Some(tr) = truth.as_ref().filter(|tr| tr.t_nanos == o.t_nanos) {
-                    sum.add(o, tr);
-                    on_step(i, o, tr);
+                    *slot = Some((*o, *tr));
                 }
             });
+        }
+    }
+    for (i, slot) in pending.iter_mut().enumerate() {
+        if let Some((p, tr)) = slot.take() {
+            sums[i].add(&p, &tr);
+            on_step(i, &p, &tr);
         }
     }
     sums

@@ -1,1 +1,4 @@
-//! Integration tests of the `locfuse` binary.
+//! Integration tests of the `locfuse` binary: one test binary (ripgrep's layout).
+
+mod reproduce;
+mod util;

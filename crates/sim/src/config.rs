@@ -375,6 +375,9 @@ impl SimConfig {
             "accel_bias_max" => self.accel.bias_max = non_negative(value)?,
             "mag_noise_rms" => self.mag.noise_rms = non_negative(value)?,
             "mag_bias_max" => self.mag.bias_max = non_negative(value)?,
+            "gyro_sensitivity_error_max" => self.gyro.sensitivity_error_max = non_negative(value)?,
+            "accel_sensitivity_error_max" => self.accel.sensitivity_error_max = non_negative(value)?,
+            "mag_sensitivity_error_max" => self.mag.sensitivity_error_max = non_negative(value)?,
             _ => return Err(format!("unknown or fixed parameter `{name}`")),
         }
         Ok(())

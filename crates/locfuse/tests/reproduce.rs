@@ -1,0 +1,82 @@
+//! `locfuse reproduce` on a small run: the qualitative findings of Tables 4 and 5, the JSON
+//! schema, and thread-count independence.
+
+use serde_json::Value;
+
+use crate::util::ok;
+
+fn row<'a>(table: &'a Value, sensors: &str, method: &str) -> &'a Value {
+    let rows = table["rows"].as_array().expect("rows");
+    rows.iter().find(|r| r["sensors"] == sensors && r["method"] == method).expect("the row exists")
+}
+
+fn f(v: &Value, key: &str) -> f64 {
+    v[key].as_f64().unwrap_or_else(|| panic!("{key} missing in {v}"))
+}
+
+#[test]
+fn tables_show_what_each_sensor_adds_and_do_not_depend_on_threads() {
+    let args =
+        ["reproduce", "--trajectories", "4", "--duration", "40", "--record", "20", "--json", "--seed", "7"];
+    let one = ok(&[&args[..], &["--threads", "1"]].concat());
+    let two = ok(&[&args[..], &["--threads", "2"]].concat());
+    let a: Value = serde_json::from_str(&one).unwrap();
+    let b: Value = serde_json::from_str(&two).unwrap();
+    assert_eq!(a["tables"], b["tables"], "the thread count changed the tables");
+    assert_eq!(a["parameters"], b["parameters"]);
+
+    let tables = a["tables"].as_array().unwrap();
+    assert_eq!(tables.len(), 2);
+    assert!(f(&tables[0], "slope_deg").abs() < f64::EPSILON);
+    assert!((f(&tables[1], "slope_deg") - 30.0).abs() < 1e-9);
+    for (i, t) in tables.iter().enumerate() {
+        // The odometer-only rows agree between the methods; at 0° roll and pitch errors are 0.
+        let (e, m) = (row(t, "odometer", "ekf"), row(t, "odometer", "mse"));
+        for k in ["rmse_xyz_mm", "rmse_roll_mrad", "rmse_pitch_mrad", "rmse_yaw_mrad"] {
+            assert!((f(e, k) - f(m, k)).abs() <= 0.01 * f(e, k).max(0.1), "{k}: {} vs {}", f(e, k), f(m, k));
+        }
+        if i == 0 {
+            assert!(
+                f(e, "rmse_roll_mrad").abs() < f64::EPSILON && f(e, "rmse_pitch_mrad").abs() < f64::EPSILON
+            );
+        }
+        for method in ["ekf", "mse"] {
+            let g = |s: &str, k: &str| f(row(t, s, method), k);
+            assert!(
+                g("+gyro", "rmse_yaw_mrad") < g("odometer", "rmse_yaw_mrad"),
+                "{method}: the gyro lowers the heading error"
+            );
+            assert!(
+                g("+mag", "rmse_yaw_mrad") < g("+accel", "rmse_yaw_mrad"),
+                "{method}: the magnetometer lowers the heading error"
+            );
+            assert!(
+                g("+landmarks", "rmse_xyz_mm") < g("+mag", "rmse_xyz_mm"),
+                "{method}: landmarks lower the position error"
+            );
+            if i == 1 {
+                for k in ["rmse_roll_mrad", "rmse_pitch_mrad"] {
+                    assert!(
+                        g("+accel", k) * 10.0 < g("+gyro", k),
+                        "{method} {k}: the accelerometer lowers the tilt error > 10x at 30°"
+                    );
+                }
+            }
+        }
+    }
+    let timing = &a["timing"];
+    for k in ["record_s", "mse_s", "ekf_s", "ratio"] {
+        assert!(f(timing, k) > 0.0, "{k}");
+    }
+    let params = a["parameters"].as_array().unwrap();
+    assert!(params.iter().any(|p| p["name"] == "slip_correlation" && p["source"] == "fitted"));
+    assert!(params.iter().any(|p| p["name"] == "gyro_noise_rms" && p["source"] == "paper"));
+}
+
+#[test]
+fn text_tables_show_the_papers_values() {
+    let out = ok(&["reproduce", "--trajectories", "1", "--duration", "10", "--record", "0"]);
+    assert!(out.contains("Table 4") && out.contains("Table 5") && !out.contains("Table 6"));
+    // The paper's odometer-only values beside ours.
+    assert!(out.contains("[  14.8]") && out.contains("[  68.5]") && out.contains("[ 375.7]"), "{out}");
+}
