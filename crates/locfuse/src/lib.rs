@@ -4,6 +4,8 @@
 //! simulator's output ([`simulate`]), fusing logs with either estimator, evaluation and the
 //! reproduction of the paper's tables. The estimators themselves live in `locfuse-core`.
 
+pub mod eval;
+pub mod fuse;
 pub mod log;
 pub mod plots;
 pub mod reproduce;

@@ -1,7 +1,7 @@
 //! The `locfuse` command line: simulate, fuse, evaluate, reproduce the paper, benchmark.
 
 use std::io::{IsTerminal, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
@@ -69,6 +69,60 @@ enum Command {
         #[arg(long)]
         print_params: bool,
     },
+    /// Fuse a recorded log directory with either estimator and write the estimates.
+    ///
+    /// Reads robot.toml and the sensor files (docs/log-format.md), merged by time and streamed
+    /// (memory does not grow with the log's length), and writes one row per output step (the
+    /// IMU rate): t,x,y,z,roll,pitch,yaw,mse_x,mse_y,mse_z,mse_roll,mse_pitch,mse_yaw, or the
+    /// TUM format. Without odometry only the attitude is estimated: the position columns are
+    /// left empty (CSV) or 0 (TUM).
+    Fuse {
+        /// The log directory.
+        dir: PathBuf,
+        /// The estimator: the paper's method (consistent reading), as printed, or the EKF.
+        #[arg(long, value_enum, default_value = "mse")]
+        method: MethodArg,
+        /// Sensors to use, comma separated, from odometry,gyro,accel,mag,landmarks (default:
+        /// every sensor with a file in the log).
+        #[arg(long)]
+        sensors: Option<String>,
+        /// Output file, written to a temporary file and renamed when complete (default: stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Output format.
+        #[arg(long, value_enum, default_value = "csv")]
+        format: FormatArg,
+        /// A gap longer than this in the odometry or IMU stream is reported and the sensor is
+        /// treated as failed during it (s).
+        #[arg(long, default_value_t = 0.25)]
+        gap_limit: f64,
+    },
+    /// Compare an estimate with the truth: RMSE of position (Eq. (82)) and angles, orientation
+    /// errors, maximum and final errors.
+    ///
+    /// The estimate is interpolated at the truth's time stamps (position linearly, angles along
+    /// the shorter way round); truth outside the estimate's span is skipped. Both files may be
+    /// CSV (ground_truth.csv, an estimate of `locfuse fuse`) or TUM. Attitude-only truth
+    /// (t,roll,pitch,yaw) gives the angle metrics only.
+    Eval {
+        /// The truth (e.g. DIR/ground_truth.csv).
+        #[arg(long)]
+        truth: PathBuf,
+        /// The estimate.
+        #[arg(long)]
+        estimate: PathBuf,
+        /// Print one JSON object (docs/evaluation.md has the schema).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Convert a pose CSV (ground_truth.csv or an estimate) to the TUM format for other tools.
+    ToTum {
+        /// The CSV file.
+        input: PathBuf,
+        /// The TUM file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Reproduce the paper's Tables 4, 5 and 6 on simulated random trajectories.
     ///
     /// For slopes 0° and 30°, the five cumulative sensor sets and the three methods (the EKF,
@@ -121,6 +175,24 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum MethodArg {
+    /// The paper's method, consistent reading (docs/equations.md).
+    Mse,
+    /// The paper's method as printed.
+    MsePaper,
+    /// The EKF baseline.
+    Ekf,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum FormatArg {
+    /// CSV with a header.
+    Csv,
+    /// TUM: t x y z qx qy qz qw.
+    Tum,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -225,6 +297,11 @@ fn run() -> Result<()> {
         Command::Bench { duration, method, repeat, seed, json } => {
             bench(duration, method, repeat, seed, json)
         }
+        Command::Fuse { dir, method, sensors, out, format, gap_limit } => {
+            fuse(&dir, method, sensors.as_deref(), out.as_deref(), format, gap_limit)
+        }
+        Command::Eval { truth, estimate, json } => eval(&truth, &estimate, json),
+        Command::ToTum { input, out } => to_tum(&input, &out),
     }
 }
 
@@ -349,5 +426,100 @@ fn bench(duration: f64, method: BenchMethod, repeat: usize, seed: u64, json: boo
             writeln!(out, "ratio ekf/mse: {r:.2} (the paper's Table 6: 17.33 s / 4.01 s = 4.32)")?;
         }
     }
+    Ok(())
+}
+
+fn fuse(
+    dir: &Path,
+    method: MethodArg,
+    sensors: Option<&str>,
+    out: Option<&Path>,
+    format: FormatArg,
+    gap_limit: f64,
+) -> Result<()> {
+    use locfuse::fuse::{Format, Options, parse_sensors};
+    if !(gap_limit.is_finite() && gap_limit > 0.0) {
+        bail!("--gap-limit must be a positive number of seconds");
+    }
+    let sensors = sensors.map(parse_sensors).transpose().map_err(|e| anyhow::anyhow!("--sensors: {e}"))?;
+    let method = match method {
+        MethodArg::Mse => locfuse::setup::Method::Mse(locfuse_core::mse_fusion::Variant::Consistent),
+        MethodArg::MsePaper => locfuse::setup::Method::Mse(locfuse_core::mse_fusion::Variant::Paper),
+        MethodArg::Ekf => locfuse::setup::Method::Ekf,
+    };
+    let format = if format == FormatArg::Csv { Format::Csv } else { Format::Tum };
+    let opts = Options { method, sensors, format, gap_limit_s: gap_limit };
+    let bar = progress_bar(0, "bytes");
+    let summary = locfuse::fuse::fuse(dir, &opts, out, &mut |read, total| {
+        bar.set_length(total);
+        bar.set_position(read);
+    })?;
+    bar.finish_and_clear();
+    for w in &summary.warnings {
+        eprintln!("warning: {w}");
+    }
+    let rejected: Vec<String> = summary.rejected.iter().map(|(k, n)| format!("{n} × {k}")).collect();
+    let names: Vec<&str> = locfuse_core::SensorKind::ALL
+        .iter()
+        .filter(|k| summary.sensors.contains(**k))
+        .map(|k| k.name())
+        .collect();
+    eprintln!(
+        "fused {} with {} ({}): {} rows{}{}",
+        dir.display(),
+        method.name(),
+        names.join(","),
+        summary.rows,
+        out.map(|p| format!(" into {}", p.display())).unwrap_or_default(),
+        if rejected.is_empty() { String::new() } else { format!("; reported: {}", rejected.join(", ")) }
+    );
+    Ok(())
+}
+
+fn eval(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
+    let m = locfuse::eval::evaluate(truth, estimate)?;
+    let mut out = std::io::stdout().lock();
+    if json {
+        serde_json::to_writer(&mut out, &m)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    let mm = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{:.2} mm", 1e3 * x));
+    let mr = |v: f64| format!("{:.2} mrad ({:.3}°)", 1e3 * v, v.to_degrees());
+    writeln!(out, "samples compared: {}", m.samples)?;
+    writeln!(
+        out,
+        "RMSE position (Eq. 82): {}   max {}   final {}",
+        mm(m.rmse_xyz_m),
+        mm(m.max_xyz_m),
+        mm(m.final_xyz_m)
+    )?;
+    writeln!(out, "RMSE roll:  {}   max {}", mr(m.rmse_roll_rad), mr(m.max_roll_pitch_yaw_rad[0]))?;
+    writeln!(out, "RMSE pitch: {}   max {}", mr(m.rmse_pitch_rad), mr(m.max_roll_pitch_yaw_rad[1]))?;
+    writeln!(out, "RMSE yaw:   {}   max {}", mr(m.rmse_yaw_rad), mr(m.max_roll_pitch_yaw_rad[2]))?;
+    writeln!(
+        out,
+        "orientation RMSE: total {}, heading {}, inclination {}",
+        mr(m.total_rmse_rad),
+        mr(m.heading_rmse_rad),
+        mr(m.inclination_rmse_rad)
+    )?;
+    Ok(())
+}
+
+fn to_tum(input: &Path, out: &Path) -> Result<()> {
+    let mut r = locfuse::eval::PoseReader::open(input)?;
+    let mut f = locfuse::log::write::AtomicFile::create(out, "")?;
+    let mut n = 0u64;
+    while let Some(s) = r.next_sample()? {
+        let rot = locfuse_core::pose::rotation_from_euler(s.attitude);
+        let q =
+            nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(rot));
+        let p = s.position.unwrap_or_else(nalgebra::Vector3::zeros);
+        f.write_row_sep(s.t_nanos, &[p.x, p.y, p.z, q.i, q.j, q.k, q.w], ' ')?;
+        n += 1;
+    }
+    f.finish()?;
+    eprintln!("wrote {n} poses to {}", out.display());
     Ok(())
 }

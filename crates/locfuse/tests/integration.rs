@@ -1,4 +1,5 @@
 //! Integration tests of the `locfuse` binary: one test binary (ripgrep's layout).
 
+mod fuse;
 mod reproduce;
 mod util;

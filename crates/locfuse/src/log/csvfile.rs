@@ -38,6 +38,7 @@ pub struct CsvFile {
     len: u64,
     ends_with_newline: bool,
     rows: u64,
+    allow_empty: bool,
 }
 
 impl CsvFile {
@@ -61,10 +62,8 @@ impl CsvFile {
         f.seek(SeekFrom::End(-1)).map_err(io)?;
         f.read_exact(&mut last).map_err(io)?;
         f.seek(SeekFrom::Start(0)).map_err(io)?;
-        let mut reader = csv::ReaderBuilder::new()
-            .has_headers(true)
-            .trim(csv::Trim::All)
-            .from_reader(BufReader::with_capacity(1 << 16, f));
+        let mut reader =
+            csv::ReaderBuilder::new().has_headers(true).from_reader(BufReader::with_capacity(1 << 16, f));
         let header: Vec<String> = reader
             .headers()
             .map_err(|e| LogError::Row {
@@ -73,7 +72,7 @@ impl CsvFile {
                 reason: format!("unreadable header: {e}"),
             })?
             .iter()
-            .map(str::to_owned)
+            .map(|h| h.trim().to_owned())
             .collect();
         let which = accepted
             .iter()
@@ -107,9 +106,16 @@ impl CsvFile {
                 len,
                 ends_with_newline: last[0] == b'\n',
                 rows: 0,
+                allow_empty: false,
             },
             which,
         ))
+    }
+
+    /// Let empty fields other than `t` through as NaN (the position columns of an
+    /// attitude-only estimate).
+    pub fn allow_empty(&mut self, yes: bool) {
+        self.allow_empty = yes;
     }
 
     /// The file's path.
@@ -177,7 +183,11 @@ impl CsvFile {
         }
         let mut values = [0.0; MAX_COLUMNS];
         let mut t = 0.0;
-        for (i, field) in self.record.iter().enumerate() {
+        for (i, field) in self.record.iter().map(str::trim).enumerate() {
+            if i > 0 && self.allow_empty && field.is_empty() {
+                values[i - 1] = f64::NAN;
+                continue;
+            }
             let v: f64 =
                 field.parse().map_err(|_| self.field_error(i, format!("`{field}` is not a number")))?;
             if !v.is_finite() {

@@ -3,6 +3,7 @@
 
 pub mod csvfile;
 pub mod robot;
+pub mod tum;
 pub mod write;
 
 use std::collections::BinaryHeap;
@@ -61,6 +62,9 @@ pub enum LogError {
         reason: String,
     },
 }
+
+/// A measurement with its stamp (ns) and where it came from: `(source, line)`.
+pub type Located = (i64, Measurement, (usize, u64));
 
 /// The sensor files of a log directory.
 pub const SENSOR_FILES: [(&str, SensorKind); 5] = [
@@ -121,7 +125,7 @@ pub mod limits {
 struct Source {
     file: CsvFile,
     kind: Kind,
-    next: Option<(i64, Measurement)>,
+    next: Option<(i64, Measurement, u64)>,
     /// Order among sources for equal stamps.
     rank: usize,
 }
@@ -395,7 +399,7 @@ impl LogDir {
                     }
                 }
             };
-            s.next = Some((t, m));
+            s.next = Some((t, m, s.file.line()));
             self.heap.push(Next(t, s.rank, i));
             break;
         }
@@ -403,14 +407,107 @@ impl LogDir {
     }
 
     /// The next measurement in time order (ties broken by file order: odometry, IMU,
-    /// magnetometer, landmarks), with the file and line it came from.
+    /// magnetometer, landmarks).
     ///
     /// # Errors
     /// A malformed row in any file.
     pub fn next_measurement(&mut self) -> Result<Option<(i64, Measurement)>, LogError> {
+        Ok(self.next_located()?.map(|(t, m, _)| (t, m)))
+    }
+
+    /// [`Self::next_measurement`] with where it came from: `(source, line)`, the source's
+    /// file being [`Self::source_path`].
+    ///
+    /// # Errors
+    /// A malformed row in any file.
+    pub fn next_located(&mut self) -> Result<Option<Located>, LogError> {
         let Some(Next(_, _, i)) = self.heap.pop() else { return Ok(None) };
-        let m = self.sources[i].next.take();
+        let next = self.sources[i].next.take();
         self.fill(i)?;
-        Ok(m)
+        Ok(next.map(|(t, m, line)| (t, m, (i, line))))
+    }
+
+    /// The file of source `i` of [`Self::next_located`].
+    pub fn source_path(&self, i: usize) -> &Path {
+        self.sources[i].file.path()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use std::fmt::Write as _;
+
+    const ROBOT: &str = "[robot]\nwheel_radius_m = 0.02\naxle_width_m = 0.05\nticks_per_turn = 1000\n[odometry]\nrelative_error = 0.03\n[gyro]\nrms_rad_per_s = 0.01\n[accelerometer]\nrms_m_per_s2 = 0.1\n[magnetometer]\nrms_ut = 2.0\ninclination_rad = 1.1\ndeclination_rad = 0.0\n[landmarks]\nposition_rms_m = 0.005\nheading_rms_rad = 0.1\n[initial]\nx_m = 0.0\ny_m = 0.0\nz_m = 0.0\nroll_rad = 0.0\npitch_rad = 0.0\nyaw_rad = 0.0\n";
+
+    /// Text that looks almost like the format: digits, separators, signs, letters, line ends.
+    fn near_csv() -> impl Strategy<Value = String> {
+        proptest::collection::vec(
+            prop_oneof![
+                Just("t,gx,gy,gz,ax,ay,az\n".to_owned()),
+                Just("t,left,right\n".to_owned()),
+                "[0-9.eE+-]{1,12}",
+                Just(",".to_owned()),
+                Just("\n".to_owned()),
+                Just("\r\n".to_owned()),
+                Just("\"".to_owned()),
+                "[a-zA-Z ]{0,4}",
+                Just("NaN".to_owned()),
+                Just("inf".to_owned()),
+            ],
+            0..60,
+        )
+        .prop_map(|v| v.concat())
+    }
+
+    fn drain(dir: &Path) -> Result<usize, LogError> {
+        let mut log = LogDir::open(dir, SensorSet::ALL)?;
+        let mut n = 0;
+        while log.next_measurement()?.is_some() {
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// No input makes the readers panic: they return samples or an error.
+        #[test]
+        fn readers_never_panic(imu in near_csv(), odo in near_csv(), robot_cut in 0usize..400, junk in "[ -~\n]{0,40}") {
+            let dir = tempfile::tempdir().unwrap();
+            std::fs::write(dir.path().join("imu.csv"), &imu).unwrap();
+            std::fs::write(dir.path().join("odometry.csv"), &odo).unwrap();
+            let cut = robot_cut.min(ROBOT.len());
+            std::fs::write(dir.path().join("robot.toml"), format!("{}{junk}", &ROBOT[..cut])).unwrap();
+            let _ = drain(dir.path());
+            std::fs::write(dir.path().join("robot.toml"), ROBOT).unwrap();
+            let _ = drain(dir.path());
+            let _ = crate::eval::evaluate(&dir.path().join("imu.csv"), &dir.path().join("odometry.csv"));
+        }
+
+        /// Well-formed rows are read back exactly.
+        #[test]
+        fn well_formed_rows_round_trip(rows in proptest::collection::vec((0u32..1000, -50.0..50.0f64, -50.0..50.0f64), 1..30)) {
+            let dir = tempfile::tempdir().unwrap();
+            let mut t = 0i64;
+            let mut text = String::from("t,mx,my,mz\n");
+            let mut expect = Vec::new();
+            for (dt, a, b) in rows {
+                t += i64::from(dt) + 1;
+                let _ = writeln!(text, "{},{a},{b},40", write::secs_text(t * 1_000_000));
+                expect.push((t * 1_000_000, Vector3::new(a, b, 40.0)));
+            }
+            std::fs::write(dir.path().join("magnetometer.csv"), text).unwrap();
+            std::fs::write(dir.path().join("robot.toml"), ROBOT).unwrap();
+            let mut log = LogDir::open(dir.path(), SensorSet::ALL).unwrap();
+            for (t, b) in expect {
+                let (tt, m) = log.next_measurement().unwrap().unwrap();
+                prop_assert_eq!(tt, t);
+                prop_assert_eq!(m, Measurement::Mag { field_ut: b });
+            }
+            prop_assert!(log.next_measurement().unwrap().is_none());
+        }
     }
 }

@@ -206,6 +206,24 @@ impl Check<'_> {
     }
 }
 
+/// `section.key` of the assignment on 1-based `line` (empty if the line assigns nothing).
+fn key_at_line(text: &str, line: usize) -> String {
+    let mut section = String::new();
+    for (i, l) in text.lines().enumerate() {
+        let l = l.trim();
+        if l.starts_with('[') {
+            l.trim_matches(|c| c == '[' || c == ']').trim().clone_into(&mut section);
+        }
+        if i + 1 == line {
+            return match l.split_once('=') {
+                Some((k, _)) if !l.starts_with('[') => format!("{section}.{}", k.trim()),
+                _ => String::new(),
+            };
+        }
+    }
+    String::new()
+}
+
 /// The 1-based line of `key = …` inside `[section]` (or `[[section]]`), if found.
 fn find_key_line(text: &str, section: &str, key: &str) -> Option<usize> {
     let mut in_section = false;
@@ -240,12 +258,8 @@ impl RobotConfig {
     pub fn parse(text: &str, path: &Path) -> Result<Self, LogError> {
         let cfg: Self = toml::from_str(text).map_err(|e| {
             let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-            LogError::Config {
-                path: path.to_path_buf(),
-                line,
-                key: String::new(),
-                reason: e.message().to_owned(),
-            }
+            let key = line.map(|l| key_at_line(text, l)).unwrap_or_default();
+            LogError::Config { path: path.to_path_buf(), line, key, reason: e.message().to_owned() }
         })?;
         cfg.validate(&Check { path, text })?;
         Ok(cfg)

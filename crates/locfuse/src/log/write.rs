@@ -11,9 +11,28 @@ use super::LogError;
 
 /// `t` (ns) as seconds with nine decimals: exact, and the same text on every machine.
 pub fn secs_text(t_nanos: i64) -> String {
-    let sign = if t_nanos < 0 { "-" } else { "" };
+    let mut s = String::new();
+    push_secs(&mut s, t_nanos);
+    s
+}
+
+/// Append [`secs_text`] to `s` without allocating.
+pub fn push_secs(s: &mut String, t_nanos: i64) {
+    if t_nanos < 0 {
+        s.push('-');
+    }
     let a = t_nanos.unsigned_abs();
-    format!("{sign}{}.{:09}", a / 1_000_000_000, a % 1_000_000_000)
+    let mut int = itoa::Buffer::new();
+    s.push_str(int.format(a / 1_000_000_000));
+    s.push('.');
+    let frac = a % 1_000_000_000;
+    let mut digits = [b'0'; 9];
+    let mut f = frac;
+    for d in digits.iter_mut().rev() {
+        *d = b'0' + u8::try_from(f % 10).unwrap_or(0);
+        f /= 10;
+    }
+    s.push_str(std::str::from_utf8(&digits).unwrap_or("000000000"));
 }
 
 /// A CSV (or any text) file being written atomically.
@@ -79,7 +98,7 @@ impl AtomicFile {
     pub fn write_row_sep(&mut self, t_nanos: i64, values: &[f64], sep: char) -> Result<(), LogError> {
         let mut line = std::mem::take(&mut self.line);
         line.clear();
-        line.push_str(&secs_text(t_nanos));
+        push_secs(&mut line, t_nanos);
         let mut buf = ryu::Buffer::new();
         for v in values {
             line.push(sep);
@@ -102,6 +121,15 @@ impl AtomicFile {
         let tmp = self.tmp.into_inner().map_err(|e| io(e.into_error()))?;
         tmp.persist(&dest).map_err(|e| io(e.error))?;
         Ok(dest)
+    }
+}
+
+impl Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.tmp.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.tmp.flush()
     }
 }
 

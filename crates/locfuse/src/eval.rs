@@ -1,0 +1,249 @@
+//! `locfuse eval`: an estimate against the truth.
+//!
+//! ## Matching
+//! For every truth sample whose time lies within the estimate's time span, the estimate is
+//! interpolated at the truth's time: position linearly, each Euler angle linearly along the
+//! shorter way round the circle (Eq. (58)), between the two estimate rows around it (an estimate
+//! row at the very same stamp is used as is). Truth samples outside the span are not counted.
+//! Both files are read once, in step, so memory does not grow with their length.
+//!
+//! ## Metrics
+//! - `rmse_xyz_m`: Eq. (82); `rmse_roll_rad`, `rmse_pitch_rad`, `rmse_yaw_rad`: the same with
+//!   wrapped angle differences; the largest and the final errors of each.
+//! - The orientation errors of orientation benchmarks (e.g. Laidig et al., BROAD, 2021): with the
+//!   error rotation `q_e = q_est ⊗ q_true⁻¹` expressed in the world frame, the total error is its
+//!   angle `2·acos|w|`, the heading error the angle of its twist about the vertical
+//!   `2·atan2(|z|, |w|)`, and the inclination error the angle of its remaining swing
+//!   `2·acos(√(w² + z²))`; each as an RMSE over the samples.
+
+use std::path::Path;
+
+use locfuse_core::fusion::angle_diff;
+use locfuse_core::pose::{Euler, rotation_from_euler};
+use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use crate::log::csvfile::CsvFile;
+use crate::log::{LogError, columns};
+
+/// A pose sample of a truth or estimate file; `position` is `None` for attitude only.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseSample {
+    /// Stamp (ns).
+    pub t_nanos: i64,
+    /// Position (m), if the file has one.
+    pub position: Option<Vector3<f64>>,
+    /// Attitude.
+    pub attitude: Euler,
+}
+
+/// A reader of pose files: truth CSV (`t,x,y,z,roll,pitch,yaw` or `t,roll,pitch,yaw`),
+/// estimate CSV (as `locfuse fuse` writes it), or TUM (`t x y z qx qy qz qw`).
+pub enum PoseReader {
+    /// A CSV file and which column set it has.
+    Csv(CsvFile, usize),
+    /// A TUM file.
+    Tum(crate::log::tum::TumFile),
+}
+
+impl PoseReader {
+    /// Open `path`, telling the format by its first line (a CSV header starts with `t,`).
+    ///
+    /// # Errors
+    /// A missing or malformed file.
+    pub fn open(path: &Path) -> Result<Self, LogError> {
+        let f =
+            std::fs::File::open(path).map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })?;
+        let mut first = String::new();
+        // Only the first line is read here; a file that is not text fails in the readers.
+        let _ = std::io::BufRead::read_line(&mut std::io::BufReader::new(f), &mut first);
+        let first = first.trim_start();
+        let is_csv = first.starts_with("t,") || first.starts_with("t ,") || first.is_empty();
+        if is_csv {
+            let (mut f, which) =
+                CsvFile::open(path, &[columns::TRUTH, columns::TRUTH_ATTITUDE, columns::ESTIMATE])?;
+            f.allow_empty(which == 2);
+            Ok(Self::Csv(f, which))
+        } else {
+            Ok(Self::Tum(crate::log::tum::TumFile::open(path)?))
+        }
+    }
+
+    /// Whether the file has positions at all.
+    pub fn has_position(&self) -> bool {
+        !matches!(self, Self::Csv(_, 1))
+    }
+
+    /// The next sample.
+    ///
+    /// # Errors
+    /// A malformed row.
+    pub fn next_sample(&mut self) -> Result<Option<PoseSample>, LogError> {
+        match self {
+            Self::Csv(f, which) => {
+                let Some(r) = f.next_row()? else { return Ok(None) };
+                let v = r.values;
+                let (position, attitude) = if *which == 1 {
+                    (None, Euler::new(v[0], v[1], v[2]))
+                } else {
+                    let p = Vector3::new(v[0], v[1], v[2]);
+                    (p.iter().all(|c| c.is_finite()).then_some(p), Euler::new(v[3], v[4], v[5]))
+                };
+                if [attitude.roll_rad, attitude.pitch_rad, attitude.yaw_rad].iter().any(|a| !a.is_finite()) {
+                    return Err(f.row_error("the attitude columns must not be empty".into()));
+                }
+                Ok(Some(PoseSample { t_nanos: r.t_nanos, position, attitude }))
+            }
+            Self::Tum(f) => f.next_sample(),
+        }
+    }
+}
+
+/// The result of an evaluation (the `--json` object).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Metrics {
+    /// Truth samples compared.
+    pub samples: u64,
+    /// Eq. (82) (m); `null` without position truth or estimate.
+    pub rmse_xyz_m: Option<f64>,
+    /// RMSE of roll (rad).
+    pub rmse_roll_rad: f64,
+    /// RMSE of pitch (rad).
+    pub rmse_pitch_rad: f64,
+    /// RMSE of yaw (rad).
+    pub rmse_yaw_rad: f64,
+    /// RMSE of the total orientation error (rad).
+    pub total_rmse_rad: f64,
+    /// RMSE of the heading error (rad).
+    pub heading_rmse_rad: f64,
+    /// RMSE of the inclination error (rad).
+    pub inclination_rmse_rad: f64,
+    /// Largest position error (m).
+    pub max_xyz_m: Option<f64>,
+    /// Largest roll, pitch and yaw errors (rad).
+    pub max_roll_pitch_yaw_rad: [f64; 3],
+    /// Largest total orientation error (rad).
+    pub max_total_rad: f64,
+    /// Position error at the last sample (m).
+    pub final_xyz_m: Option<f64>,
+    /// Roll, pitch and yaw errors at the last sample (rad, signed: estimate − truth).
+    pub final_roll_pitch_yaw_rad: [f64; 3],
+    /// Total orientation error at the last sample (rad).
+    pub final_total_rad: f64,
+}
+
+/// Orientation errors `(total, heading, inclination)` of `est` against `truth` (rad).
+pub fn orientation_errors(est: Euler, truth: Euler) -> (f64, f64, f64) {
+    let q = |e: Euler| {
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rotation_from_euler(e)))
+    };
+    let qe = q(est) * q(truth).inverse();
+    let (w, z) = (qe.w.abs(), qe.k.abs());
+    let total = 2.0 * w.min(1.0).acos();
+    let heading = 2.0 * z.atan2(w);
+    let inclination = 2.0 * (w * w + z * z).sqrt().min(1.0).acos();
+    (total, heading, inclination)
+}
+
+/// Interpolate between two estimate samples at `t` (module docs).
+fn interpolate(a: &PoseSample, b: &PoseSample, t: i64) -> PoseSample {
+    if b.t_nanos == a.t_nanos || t == a.t_nanos {
+        return *a;
+    }
+    if t == b.t_nanos {
+        return *b;
+    }
+    let f = (t - a.t_nanos) as f64 / (b.t_nanos - a.t_nanos) as f64;
+    let ang = |x: f64, y: f64| locfuse_core::fusion::wrap_angle(x + f * angle_diff(y, x));
+    PoseSample {
+        t_nanos: t,
+        position: a.position.zip(b.position).map(|(p, q)| p + (q - p) * f),
+        attitude: Euler::new(
+            ang(a.attitude.roll_rad, b.attitude.roll_rad),
+            ang(a.attitude.pitch_rad, b.attitude.pitch_rad),
+            ang(a.attitude.yaw_rad, b.attitude.yaw_rad),
+        ),
+    }
+}
+
+/// Evaluate the estimate file against the truth file.
+///
+/// # Errors
+/// A malformed file, or no truth sample within the estimate's time span.
+pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogError> {
+    let mut truth = PoseReader::open(truth_path)?;
+    let mut est = PoseReader::open(estimate_path)?;
+    let mut m = Metrics::default();
+    let (mut s_xyz, mut s_r, mut s_p, mut s_y, mut s_t, mut s_h, mut s_i) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut n_xyz = 0u64;
+    let mut max_xyz: f64 = 0.0;
+    let mut a = est.next_sample()?;
+    let mut b = est.next_sample()?;
+    while let Some(tr) = truth.next_sample()? {
+        // Advance the estimate until b is at or after the truth's time.
+        while let Some(bb) = b.as_ref()
+            && bb.t_nanos < tr.t_nanos
+        {
+            a = b;
+            b = est.next_sample()?;
+        }
+        let Some(ea) = a.as_ref() else { continue };
+        if ea.t_nanos > tr.t_nanos {
+            continue; // before the estimate starts
+        }
+        let e = match b.as_ref() {
+            Some(eb) => interpolate(ea, eb, tr.t_nanos),
+            None if ea.t_nanos == tr.t_nanos => *ea,
+            None => break, // after the estimate ends
+        };
+        m.samples += 1;
+        let d = [
+            angle_diff(e.attitude.roll_rad, tr.attitude.roll_rad),
+            angle_diff(e.attitude.pitch_rad, tr.attitude.pitch_rad),
+            angle_diff(e.attitude.yaw_rad, tr.attitude.yaw_rad),
+        ];
+        s_r += d[0] * d[0];
+        s_p += d[1] * d[1];
+        s_y += d[2] * d[2];
+        for (mx, v) in m.max_roll_pitch_yaw_rad.iter_mut().zip(d) {
+            *mx = mx.max(v.abs());
+        }
+        let (tot, head, inc) = orientation_errors(e.attitude, tr.attitude);
+        s_t += tot * tot;
+        s_h += head * head;
+        s_i += inc * inc;
+        m.max_total_rad = m.max_total_rad.max(tot);
+        m.final_roll_pitch_yaw_rad = d;
+        m.final_total_rad = tot;
+        if let (Some(p), Some(q)) = (e.position, tr.position) {
+            let err = (p - q).norm();
+            s_xyz += err * err;
+            n_xyz += 1;
+            max_xyz = max_xyz.max(err);
+            m.final_xyz_m = Some(err);
+        }
+        // Keep `a` for the next truth sample (it may fall in the same interval).
+    }
+    if m.samples == 0 {
+        return Err(LogError::Row {
+            path: estimate_path.to_path_buf(),
+            line: 1,
+            reason: format!("no sample of {} lies within the estimate's time span", truth_path.display()),
+        });
+    }
+    let n = m.samples as f64;
+    m.rmse_roll_rad = (s_r / n).sqrt();
+    m.rmse_pitch_rad = (s_p / n).sqrt();
+    m.rmse_yaw_rad = (s_y / n).sqrt();
+    m.total_rmse_rad = (s_t / n).sqrt();
+    m.heading_rmse_rad = (s_h / n).sqrt();
+    m.inclination_rmse_rad = (s_i / n).sqrt();
+    if n_xyz > 0 && truth.has_position() {
+        m.rmse_xyz_m = Some((s_xyz / n_xyz as f64).sqrt());
+        m.max_xyz_m = Some(max_xyz);
+    } else {
+        m.final_xyz_m = None;
+    }
+    Ok(m)
+}

@@ -1,0 +1,358 @@
+//! `locfuse fuse`: a recorded log directory through either estimator, streamed: memory does
+//! not grow with the length of the log.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use locfuse_core::estimator::StreamParams;
+use locfuse_core::{Measurement, SensorKind, SensorSet, StepOutput, Stream};
+use nalgebra::{Rotation3, UnitQuaternion};
+
+use crate::log::write::{AtomicFile, push_secs, secs_text};
+use crate::log::{LogDir, LogError, columns};
+use crate::setup::{Method, estimator, stream_params};
+
+/// Output format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// `t,x,y,z,roll,pitch,yaw,mse_x,mse_y,mse_z,mse_roll,mse_pitch,mse_yaw` with a header.
+    Csv,
+    /// TUM trajectory format: `t x y z qx qy qz qw`, space separated, no header.
+    Tum,
+}
+
+/// Options of a fusion run.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// The estimator.
+    pub method: Method,
+    /// The sensors to use; `None`: every sensor with a file in the log.
+    pub sensors: Option<SensorSet>,
+    /// Output format.
+    pub format: Format,
+    /// A gap longer than this in the odometry or IMU stream (s) is reported, and the sensor is
+    /// treated as failed during it. Magnetometer and landmark gaps are reported when longer
+    /// than this and five of their usual intervals.
+    pub gap_limit_s: f64,
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default)]
+pub struct Summary {
+    /// The sensors used.
+    pub sensors: SensorSet,
+    /// Rows written.
+    pub rows: u64,
+    /// Whether position was estimated (it is not without odometry).
+    pub attitude_only: bool,
+    /// Rejected measurements per reason.
+    pub rejected: BTreeMap<String, u64>,
+    /// Warnings (gaps, rejections; the first few of each kind).
+    pub warnings: Vec<String>,
+}
+
+/// Anything that stops a fusion run.
+#[derive(Debug, thiserror::Error)]
+pub enum FuseError {
+    /// The log is malformed.
+    #[error(transparent)]
+    Log(#[from] LogError),
+    /// A parameter of `robot.toml` is out of range for the estimator.
+    #[error("{path}: {reason}")]
+    Param {
+        /// `robot.toml`.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+    /// A requested sensor has no file.
+    #[error("--sensors {sensor}: {file} is not in {}", dir.display())]
+    MissingSensor {
+        /// The sensor.
+        sensor: String,
+        /// Its file.
+        file: &'static str,
+        /// The log.
+        dir: PathBuf,
+    },
+    /// Writing the output failed.
+    #[error("writing the estimate: {0}")]
+    Write(#[from] std::io::Error),
+}
+
+/// Parse `odometry,gyro,accel,mag,landmarks` (any subset, any order).
+///
+/// # Errors
+/// An unknown name.
+pub fn parse_sensors(list: &str) -> Result<SensorSet, String> {
+    let mut s = SensorSet::NONE;
+    for name in list.split(',').map(str::trim).filter(|n| !n.is_empty()) {
+        let k = SensorKind::ALL.iter().find(|k| k.name() == name).ok_or_else(|| {
+            format!("unknown sensor `{name}` (expected a comma-separated list of odometry, gyro, accel, mag, landmarks)")
+        })?;
+        s = s.with(*k);
+    }
+    Ok(s)
+}
+
+fn file_of(k: SensorKind) -> &'static str {
+    match k {
+        SensorKind::Odometry => "odometry.csv",
+        SensorKind::Gyro | SensorKind::Accel => "imu.csv",
+        SensorKind::Mag => "magnetometer.csv",
+        SensorKind::Landmarks => "landmarks.csv or markers.csv",
+    }
+}
+
+/// Formats output rows into one reused line buffer (no allocation per row).
+struct RowWriter {
+    format: Format,
+    attitude_only: bool,
+    line: String,
+    buf: ryu::Buffer,
+}
+
+impl RowWriter {
+    fn num(&mut self, sep: char, v: f64) {
+        self.line.push(sep);
+        // `+ 0.0` turns −0 into 0.
+        self.line.push_str(self.buf.format(v + 0.0));
+    }
+
+    /// One output row (the last output at its stamp).
+    fn write(&mut self, out: &mut dyn Write, o: &StepOutput) -> std::io::Result<()> {
+        let p = o.pose;
+        self.line.clear();
+        push_secs(&mut self.line, o.t_nanos);
+        match self.format {
+            Format::Csv => {
+                let (a, m) = (p.attitude, p.mse_attitude_rad2);
+                if self.attitude_only {
+                    self.line.push_str(",,,");
+                } else {
+                    for v in [p.position_m.x, p.position_m.y, p.position_m.z] {
+                        self.num(',', v);
+                    }
+                }
+                for v in [a.roll_rad, a.pitch_rad, a.yaw_rad] {
+                    self.num(',', v);
+                }
+                if self.attitude_only {
+                    self.line.push_str(",,,");
+                } else {
+                    for v in [p.mse_position_m2.x, p.mse_position_m2.y, p.mse_position_m2.z] {
+                        self.num(',', v);
+                    }
+                }
+                for v in [m.roll_rad, m.pitch_rad, m.yaw_rad] {
+                    self.num(',', v);
+                }
+            }
+            Format::Tum => {
+                let r = locfuse_core::pose::rotation_from_euler(p.attitude);
+                let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+                let pos = if self.attitude_only { nalgebra::Vector3::zeros() } else { p.position_m };
+                for v in [pos.x, pos.y, pos.z, q.i, q.j, q.k, q.w] {
+                    self.num(' ', v);
+                }
+            }
+        }
+        self.line.push('\n');
+        out.write_all(self.line.as_bytes())
+    }
+}
+
+/// Fuse the log in `dir` into `out` (a file written atomically, or stdout for `None`);
+/// `progress(read, total)` in bytes now and then.
+///
+/// # Errors
+/// A malformed log (nothing is left under the output name then), a parameter out of range, a
+/// requested sensor without a file, a write error.
+#[expect(clippy::too_many_lines, reason = "set-up, the two-thread loop and the summary read best together")]
+pub fn fuse(
+    dir: &Path,
+    opts: &Options,
+    out: Option<&Path>,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<Summary, FuseError> {
+    let wanted = opts.sensors.unwrap_or(SensorSet::ALL);
+    let mut log = LogDir::open(dir, wanted)?;
+    if let Some(req) = opts.sensors {
+        for k in SensorKind::ALL {
+            if req.contains(k) && !log.present.contains(k) {
+                return Err(FuseError::MissingSensor {
+                    sensor: k.name().into(),
+                    file: file_of(k),
+                    dir: dir.to_path_buf(),
+                });
+            }
+        }
+    }
+    let sensors = log.present;
+    let robot_path = dir.join("robot.toml").display().to_string();
+    let est = estimator(&log.robot, opts.method)
+        .map_err(|e| FuseError::Param { path: robot_path, reason: e.to_string() })?;
+    let sp = StreamParams {
+        odometry_timeout_secs: opts.gap_limit_s,
+        imu_timeout_secs: opts.gap_limit_s,
+        ..stream_params(&log.robot, sensors)
+    };
+    let mut stream = Stream::new(est, sp);
+    let attitude_only = !sensors.contains(SensorKind::Odometry);
+    let mut summary = Summary { sensors, attitude_only, ..Summary::default() };
+    if attitude_only {
+        summary
+            .warnings
+            .push("no odometry: attitude only; the position columns are left empty (CSV) or 0 (TUM)".into());
+    }
+    let header = if opts.format == Format::Csv { columns::ESTIMATE.join(",") } else { String::new() };
+    let mut file = out.map(|p| AtomicFile::create(p, &header)).transpose()?;
+    let stdout = std::io::stdout();
+    let mut lock = stdout.lock();
+    if file.is_none() && opts.format == Format::Csv {
+        writeln!(lock, "{}", columns::ESTIMATE.join(","))?;
+    }
+    let mut rw =
+        RowWriter { format: opts.format, attitude_only, line: String::new(), buf: ryu::Buffer::new() };
+    let mut last: Option<StepOutput> = None;
+    let mut gaps = GapWatch::new(opts.gap_limit_s);
+    let mut write_err: Option<std::io::Error> = None;
+    let paths: Vec<PathBuf> = (0..log.files().len()).map(|i| log.source_path(i).to_path_buf()).collect();
+    // Two threads: one parses the files, the other fuses and writes; batches through a bounded
+    // channel keep the memory constant.
+    let rejected_markers = std::thread::scope(|scope| -> Result<u64, FuseError> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Batch, LogError>>(4);
+        let reader = scope.spawn(move || {
+            loop {
+                let mut items = Vec::with_capacity(BATCH);
+                let res = (|| {
+                    while items.len() < BATCH {
+                        match log.next_located()? {
+                            Some(x) => items.push(x),
+                            None => break,
+                        }
+                    }
+                    Ok(())
+                })();
+                let done = items.len() < BATCH || res.is_err();
+                let (total, read) = log.progress_bytes();
+                let msg = res.map(|()| Batch { items, read, total });
+                if tx.send(msg).is_err() || done {
+                    break;
+                }
+            }
+            log.rejected_markers
+        });
+        let sink: &mut dyn Write = match file.as_mut() {
+            Some(f) => f,
+            None => &mut lock,
+        };
+        for batch in &rx {
+            let batch = batch?;
+            progress(batch.read, batch.total);
+            for (t, m, (src, line)) in batch.items {
+                if let Some(w) = gaps.see(&m, t, &paths[src]) {
+                    push_warning(&mut summary, "gap", w);
+                }
+                let r = stream.push(t, &m, |o| {
+                    if let Some(prev) = last.take_if(|p| p.t_nanos != o.t_nanos)
+                        && write_err.is_none()
+                    {
+                        match rw.write(sink, &prev) {
+                            Ok(()) => summary.rows += 1,
+                            Err(e) => write_err = Some(e),
+                        }
+                    }
+                    last = Some(*o);
+                });
+                if let Some(e) = write_err.take() {
+                    return Err(e.into());
+                }
+                if let Err(rej) = r {
+                    let key = format!("{rej}");
+                    let reason = key.split(" at ").next().unwrap_or(&key).to_owned();
+                    push_warning(
+                        &mut summary,
+                        &reason,
+                        format!("{}:{line}: rejected: {rej}", paths[src].display()),
+                    );
+                }
+            }
+        }
+        stream.flush(|o| {
+            if let Some(prev) = last.take_if(|p| p.t_nanos != o.t_nanos) {
+                write_err = write_err.take().or_else(|| rw.write(sink, &prev).err());
+                summary.rows += 1;
+            }
+            last = Some(*o);
+        });
+        if let Some(prev) = last.take() {
+            rw.write(sink, &prev)?;
+            summary.rows += 1;
+        }
+        if let Some(e) = write_err {
+            return Err(e.into());
+        }
+        sink.flush()?;
+        Ok(reader.join().unwrap_or(0))
+    })?;
+    if rejected_markers > 0 {
+        summary.rejected.insert("unknown mark id".into(), rejected_markers);
+    }
+    if let Some(f) = file {
+        f.finish()?;
+    }
+    Ok(summary)
+}
+
+/// Measurements per message between the reading and the fusing thread.
+const BATCH: usize = 4096;
+
+/// A batch of located measurements and the reader's progress.
+struct Batch {
+    items: Vec<crate::log::Located>,
+    read: u64,
+    total: u64,
+}
+
+fn push_warning(s: &mut Summary, kind: &str, text: String) {
+    let n = s.rejected.entry(kind.to_owned()).or_insert(0);
+    *n += 1;
+    if *n <= 5 {
+        s.warnings.push(text);
+    }
+}
+
+/// Watches each stream for gaps.
+struct GapWatch {
+    limit_s: f64,
+    last: [Option<i64>; 4],
+    usual_s: [Option<f64>; 4],
+}
+
+impl GapWatch {
+    fn new(limit_s: f64) -> Self {
+        Self { limit_s, last: [None; 4], usual_s: [None; 4] }
+    }
+
+    fn see(&mut self, m: &Measurement, t: i64, path: &Path) -> Option<String> {
+        let i = match m {
+            Measurement::Odometry { .. } => 0,
+            Measurement::Imu { .. } => 1,
+            Measurement::Mag { .. } => 2,
+            Measurement::Landmark(_) => 3,
+        };
+        let prev = self.last[i].replace(t)?;
+        let gap = (t - prev) as f64 * 1e-9;
+        let usual = *self.usual_s[i].get_or_insert(gap);
+        if gap < usual {
+            self.usual_s[i] = Some(gap);
+        }
+        let limit = if i < 2 { self.limit_s } else { self.limit_s.max(5.0 * usual) };
+        (gap > limit).then(|| {
+            let what = if i < 2 { "; the sensor is treated as failed during it" } else { "" };
+            format!("{}: a gap of {gap:.3} s before t = {} s{what}", path.display(), secs_text(t))
+        })
+    }
+}

@@ -1,0 +1,232 @@
+//! `locfuse fuse` and `locfuse eval` on simulated logs, and on bad input.
+
+use std::fs;
+use std::path::Path;
+
+use serde_json::Value;
+
+use crate::util::{fails, locfuse, ok, simulated_log};
+
+fn p(path: &Path) -> &str {
+    path.to_str().expect("UTF-8 path")
+}
+
+fn eval_json(truth: &Path, est: &Path) -> Value {
+    serde_json::from_str(&ok(&["eval", "--truth", p(truth), "--estimate", p(est), "--json"])).expect("JSON")
+}
+
+#[test]
+fn both_methods_fuse_a_simulated_log_and_eval_reports_small_errors() {
+    let dir = simulated_log("20", &[]);
+    let d = dir.path();
+    let truth = d.join("ground_truth.csv");
+    let imu_rows = fs::read_to_string(d.join("imu.csv")).unwrap().lines().count() - 1;
+    for method in ["mse", "mse-paper", "ekf"] {
+        let est = d.join(format!("{method}.csv"));
+        ok(&["fuse", p(d), "--method", method, "--out", p(&est)]);
+        let text = fs::read_to_string(&est).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some("t,x,y,z,roll,pitch,yaw,mse_x,mse_y,mse_z,mse_roll,mse_pitch,mse_yaw"));
+        assert_eq!(lines.count(), imu_rows, "{method}: one row per IMU sample");
+        let m = eval_json(&truth, &est);
+        assert_eq!(m["samples"].as_u64(), Some(u64::try_from(imu_rows).unwrap()));
+        let xyz = m["rmse_xyz_m"].as_f64().unwrap();
+        let yaw = m["rmse_yaw_rad"].as_f64().unwrap();
+        assert!(xyz < 0.02 && yaw < 0.05, "{method}: {m}");
+        for k in
+            ["total_rmse_rad", "heading_rmse_rad", "inclination_rmse_rad", "rmse_roll_rad", "rmse_pitch_rad"]
+        {
+            assert!(m[k].as_f64().unwrap() < 0.05, "{method} {k}: {m}");
+        }
+        // The total orientation error bounds its parts.
+        let tot = m["total_rmse_rad"].as_f64().unwrap();
+        assert!(
+            tot + 1e-12 >= m["heading_rmse_rad"].as_f64().unwrap()
+                && tot + 1e-12 >= m["inclination_rmse_rad"].as_f64().unwrap()
+        );
+    }
+}
+
+#[test]
+fn tum_output_gives_the_same_position_rmse() {
+    let dir = simulated_log("10", &[]);
+    let d = dir.path();
+    let (csv, tum, truth_tum) = (d.join("e.csv"), d.join("e.tum"), d.join("t.tum"));
+    ok(&["fuse", p(d), "--out", p(&csv)]);
+    ok(&["fuse", p(d), "--format", "tum", "--out", p(&tum)]);
+    ok(&["to-tum", p(&d.join("ground_truth.csv")), "--out", p(&truth_tum)]);
+    let a = eval_json(&d.join("ground_truth.csv"), &csv);
+    let b = eval_json(&truth_tum, &tum);
+    let (x, y) = (a["rmse_xyz_m"].as_f64().unwrap(), b["rmse_xyz_m"].as_f64().unwrap());
+    assert!((x - y).abs() < 1e-9 * x.max(1e-9), "{x} vs {y}");
+    let (x, y) = (a["total_rmse_rad"].as_f64().unwrap(), b["total_rmse_rad"].as_f64().unwrap());
+    assert!((x - y).abs() < 1e-9, "{x} vs {y}");
+    let first = fs::read_to_string(&tum).unwrap();
+    assert_eq!(first.lines().next().unwrap().split(' ').count(), 8);
+}
+
+#[test]
+fn without_odometry_only_the_attitude_is_estimated() {
+    let dir = simulated_log("10", &[]);
+    let d = dir.path();
+    let est = d.join("att.csv");
+    let o = locfuse(&["fuse", p(d), "--sensors", "gyro,accel,mag", "--out", p(&est)], None);
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("attitude only"));
+    let text = fs::read_to_string(&est).unwrap();
+    let row = text.lines().nth(5).unwrap();
+    assert!(row.split(',').nth(1) == Some("") && row.split(',').nth(3) == Some(""), "{row}");
+    let m = eval_json(&d.join("ground_truth.csv"), &est);
+    assert!(m["rmse_xyz_m"].is_null());
+    assert!(m["total_rmse_rad"].as_f64().unwrap() < 0.05);
+    // Attitude-only truth: angle metrics only.
+    let truth = fs::read_to_string(d.join("ground_truth.csv")).unwrap();
+    let att: Vec<String> = truth
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            [f[0], f[4], f[5], f[6]].join(",")
+        })
+        .collect();
+    let att_path = d.join("attitude_truth.csv");
+    fs::write(&att_path, att.join("\n") + "\n").unwrap();
+    let est_full = d.join("full.csv");
+    ok(&["fuse", p(d), "--out", p(&est_full)]);
+    let m = eval_json(&att_path, &est_full);
+    assert!(m["rmse_xyz_m"].is_null() && m["rmse_yaw_rad"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn a_requested_sensor_without_a_file_is_an_error() {
+    let dir = simulated_log("2", &[]);
+    fs::remove_file(dir.path().join("magnetometer.csv")).unwrap();
+    let err = fails(&["fuse", p(dir.path()), "--sensors", "odometry,mag"]);
+    assert!(err.contains("magnetometer.csv"), "{err}");
+    let err = fails(&["fuse", p(dir.path()), "--sensors", "odometry,compass"]);
+    assert!(err.contains("unknown sensor `compass`"), "{err}");
+}
+
+#[test]
+fn a_gap_is_reported_and_the_run_goes_on() {
+    let dir = simulated_log("6", &[]);
+    let imu = dir.path().join("imu.csv");
+    let text = fs::read_to_string(&imu).unwrap();
+    let kept: Vec<&str> = text
+        .lines()
+        .filter(|l| {
+            l.starts_with('t')
+                || !l.split(',').next().unwrap().parse::<f64>().is_ok_and(|t| (2.0..3.0).contains(&t))
+        })
+        .collect();
+    fs::write(&imu, kept.join("\n") + "\n").unwrap();
+    let est = dir.path().join("e.csv");
+    let o = locfuse(&["fuse", p(dir.path()), "--out", p(&est)], None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("gap of 1.00") && err.contains("imu.csv"), "{err}");
+}
+
+/// Edit one file of a fresh log, run fuse, expect a clean failure whose message contains each
+/// of `expect`, and no output file.
+fn bad(file: &str, edit: impl Fn(&str) -> String, expect: &[&str]) {
+    let dir = simulated_log("2", &[]);
+    let path = dir.path().join(file);
+    if let Ok(text) = fs::read_to_string(&path) {
+        let new = edit(&text);
+        if new.is_empty() && file == "robot.toml" {
+            fs::remove_file(&path).expect("remove robot.toml");
+        } else {
+            fs::write(&path, new).expect("write the edited file");
+        }
+    }
+    let out = dir.path().join("estimate.csv");
+    let err = fails(&["fuse", p(dir.path()), "--out", p(&out)]);
+    for e in expect {
+        assert!(err.contains(e), "expected `{e}` in: {err}");
+    }
+    assert!(!out.exists(), "a failed run left {}", out.display());
+    let leftovers: Vec<_> = fs::read_dir(dir.path())
+        .expect("the log directory")
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+fn replace_line(text: &str, n: usize, with: &str) -> String {
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    with.clone_into(&mut lines[n]);
+    lines.join("\n") + "\n"
+}
+
+#[test]
+fn bad_csv_input_fails_cleanly_naming_file_line_and_column() {
+    bad(
+        "imu.csv",
+        |t| t.replacen("t,gx,gy,gz,ax,ay,az", "t,gx,gy,gz,ax,ay", 1),
+        &["imu.csv:1", "missing column(s) az"],
+    );
+    bad(
+        "imu.csv",
+        |t| t.replacen("t,gx,gy,gz,ax,ay,az", "t,gx,gy,gz,ax,ay,az,temp", 1),
+        &["imu.csv:1", "unexpected column(s) temp"],
+    );
+    bad(
+        "imu.csv",
+        |t| replace_line(t, 5, "0.020000000,0.1,abc,0,0,0,-9.81"),
+        &["imu.csv:6", "column `gy`", "`abc` is not a number"],
+    );
+    bad(
+        "imu.csv",
+        |t| replace_line(t, 7, "0.030000000,0.1,0,NaN,0,0,-9.81"),
+        &["imu.csv:8", "column `gz`", "not finite"],
+    );
+    bad(
+        "odometry.csv",
+        |t| replace_line(t, 4, "0.001,0,0"),
+        &["odometry.csv:5", "column `t`", "time goes backwards"],
+    );
+    bad("magnetometer.csv", |_| String::new(), &["magnetometer.csv:1", "empty"]);
+    bad("landmarks.csv", |t| t.lines().next().unwrap().to_owned() + "\n", &["landmarks.csv", "no data rows"]);
+    bad(
+        "imu.csv",
+        |t| {
+            let mut s = t.trim_end().to_owned();
+            s.truncate(s.len() - 7);
+            s
+        },
+        &["imu.csv:", "truncated"],
+    );
+    bad(
+        "imu.csv",
+        |t| replace_line(t, 3, "0.010000000,0.1,0"),
+        &["imu.csv:4", "3 fields where the header has 7"],
+    );
+    bad(
+        "imu.csv",
+        |t| replace_line(t, 9, "0.040000000,0.1,0,0,0,0,-1200"),
+        &["imu.csv:10", "column `az`", "physical limit"],
+    );
+}
+
+#[test]
+fn bad_robot_toml_fails_cleanly_naming_the_key() {
+    bad("robot.toml", |_| String::new(), &["robot.toml", "missing"]);
+    bad("robot.toml", |t| t.replacen("[gyro]", "[gyro", 1), &["robot.toml:"]);
+    bad(
+        "robot.toml",
+        |t| t.replacen("[gyro]\n", "[gyro]\nbias_rad_per_s = 0.1\n", 1),
+        &["robot.toml:", "unknown field `bias_rad_per_s`"],
+    );
+    bad(
+        "robot.toml",
+        |t| t.replacen("wheel_radius_m = 0.0205", "wheel_radius_m = -0.0205", 1),
+        &["robot.toml:4", "robot.wheel_radius_m", "out of range"],
+    );
+    bad("robot.toml", |t| t.replacen("rms_ut = 2.0\n", "", 1), &["robot.toml", "rms_ut"]);
+    bad(
+        "robot.toml",
+        |t| t.replacen("relative_error = 0.027", "relative_error = \"lots\"", 1),
+        &["robot.toml:", "relative_error"],
+    );
+}
