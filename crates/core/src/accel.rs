@@ -54,6 +54,27 @@ pub fn tilt_ignoring_own_accel(
     (Estimate::new(roll, mr), Estimate::new(pitch, mp))
 }
 
+/// Roll and pitch without odometry, weighted by how far the reading's norm is from gravity:
+/// Eqs. (38) and (43)–(44) with the per-axis MSE of Eqs. (40)–(42) extended by the deviation
+/// `d = |a'| − g`, a measured lower bound on the own acceleration of this sample:
+/// `MSE(g'x) = MSE(g'y) = a_RMS² + bound² + d²`, `MSE(g'z) = a_RMS² + d²`. At rest `d ≈ 0` and
+/// this is (40)–(42); under a shock or a sharp turn the accelerometer loses its weight.
+pub fn tilt_weighted_by_norm(
+    specific_force_m_per_s2: &Vector3<f64>,
+    a_rms_m_per_s2: f64,
+    own_accel_bound_m_per_s2: f64,
+    gravity_m_per_s2: f64,
+) -> (Estimate, Estimate) {
+    let g = -specific_force_m_per_s2;
+    let d = g.norm() - gravity_m_per_s2;
+    let (n2, b2, d2) =
+        (a_rms_m_per_s2 * a_rms_m_per_s2, own_accel_bound_m_per_s2 * own_accel_bound_m_per_s2, d * d);
+    let mse_g = Vector3::new(n2 + b2 + d2, n2 + b2 + d2, n2 + d2);
+    let (roll, pitch) = tilt_from_gravity(&g);
+    let (mr, mp) = tilt_mse(&g, &mse_g);
+    (Estimate::new(roll, mr), Estimate::new(pitch, mp))
+}
+
 /// Roll and pitch with the own acceleration `[a_fwd, a_rad, 0]` from odometry removed,
 /// Eqs. (64)–(66): `g'_ao = −(a' − [a_fwd, a_rad, 0])`.
 pub fn tilt_with_own_accel(
@@ -112,6 +133,18 @@ mod tests {
         assert!((r.value - 0.1).abs() < 1e-12 && (p.value + 0.3).abs() < 1e-12);
         let (r0, _) = tilt_ignoring_own_accel(&a, 0.11, 0.0, 0.0);
         assert!((r0.value - 0.1).abs() > 0.05, "own acceleration must bias the naive tilt");
+    }
+
+    #[test]
+    fn norm_weighting_distrusts_a_shock_and_matches_eqs_40_42_at_rest() {
+        let a = at_rest(Euler::new(0.2, -0.1, 0.0));
+        let (r0, p0) = tilt_ignoring_own_accel(&a, 0.11, 0.5, 0.5);
+        let (r1, p1) = tilt_weighted_by_norm(&a, 0.11, 0.5, G);
+        // At rest (|a| = g) the z-axis MSE differs only by the bound: close to (40)–(42).
+        assert!((r1.value - r0.value).abs() < 1e-12 && (p1.mse / p0.mse - 1.0).abs() < 0.05);
+        let shock = a * 3.0;
+        let (r2, p2) = tilt_weighted_by_norm(&shock, 0.11, 0.5, G);
+        assert!(r2.mse > 50.0 * r1.mse && p2.mse > 50.0 * p1.mse, "{r2:?} {p2:?}");
     }
 
     #[test]

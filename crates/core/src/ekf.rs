@@ -263,6 +263,43 @@ impl Ekf {
     }
 }
 
+impl Ekf {
+    /// The accelerometer update (73): the gravity direction `−(a − own)/|a − own|` against
+    /// `Rᵀ·e_z`; without odometry the noise grows with the own-acceleration bound, the norm
+    /// deviation and the innovation, as in the fusion method. Returns whether it was applied.
+    fn update_accel(&mut self, a: &Vector3<f64>, own: Option<Vector3<f64>>) -> bool {
+        let sp = self.p.sensors;
+        let g = -(a - own.unwrap_or_else(Vector3::zeros));
+        let n = g.norm();
+        if n <= 1e-3 {
+            return false;
+        }
+        let y = g / n;
+        let (h_x, h) = Self::direction_model(&self.x, &Vector3::z());
+        let s2 = sq(sp.accel_rms_m_per_s2 / n);
+        let (own_xy, own_z) = match own {
+            Some(_) => (0.0, 0.0),
+            None if sp.accel_weight_by_norm => {
+                let d2 = sq(n - sp.gravity_m_per_s2);
+                ((sq(sp.own_accel_bound_m_per_s2) + d2) / (n * n), d2 / (n * n))
+            }
+            None => (sq(sp.own_accel_bound_m_per_s2 / n), 0.0),
+        };
+        let e = y - h_x;
+        let r0 = Vector3::new(s2 + own_xy, s2 + own_xy, s2 + own_z);
+        // Without odometry: the part of each squared innovation that S = H·P·Hᵀ + R does not
+        // explain is taken as own acceleration and added to R.
+        let robust = if own.is_none() && sp.accel_weight_by_innovation {
+            let s_pred = (h * self.cov * h.transpose()).diagonal() + r0;
+            Vector3::from_fn(|i, _| (e[i] * e[i] - s_pred[i]).max(0.0))
+        } else {
+            Vector3::zeros()
+        };
+        let r = Matrix3::from_diagonal(&(r0 + robust));
+        self.update(&e, &h, &r)
+    }
+}
+
 impl Estimator for Ekf {
     fn step(&mut self, input: &StepInput) -> SensorSet {
         let sp = self.p.sensors;
@@ -313,20 +350,10 @@ impl Estimator for Ekf {
         let yaw_rate = if dt > 0.0 { angle_diff(self.x[IDX_YAW], prev_yaw) / dt } else { 0.0 };
 
         // Accelerometer (73), gravity direction with the own acceleration removed.
-        if let Some(a) = input.accel_m_per_s2 {
-            let own = input.own_accel.map(|o| o.body_m_per_s2());
-            let g = -(a - own.unwrap_or_else(Vector3::zeros));
-            let n = g.norm();
-            if n > 1e-3 {
-                let y = g / n;
-                let (h_x, h) = Self::direction_model(&self.x, &Vector3::z());
-                let s2 = sq(sp.accel_rms_m_per_s2 / n);
-                let own2 = if own.is_none() { sq(sp.own_accel_bound_m_per_s2 / n) } else { 0.0 };
-                let r = Matrix3::from_diagonal(&Vector3::new(s2 + own2, s2 + own2, s2));
-                if self.update(&(y - h_x), &h, &r) {
-                    fused = fused.with(SensorKind::Accel);
-                }
-            }
+        if let Some(a) = input.accel_m_per_s2
+            && self.update_accel(&a, input.own_accel.map(|o| o.body_m_per_s2()))
+        {
+            fused = fused.with(SensorKind::Accel);
         }
 
         // Magnetometer (74), aged by (51) with the heading rate.

@@ -274,6 +274,12 @@ pub struct StreamParams {
     pub imu_timeout_secs: f64,
     /// Odometric axle width b for Eq. (63) (m). Default 0.053 (e-puck).
     pub axle_width_m: f64,
+    /// A known gyro bias subtracted from every gyro sample (rad/s). Default 0.
+    pub gyro_bias_rad_per_s: Vector3<f64>,
+    /// If > 0: the robot is at rest for this long from its first gyro sample (s), and the mean
+    /// gyro reading over that time is its bias (on top of [`Self::gyro_bias_rad_per_s`]). The
+    /// running mean so far is subtracted meanwhile, so the estimate is causal. Default 0 (off).
+    pub gyro_rest_calibration_secs: f64,
 }
 
 impl Default for StreamParams {
@@ -284,6 +290,8 @@ impl Default for StreamParams {
             odometry_timeout_secs: 0.25,
             imu_timeout_secs: 0.25,
             axle_width_m: 0.053,
+            gyro_bias_rad_per_s: Vector3::zeros(),
+            gyro_rest_calibration_secs: 0.0,
         }
     }
 }
@@ -327,6 +335,8 @@ pub struct Stream<E> {
     q_len: usize,
     imu_last: Option<i64>,
     gyro_prev: Option<(i64, Vector3<f64>)>,
+    /// Rest calibration: first gyro stamp, sum and count of the samples in the window.
+    gyro_rest: Option<(i64, Vector3<f64>, u32)>,
     pending_mag: Option<(i64, Vector3<f64>)>,
     pending_landmark: Option<(i64, LandmarkFix)>,
 }
@@ -348,6 +358,7 @@ impl<E: Estimator> Stream<E> {
             q_len: 0,
             imu_last: None,
             gyro_prev: None,
+            gyro_rest: None,
             pending_mag: None,
             pending_landmark: None,
         }
@@ -474,8 +485,32 @@ impl<E: Estimator> Stream<E> {
         }
     }
 
-    fn on_imu(&mut self, s: ImuSample, on_step: &mut impl FnMut(&StepOutput)) {
+    /// The gyro bias to subtract at `t_nanos`, after learning from sample `w` (see
+    /// [`StreamParams::gyro_rest_calibration_secs`]).
+    fn gyro_bias(&mut self, t_nanos: i64, w: &Vector3<f64>) -> Vector3<f64> {
+        let fixed = self.params.gyro_bias_rad_per_s;
+        if self.params.gyro_rest_calibration_secs <= 0.0 {
+            return fixed;
+        }
+        let (t0, sum, n) = self.gyro_rest.get_or_insert((t_nanos, Vector3::zeros(), 0));
+        if secs(t_nanos - *t0) <= self.params.gyro_rest_calibration_secs {
+            *sum += w - fixed;
+            *n += 1;
+        }
+        fixed + *sum / f64::from((*n).max(1))
+    }
+
+    /// The learned gyro bias so far (rad/s), configured plus rest calibration.
+    pub fn gyro_bias_estimate(&self) -> Vector3<f64> {
+        let learned = self.gyro_rest.map_or(Vector3::zeros(), |(_, s, n)| s / f64::from(n.max(1)));
+        self.params.gyro_bias_rad_per_s + learned
+    }
+
+    fn on_imu(&mut self, mut s: ImuSample, on_step: &mut impl FnMut(&StepOutput)) {
         self.imu_last = Some(s.t_nanos);
+        if let Some(w) = s.gyro {
+            s.gyro = Some(w - self.gyro_bias(s.t_nanos, &w));
+        }
         if !self.params.sensors.contains(SensorKind::Odometry) || !self.odometry_alive_at(s.t_nanos) {
             // No odometer to wait for: release what waited for it, then step.
             while let Some(q) = self.pop() {

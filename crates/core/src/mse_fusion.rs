@@ -25,10 +25,10 @@
 
 use nalgebra::Vector3;
 
-use crate::accel::{tilt_ignoring_own_accel, tilt_with_own_accel};
+use crate::accel::{tilt_ignoring_own_accel, tilt_weighted_by_norm, tilt_with_own_accel};
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
-use crate::math::{atan2, sin_cos};
+use crate::math::{atan2, sin_cos, sq};
 use crate::odometry::{self, OdometryParams};
 use crate::pose::{
     AngleEntries, Euler, Mat4, PoseMse, SinCos, euler_mse_from_entries, euler_of, mse_from_euler_sc,
@@ -60,6 +60,17 @@ pub struct MseFusionParams {
     /// The own acceleration assumed along x and y when no odometry can remove it (a_fwd and
     /// a_rad of Eqs. (40)–(41)) (m/s²). Default 0.5.
     pub own_accel_bound_m_per_s2: f64,
+    /// Without odometry, also weigh each accelerometer sample by how far its norm is from
+    /// gravity ([`crate::accel::tilt_weighted_by_norm`]); `false` is Eqs. (40)–(44) with the
+    /// bound alone. Default `true`.
+    pub accel_weight_by_norm: bool,
+    /// Without odometry, also add to the MSE of the accelerometer's roll and pitch the part of
+    /// the square of their difference from the propagated roll and pitch that the two MSEs do
+    /// not explain (a robust weight: a sample that disagrees by Δ moves the estimate by at most
+    /// about MSE/Δ). Default `true`.
+    pub accel_weight_by_innovation: bool,
+    /// Gravity for that weighting (m/s²). Default 9.81.
+    pub gravity_m_per_s2: f64,
     /// Magnetometer RMS noise per axis B_RMS (µT), Eqs. (48)–(49). Default 2 (Table 3).
     pub mag_rms_ut: f64,
     /// Magnetic declination added to the magnetic heading (rad). Default 0.
@@ -75,6 +86,9 @@ impl Default for MseFusionParams {
             gyro_rms_rad_per_s: libm::hypot(0.7f64.to_radians(), 0.1f64.to_radians()),
             accel_rms_m_per_s2: 0.11,
             own_accel_bound_m_per_s2: 0.5,
+            accel_weight_by_norm: true,
+            accel_weight_by_innovation: true,
+            gravity_m_per_s2: 9.81,
             mag_rms_ut: 2.0,
             declination_rad: 0.0,
             variant: Variant::Consistent,
@@ -126,6 +140,7 @@ impl MseFusionParams {
         positive(self.accel_rms_m_per_s2, "accel_rms_m_per_s2")?;
         non_negative(self.own_accel_bound_m_per_s2, "own_accel_bound_m_per_s2")?;
         positive(self.mag_rms_ut, "mag_rms_ut")?;
+        positive(self.gravity_m_per_s2, "gravity_m_per_s2")?;
         if !self.declination_rad.is_finite() {
             return Err(ParamError::NonFinite("declination_rad"));
         }
@@ -211,6 +226,38 @@ impl MseFusion {
             pose.mse_position_m2.map(cap),
         );
     }
+}
+
+/// Step 2: the accelerometer's roll and pitch with their MSEs: Eqs. (64)–(66) with the own
+/// acceleration from odometry; without it, Eqs. (38), (40)–(44) with the bound, optionally
+/// weighted by the norm ([`tilt_weighted_by_norm`]) and by the disagreement with the
+/// propagated `roll`, `pitch` (taken as own acceleration and added to the sample's MSE).
+fn accel_tilt(
+    p: &MseFusionParams,
+    a: &Vector3<f64>,
+    own: Option<&crate::odometry::OwnAcceleration>,
+    roll: Estimate,
+    pitch: Estimate,
+) -> (Estimate, Estimate) {
+    let Some(own) = own else {
+        let (ra, pa) = if p.accel_weight_by_norm {
+            tilt_weighted_by_norm(a, p.accel_rms_m_per_s2, p.own_accel_bound_m_per_s2, p.gravity_m_per_s2)
+        } else {
+            let b = p.own_accel_bound_m_per_s2;
+            tilt_ignoring_own_accel(a, p.accel_rms_m_per_s2, b, b)
+        };
+        if !p.accel_weight_by_innovation {
+            return (ra, pa);
+        }
+        // Only the part of the squared disagreement that the two MSEs do not explain counts, so
+        // a large prior uncertainty (the start) is not mistaken for own acceleration.
+        let inflate = |x: Estimate, prior: Estimate| {
+            let excess = sq(angle_diff(x.value, prior.value)) - (x.mse + prior.mse);
+            Estimate::new(x.value, x.mse + excess.max(0.0))
+        };
+        return (inflate(ra, roll), inflate(pa, pitch));
+    };
+    tilt_with_own_accel(a, &own.body_m_per_s2(), p.accel_rms_m_per_s2)
 }
 
 /// One propagated pose of step 1 with the MSEs that Algorithm 1 reads from it.
@@ -305,15 +352,7 @@ impl Estimator for MseFusion {
         // Steps 2–3 (tilt): α_ao, β_ao by (64)–(66), or by (38), (40)–(44) when no odometry
         // gives the own acceleration; then α_aog, β_aog by (67)–(68).
         if let Some(a) = input.accel_m_per_s2 {
-            let (ra, pa) = match input.own_accel {
-                Some(own) => tilt_with_own_accel(&a, &own.body_m_per_s2(), p.accel_rms_m_per_s2),
-                None => tilt_ignoring_own_accel(
-                    &a,
-                    p.accel_rms_m_per_s2,
-                    p.own_accel_bound_m_per_s2,
-                    p.own_accel_bound_m_per_s2,
-                ),
-            };
+            let (ra, pa) = accel_tilt(p, &a, input.own_accel.as_ref(), roll, pitch);
             roll = fuse2_angle(roll, ra);
             pitch = fuse2_angle(pitch, pa);
             fused = fused.with(SensorKind::Accel);

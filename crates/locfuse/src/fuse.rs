@@ -31,6 +31,8 @@ pub struct Options {
     pub sensors: Option<SensorSet>,
     /// Output format.
     pub format: Format,
+    /// The robot description, if not `DIR/robot.toml`.
+    pub robot: Option<PathBuf>,
     /// A gap longer than this in the odometry or IMU stream (s) is reported, and the sensor is
     /// treated as failed during it. Magnetometer and landmark gaps are reported when longer
     /// than this and five of their usual intervals.
@@ -177,7 +179,7 @@ pub fn fuse(
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<Summary, FuseError> {
     let wanted = opts.sensors.unwrap_or(SensorSet::ALL);
-    let mut log = LogDir::open(dir, wanted)?;
+    let mut log = LogDir::open_with(dir, opts.robot.as_deref(), wanted)?;
     if let Some(req) = opts.sensors {
         for k in SensorKind::ALL {
             if req.contains(k) && !log.present.contains(k) {
@@ -190,7 +192,10 @@ pub fn fuse(
         }
     }
     let sensors = log.present;
-    let robot_path = dir.join("robot.toml").display().to_string();
+    if log.robot.initial.align_from_sensors {
+        align_initial_attitude(dir, opts.robot.as_deref(), &mut log.robot)?;
+    }
+    let robot_path = opts.robot.clone().unwrap_or_else(|| dir.join("robot.toml")).display().to_string();
     let est = estimator(&log.robot, opts.method)
         .map_err(|e| FuseError::Param { path: robot_path, reason: e.to_string() })?;
     let sp = StreamParams {
@@ -304,6 +309,46 @@ pub fn fuse(
         f.finish()?;
     }
     Ok(summary)
+}
+
+/// `[initial] align_from_sensors`: roll and pitch from the first accelerometer sample, the
+/// heading from the first magnetometer sample after it (tilt-compensated with that roll and
+/// pitch, plus the declination). Reads the log's first rows again; the main pass is untouched.
+fn align_initial_attitude(
+    dir: &Path,
+    robot: Option<&Path>,
+    cfg: &mut crate::log::RobotConfig,
+) -> Result<(), LogError> {
+    let mut log =
+        LogDir::open_with(dir, robot, SensorSet::NONE.with(SensorKind::Accel).with(SensorKind::Mag))?;
+    let mut tilt: Option<(f64, f64)> = None;
+    let mut yaw = None;
+    while let Some((_, m)) = log.next_measurement()? {
+        match m {
+            Measurement::Imu { accel_m_per_s2: Some(a), .. } if tilt.is_none() => {
+                tilt = Some(locfuse_core::accel::tilt_from_gravity(&-a));
+            }
+            Measurement::Mag { field_ut } => {
+                if let Some((r, p)) = tilt {
+                    let e = |v| locfuse_core::Estimate::new(v, 0.0);
+                    let decl = cfg.magnetometer.map_or(0.0, |m| m.declination_rad);
+                    yaw = Some(locfuse_core::mag::heading(&field_ut, e(r), e(p), 1.0, decl).value);
+                }
+            }
+            _ => {}
+        }
+        if tilt.is_some() && (yaw.is_some() || !log.present.contains(SensorKind::Mag)) {
+            break;
+        }
+    }
+    if let Some((r, p)) = tilt {
+        cfg.initial.roll_rad = r;
+        cfg.initial.pitch_rad = p;
+    }
+    if let Some(y) = yaw {
+        cfg.initial.yaw_rad = y;
+    }
+    Ok(())
 }
 
 /// Measurements per message between the reading and the fusing thread.

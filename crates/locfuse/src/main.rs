@@ -96,6 +96,9 @@ enum Command {
         /// treated as failed during it (s).
         #[arg(long, default_value_t = 0.25)]
         gap_limit: f64,
+        /// Read the robot description from this file instead of DIR/robot.toml.
+        #[arg(long)]
+        robot: Option<PathBuf>,
     },
     /// Compare an estimate with the truth: RMSE of position (Eq. (82)) and angles, orientation
     /// errors, maximum and final errors.
@@ -297,8 +300,8 @@ fn run() -> Result<()> {
         Command::Bench { duration, method, repeat, seed, json } => {
             bench(duration, method, repeat, seed, json)
         }
-        Command::Fuse { dir, method, sensors, out, format, gap_limit } => {
-            fuse(&dir, method, sensors.as_deref(), out.as_deref(), format, gap_limit)
+        Command::Fuse { dir, method, sensors, out, format, gap_limit, robot } => {
+            fuse(&dir, method, sensors.as_deref(), out.as_deref(), format, gap_limit, robot)
         }
         Command::Eval { truth, estimate, json } => eval(&truth, &estimate, json),
         Command::ToTum { input, out } => to_tum(&input, &out),
@@ -436,6 +439,7 @@ fn fuse(
     out: Option<&Path>,
     format: FormatArg,
     gap_limit: f64,
+    robot: Option<PathBuf>,
 ) -> Result<()> {
     use locfuse::fuse::{Format, Options, parse_sensors};
     if !(gap_limit.is_finite() && gap_limit > 0.0) {
@@ -448,7 +452,7 @@ fn fuse(
         MethodArg::Ekf => locfuse::setup::Method::Ekf,
     };
     let format = if format == FormatArg::Csv { Format::Csv } else { Format::Tum };
-    let opts = Options { method, sensors, format, gap_limit_s: gap_limit };
+    let opts = Options { method, sensors, format, gap_limit_s: gap_limit, robot };
     let bar = progress_bar(0, "bytes");
     let summary = locfuse::fuse::fuse(dir, &opts, out, &mut |read, total| {
         bar.set_length(total);

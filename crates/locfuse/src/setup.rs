@@ -70,6 +70,8 @@ pub fn mse_params(robot: &RobotConfig, variant: Variant) -> MseFusionParams {
     if let Some(a) = robot.accelerometer {
         p.accel_rms_m_per_s2 = a.rms_m_per_s2;
         p.own_accel_bound_m_per_s2 = a.own_accel_bound_m_per_s2;
+        p.accel_weight_by_norm = a.weight_by_norm.unwrap_or(true);
+        p.accel_weight_by_innovation = a.weight_by_innovation.unwrap_or(true);
     }
     if let Some(m) = robot.magnetometer {
         p.mag_rms_ut = m.rms_ut;
@@ -95,6 +97,11 @@ pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
     StreamParams {
         sensors,
         axle_width_m: robot.robot.map_or(StreamParams::default().axle_width_m, |r| r.axle_width_m),
+        gyro_bias_rad_per_s: robot
+            .gyro
+            .and_then(|g| g.bias_rad_per_s)
+            .map_or_else(Vector3::zeros, Vector3::from),
+        gyro_rest_calibration_secs: robot.gyro.and_then(|g| g.rest_calibration_s).unwrap_or(0.0),
         ..StreamParams::default()
     }
 }

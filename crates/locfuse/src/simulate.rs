@@ -33,10 +33,16 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             ticks_per_turn: f64::from(c.ticks_per_turn),
         }),
         odometry: Some(OdometrySection { relative_error: c.slip_rms }),
-        gyro: Some(GyroSection { rms_rad_per_s: c.gyro.rms_error() }),
+        gyro: Some(GyroSection {
+            rms_rad_per_s: c.gyro.rms_error(),
+            bias_rad_per_s: None,
+            rest_calibration_s: None,
+        }),
         accelerometer: Some(AccelSection {
             rms_m_per_s2: c.accel.rms_error(),
             own_accel_bound_m_per_s2: 0.5,
+            weight_by_norm: None,
+            weight_by_innovation: None,
         }),
         magnetometer: Some(MagSection {
             rms_ut: c.mag.rms_error(),
@@ -72,6 +78,7 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             position_rms_m: 0.0,
             roll_pitch_rms_rad: slope,
             yaw_rms_rad: 0.0,
+            align_from_sensors: false,
         },
     }
 }

@@ -215,8 +215,8 @@ fn bad_robot_toml_fails_cleanly_naming_the_key() {
     bad("robot.toml", |t| t.replacen("[gyro]", "[gyro", 1), &["robot.toml:"]);
     bad(
         "robot.toml",
-        |t| t.replacen("[gyro]\n", "[gyro]\nbias_rad_per_s = 0.1\n", 1),
-        &["robot.toml:", "unknown field `bias_rad_per_s`"],
+        |t| t.replacen("[gyro]\n", "[gyro]\noffset_rad_per_s = 0.1\n", 1),
+        &["robot.toml:", "unknown field `offset_rad_per_s`"],
     );
     bad(
         "robot.toml",

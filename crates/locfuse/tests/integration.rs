@@ -1,5 +1,6 @@
 //! Integration tests of the `locfuse` binary: one test binary (ripgrep's layout).
 
+mod broad;
 mod fuse;
 mod reproduce;
 mod util;

@@ -176,9 +176,18 @@ impl LogDir {
     /// # Errors
     /// A missing or invalid `robot.toml`, a section missing for a present sensor, a file whose
     /// header or first row is wrong.
-    #[expect(clippy::too_many_lines, reason = "one check per sensor file, in the format's order")]
     pub fn open(dir: &Path, wanted: SensorSet) -> Result<Self, LogError> {
-        let robot_path = dir.join("robot.toml");
+        Self::open_with(dir, None, wanted)
+    }
+
+    /// [`Self::open`] with the robot description read from `robot` instead of
+    /// `dir/robot.toml` (for logs in a read-only place).
+    ///
+    /// # Errors
+    /// As [`Self::open`].
+    #[expect(clippy::too_many_lines, reason = "one check per sensor file, in the format's order")]
+    pub fn open_with(dir: &Path, robot: Option<&Path>, wanted: SensorSet) -> Result<Self, LogError> {
+        let robot_path = robot.map_or_else(|| dir.join("robot.toml"), Path::to_path_buf);
         if !robot_path.exists() {
             return Err(LogError::Config {
                 path: robot_path,

@@ -33,6 +33,13 @@ pub struct OdometrySection {
 pub struct GyroSection {
     /// RMS error per axis, bias included, ω_RMS of Eq. (34) (rad/s), > 0.
     pub rms_rad_per_s: f64,
+    /// A known bias, subtracted from every sample (rad/s). Optional, default `[0, 0, 0]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bias_rad_per_s: Option<[f64; 3]>,
+    /// The robot rests for this long at the start of every log (s): the mean gyro reading over
+    /// it is taken as the bias. Optional, default 0 (off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rest_calibration_s: Option<f64>,
 }
 
 /// `[accelerometer]`.
@@ -45,6 +52,14 @@ pub struct AccelSection {
     /// Eqs. (40)–(41) (m/s²), ≥ 0. Optional, default 0.5.
     #[serde(default = "default_own_accel", skip_serializing_if = "is_default_own_accel")]
     pub own_accel_bound_m_per_s2: f64,
+    /// Without odometry, also weigh each sample by how far its norm is from gravity
+    /// (docs/real-data.md). Optional, default true.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight_by_norm: Option<bool>,
+    /// Without odometry, also add the disagreement with the propagated tilt to the sample's
+    /// noise (docs/real-data.md). Optional, default true.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight_by_innovation: Option<bool>,
 }
 
 fn default_own_accel() -> f64 {
@@ -137,6 +152,11 @@ pub struct InitialSection {
     /// RMS error of the heading (rad), ≥ 0. Optional, default 0.
     #[serde(default)]
     pub yaw_rms_rad: f64,
+    /// Take roll and pitch from the first accelerometer sample (Eqs. (36)–(37)) and the heading
+    /// from the first magnetometer sample (Eqs. (45)–(47)) instead of the values above (the
+    /// RMS values above still apply). Optional, default false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub align_from_sensors: bool,
 }
 
 /// The whole `robot.toml`. A section is needed only when its sensor's file is in the log
@@ -276,6 +296,17 @@ impl RobotConfig {
         }
         if let Some(g) = &self.gyro {
             c.positive("gyro", "rms_rad_per_s", g.rms_rad_per_s)?;
+            for b in g.bias_rad_per_s.unwrap_or_default() {
+                c.range("gyro", "bias_rad_per_s", b, -10.0, 10.0, false)?;
+            }
+            c.range(
+                "gyro",
+                "rest_calibration_s",
+                g.rest_calibration_s.unwrap_or(0.0),
+                0.0,
+                f64::INFINITY,
+                false,
+            )?;
         }
         if let Some(a) = &self.accelerometer {
             c.positive("accelerometer", "rms_m_per_s2", a.rms_m_per_s2)?;

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Attitude and heading on the BROAD trials (docs/real-data.md): both methods (and the paper's
+# reading of its method), gyro + accelerometer + magnetometer, no odometry.
+#
+#   scripts/broad.sh [VARIANT]
+#
+# VARIANT changes data/broad/robot.toml for one experiment:
+#   default      the file as it is
+#   bound-only   accelerometer weighted by Eqs. (40)-(44) with the bound alone
+#   norm-only    ... plus the norm weighting, without the innovation weighting
+#   no-rest-cal  no gyro bias calibration at rest
+#   no-align     initial attitude 0 with a large RMS instead of aligned to the first samples
+# Data: D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD - A Benchmark for Robust Inertial
+# Orientation Estimation", Data 6(7):72, 2021 (CC BY 4.0).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+variant=${1:-default}
+data=${BROAD_DIR:-../shared/data/broad}
+cargo build --release --quiet --locked -p locfuse
+bin=target/release/locfuse
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+robot=$work/robot.toml
+cp data/broad/robot.toml "$robot"
+case $variant in
+  default) ;;
+  bound-only) printf '%s\n' '/^own_accel_bound/a weight_by_norm = false\nweight_by_innovation = false' > "$work/sed" ;;
+  norm-only) printf '%s\n' '/^own_accel_bound/a weight_by_innovation = false' > "$work/sed" ;;
+  no-rest-cal) printf '%s\n' '/^rest_calibration_s/d' > "$work/sed" ;;
+  no-align) printf '%s\n' '/^align_from_sensors/d' 's/^roll_pitch_rms_rad = .*/roll_pitch_rms_rad = 1.0/' 's/^yaw_rms_rad = .*/yaw_rms_rad = 3.0/' > "$work/sed" ;;
+  *) echo "unknown variant $variant" >&2; exit 2 ;;
+esac
+[ -f "$work/sed" ] && sed -i -f "$work/sed" "$robot"
+printf '%-36s %-10s %9s %9s %9s  (RMSE, degrees; variant %s)\n' trial method total heading inclin. "$variant"
+for dir in "$data"/*/; do
+  trial=$(basename "$dir")
+  for method in mse mse-paper ekf; do
+    "$bin" fuse "$dir" --robot "$robot" --method "$method" --out "$work/est.csv" 2>/dev/null
+    "$bin" eval --truth "$dir/ground_truth.csv" --estimate "$work/est.csv" --json |
+      python3 -c 'import json, math, sys
+d = json.load(sys.stdin)
+print("%-36s %-10s %9.2f %9.2f %9.2f" % (sys.argv[1], sys.argv[2], *(math.degrees(d[k]) for k in ("total_rmse_rad", "heading_rmse_rad", "inclination_rmse_rad"))))' "$trial" "$method"
+  done
+done
