@@ -328,14 +328,12 @@ mod tests {
         assert!((d - core::f64::consts::TAU * 0.0205).abs() < 1e-15);
     }
 
-    /// Monte Carlo check of Eqs. (19)–(21) and of (24) through (11): each wheel distance gets an
-    /// independent relative error of RMS δ. Tolerance 5 % (2·10⁴ samples: 1 % standard error).
+    /// Monte Carlo check of Eqs. (19)–(21): each wheel distance gets an independent relative
+    /// error of RMS δ. 2·10⁴ samples (1 % standard error); tolerance 6 %.
     ///
-    /// Findings recorded in docs/equations.md: (21) is exact; (19) is exact in the ε branch and an
-    /// over-estimate on turns (the arc is shorter than the chord sum); (20) is exact in the ε branch
-    /// but the arc branch's true MSE of Δy' can exceed it, because Δy' depends on Δγ² through
-    /// R_turn·(1 − cos Δγ); (23) bounds MSE(cos Δγ) by Δγ²·MSE(Δγ), which equals sin²Δγ·MSE(Δγ)
-    /// to first order, an over-estimate by Δγ²/sin²Δγ.
+    /// Finding (docs/equations.md): for the increments of one step (turns up to 0.15 rad here)
+    /// the "bounds" (19) and (20) are in fact the first-order MSEs, within a few per cent, and
+    /// (21) is exact to first order; they only become loose bounds as Δγ grows.
     #[test]
     fn increment_mse_against_monte_carlo() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
@@ -355,13 +353,32 @@ mod tests {
             let nf = f64::from(n);
             let (mx, my, mg) = (sx / nf, sy / nf, sg / nf);
             assert!((mg / inc.mse_dyaw_rad2 - 1.0).abs() < 0.05, "Δγ: {mg} vs {}", inc.mse_dyaw_rad2);
-            // (19): exact or an over-estimate.
-            assert!(mx <= inc.mse_dx_m2 * 1.05, "Δx': {mx} vs {}", inc.mse_dx_m2);
-            if (l - r) == 0.0 {
-                assert!((mx / inc.mse_dx_m2 - 1.0).abs() < 0.05);
-                assert!((my / inc.mse_dy_m2 - 1.0).abs() < 0.05, "Δy': {my} vs {}", inc.mse_dy_m2);
-            }
+            assert!((mx / inc.mse_dx_m2 - 1.0).abs() < 0.06, "Δx': {mx} vs {}", inc.mse_dx_m2);
+            assert!((my / inc.mse_dy_m2 - 1.0).abs() < 0.06, "Δy': {my} vs {}", inc.mse_dy_m2);
         }
+    }
+
+    /// Eqs. (22)–(23) against Monte Carlo: the first-order MSEs `cos²Δγ·MSE(Δγ)` and
+    /// `sin²Δγ·MSE(Δγ)` hold; the bounds used in `M_odo` over-estimate by `1/cos²Δγ` and
+    /// `Δγ²/sin²Δγ` (documented; both → 1 for small steps).
+    #[test]
+    fn sin_and_cos_of_the_turn_against_monte_carlo() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(15);
+        let normal = Normal::new(0.0, 1.0).unwrap();
+        let (g, sd) = (0.6f64, 1e-3f64);
+        let n = 100_000;
+        let (mut ss, mut sc) = (0.0, 0.0);
+        for _ in 0..n {
+            let gp = g + sd * normal.sample(&mut rng);
+            ss += (gp.sin() - g.sin()).powi(2);
+            sc += (gp.cos() - g.cos()).powi(2);
+        }
+        let (ms, mc) = (ss / f64::from(n), sc / f64::from(n));
+        let m = sd * sd;
+        assert!((ms / (g.cos().powi(2) * m) - 1.0).abs() < 0.02, "(22) first order");
+        assert!((mc / (g.sin().powi(2) * m) - 1.0).abs() < 0.02, "(23) first order");
+        // The bounds: MSE(Δγ) for sin, Δγ²·MSE(Δγ) for cos.
+        assert!(m > ms * 1.4 && g * g * m > mc * 1.05, "{} {}", m / ms, g * g * m / mc);
     }
 
     /// Runs `n` Monte Carlo odometry paths of `steps` equal steps from heading `yaw0`; returns

@@ -323,7 +323,7 @@ impl Simulator {
                 let vmax = self.cfg.max_wheel_speed_m_per_s;
                 self.target[i] = (n * self.cfg.wheel_speed_rms_m_per_s).clamp(-vmax, vmax);
                 let u: f64 = self.traj_rng.random_range(f64::MIN_POSITIVE..1.0);
-                self.next_change_s[i] = now_s - self.cfg.speed_change_mean_s * u.ln();
+                self.next_change_s[i] = now_s - self.cfg.speed_change_mean_s * libm::log(u);
             }
         }
     }
