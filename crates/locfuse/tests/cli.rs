@@ -1,0 +1,58 @@
+//! The small commands: the worked example of docs/log-format.md, `simulate`'s guard and
+//! parameters, `bench --json`, `--help`.
+
+use std::path::Path;
+
+use serde_json::Value;
+
+use crate::util::{fails, ok};
+
+#[test]
+fn the_worked_example_of_the_log_format_gives_the_documented_estimate() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/worked-example");
+    let out = ok(&["fuse", dir.to_str().expect("UTF-8 path")]);
+    let last: Vec<f64> =
+        out.lines().last().expect("rows").split(',').map(|f| f.parse().expect("a number")).collect();
+    assert!((last[0] - 0.1).abs() < 1e-12, "{out}");
+    assert!((last[1] - 0.01).abs() < 1e-12, "x = 0.01 m: {out}");
+    assert!(last[2..7].iter().all(|v| v.abs() < 1e-9), "y, z and the angles 0: {out}");
+}
+
+#[test]
+fn simulate_refuses_a_non_empty_directory_and_prints_its_parameters() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    std::fs::write(dir.path().join("notes.txt"), "mine").expect("write");
+    let d = dir.path().to_str().expect("UTF-8 path");
+    let err = fails(&["simulate", "--duration", "1", "--out", d]);
+    assert!(err.contains("not empty") && err.contains("--force"), "{err}");
+    let out = ok(&["simulate", "--duration", "1", "--out", d, "--force", "--print-params"]);
+    assert!(
+        out.contains("slip_correlation") && out.contains("gyro_noise_rms") && out.contains("chosen"),
+        "{out}"
+    );
+    assert!(dir.path().join("robot.toml").exists() && dir.path().join("notes.txt").exists());
+    let err = fails(&["simulate", "--duration", "1", "--out", d, "--force", "--set", "warp_speed=9"]);
+    assert!(err.contains("warp_speed"), "{err}");
+    let err = fails(&["simulate", "--duration=-3", "--out", d, "--force"]);
+    assert!(err.contains("--duration"), "{err}");
+}
+
+#[test]
+fn bench_json_has_its_schema() {
+    let out = ok(&["bench", "--duration", "5", "--repeat", "1", "--json"]);
+    let v: Value = serde_json::from_str(&out).expect("JSON");
+    for k in ["steps", "mse_ns_per_step", "ekf_ns_per_step", "ratio"] {
+        assert!(v[k].as_f64().is_some_and(|x| x > 0.0), "{k}: {v}");
+    }
+    assert_eq!(v["steps"].as_u64(), Some(1001), "5 s at 200 Hz");
+}
+
+#[test]
+fn help_explains_every_command() {
+    let out = ok(&["--help"]);
+    for c in ["simulate", "fuse", "eval", "to-tum", "reproduce", "bench"] {
+        assert!(out.contains(c), "{c} missing from --help");
+    }
+    let fuse = ok(&["fuse", "--help"]);
+    assert!(fuse.contains("--sensors") && fuse.contains("attitude"), "{fuse}");
+}
