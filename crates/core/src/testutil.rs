@@ -59,8 +59,8 @@ impl SlopeCircle {
     }
 }
 
-/// Feed `steps` samples at `rate_hz` of the motion's exact data into `stream`; magnetometer
-/// every `mag_every` samples (0 = never). Returns the worst position (m) and angle (rad) errors.
+/// Feed `steps` samples at `rate_hz` of the motion's exact data into `stream`: odometry, IMU,
+/// magnetometer every `mag_every` samples and a landmark fix every 200 (0 = neither). Returns the worst position (m) and angle (rad) errors.
 pub fn run_exact<E: Estimator>(
     stream: &mut Stream<E>,
     motion: &SlopeCircle,
@@ -98,6 +98,19 @@ pub fn run_exact<E: Estimator>(
             .unwrap();
         if mag_every > 0 && k % mag_every == 0 {
             stream.push(tn, &Measurement::Mag { field_ut: tr.field_ut }, &mut check).unwrap();
+        }
+        // An exact landmark fix once a second, with the paper's 5 mm / 0.10 rad MSE.
+        if mag_every > 0 && k % 200 == 100 {
+            let e = euler_of(&spatial_from_rotation(&tr.r, tr.p));
+            let fix = crate::landmark::LandmarkFix {
+                x_m: tr.p.x,
+                y_m: tr.p.y,
+                yaw_rad: e.yaw_rad,
+                mse_x_m2: 2.5e-5,
+                mse_y_m2: 2.5e-5,
+                mse_yaw_rad2: 0.01,
+            };
+            stream.push(tn, &Measurement::Landmark(fix), &mut check).unwrap();
         }
     }
     (worst_p, worst_a)

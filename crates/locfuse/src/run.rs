@@ -217,6 +217,17 @@ mod tests {
         assert!((2.02..=4.16).contains(&nees), "NEES {nees}");
     }
 
+    /// On the default simulation (correlated slip, constant gyro bias, encoder quantisation,
+    /// none of which the paper's noise model describes) the EKF is over-confident: its NEES
+    /// lies far above the band of the matched case. Documented in docs/equations.md; this test
+    /// fails if the filter or the simulator changes that.
+    #[test]
+    fn ekf_is_over_confident_on_the_default_simulation() {
+        let nees = ekf_nees(&SimConfig::new(Scenario::Flat, 40.0), 20, SensorSet::ALL);
+        eprintln!("EKF NEES (x, y, ψ), default simulation: {nees:.1}");
+        assert!(nees > 4.16, "NEES {nees}");
+    }
+
     #[test]
     fn run_sim_gives_zero_tilt_error_on_flat_ground_without_inertial_sensors() {
         let cfg = SimConfig::new(Scenario::Flat, 20.0);

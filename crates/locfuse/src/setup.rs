@@ -102,6 +102,11 @@ pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
             .and_then(|g| g.bias_rad_per_s)
             .map_or_else(Vector3::zeros, Vector3::from),
         gyro_rest_calibration_secs: robot.gyro.and_then(|g| g.rest_calibration_s).unwrap_or(0.0),
+        speed_window: robot
+            .odometry
+            .and_then(|o| o.speed_window)
+            .and_then(|n| usize::try_from(n).ok())
+            .unwrap_or(StreamParams::default().speed_window),
         ..StreamParams::default()
     }
 }

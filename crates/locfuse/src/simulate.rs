@@ -32,7 +32,7 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             axle_width_m: c.axle_width_m,
             ticks_per_turn: f64::from(c.ticks_per_turn),
         }),
-        odometry: Some(OdometrySection { relative_error: c.slip_rms }),
+        odometry: Some(OdometrySection { relative_error: c.slip_rms, speed_window: None }),
         gyro: Some(GyroSection {
             rms_rad_per_s: c.gyro.rms_error(),
             bias_rad_per_s: None,

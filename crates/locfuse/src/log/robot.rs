@@ -25,6 +25,9 @@ pub struct RobotSection {
 pub struct OdometrySection {
     /// Relative error δ of each wheel distance, Eqs. (19)–(21) (-), in [0, 1).
     pub relative_error: f64,
+    /// Averaging window N of Eqs. (61)–(63) (odometry samples, 1–32). Optional, default 3.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_window: Option<u32>,
 }
 
 /// `[gyro]`.
@@ -293,6 +296,8 @@ impl RobotConfig {
         }
         if let Some(o) = &self.odometry {
             c.range("odometry", "relative_error", o.relative_error, 0.0, 1.0, false)?;
+            let max = f64::from(u32::try_from(locfuse_core::odometry::MAX_SPEED_WINDOW).unwrap_or(32));
+            c.range("odometry", "speed_window", f64::from(o.speed_window.unwrap_or(3)), 1.0, max, false)?;
         }
         if let Some(g) = &self.gyro {
             c.positive("gyro", "rms_rad_per_s", g.rms_rad_per_s)?;
