@@ -616,6 +616,36 @@ impl<E: Estimator> Stream<E> {
     }
 }
 
+/// Keeps, of the outputs of a [`Stream`], the last one of each stamp. A stamp can see more than
+/// one step (an odometry sample that arrives before the IMU sample of the same instant makes a
+/// step of its own; the IMU sample then refines it with `dt = 0`): the last is the estimate of
+/// that instant.
+#[derive(Clone, Copy, Debug)]
+pub struct LastPerStamp<T: Copy> {
+    held: Option<(i64, T)>,
+}
+
+impl<T: Copy> Default for LastPerStamp<T> {
+    fn default() -> Self {
+        Self { held: None }
+    }
+}
+
+impl<T: Copy> LastPerStamp<T> {
+    /// Offer the output `v` of stamp `t_nanos`; returns the previous stamp's last output once a
+    /// later stamp arrives.
+    pub fn offer(&mut self, t_nanos: i64, v: T) -> Option<T> {
+        let done = self.held.filter(|(t, _)| *t != t_nanos).map(|(_, p)| p);
+        self.held = Some((t_nanos, v));
+        done
+    }
+
+    /// The last output held, at the end of the stream.
+    pub fn finish(&mut self) -> Option<T> {
+        self.held.take().map(|(_, v)| v)
+    }
+}
+
 /// Record which inputs of a step are present (helper for estimators).
 pub fn present(input: &StepInput) -> SensorSet {
     let mut s = SensorSet::NONE;

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use locfuse_core::estimator::StreamParams;
+use locfuse_core::estimator::{LastPerStamp, StreamParams};
 use locfuse_core::{Measurement, SensorKind, SensorSet, StepOutput, Stream};
 use nalgebra::{Rotation3, UnitQuaternion};
 
@@ -52,6 +52,8 @@ pub struct Summary {
     pub rejected: BTreeMap<String, u64>,
     /// Warnings (gaps, rejections; the first few of each kind).
     pub warnings: Vec<String>,
+    /// The gyro bias subtracted (rad/s), when `robot.toml` configures one or a rest calibration.
+    pub gyro_bias_rad_per_s: Option<[f64; 3]>,
 }
 
 /// Anything that stops a fusion run.
@@ -204,6 +206,7 @@ pub fn fuse(
         ..stream_params(&log.robot, sensors)
     };
     let mut stream = Stream::new(est, sp);
+    let log_robot_gyro = log.robot.gyro;
     let attitude_only = !sensors.contains(SensorKind::Odometry);
     let mut summary = Summary { sensors, attitude_only, ..Summary::default() };
     if attitude_only {
@@ -220,7 +223,7 @@ pub fn fuse(
     }
     let mut rw =
         RowWriter { format: opts.format, attitude_only, line: String::new(), buf: ryu::Buffer::new() };
-    let mut last: Option<StepOutput> = None;
+    let mut last = LastPerStamp::<StepOutput>::default();
     let mut gaps = GapWatch::new(opts.gap_limit_s);
     let mut write_err: Option<std::io::Error> = None;
     let paths: Vec<PathBuf> = (0..log.files().len()).map(|i| log.source_path(i).to_path_buf()).collect();
@@ -261,7 +264,7 @@ pub fn fuse(
                     push_warning(&mut summary, "gap", w);
                 }
                 let r = stream.push(t, &m, |o| {
-                    if let Some(prev) = last.take_if(|p| p.t_nanos != o.t_nanos)
+                    if let Some(prev) = last.offer(o.t_nanos, *o)
                         && write_err.is_none()
                     {
                         match rw.write(sink, &prev) {
@@ -269,7 +272,6 @@ pub fn fuse(
                             Err(e) => write_err = Some(e),
                         }
                     }
-                    last = Some(*o);
                 });
                 if let Some(e) = write_err.take() {
                     return Err(e.into());
@@ -286,13 +288,18 @@ pub fn fuse(
             }
         }
         stream.flush(|o| {
-            if let Some(prev) = last.take_if(|p| p.t_nanos != o.t_nanos) {
-                write_err = write_err.take().or_else(|| rw.write(sink, &prev).err());
-                summary.rows += 1;
+            if let Some(prev) = last.offer(o.t_nanos, *o)
+                && write_err.is_none()
+            {
+                match rw.write(sink, &prev) {
+                    Ok(()) => summary.rows += 1,
+                    Err(e) => write_err = Some(e),
+                }
             }
-            last = Some(*o);
         });
-        if let Some(prev) = last.take() {
+        if let Some(prev) = last.finish()
+            && write_err.is_none()
+        {
             rw.write(sink, &prev)?;
             summary.rows += 1;
         }
@@ -302,6 +309,12 @@ pub fn fuse(
         sink.flush()?;
         Ok(reader.join().unwrap_or(0))
     })?;
+    let calibrated =
+        log_robot_gyro.is_some_and(|g| g.bias_rad_per_s.is_some() || g.rest_calibration_s.is_some());
+    if calibrated {
+        let b = stream.gyro_bias_estimate();
+        summary.gyro_bias_rad_per_s = Some([b.x, b.y, b.z]);
+    }
     if rejected_markers > 0 {
         summary.rejected.insert("unknown mark id".into(), rejected_markers);
     }

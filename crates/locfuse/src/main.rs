@@ -462,6 +462,9 @@ fn fuse(
     for w in &summary.warnings {
         eprintln!("warning: {w}");
     }
+    if let Some([x, y, z]) = summary.gyro_bias_rad_per_s {
+        eprintln!("gyro bias subtracted: [{x:.5}, {y:.5}, {z:.5}] rad/s");
+    }
     let rejected: Vec<String> = summary.rejected.iter().map(|(k, n)| format!("{n} × {k}")).collect();
     let names: Vec<&str> = locfuse_core::SensorKind::ALL
         .iter()

@@ -1,6 +1,7 @@
 //! Running an estimator on a simulation in memory, with the errors against the truth: what the
 //! reproduction, the benchmarks and the consistency tests share.
 
+use locfuse_core::estimator::LastPerStamp;
 use locfuse_core::fusion::angle_diff;
 use locfuse_core::landmark::fix_from_detection;
 use locfuse_core::{Measurement, SensorSet, StepOutput, Stream};
@@ -103,9 +104,8 @@ pub fn run_sim(
         })
         .collect();
     let mut sums = vec![ErrorSums::default(); methods.len()];
-    // The last output at each stamp counts (a stamp can see two steps: an odometry sample that
-    // arrives before the IMU sample of the same instant, then that IMU sample).
-    let mut pending: Vec<Option<(StepOutput, TruthSample)>> = vec![None; methods.len()];
+    // The last output at each stamp counts (`LastPerStamp`).
+    let mut last = vec![LastPerStamp::<(StepOutput, TruthSample)>::default(); methods.len()];
     let mut truth: Option<TruthSample> = None;
     while let Some(e) = sim.next_event() {
         if let Event::Truth(t) = e {
@@ -114,21 +114,20 @@ pub fn run_sim(
         }
         let Some((t, m)) = measurement(&sim, &e) else { continue };
         for (i, s) in streams.iter_mut().enumerate() {
-            let (sum, slot) = (&mut sums[i], &mut pending[i]);
+            let (sum, keep) = (&mut sums[i], &mut last[i]);
             // Rejections (a switched-off sensor) are expected here.
             let _ = s.push(t, &m, |o| {
-                if let Some((p, tr)) = slot.take_if(|(p, _)| p.t_nanos != o.t_nanos) {
+                if let Some(tr) = truth.as_ref().filter(|tr| tr.t_nanos == o.t_nanos)
+                    && let Some((p, tr)) = keep.offer(o.t_nanos, (*o, *tr))
+                {
                     sum.add(&p, &tr);
                     on_step(i, &p, &tr);
-                }
-                if let Some(tr) = truth.as_ref().filter(|tr| tr.t_nanos == o.t_nanos) {
-                    *slot = Some((*o, *tr));
                 }
             });
         }
     }
-    for (i, slot) in pending.iter_mut().enumerate() {
-        if let Some((p, tr)) = slot.take() {
+    for (i, keep) in last.iter_mut().enumerate() {
+        if let Some((p, tr)) = keep.finish() {
             sums[i].add(&p, &tr);
             on_step(i, &p, &tr);
         }
