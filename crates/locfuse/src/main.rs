@@ -15,7 +15,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 /// Frames: world NED, body FRD, Z-Y-X Euler angles (positive yaw turns the nose right); SI units
 /// and radians. The log directory format is described in docs/log-format.md.
 #[derive(Parser)]
-#[command(name = "locfuse", version, about, long_about)]
+#[command(
+    name = "locfuse",
+    version,
+    about,
+    long_about,
+    after_help = "Examples:\n  locfuse reproduce                                  the paper's tables on simulated data\n  locfuse simulate --scenario slope30 --out log      a simulated log directory\n  locfuse fuse log --method mse --out est.csv        fuse it (or your robot's log)\n  locfuse eval --truth log/ground_truth.csv --estimate est.csv"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
