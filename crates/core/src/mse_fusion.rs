@@ -679,6 +679,57 @@ mod tests {
     }
 
     #[test]
+    fn a_gyro_bias_is_learned_at_rest_and_removed() {
+        let bias = Vector3::new(0.004, -0.002, 0.009);
+        let sp = StreamParams {
+            sensors: SensorSet::cumulative(2).without(SensorKind::Odometry),
+            gyro_rest_calibration_secs: 1.0,
+            ..stream_params()
+        };
+        let mut s = Stream::new(MseFusion::new(params(Variant::Consistent), origin(1e-4)).unwrap(), sp);
+        // 2 s at rest, then a 1 rad/s yaw rate for 1 s, all read with the bias.
+        for k in 0..600i64 {
+            let w = if k < 400 { Vector3::zeros() } else { Vector3::new(0.0, 0.0, 1.0) };
+            s.push(
+                k * 5_000_000,
+                &Measurement::Imu { gyro_rad_per_s: Some(w + bias), accel_m_per_s2: None },
+                |_| (),
+            )
+            .unwrap();
+        }
+        assert!((s.gyro_bias_estimate() - bias).norm() < 1e-12);
+        let e = s.pose().attitude;
+        // Without the calibration the bias alone would have turned the heading by 0.027 rad. With
+        // it: 199 steps of 5 ms at 1 rad/s plus the trapezoid's half step, 0.9975 rad.
+        assert!((e.yaw_rad - 0.9975).abs() < 1e-4 && e.roll_rad.abs() < 1e-9, "{e:?}");
+        // A configured bias is subtracted from the first sample on.
+        let sp = StreamParams { gyro_bias_rad_per_s: bias, ..sp };
+        let sp = StreamParams { gyro_rest_calibration_secs: 0.0, ..sp };
+        let mut s = Stream::new(MseFusion::new(params(Variant::Consistent), origin(1e-4)).unwrap(), sp);
+        for k in 0..200i64 {
+            s.push(
+                k * 5_000_000,
+                &Measurement::Imu { gyro_rad_per_s: Some(bias), accel_m_per_s2: None },
+                |_| (),
+            )
+            .unwrap();
+        }
+        assert!(s.pose().attitude.yaw_rad.abs() < 1e-12);
+    }
+
+    #[test]
+    fn last_per_stamp_keeps_the_last_output_of_each_stamp() {
+        use crate::estimator::LastPerStamp;
+        let mut k = LastPerStamp::default();
+        assert_eq!(k.offer(1, 'a'), None);
+        assert_eq!(k.offer(1, 'b'), None);
+        assert_eq!(k.offer(2, 'c'), Some('b'));
+        assert_eq!(k.offer(3, 'd'), Some('c'));
+        assert_eq!(k.finish(), Some('d'));
+        assert_eq!(k.finish(), None);
+    }
+
+    #[test]
     fn the_magnetometer_pulls_the_heading() {
         let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-2));
         // Robot faces 0.3 rad east of north; the estimate starts at 0.
