@@ -116,8 +116,9 @@ pub struct ParamOut {
     pub value: f64,
     /// Unit.
     pub unit: &'static str,
-    /// `paper`, `datasheet`, `chosen`, or `fitted` (chosen to bring the odometer-only row of
-    /// Table 4 near the paper's; everything else is then a prediction).
+    /// `paper`, `datasheet`, `chosen`, `fitted` (chosen to bring the odometer-only row of
+    /// Table 4 near the paper's; everything else is then a prediction), or `derived` (what the
+    /// estimators are told, computed from the others).
     pub source: &'static str,
 }
 
@@ -223,6 +224,20 @@ pub fn reproduce(opts: &Options, progress: &(dyn Fn(u64, u64) + Sync)) -> Result
     ] {
         parameters.push(ParamOut { name: name.into(), value, unit, source: "chosen" });
     }
+    // What the estimators are told (robot.toml of the simulation): the noise figures of the
+    // sensor models, derived from the values above.
+    let robot = robot_config(&Simulator::new(&cfgs[1], opts.seed));
+    let mse = crate::setup::mse_params(&robot, Variant::Consistent);
+    for (name, value, unit) in [
+        ("estimator_relative_error", mse.odometry.rel_error, "-"),
+        ("estimator_gyro_rms", mse.gyro_rms_rad_per_s, "rad/s"),
+        ("estimator_accel_rms", mse.accel_rms_m_per_s2, "m/s^2"),
+        ("estimator_own_accel_bound", mse.own_accel_bound_m_per_s2, "m/s^2"),
+        ("estimator_mag_rms", mse.mag_rms_ut, "uT"),
+        ("estimator_initial_tilt_rms", robot.initial.roll_pitch_rms_rad, "rad"),
+    ] {
+        parameters.push(ParamOut { name: name.into(), value, unit, source: "derived" });
+    }
     let timing = (opts.record_s > 0.0).then(|| timing(&cfgs[0], opts.seed, opts.record_s, 1));
     Ok(Report { parameters, tables, timing })
 }
@@ -311,7 +326,7 @@ pub fn render(r: &Report, opts: &Options) -> String {
         s,
         "fitted = chosen to bring the odometer-only row at 0 deg near 14.8 mm and 68.5 mrad; every other"
     );
-    let _ = writeln!(s, "number below is then a prediction):");
+    let _ = writeln!(s, "number below is then a prediction; derived = what the estimators are told):");
     for p in &r.parameters {
         let _ = writeln!(s, "  {:<28} {:>14.6} {:<8} {}", p.name, p.value, p.unit, p.source);
     }
