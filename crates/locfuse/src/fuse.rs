@@ -229,92 +229,94 @@ pub fn fuse(
     let paths: Vec<PathBuf> = (0..log.files().len()).map(|i| log.source_path(i).to_path_buf()).collect();
     // Two threads: one parses the files, the other fuses and writes; batches through a bounded
     // channel keep the memory constant.
-    let rejected_markers = std::thread::scope(|scope| -> Result<u64, FuseError> {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Batch, LogError>>(4);
-        let reader = scope.spawn(move || {
-            loop {
-                let mut items = Vec::with_capacity(BATCH);
-                let res = (|| {
-                    while items.len() < BATCH {
-                        match log.next_located()? {
-                            Some(x) => items.push(x),
-                            None => break,
+    let (rejected_markers, marker_warnings) =
+        std::thread::scope(|scope| -> Result<(u64, Vec<String>), FuseError> {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Batch, LogError>>(4);
+            let reader = scope.spawn(move || {
+                loop {
+                    let mut items = Vec::with_capacity(BATCH);
+                    let res = (|| {
+                        while items.len() < BATCH {
+                            match log.next_located()? {
+                                Some(x) => items.push(x),
+                                None => break,
+                            }
                         }
+                        Ok(())
+                    })();
+                    let done = items.len() < BATCH || res.is_err();
+                    let (total, read) = log.progress_bytes();
+                    let msg = res.map(|()| Batch { items, read, total });
+                    if tx.send(msg).is_err() || done {
+                        break;
                     }
-                    Ok(())
-                })();
-                let done = items.len() < BATCH || res.is_err();
-                let (total, read) = log.progress_bytes();
-                let msg = res.map(|()| Batch { items, read, total });
-                if tx.send(msg).is_err() || done {
-                    break;
+                }
+                (log.rejected_markers, log.marker_warnings)
+            });
+            let sink: &mut dyn Write = match file.as_mut() {
+                Some(f) => f,
+                None => &mut lock,
+            };
+            for batch in &rx {
+                let batch = batch?;
+                progress(batch.read, batch.total);
+                for (t, m, (src, line)) in batch.items {
+                    if let Some(w) = gaps.see(&m, t, &paths[src]) {
+                        push_warning(&mut summary, "gap", w);
+                    }
+                    let r = stream.push(t, &m, |o| {
+                        if let Some(prev) = last.offer(o.t_nanos, *o)
+                            && write_err.is_none()
+                        {
+                            match rw.write(sink, &prev) {
+                                Ok(()) => summary.rows += 1,
+                                Err(e) => write_err = Some(e),
+                            }
+                        }
+                    });
+                    if let Some(e) = write_err.take() {
+                        return Err(e.into());
+                    }
+                    if let Err(rej) = r {
+                        let key = format!("{rej}");
+                        let reason = key.split(" at ").next().unwrap_or(&key).to_owned();
+                        push_warning(
+                            &mut summary,
+                            &reason,
+                            format!("{}:{line}: rejected: {rej}", paths[src].display()),
+                        );
+                    }
                 }
             }
-            log.rejected_markers
-        });
-        let sink: &mut dyn Write = match file.as_mut() {
-            Some(f) => f,
-            None => &mut lock,
-        };
-        for batch in &rx {
-            let batch = batch?;
-            progress(batch.read, batch.total);
-            for (t, m, (src, line)) in batch.items {
-                if let Some(w) = gaps.see(&m, t, &paths[src]) {
-                    push_warning(&mut summary, "gap", w);
-                }
-                let r = stream.push(t, &m, |o| {
-                    if let Some(prev) = last.offer(o.t_nanos, *o)
-                        && write_err.is_none()
-                    {
-                        match rw.write(sink, &prev) {
-                            Ok(()) => summary.rows += 1,
-                            Err(e) => write_err = Some(e),
-                        }
+            stream.flush(|o| {
+                if let Some(prev) = last.offer(o.t_nanos, *o)
+                    && write_err.is_none()
+                {
+                    match rw.write(sink, &prev) {
+                        Ok(()) => summary.rows += 1,
+                        Err(e) => write_err = Some(e),
                     }
-                });
-                if let Some(e) = write_err.take() {
-                    return Err(e.into());
                 }
-                if let Err(rej) = r {
-                    let key = format!("{rej}");
-                    let reason = key.split(" at ").next().unwrap_or(&key).to_owned();
-                    push_warning(
-                        &mut summary,
-                        &reason,
-                        format!("{}:{line}: rejected: {rej}", paths[src].display()),
-                    );
-                }
-            }
-        }
-        stream.flush(|o| {
-            if let Some(prev) = last.offer(o.t_nanos, *o)
+            });
+            if let Some(prev) = last.finish()
                 && write_err.is_none()
             {
-                match rw.write(sink, &prev) {
-                    Ok(()) => summary.rows += 1,
-                    Err(e) => write_err = Some(e),
-                }
+                rw.write(sink, &prev)?;
+                summary.rows += 1;
             }
-        });
-        if let Some(prev) = last.finish()
-            && write_err.is_none()
-        {
-            rw.write(sink, &prev)?;
-            summary.rows += 1;
-        }
-        if let Some(e) = write_err {
-            return Err(e.into());
-        }
-        sink.flush()?;
-        Ok(reader.join().unwrap_or(0))
-    })?;
+            if let Some(e) = write_err {
+                return Err(e.into());
+            }
+            sink.flush()?;
+            Ok(reader.join().unwrap_or_default())
+        })?;
     let calibrated =
         log_robot_gyro.is_some_and(|g| g.bias_rad_per_s.is_some() || g.rest_calibration_s.is_some());
     if calibrated {
         let b = stream.gyro_bias_estimate();
         summary.gyro_bias_rad_per_s = Some([b.x, b.y, b.z]);
     }
+    summary.warnings.extend(marker_warnings);
     if rejected_markers > 0 {
         summary.rejected.insert("unknown mark id".into(), rejected_markers);
     }

@@ -230,3 +230,28 @@ fn bad_robot_toml_fails_cleanly_naming_the_key() {
         &["robot.toml:", "relative_error"],
     );
 }
+
+#[test]
+fn marker_detections_are_fused_and_an_unknown_mark_is_reported_not_fatal() {
+    let dir = simulated_log("20", &["--landmarks", "marks"]);
+    let d = dir.path();
+    let markers = d.join("markers.csv");
+    let text = fs::read_to_string(&markers).unwrap();
+    assert!(text.lines().count() > 5, "the simulated robot saw marks");
+    // Give the third detection an id that is not in [[marks]].
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let mut f: Vec<String> = lines[3].split(',').map(str::to_owned).collect();
+    f[1] = "99999".into();
+    lines[3] = f.join(",");
+    fs::write(&markers, lines.join("\n") + "\n").unwrap();
+    let est = d.join("e.csv");
+    let o = locfuse(&["fuse", p(d), "--out", p(&est)], None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("markers.csv:4") && err.contains("mark id 99999 is not in the landmark map"),
+        "{err}"
+    );
+    let m = eval_json(&d.join("ground_truth.csv"), &est);
+    assert!(m["rmse_xyz_m"].as_f64().unwrap() < 0.02, "{m}");
+}

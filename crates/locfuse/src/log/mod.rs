@@ -168,6 +168,8 @@ pub struct LogDir {
     camera: Option<CameraParams>,
     /// Detections whose id is not in the map, and why (the first few).
     pub rejected_markers: u64,
+    /// The first few of them, with file and line.
+    pub marker_warnings: Vec<String>,
 }
 
 impl LogDir {
@@ -299,6 +301,7 @@ impl LogDir {
             marks,
             camera,
             rejected_markers: 0,
+            marker_warnings: Vec::new(),
         };
         for i in 0..log.sources.len() {
             log.fill(i)?;
@@ -397,11 +400,12 @@ impl LogDir {
                         Err(e) => {
                             self.rejected_markers += 1;
                             if self.rejected_markers <= 5 {
-                                eprintln!(
-                                    "warning: {}:{}: {e}; detection skipped",
+                                let w = format!(
+                                    "{}:{}: {e}; detection skipped",
                                     s.file.path().display(),
                                     s.file.line()
                                 );
+                                self.marker_warnings.push(w);
                             }
                             continue;
                         }
