@@ -49,8 +49,13 @@ pub fn tilt_ignoring_own_accel(
         a_rad_m_per_s2 * a_rad_m_per_s2 + n2, // Eq. (41)
         n2,                                   // Eq. (42)
     );
-    let (roll, pitch) = tilt_from_gravity(&g);
-    let (mr, mp) = tilt_mse(&g, &mse_g);
+    tilt_estimates(&g, &mse_g)
+}
+
+/// Roll and pitch of `g` (Eqs. (36)–(37)) with their MSEs from the per-axis MSE (43)–(44).
+fn tilt_estimates(g: &Vector3<f64>, mse_g: &Vector3<f64>) -> (Estimate, Estimate) {
+    let (roll, pitch) = tilt_from_gravity(g);
+    let (mr, mp) = tilt_mse(g, mse_g);
     (Estimate::new(roll, mr), Estimate::new(pitch, mp))
 }
 
@@ -70,9 +75,7 @@ pub fn tilt_weighted_by_norm(
     let (n2, b2, d2) =
         (a_rms_m_per_s2 * a_rms_m_per_s2, own_accel_bound_m_per_s2 * own_accel_bound_m_per_s2, d * d);
     let mse_g = Vector3::new(n2 + b2 + d2, n2 + b2 + d2, n2 + d2);
-    let (roll, pitch) = tilt_from_gravity(&g);
-    let (mr, mp) = tilt_mse(&g, &mse_g);
-    (Estimate::new(roll, mr), Estimate::new(pitch, mp))
+    tilt_estimates(&g, &mse_g)
 }
 
 /// Roll and pitch with the own acceleration `[a_fwd, a_rad, 0]` from odometry removed,

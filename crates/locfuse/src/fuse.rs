@@ -109,6 +109,38 @@ fn file_of(k: SensorKind) -> &'static str {
     }
 }
 
+/// The estimate's rows: the last output of each stamp, formatted and written; the first write
+/// error is kept (and ends the run).
+struct Output {
+    rows: RowWriter,
+    last: LastPerStamp<StepOutput>,
+    written: u64,
+    err: Option<std::io::Error>,
+}
+
+impl Output {
+    fn write(&mut self, sink: &mut dyn Write, o: &StepOutput) {
+        if self.err.is_none() {
+            match self.rows.write(sink, o) {
+                Ok(()) => self.written += 1,
+                Err(e) => self.err = Some(e),
+            }
+        }
+    }
+    /// A stream output; writes the previous stamp's last output once a later stamp arrives.
+    fn offer(&mut self, sink: &mut dyn Write, o: &StepOutput) {
+        if let Some(prev) = self.last.offer(o.t_nanos, *o) {
+            self.write(sink, &prev);
+        }
+    }
+    /// Write the last output held.
+    fn finish(&mut self, sink: &mut dyn Write) {
+        if let Some(prev) = self.last.finish() {
+            self.write(sink, &prev);
+        }
+    }
+}
+
 /// Formats output rows into one reused line buffer (no allocation per row).
 struct RowWriter {
     format: Format,
@@ -124,6 +156,17 @@ impl RowWriter {
         self.line.push_str(self.buf.format(v + 0.0));
     }
 
+    /// Three position (or position-MSE) columns, empty when only the attitude is estimated.
+    fn position(&mut self, v: nalgebra::Vector3<f64>) {
+        if self.attitude_only {
+            self.line.push_str(",,,");
+        } else {
+            for c in [v.x, v.y, v.z] {
+                self.num(',', c);
+            }
+        }
+    }
+
     /// One output row (the last output at its stamp).
     fn write(&mut self, out: &mut dyn Write, o: &StepOutput) -> std::io::Result<()> {
         let p = o.pose;
@@ -132,23 +175,11 @@ impl RowWriter {
         match self.format {
             Format::Csv => {
                 let (a, m) = (p.attitude, p.mse_attitude_rad2);
-                if self.attitude_only {
-                    self.line.push_str(",,,");
-                } else {
-                    for v in [p.position_m.x, p.position_m.y, p.position_m.z] {
-                        self.num(',', v);
-                    }
-                }
+                self.position(p.position_m);
                 for v in [a.roll_rad, a.pitch_rad, a.yaw_rad] {
                     self.num(',', v);
                 }
-                if self.attitude_only {
-                    self.line.push_str(",,,");
-                } else {
-                    for v in [p.mse_position_m2.x, p.mse_position_m2.y, p.mse_position_m2.z] {
-                        self.num(',', v);
-                    }
-                }
+                self.position(p.mse_position_m2);
                 for v in [m.roll_rad, m.pitch_rad, m.yaw_rad] {
                     self.num(',', v);
                 }
@@ -221,11 +252,13 @@ pub fn fuse(
     if file.is_none() && opts.format == Format::Csv {
         writeln!(lock, "{}", columns::ESTIMATE.join(","))?;
     }
-    let mut rw =
-        RowWriter { format: opts.format, attitude_only, line: String::new(), buf: ryu::Buffer::new() };
-    let mut last = LastPerStamp::<StepOutput>::default();
+    let mut out = Output {
+        rows: RowWriter { format: opts.format, attitude_only, line: String::new(), buf: ryu::Buffer::new() },
+        last: LastPerStamp::default(),
+        written: 0,
+        err: None,
+    };
     let mut gaps = GapWatch::new(opts.gap_limit_s);
-    let mut write_err: Option<std::io::Error> = None;
     let paths: Vec<PathBuf> = (0..log.files().len()).map(|i| log.source_path(i).to_path_buf()).collect();
     // Two threads: one parses the files, the other fuses and writes; batches through a bounded
     // channel keep the memory constant.
@@ -264,17 +297,8 @@ pub fn fuse(
                     if let Some(w) = gaps.see(&m, t, &paths[src]) {
                         push_warning(&mut summary, "gap", w);
                     }
-                    let r = stream.push(t, &m, |o| {
-                        if let Some(prev) = last.offer(o.t_nanos, *o)
-                            && write_err.is_none()
-                        {
-                            match rw.write(sink, &prev) {
-                                Ok(()) => summary.rows += 1,
-                                Err(e) => write_err = Some(e),
-                            }
-                        }
-                    });
-                    if let Some(e) = write_err.take() {
+                    let r = stream.push(t, &m, |o| out.offer(sink, o));
+                    if let Some(e) = out.err.take() {
                         return Err(e.into());
                     }
                     if let Err(rej) = r {
@@ -288,26 +312,13 @@ pub fn fuse(
                     }
                 }
             }
-            stream.flush(|o| {
-                if let Some(prev) = last.offer(o.t_nanos, *o)
-                    && write_err.is_none()
-                {
-                    match rw.write(sink, &prev) {
-                        Ok(()) => summary.rows += 1,
-                        Err(e) => write_err = Some(e),
-                    }
-                }
-            });
-            if let Some(prev) = last.finish()
-                && write_err.is_none()
-            {
-                rw.write(sink, &prev)?;
-                summary.rows += 1;
-            }
-            if let Some(e) = write_err {
+            stream.flush(|o| out.offer(sink, o));
+            out.finish(sink);
+            if let Some(e) = out.err.take() {
                 return Err(e.into());
             }
             sink.flush()?;
+            summary.rows = out.written;
             Ok(reader.join().unwrap_or_default())
         })?;
     let calibrated =
