@@ -47,13 +47,14 @@ pub enum PoseReader {
 }
 
 impl PoseReader {
-    /// Open `path`, telling the format by its first line (a CSV header starts with `t,`).
+    /// Open `path` (or `path.gz`, plain or gzip-compressed), telling the format by its first line
+    /// (a CSV header starts with `t,`).
     ///
     /// # Errors
     /// A missing or malformed file.
     pub fn open(path: &Path) -> Result<Self, LogError> {
-        let f =
-            std::fs::File::open(path).map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })?;
+        let path = &crate::log::input::resolve(path);
+        let f = crate::log::input::Input::open(path)?;
         let mut first = String::new();
         // Only the first line is read here; a file that is not text fails in the readers.
         let _ = std::io::BufRead::read_line(&mut std::io::BufReader::new(f), &mut first);

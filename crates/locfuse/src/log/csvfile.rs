@@ -1,12 +1,12 @@
 //! A CSV file read row by row: header checked against the accepted column sets, every field a
-//! finite number, time non-decreasing, the last line complete.
+//! finite number, time non-decreasing, the last line complete. The file may be gzip-compressed
+//! ([`super::input`]).
 
 use std::fmt::Write as _;
-use std::fs::File;
-use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use super::LogError;
+use super::input::Input;
 
 /// Most columns of any file of the format.
 pub const MAX_COLUMNS: usize = 13;
@@ -30,13 +30,15 @@ pub fn nanos_from_secs(t: f64) -> Option<i64> {
 /// A CSV file of the log format, read one row at a time.
 pub struct CsvFile {
     path: PathBuf,
-    reader: csv::Reader<BufReader<File>>,
+    reader: csv::Reader<Input>,
     columns: Vec<String>,
     record: csv::StringRecord,
+    /// The row after `record`, read ahead so that the last row is known to be the last (and its
+    /// line end checked) before it is handed out; `None` before the first read.
+    ahead: Option<(bool, csv::StringRecord)>,
     last_t: Option<i64>,
     line: u64,
     len: u64,
-    ends_with_newline: bool,
     rows: u64,
     allow_empty: bool,
 }
@@ -48,22 +50,11 @@ impl CsvFile {
     /// # Errors
     /// A missing or empty file, or a header that is none of the accepted ones.
     pub fn open(path: &Path, accepted: &[&[&str]]) -> Result<(Self, usize), LogError> {
-        let io = |e| LogError::Io { path: path.to_path_buf(), source: e };
-        let mut f = File::open(path).map_err(io)?;
-        let len = f.metadata().map_err(io)?.len();
-        if len == 0 {
-            return Err(LogError::Row {
-                path: path.to_path_buf(),
-                line: 1,
-                reason: "the file is empty (expected a header line)".into(),
-            });
-        }
-        let mut last = [0u8; 1];
-        f.seek(SeekFrom::End(-1)).map_err(io)?;
-        f.read_exact(&mut last).map_err(io)?;
-        f.seek(SeekFrom::Start(0)).map_err(io)?;
+        let input = Input::open(path)?;
+        let len =
+            std::fs::metadata(path).map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })?.len();
         let mut reader =
-            csv::ReaderBuilder::new().has_headers(true).from_reader(BufReader::with_capacity(1 << 16, f));
+            csv::ReaderBuilder::new().has_headers(true).buffer_capacity(1 << 16).from_reader(input);
         let header: Vec<String> = reader
             .headers()
             .map_err(|e| LogError::Row {
@@ -74,6 +65,13 @@ impl CsvFile {
             .iter()
             .map(|h| h.trim().to_owned())
             .collect();
+        if header.is_empty() {
+            return Err(LogError::Row {
+                path: path.to_path_buf(),
+                line: 1,
+                reason: "the file is empty (expected a header line)".into(),
+            });
+        }
         let which = accepted
             .iter()
             .position(|set| set.len() == header.len() && set.iter().zip(&header).all(|(a, b)| a == b));
@@ -101,10 +99,10 @@ impl CsvFile {
                 reader,
                 columns: header,
                 record: csv::StringRecord::new(),
+                ahead: None,
                 last_t: None,
                 line: 1,
                 len,
-                ends_with_newline: last[0] == b'\n',
                 rows: 0,
                 allow_empty: false,
             },
@@ -126,13 +124,13 @@ impl CsvFile {
     pub fn line(&self) -> u64 {
         self.line
     }
-    /// The file's size (bytes).
+    /// The file's size on disk (bytes).
     pub fn len_bytes(&self) -> u64 {
         self.len
     }
-    /// Bytes read so far.
+    /// Bytes read from the disk so far (compressed bytes for a gzip file).
     pub fn position_bytes(&self) -> u64 {
-        self.reader.position().byte()
+        self.reader.get_ref().disk_bytes_read()
     }
 
     /// An error about the current row.
@@ -155,19 +153,13 @@ impl CsvFile {
     /// A row with the wrong number of fields, a field that is not a finite number, time going
     /// backwards, a last line without its line end (a truncated file), or a file with no rows.
     pub fn next_row(&mut self) -> Result<Option<Row>, LogError> {
-        let more = self.reader.read_record(&mut self.record).map_err(|e| {
-            let line = e.position().map_or(self.line + 1, csv::Position::line);
-            let reason = match e.kind() {
-                csv::ErrorKind::UnequalLengths { expected_len, len, .. } => {
-                    format!(
-                        "{len} fields where the header has {expected_len} (a truncated or malformed line)"
-                    )
-                }
-                _ => e.to_string(),
-            };
-            LogError::Row { path: self.path.clone(), line, reason }
-        })?;
+        let ahead = match self.ahead.take() {
+            Some(a) => a,
+            None => self.read_ahead()?,
+        };
+        let (more, record) = ahead;
         if !more {
+            self.ahead = Some((false, record));
             if self.rows == 0 {
                 return Err(LogError::Row {
                     path: self.path.clone(),
@@ -177,10 +169,14 @@ impl CsvFile {
             }
             return Ok(None);
         }
+        // The row handed out now is `record`; the one after it is read first.
+        let spare = std::mem::replace(&mut self.record, record);
         self.line = self.record.position().map_or(self.line + 1, csv::Position::line);
-        if !self.ends_with_newline && self.reader.position().byte() >= self.len {
+        let next = self.read_ahead_into(spare)?;
+        if !next.0 && self.reader.get_ref().last_byte() != Some(b'\n') {
             return Err(self.row_error("the last line has no line end: the file looks truncated".into()));
         }
+        self.ahead = Some(next);
         let mut values = [0.0; MAX_COLUMNS];
         let mut t = 0.0;
         for (i, field) in self.record.iter().map(str::trim).enumerate() {
@@ -211,5 +207,29 @@ impl CsvFile {
         self.last_t = Some(t_nanos);
         self.rows += 1;
         Ok(Some(Row { t_nanos, values }))
+    }
+
+    fn read_ahead(&mut self) -> Result<(bool, csv::StringRecord), LogError> {
+        self.read_ahead_into(csv::StringRecord::new())
+    }
+
+    /// Read the next record into `record`; `false` at the end of the file.
+    fn read_ahead_into(
+        &mut self,
+        mut record: csv::StringRecord,
+    ) -> Result<(bool, csv::StringRecord), LogError> {
+        let more = self.reader.read_record(&mut record).map_err(|e| {
+            let line = e.position().map_or(self.line + 1, csv::Position::line);
+            let reason = match e.kind() {
+                csv::ErrorKind::UnequalLengths { expected_len, len, .. } => {
+                    format!(
+                        "{len} fields where the header has {expected_len} (a truncated or malformed line)"
+                    )
+                }
+                _ => e.to_string(),
+            };
+            LogError::Row { path: self.path.clone(), line, reason }
+        })?;
+        Ok((more, record))
     }
 }

@@ -2,6 +2,7 @@
 //! sensor, read as one stream merged by time without loading any file whole.
 
 pub mod csvfile;
+pub mod input;
 pub mod robot;
 pub mod tum;
 pub mod write;
@@ -49,6 +50,14 @@ pub enum LogError {
         /// Column name.
         column: String,
         /// What is wrong.
+        reason: String,
+    },
+    /// A path is not what it should be (missing, a directory where a file is expected, …).
+    #[error("{}: {reason}", path.display())]
+    Path {
+        /// The path.
+        path: PathBuf,
+        /// What is wrong, in words.
         reason: String,
     },
     /// A CSV row or the file as a whole is wrong.
@@ -189,6 +198,10 @@ impl LogDir {
     /// As [`Self::open`].
     #[expect(clippy::too_many_lines, reason = "one check per sensor file, in the format's order")]
     pub fn open_with(dir: &Path, robot: Option<&Path>, wanted: SensorSet) -> Result<Self, LogError> {
+        if !dir.is_dir() {
+            let reason = if dir.exists() { "is not a directory" } else { "the log directory does not exist" };
+            return Err(LogError::Path { path: dir.to_path_buf(), reason: reason.into() });
+        }
         let robot_path = robot.map_or_else(|| dir.join("robot.toml"), Path::to_path_buf);
         if !robot_path.exists() {
             return Err(LogError::Config {
@@ -215,10 +228,7 @@ impl LogDir {
         let mut present = SensorSet::NONE;
         let open =
             |name: &str, sets: &[&[&str]], kinds: &[Kind]| -> Result<Option<(CsvFile, Kind)>, LogError> {
-                let p = dir.join(name);
-                if !p.exists() {
-                    return Ok(None);
-                }
+                let Some(p) = input::find_in(dir, name)? else { return Ok(None) };
                 let (f, which) = CsvFile::open(&p, sets)?;
                 Ok(Some((f, kinds[which])))
             };

@@ -1,6 +1,5 @@
 //! TUM trajectory files: `t x y z qx qy qz qw` per line, space separated; `#` starts a comment.
 
-use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 
@@ -14,18 +13,18 @@ use crate::eval::PoseSample;
 /// A TUM file read line by line.
 pub struct TumFile {
     path: PathBuf,
-    lines: std::io::Lines<BufReader<File>>,
+    lines: std::io::Lines<BufReader<super::input::Input>>,
     line: u64,
     last_t: Option<i64>,
 }
 
 impl TumFile {
-    /// Open `path`.
+    /// Open `path` (plain or gzip-compressed).
     ///
     /// # Errors
     /// It cannot be opened.
     pub fn open(path: &Path) -> Result<Self, LogError> {
-        let f = File::open(path).map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })?;
+        let f = super::input::Input::open(path)?;
         Ok(Self { path: path.to_path_buf(), lines: BufReader::new(f).lines(), line: 0, last_t: None })
     }
 
