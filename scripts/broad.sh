@@ -12,10 +12,14 @@
 #   no-align     initial attitude 0 with a large RMS instead of aligned to the first samples
 # Data: D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD - A Benchmark for Robust Inertial
 # Orientation Estimation", Data 6(7):72, 2021 (CC BY 4.0).
+#
+# The trials are those of LOCFUSE_BROAD_DIR (the full converted set) if it is set, else the
+# three that ship in data/broad.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 variant=${1:-default}
-data=${BROAD_DIR:-../shared/data/broad}
+data=${LOCFUSE_BROAD_DIR:-data/broad}
+[ -d "$data" ] || { echo "$data: no such directory (LOCFUSE_BROAD_DIR names the BROAD trials)" >&2; exit 1; }
 cargo build --release --quiet --locked -p locfuse
 bin=target/release/locfuse
 work=$(mktemp -d)
@@ -31,14 +35,18 @@ case $variant in
   *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 [ -f "$work/sed" ] && sed -i -f "$work/sed" "$robot"
-printf '%-36s %-10s %9s %9s %9s  (RMSE, degrees; variant %s)\n' trial method total heading inclin. "$variant"
+printf '%-42s %-10s %9s %9s %9s  (RMSE, degrees; variant %s)\n' trial method total heading inclin. "$variant"
+# One JSON field of `locfuse eval --json`, in degrees.
+deg() { sed -n "s/.*\"$1\":\([^,}]*\).*/\1/p" "$work/eval.json" | awk '{ printf "%9.2f", $1 * 57.29577951308232 }'; }
 for dir in "$data"/*/; do
+  [ -e "$dir/imu.csv" ] || [ -e "$dir/imu.csv.gz" ] || continue
   trial=$(basename "$dir")
   for method in mse mse-paper ekf; do
-    "$bin" fuse "$dir" --robot "$robot" --method "$method" --out "$work/est.csv" 2>/dev/null
-    "$bin" eval --truth "$dir/ground_truth.csv" --estimate "$work/est.csv" --json |
-      python3 -c 'import json, math, sys
-d = json.load(sys.stdin)
-print("%-36s %-10s %9.2f %9.2f %9.2f" % (sys.argv[1], sys.argv[2], *(math.degrees(d[k]) for k in ("total_rmse_rad", "heading_rmse_rad", "inclination_rmse_rad"))))' "$trial" "$method"
+    if ! "$bin" fuse "$dir" --robot "$robot" --method "$method" --out "$work/est.csv" 2>"$work/err" ||
+       ! "$bin" eval --truth "$dir/ground_truth.csv" --estimate "$work/est.csv" --json >"$work/eval.json" 2>>"$work/err"; then
+      printf '%-42s %-10s failed: %s\n' "$trial" "$method" "$(tail -n 1 "$work/err")"
+      continue
+    fi
+    printf '%-42s %-10s %s %s %s\n' "$trial" "$method" "$(deg total_rmse_rad)" "$(deg heading_rmse_rad)" "$(deg inclination_rmse_rad)"
   done
 done

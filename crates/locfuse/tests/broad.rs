@@ -1,27 +1,56 @@
-//! The BROAD trials (real IMU + magnetometer recordings with optical truth) in `shared/data/broad`:
+//! The BROAD trials (real IMU + magnetometer recordings with optical truth):
 //! D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD — A Benchmark for Robust Inertial
-//! Orientation Estimation", Data 6(7):72, 2021 (CC BY 4.0). The tolerances catch a sign or frame
-//! error (the negative control shows one), not small regressions: docs/real-data.md has the figures.
+//! Orientation Estimation", Data 6(7):72, 2021 (CC BY 4.0). Three trials ship in `data/broad`
+//! (gzip-compressed, `data/broad/README.md`); the full converted set is used when
+//! `LOCFUSE_BROAD_DIR` points at it. The tolerances catch a sign or frame error (the negative
+//! control shows one), not small regressions: docs/real-data.md has the figures.
 
 use std::fs;
+use std::io::{Read as _, Write as _};
 use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
 use crate::util::ok;
 
-fn broad() -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/broad");
-    assert!(
-        d.is_dir(),
-        "{} is missing: the BROAD trials are read from the project's shared data",
-        d.display()
-    );
-    d
+/// The trials shipped with the repository.
+fn shipped() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/broad")
+}
+
+/// The full set, when `LOCFUSE_BROAD_DIR` names it; `None` (and a line on the terminal saying
+/// that `test` did not run) otherwise. A variable that names no directory is an error.
+fn full_set(test: &str) -> Option<PathBuf> {
+    match std::env::var_os("LOCFUSE_BROAD_DIR") {
+        Some(d) if !d.is_empty() => {
+            let d = PathBuf::from(d);
+            assert!(d.is_dir(), "LOCFUSE_BROAD_DIR={} is not a directory", d.display());
+            Some(d)
+        }
+        _ => {
+            // Straight to the terminal: libtest captures only the print macros.
+            let _ = writeln!(
+                std::io::stderr().lock(),
+                "NOT RUN: {test}: needs the full BROAD set; set LOCFUSE_BROAD_DIR to its directory"
+            );
+            None
+        }
+    }
+}
+
+/// The trial directories under `dir` (those with an `imu.csv` or `imu.csv.gz`), sorted.
+fn trials(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = fs::read_dir(dir)
+        .expect("a readable directory")
+        .map(|e| e.expect("a directory entry").path())
+        .filter(|p| p.join("imu.csv").exists() || p.join("imu.csv.gz").exists())
+        .collect();
+    v.sort();
+    v
 }
 
 fn robot() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/broad/robot.toml")
+    shipped().join("robot.toml")
 }
 
 fn s(p: &Path) -> &str {
@@ -31,10 +60,25 @@ fn s(p: &Path) -> &str {
 fn total_deg(trial: &Path, method: &str, work: &Path) -> f64 {
     let est = work.join(format!("{method}.csv"));
     ok(&["fuse", s(trial), "--robot", s(&robot()), "--method", method, "--out", s(&est)]);
+    // `ground_truth.csv` is found as `ground_truth.csv.gz` too.
     let out = ok(&["eval", "--truth", s(&trial.join("ground_truth.csv")), "--estimate", s(&est), "--json"]);
     let m: Value = serde_json::from_str(&out).expect("JSON");
     assert!(m["rmse_xyz_m"].is_null(), "attitude-only truth has no position metric");
-    m["total_rmse_rad"].as_f64().expect("total_rmse_rad").to_degrees()
+    let e = m["total_rmse_rad"].as_f64().expect("total_rmse_rad").to_degrees();
+    assert!(e.is_finite(), "{}: {method}: a non-finite RMSE", trial.display());
+    e
+}
+
+/// A trial file's text, plain or compressed.
+fn read_text(dir: &Path, name: &str) -> String {
+    let plain = dir.join(name);
+    if plain.exists() {
+        return fs::read_to_string(plain).expect("readable");
+    }
+    let f = fs::File::open(dir.join(format!("{name}.gz"))).expect("NAME or NAME.gz");
+    let mut text = String::new();
+    flate2::read::GzDecoder::new(f).read_to_string(&mut text).expect("gzip text");
+    text
 }
 
 #[test]
@@ -46,7 +90,7 @@ fn both_methods_track_the_attitude_of_real_recordings() {
         ("25_disturbed_tapping_B", 5.0),
     ] {
         for method in ["mse", "ekf"] {
-            let e = total_deg(&broad().join(trial), method, work.path());
+            let e = total_deg(&shipped().join(trial), method, work.path());
             assert!(e < limit_deg, "{trial} {method}: total RMSE {e:.2}° ≥ {limit_deg}°");
         }
     }
@@ -57,13 +101,14 @@ fn both_methods_track_the_attitude_of_real_recordings() {
 #[test]
 fn a_frame_error_is_caught() {
     let work = tempfile::tempdir().expect("a temporary directory");
-    let src = broad().join("10_undisturbed_slow_translation_A");
+    let src = shipped().join("10_undisturbed_slow_translation_A");
     let dst = work.path().join("flipped");
     fs::create_dir(&dst).expect("mkdir");
-    for f in ["imu.csv", "ground_truth.csv"] {
+    // The compressed files as they are, beside a plain one: the reader takes both.
+    for f in ["imu.csv.gz", "ground_truth.csv.gz"] {
         fs::copy(src.join(f), dst.join(f)).expect("copy");
     }
-    let mag = fs::read_to_string(src.join("magnetometer.csv")).expect("magnetometer.csv");
+    let mag = read_text(&src, "magnetometer.csv");
     let flipped: Vec<String> = mag
         .lines()
         .enumerate()
@@ -83,3 +128,27 @@ fn a_frame_error_is_caught() {
         assert!(e > 15.0, "{method}: a flipped magnetometer axis gave only {e:.2}°");
     }
 }
+
+/// Every trial of the full set fuses, with both methods, to a finite orientation error below a
+/// bound that only a broken estimator or a frame error exceeds (docs/real-data.md has the
+/// figures of each trial).
+#[test]
+fn every_trial_of_the_full_set_fuses() {
+    let Some(dir) = full_set("broad::every_trial_of_the_full_set_fuses") else { return };
+    let work = tempfile::tempdir().expect("a temporary directory");
+    let all = trials(&dir);
+    assert!(!all.is_empty(), "no trial directories in {}", dir.display());
+    let mut failures = Vec::new();
+    for trial in &all {
+        for method in ["mse", "ekf"] {
+            let e = total_deg(trial, method, work.path());
+            if e >= FULL_SET_LIMIT_DEG {
+                failures.push(format!("{} {method}: {e:.2}°", trial.display()));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "total RMSE ≥ {FULL_SET_LIMIT_DEG}°: {failures:?}");
+}
+
+/// The bound of [`every_trial_of_the_full_set_fuses`].
+const FULL_SET_LIMIT_DEG: f64 = 80.0;
