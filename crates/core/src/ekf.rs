@@ -7,7 +7,7 @@
 //! so the odometer-only rows of both methods are the same model. Covariance by (76), updates by
 //! (77)–(81) in Joseph form, one sensor after the other:
 //!
-//! - **accelerometer**, Eq. (73) with the sign fixed (EQUATIONS.md, note under (73)): the
+//! - **accelerometer**, Eq. (73) with the sign fixed (docs/method.md, the note under (73)): the
 //!   measurement is the gravity direction `−a/|a|`, the model `Rᵀ·[0, 0, 1]`, so a level robot at
 //!   rest has zero innovation. As in the fusion method, the own acceleration from odometry
 //!   (Eqs. (60)–(63)) is subtracted from `a` first when the odometer works. Noise: `a_RMS/|a|` per

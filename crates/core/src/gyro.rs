@@ -32,7 +32,7 @@ pub fn m_gyro(rms_rad_per_s: f64, dt_secs: f64) -> Mat4 {
 /// Propagate a pose and its MSE by one gyro step, Eqs. (32) and (34):
 /// `T ← T·T_gyro`, `MSE(T) ← MSE(T)·T_gyro∘2 + T∘2·M_gyro`.
 ///
-/// The product drifts from orthonormal at second order in `ω·Δt` (EQUATIONS.md, note on (33));
+/// The product drifts from orthonormal at second order in `ω·Δt` (docs/method.md, the note on (33));
 /// the fusion method rebuilds `T` from Euler angles after every step, and stand-alone users
 /// re-orthonormalise with [`orthonormalize`].
 pub fn propagate(

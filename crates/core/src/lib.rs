@@ -7,8 +7,8 @@
 //! sensors*, Robotics and Autonomous Systems 112 (2019) 168–177,
 //! doi:10.1016/j.robot.2018.11.019.
 //!
-//! Equation numbers in the docs (`Eq. (24)`) are those of the paper as restated in the project's
-//! `shared/paper/EQUATIONS.md`; `docs/equations.md` maps each to the item and the test.
+//! Equation numbers in the docs (`Eq. (24)`) are those of the paper, restated one by one in the
+//! repository's `docs/method.md`; `docs/equations.md` maps each to the item and the test.
 //!
 //! ## Frames, angles, units
 //! - The world frame is **NED** (x north, y east, z down); the body frame is **FRD** (x forward,
