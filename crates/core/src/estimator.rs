@@ -248,16 +248,41 @@ impl core::fmt::Display for Rejection {
             Self::NonFinite(k) => write!(f, "{k} sample has a non-finite value or a negative MSE"),
             Self::NotNewer { sensor, t_nanos, last_nanos } => write!(
                 f,
-                "{sensor} sample at {t_nanos} ns is not newer than the previous one at {last_nanos} ns"
+                "{sensor} sample at {} s is not newer than the previous one at {} s",
+                Secs(*t_nanos),
+                Secs(*last_nanos)
             ),
-            Self::BeforeEstimatorTime { t_nanos, state_nanos } => {
-                write!(f, "IMU sample at {t_nanos} ns is older than the estimator's time {state_nanos} ns")
-            }
+            Self::BeforeEstimatorTime { t_nanos, state_nanos } => write!(
+                f,
+                "IMU sample at {} s is older than the estimator's time {} s",
+                Secs(*t_nanos),
+                Secs(*state_nanos)
+            ),
         }
     }
 }
 
 impl core::error::Error for Rejection {}
+
+/// A stamp in integer nanoseconds shown as exact decimal seconds, trailing zeros dropped
+/// (`990000000` → `0.99`, `-1500000000` → `-1.5`, `3000000000` → `3.0`), for messages a person
+/// reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Secs(pub i64);
+
+impl core::fmt::Display for Secs {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let a = self.0.unsigned_abs();
+        let (whole, mut frac) = (a / 1_000_000_000, a % 1_000_000_000);
+        let mut digits = 9;
+        while digits > 1 && frac % 10 == 0 {
+            frac /= 10;
+            digits -= 1;
+        }
+        let sign = if self.0 < 0 { "-" } else { "" };
+        write!(f, "{sign}{whole}.{frac:0digits$}")
+    }
+}
 
 /// Settings of a [`Stream`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -665,4 +690,25 @@ pub fn present(input: &StepInput) -> SensorSet {
         s.insert(SensorKind::Landmarks);
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use std::string::ToString;
+
+    use super::Secs;
+
+    #[test]
+    fn stamps_read_as_exact_seconds() {
+        for (ns, text) in [
+            (990_000_000, "0.99"),
+            (-1_500_000_000, "-1.5"),
+            (3_000_000_000, "3.0"),
+            (1, "0.000000001"),
+            (1_700_000_000_005_000_000, "1700000000.005"),
+            (i64::MIN, "-9223372036.854775808"),
+        ] {
+            assert_eq!(Secs(ns).to_string(), text);
+        }
+    }
 }

@@ -211,6 +211,9 @@ pub fn fuse(
     out: Option<&Path>,
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<Summary, FuseError> {
+    if let Some(p) = out {
+        crate::log::write::check_output(p)?;
+    }
     let wanted = opts.sensors.unwrap_or(SensorSet::ALL);
     let mut log = LogDir::open_with(dir, opts.robot.as_deref(), wanted)?;
     if let Some(req) = opts.sensors {
@@ -238,6 +241,7 @@ pub fn fuse(
     };
     let mut stream = Stream::new(est, sp);
     let log_robot_gyro = log.robot.gyro;
+    let speed_window_default = log.robot.odometry.is_some_and(|o| o.speed_window.is_none());
     let attitude_only = !sensors.contains(SensorKind::Odometry);
     let mut summary = Summary { sensors, attitude_only, ..Summary::default() };
     if attitude_only {
@@ -321,6 +325,9 @@ pub fn fuse(
             summary.rows = out.written;
             Ok(reader.join().unwrap_or_default())
         })?;
+    if let Some(w) = speed_window_notice(speed_window_default, sp.speed_window, gaps.odometry_interval_s()) {
+        summary.warnings.push(w);
+    }
     let calibrated =
         log_robot_gyro.is_some_and(|g| g.bias_rad_per_s.is_some() || g.rest_calibration_s.is_some());
     if calibrated {
@@ -377,6 +384,29 @@ fn align_initial_attitude(
     Ok(())
 }
 
+/// The span Eqs. (61)–(63) want of the own-speed window (s): long enough to average the encoder
+/// quantisation, short enough to follow the robot's accelerations.
+const SPEED_WINDOW_SPAN_S: (f64, f64) = (0.1, 0.2);
+
+/// A notice when the default `[odometry] speed_window` (samples) spans a time outside
+/// [`SPEED_WINDOW_SPAN_S`] at the log's odometry interval `dt_s`, with the value to set.
+fn speed_window_notice(is_default: bool, window: usize, dt_s: Option<f64>) -> Option<String> {
+    let dt = dt_s.filter(|_| is_default)?;
+    let span = window as f64 * dt;
+    let (lo, hi) = SPEED_WINDOW_SPAN_S;
+    if (lo..=hi).contains(&span) {
+        return None;
+    }
+    let max = locfuse_core::odometry::MAX_SPEED_WINDOW as f64;
+    let better = (0.5 * (lo + hi) / dt).round().clamp(1.0, max);
+    Some(format!(
+        "[odometry] speed_window: the default {window} samples span {span:.3} s at this log's odometry rate \
+         ({:.1} Hz), outside the {lo}–{hi} s that the own-speed estimate of Eqs. (61)–(63) needs; \
+         set speed_window = {better} in robot.toml",
+        1.0 / dt
+    ))
+}
+
 /// Measurements per message between the reading and the fusing thread.
 const BATCH: usize = 4096;
 
@@ -398,13 +428,22 @@ fn push_warning(s: &mut Summary, kind: &str, text: String) {
 /// Watches each stream for gaps.
 struct GapWatch {
     limit_s: f64,
+    first: [Option<i64>; 4],
     last: [Option<i64>; 4],
+    count: [u64; 4],
     usual_s: [Option<f64>; 4],
 }
 
 impl GapWatch {
     fn new(limit_s: f64) -> Self {
-        Self { limit_s, last: [None; 4], usual_s: [None; 4] }
+        Self { limit_s, first: [None; 4], last: [None; 4], count: [0; 4], usual_s: [None; 4] }
+    }
+
+    /// The mean interval of the odometry stream (s), once it has two samples.
+    fn odometry_interval_s(&self) -> Option<f64> {
+        let (first, last) = (self.first[0]?, self.last[0]?);
+        (self.count[0] >= 2 && last > first)
+            .then(|| (last - first) as f64 * 1e-9 / (self.count[0] - 1) as f64)
     }
 
     fn see(&mut self, m: &Measurement, t: i64, path: &Path) -> Option<String> {
@@ -414,6 +453,8 @@ impl GapWatch {
             Measurement::Mag { .. } => 2,
             Measurement::Landmark(_) => 3,
         };
+        self.count[i] += 1;
+        self.first[i].get_or_insert(t);
         let prev = self.last[i].replace(t)?;
         let gap = (t - prev) as f64 * 1e-9;
         let usual = *self.usual_s[i].get_or_insert(gap);

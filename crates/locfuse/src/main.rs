@@ -329,6 +329,7 @@ fn simulate(
     if show {
         print_params(&cfg)?;
     }
+    locfuse::log::write::check_output_dir(&out)?;
     if locfuse::log::write::is_non_empty_dir(&out) && !force {
         bail!("{}: the directory is not empty (use --force to overwrite its files)", out.display());
     }
@@ -521,6 +522,7 @@ fn eval(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
 }
 
 fn to_tum(input: &Path, out: &Path) -> Result<()> {
+    locfuse::log::write::check_output(out)?;
     let mut r = locfuse::eval::PoseReader::open(input)?;
     let mut f = locfuse::log::write::AtomicFile::create(out, "")?;
     let mut n = 0u64;

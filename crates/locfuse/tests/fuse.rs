@@ -255,3 +255,119 @@ fn marker_detections_are_fused_and_an_unknown_mark_is_reported_not_fatal() {
     let m = eval_json(&d.join("ground_truth.csv"), &est);
     assert!(m["rmse_xyz_m"].as_f64().unwrap() < 0.02, "{m}");
 }
+
+/// gzip `src` into `dst` (the test's own encoder: an independent writer of the format).
+fn gzip_file(src: &Path, dst: &Path) {
+    use std::io::Write as _;
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    e.write_all(&fs::read(src).expect("readable")).expect("in memory");
+    fs::write(dst, e.finish().expect("in memory")).expect("writable");
+}
+
+#[test]
+fn a_compressed_log_fuses_exactly_as_the_plain_one() {
+    let plain = simulated_log("10", &["--landmarks", "marks"]);
+    let packed = tempfile::tempdir().unwrap();
+    fs::copy(plain.path().join("robot.toml"), packed.path().join("robot.toml")).unwrap();
+    let mut compressed = 0;
+    for e in fs::read_dir(plain.path()).unwrap() {
+        let path = e.unwrap().path();
+        if path.extension().is_some_and(|x| x == "csv") {
+            let name = path.file_name().unwrap().to_str().unwrap();
+            gzip_file(&path, &packed.path().join(format!("{name}.gz")));
+            compressed += 1;
+        }
+    }
+    assert_eq!(compressed, 5, "odometry, imu, magnetometer, markers, ground truth");
+    let (a, b) = (plain.path().join("est.csv"), packed.path().join("est.csv"));
+    for method in ["mse", "ekf"] {
+        ok(&["fuse", p(plain.path()), "--method", method, "--out", p(&a)]);
+        ok(&["fuse", p(packed.path()), "--method", method, "--out", p(&b)]);
+        assert_eq!(fs::read(&a).unwrap(), fs::read(&b).unwrap(), "{method}: the same bytes");
+    }
+    // `eval` finds ground_truth.csv as ground_truth.csv.gz.
+    let m = eval_json(&packed.path().join("ground_truth.csv"), &b);
+    assert_eq!(m, eval_json(&plain.path().join("ground_truth.csv"), &a));
+
+    // A plain and a compressed copy of the same file: which one is meant is not clear.
+    fs::copy(plain.path().join("imu.csv"), packed.path().join("imu.csv")).unwrap();
+    let err = fails(&["fuse", p(packed.path()), "--out", p(&b)]);
+    assert!(err.contains("both imu.csv and imu.csv.gz"), "{err}");
+    fs::remove_file(packed.path().join("imu.csv")).unwrap();
+
+    // A truncated compressed file is an error naming it, and leaves no output behind.
+    fs::remove_file(&b).unwrap();
+    let imu = packed.path().join("imu.csv.gz");
+    let bytes = fs::read(&imu).unwrap();
+    fs::write(&imu, &bytes[..bytes.len() / 2]).unwrap();
+    let err = fails(&["fuse", p(packed.path()), "--out", p(&b)]);
+    assert!(err.contains("imu.csv.gz") && err.contains("truncated or corrupt"), "{err}");
+    assert!(!b.exists());
+    assert!(
+        fs::read_dir(packed.path()).unwrap().all(|e| !e
+            .unwrap()
+            .file_name()
+            .to_string_lossy()
+            .contains("partial"))
+    );
+}
+
+#[test]
+fn a_bad_output_path_or_log_directory_fails_at_once_in_words() {
+    let dir = simulated_log("3", &[]);
+    let d = dir.path();
+    // A directory as the output: said before any fusing, once, in words.
+    let err = fails(&["fuse", p(d), "--out", p(d)]);
+    assert!(err.contains("is a directory; give the output file's name"), "{err}");
+    assert!(!err.contains("os error"), "{err}");
+    // An output in a directory that does not exist: named, without the temporary file's name.
+    let missing = d.join("nodir").join("est.csv");
+    let err = fails(&["fuse", p(d), "--out", p(&missing)]);
+    assert!(err.contains("nodir") && err.contains("does not exist"), "{err}");
+    assert!(!err.contains("partial") && !err.contains("os error"), "{err}");
+    let err = fails(&["to-tum", p(&d.join("ground_truth.csv")), "--out", p(d)]);
+    assert!(err.contains("is a directory"), "{err}");
+    // A log directory that does not exist is said to be one, not a missing robot.toml.
+    let err = fails(&["fuse", p(&d.join("nope")), "--out", p(&d.join("e.csv"))]);
+    assert!(err.contains("the log directory does not exist"), "{err}");
+    assert!(!err.contains("robot.toml"), "{err}");
+    // simulate's output must be a directory.
+    let file = d.join("imu.csv");
+    let err = fails(&["simulate", "--duration", "1", "--out", p(&file), "--force"]);
+    assert!(err.contains("exists and is not a directory"), "{err}");
+}
+
+#[test]
+fn warnings_give_times_in_seconds() {
+    let dir = simulated_log("3", &[]);
+    let d = dir.path();
+    let imu = d.join("imu.csv");
+    let text = fs::read_to_string(&imu).unwrap();
+    // Repeat the row of t = 0.99 s: the second one is not newer than the first.
+    let row = text.lines().find(|l| l.starts_with("0.990000000,")).expect("a row at 0.99 s").to_owned();
+    fs::write(&imu, text.replace(&format!("{row}\n"), &format!("{row}\n{row}\n"))).unwrap();
+    let o = locfuse(&["fuse", p(d), "--out", p(&d.join("e.csv"))], None);
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("sample at 0.99 s is not newer than the previous one at 0.99 s"), "{err}");
+    assert!(!err.contains(" ns"), "{err}");
+}
+
+#[test]
+fn a_default_speed_window_that_does_not_fit_the_odometry_rate_is_noticed() {
+    // 50 Hz odometry: the default window of 3 samples spans 0.06 s.
+    let dir = simulated_log("3", &["--set", "odometry_rate=50"]);
+    let d = dir.path();
+    let o = locfuse(&["fuse", p(d), "--out", p(&d.join("e.csv"))], None);
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("speed_window: the default 3 samples span 0.060 s")
+            && err.contains("set speed_window = 8"),
+        "{err}"
+    );
+    // The simulator's 20 Hz fits (0.15 s), and a window set in robot.toml is the user's choice.
+    let dir = simulated_log("3", &[]);
+    let o = locfuse(&["fuse", p(dir.path()), "--out", p(&dir.path().join("e.csv"))], None);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("speed_window"));
+}

@@ -49,7 +49,7 @@ impl AtomicFile {
     /// # Errors
     /// The temporary file cannot be created.
     pub fn create(dest: &Path, header: &str) -> Result<Self, LogError> {
-        let dir = dest.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let dir = check_output(dest)?;
         let mut builder = tempfile::Builder::new();
         builder.prefix(".locfuse-").suffix(".partial");
         #[cfg(unix)]
@@ -57,8 +57,11 @@ impl AtomicFile {
             use std::os::unix::fs::PermissionsExt;
             builder.permissions(std::fs::Permissions::from_mode(0o644));
         }
-        let tmp =
-            builder.tempfile_in(dir).map_err(|e| LogError::Io { path: dest.to_path_buf(), source: e })?;
+        // tempfile's error names the temporary file; the user named the destination.
+        let tmp = builder.tempfile_in(&dir).map_err(|e| LogError::Path {
+            path: dest.to_path_buf(),
+            reason: format!("cannot create a file in {}: {}", dir.display(), e.kind()),
+        })?;
         let mut f = Self {
             dest: dest.to_path_buf(),
             tmp: BufWriter::with_capacity(1 << 16, tmp),
@@ -141,6 +144,43 @@ pub fn write_text(dest: &Path, text: &str) -> Result<PathBuf, LogError> {
     let mut f = AtomicFile::create(dest, "")?;
     f.tmp.write_all(text.as_bytes()).map_err(|e| f.io(e))?;
     f.finish()
+}
+
+/// Check that `dest` can be an output file: not a directory, in a directory that exists.
+/// Returns that directory. Call it before any long work, so that a bad path fails at once.
+///
+/// # Errors
+/// What is wrong with the path, in words.
+pub fn check_output(dest: &Path) -> Result<PathBuf, LogError> {
+    let err = |reason: String| Err(LogError::Path { path: dest.to_path_buf(), reason });
+    if dest.as_os_str().is_empty() {
+        return err("an empty output path".into());
+    }
+    if dest.is_dir() {
+        return err("is a directory; give the output file's name (e.g. DIR/estimate.csv)".into());
+    }
+    let dir = dest.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !dir.exists() {
+        return err(format!("the directory {} does not exist (create it first)", dir.display()));
+    }
+    if !dir.is_dir() {
+        return err(format!("{} is not a directory", dir.display()));
+    }
+    Ok(dir.to_path_buf())
+}
+
+/// Check that `dir` can be an output directory: a directory or nothing yet, not a file.
+///
+/// # Errors
+/// It is a file.
+pub fn check_output_dir(dir: &Path) -> Result<(), LogError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(LogError::Path {
+            path: dir.to_path_buf(),
+            reason: "exists and is not a directory".into(),
+        });
+    }
+    Ok(())
 }
 
 /// Whether `dir` exists and holds anything.
