@@ -35,6 +35,7 @@ extern crate std;
 pub mod accel;
 pub mod ekf;
 pub mod estimator;
+pub mod frames;
 pub mod fusion;
 pub mod gyro;
 pub mod landmark;
