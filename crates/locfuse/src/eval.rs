@@ -61,8 +61,10 @@ impl PoseReader {
         let first = first.trim_start();
         let is_csv = first.starts_with("t,") || first.starts_with("t ,") || first.is_empty();
         if is_csv {
-            let (mut f, which) =
-                CsvFile::open(path, &[columns::TRUTH, columns::TRUTH_ATTITUDE, columns::ESTIMATE])?;
+            let (mut f, which) = CsvFile::open(
+                path,
+                &[columns::TRUTH, columns::TRUTH_ATTITUDE, columns::ESTIMATE, columns::TRUTH_POSITION],
+            )?;
             f.allow_empty(which == 2);
             Ok(Self::Csv(f, which))
         } else {
@@ -73,6 +75,12 @@ impl PoseReader {
     /// Whether the file has positions at all.
     pub fn has_position(&self) -> bool {
         !matches!(self, Self::Csv(_, 1))
+    }
+
+    /// Whether the file has attitudes (a position-only truth, `t,x,y,z`, has none; its
+    /// samples carry a zero attitude that means nothing).
+    pub fn has_attitude(&self) -> bool {
+        !matches!(self, Self::Csv(_, 3))
     }
 
     /// The next sample.
@@ -86,6 +94,8 @@ impl PoseReader {
                 let v = r.values;
                 let (position, attitude) = if *which == 1 {
                     (None, Euler::new(v[0], v[1], v[2]))
+                } else if *which == 3 {
+                    (Some(Vector3::new(v[0], v[1], v[2])), Euler::new(0.0, 0.0, 0.0))
                 } else {
                     let p = Vector3::new(v[0], v[1], v[2]);
                     (p.iter().all(|c| c.is_finite()).then_some(p), Euler::new(v[3], v[4], v[5]))
@@ -173,6 +183,14 @@ fn interpolate(a: &PoseSample, b: &PoseSample, t: i64) -> PoseSample {
 /// A malformed file, or no truth sample within the estimate's time span.
 pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogError> {
     let mut truth = PoseReader::open(truth_path)?;
+    if !truth.has_attitude() {
+        return Err(LogError::Row {
+            path: truth_path.to_path_buf(),
+            line: 1,
+            reason: "a position-only reference (t,x,y,z, e.g. GNSS): compare with `locfuse eval --fit-2d`"
+                .into(),
+        });
+    }
     let mut est = PoseReader::open(estimate_path)?;
     let mut m = Metrics::default();
     let (mut s_xyz, mut s_r, mut s_p, mut s_y, mut s_t, mut s_h, mut s_i) =
@@ -247,4 +265,146 @@ pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogE
         m.final_xyz_m = None;
     }
     Ok(m)
+}
+
+/// The result of a rigid 2-D fit (`locfuse eval --fit-2d`, its `--json` object).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Fit2d {
+    /// Reference samples matched (those within the estimate's time span).
+    pub samples: u64,
+    /// RMS of the horizontal distances after the fit (m).
+    pub rms_m: f64,
+    /// Largest horizontal distance after the fit (m).
+    pub max_m: f64,
+    /// The rotation of the fit, estimate → reference, about the vertical (rad, positive
+    /// from north towards east).
+    pub rotation_rad: f64,
+    /// Its translation, north and east (m).
+    pub translation_m: [f64; 2],
+}
+
+/// The rigid 2-D transform (rotation θ about the vertical, translation t) that best maps the
+/// points `est` onto `reference` in the least-squares sense, and the residuals.
+///
+/// Closed form (the 2-D case of K. S. Arun, T. S. Huang, S. D. Blostein, "Least-squares fitting
+/// of two 3-D point sets", IEEE TPAMI 9(5), 1987, 698–700): with both sets centred on their
+/// means, `θ = atan2(Σ (a_x·b_y − a_y·b_x), Σ (a_x·b_x + a_y·b_y))`, `a` the estimate and `b` the
+/// reference; `t = b̄ − R(θ)·ā`. No scale is fitted.
+pub fn fit_rigid_2d(est: &[[f64; 2]], reference: &[[f64; 2]]) -> Fit2d {
+    let n = est.len().min(reference.len());
+    if n == 0 {
+        return Fit2d::default();
+    }
+    let mean = |p: &[[f64; 2]]| {
+        let s = p[..n].iter().fold([0.0, 0.0], |s, q| [s[0] + q[0], s[1] + q[1]]);
+        [s[0] / n as f64, s[1] / n as f64]
+    };
+    let (ma, mb) = (mean(est), mean(reference));
+    let (mut sin, mut cos) = (0.0, 0.0);
+    for (a, b) in est[..n].iter().zip(&reference[..n]) {
+        let (ax, ay, bx, by) = (a[0] - ma[0], a[1] - ma[1], b[0] - mb[0], b[1] - mb[1]);
+        sin += ax * by - ay * bx;
+        cos += ax * bx + ay * by;
+    }
+    let th = sin.atan2(cos);
+    let (s, c) = th.sin_cos();
+    let t = [mb[0] - (c * ma[0] - s * ma[1]), mb[1] - (s * ma[0] + c * ma[1])];
+    let (mut sq, mut max): (f64, f64) = (0.0, 0.0);
+    for (a, b) in est[..n].iter().zip(&reference[..n]) {
+        let p = [c * a[0] - s * a[1] + t[0], s * a[0] + c * a[1] + t[1]];
+        let d = (p[0] - b[0]).hypot(p[1] - b[1]);
+        sq += d * d;
+        max = max.max(d);
+    }
+    Fit2d { samples: n as u64, rms_m: (sq / n as f64).sqrt(), max_m: max, rotation_rad: th, translation_m: t }
+}
+
+/// `locfuse eval --fit-2d`: the estimate's horizontal track interpolated at the reference's
+/// stamps (within its span), then [`fit_rigid_2d`].
+///
+/// # Errors
+/// A malformed file, a file without positions, or no reference sample within the estimate's
+/// span.
+pub fn evaluate_fit_2d(reference_path: &Path, estimate_path: &Path) -> Result<Fit2d, LogError> {
+    let mut reference = PoseReader::open(reference_path)?;
+    let mut est = PoseReader::open(estimate_path)?;
+    for (r, p) in [(&reference, reference_path), (&est, estimate_path)] {
+        if !r.has_position() {
+            return Err(LogError::Row {
+                path: p.to_path_buf(),
+                line: 1,
+                reason: "has no position columns".into(),
+            });
+        }
+    }
+    let (mut a_pts, mut b_pts) = (Vec::new(), Vec::new());
+    let mut a = est.next_sample()?;
+    let mut b = est.next_sample()?;
+    while let Some(tr) = reference.next_sample()? {
+        while let Some(bb) = b.as_ref()
+            && bb.t_nanos < tr.t_nanos
+        {
+            a = b;
+            b = est.next_sample()?;
+        }
+        let Some(ea) = a.as_ref() else { continue };
+        if ea.t_nanos > tr.t_nanos {
+            continue;
+        }
+        let e = match b.as_ref() {
+            Some(eb) => interpolate(ea, eb, tr.t_nanos),
+            None if ea.t_nanos == tr.t_nanos => *ea,
+            None => break,
+        };
+        if let (Some(p), Some(q)) = (e.position, tr.position) {
+            a_pts.push([p.x, p.y]);
+            b_pts.push([q.x, q.y]);
+        }
+    }
+    if a_pts.is_empty() {
+        return Err(LogError::Row {
+            path: estimate_path.to_path_buf(),
+            line: 1,
+            reason: format!("no sample of {} lies within the estimate's time span", reference_path.display()),
+        });
+    }
+    Ok(fit_rigid_2d(&a_pts, &b_pts))
+}
+
+#[cfg(test)]
+mod fit_tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// A track moved rigidly is fitted back exactly: the RMS is 0 and θ, t are recovered.
+        #[test]
+        fn rigid_motion_is_recovered(th in -3.1..3.1f64, tx in -100.0..100.0f64, ty in -100.0..100.0f64,
+                                     pts in proptest::collection::vec((-50.0..50.0f64, -50.0..50.0f64), 3..40)) {
+            let a: Vec<[f64; 2]> = pts.iter().map(|p| [p.0, p.1]).collect();
+            prop_assume!(a.iter().any(|p| (p[0] - a[0][0]).hypot(p[1] - a[0][1]) > 1.0));
+            let (s, c) = th.sin_cos();
+            let b: Vec<[f64; 2]> = a.iter().map(|p| [c * p[0] - s * p[1] + tx, s * p[0] + c * p[1] + ty]).collect();
+            let f = fit_rigid_2d(&a, &b);
+            prop_assert!(f.rms_m < 1e-9, "{f:?}");
+            prop_assert!(angle_diff(f.rotation_rad, th).abs() < 1e-9);
+            prop_assert!((f.translation_m[0] - tx).abs() < 1e-7 && (f.translation_m[1] - ty).abs() < 1e-7);
+        }
+    }
+
+    /// Closed form: ±(1, 0) fitted onto ±(1, e) turns by atan(e) and leaves each point
+    /// `√(1 + e²) − 1` away.
+    #[test]
+    fn closed_form_residual() {
+        let e: f64 = 0.3;
+        let f = fit_rigid_2d(&[[1.0, 0.0], [-1.0, 0.0]], &[[1.0, e], [-1.0, -e]]);
+        assert!((f.rotation_rad - e.atan()).abs() < 1e-12);
+        assert!((f.rms_m - ((1.0 + e * e).sqrt() - 1.0)).abs() < 1e-12, "{f:?}");
+        // A constant offset of 2 m on one of four points (not removable by a rigid motion).
+        let a = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]];
+        let mut b = a;
+        b[0][0] += 2.0;
+        let f = fit_rigid_2d(&a, &b);
+        assert!(f.rms_m > 0.5 && f.rms_m < 1.0, "{f:?}");
+    }
 }

@@ -9,6 +9,7 @@ pub mod fuse;
 pub mod log;
 pub mod plots;
 pub mod reproduce;
+pub mod ros;
 pub mod run;
 pub mod setup;
 pub mod simulate;

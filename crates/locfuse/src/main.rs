@@ -123,6 +123,66 @@ enum Command {
         /// Print one JSON object (docs/evaluation.md has the schema).
         #[arg(long)]
         json: bool,
+        /// Instead: fit the estimate's horizontal track rigidly (rotation about the vertical and
+        /// translation, no scale) onto the truth's positions and report the RMS of what is
+        /// left: for references in another frame, such as GNSS (t,x,y,z) against odometry.
+        #[arg(long)]
+        fit_2d: bool,
+    },
+    /// Turn a ROS 2 bag (a rosbag2 directory with MCAP storage, or an .mcap file) into a log
+    /// directory with a robot.toml skeleton (docs/ros.md).
+    ///
+    /// Reads sensor_msgs/msg/Imu, sensor_msgs/msg/MagneticField, sensor_msgs/msg/JointState or
+    /// nav_msgs/msg/Odometry (wheels), geometry_msgs/msg/PoseStamped, sensor_msgs/msg/NavSatFix
+    /// (reference) and /tf_static (mounts). Topics are found by type when one topic has it;
+    /// otherwise name them with --topic. Sensor data stay in the sensor's axes; the mounts go
+    /// into robot.toml ([imu_mount], [magnetometer_mount]).
+    RosImport {
+        /// The bag: a rosbag2 directory or an .mcap file.
+        bag: PathBuf,
+        /// The log directory to write (must not exist, or be empty).
+        #[arg(long)]
+        out: PathBuf,
+        /// Which topic to use for KIND (imu, mag, wheels, truth, tf), e.g.
+        /// --topic wheels=/odom; TOPIC `none` leaves the kind out (repeatable).
+        #[arg(long = "topic", value_name = "KIND=TOPIC")]
+        topics: Vec<String>,
+        /// A sensor mount, in the argument order of ROS's static_transform_publisher (angles in
+        /// rad): PARENT CHILD X Y Z YAW PITCH ROLL, e.g. base_link imu_link 0 -0.3 0.52
+        /// -1.5707963 0 1.5707963 (repeatable; wins over /tf_static).
+        #[arg(long = "static-tf", num_args = 8, value_names = ["PARENT", "CHILD", "X", "Y", "Z", "YAW", "PITCH", "ROLL"], allow_negative_numbers = true)]
+        static_tf: Vec<String>,
+        /// Track (axle width) of the robot (m): for wheels made from an Odometry twist
+        /// (default 0.5; it cancels out of the heading and enters only the error model), and
+        /// required for JointState wheels.
+        #[arg(long)]
+        track_m: Option<f64>,
+        /// The left and right wheel joints of a JointState topic (default: the joints whose
+        /// names contain `left` and `right`, averaged per side).
+        #[arg(long, value_name = "LEFT,RIGHT")]
+        joint_names: Option<String>,
+        /// Wheel radius (m): required for JointState wheels (joint angle × radius).
+        #[arg(long)]
+        wheel_radius_m: Option<f64>,
+    },
+    /// Write an estimate of `locfuse fuse` (CSV) as an MCAP bag in ROS 2 conventions:
+    /// nav_msgs/msg/Odometry on /locfuse/odometry (pose covariance from the MSEs) and /tf
+    /// (FRAME → CHILD), ENU/FLU, CDR-encoded with ros2msg schemas (Foxglove, ros2 bag).
+    RosExport {
+        /// The estimate CSV.
+        estimate: PathBuf,
+        /// The .mcap file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Copy every message of this bag beside the estimate, so one file shows both.
+        #[arg(long)]
+        with_input: Option<PathBuf>,
+        /// The world frame of the poses.
+        #[arg(long, default_value = "odom")]
+        frame_id: String,
+        /// The body frame (renamed CHILD_locfuse when the input bag's /tf already has it).
+        #[arg(long, default_value = "base_link")]
+        child_frame_id: String,
     },
     /// Convert a pose CSV (ground_truth.csv or an estimate) to the TUM format for other tools.
     ToTum {
@@ -309,7 +369,35 @@ fn run() -> Result<()> {
         Command::Fuse { dir, method, sensors, out, format, gap_limit, robot } => {
             fuse(&dir, method, sensors.as_deref(), out.as_deref(), format, gap_limit, robot)
         }
-        Command::Eval { truth, estimate, json } => eval(&truth, &estimate, json),
+        Command::Eval { truth, estimate, json, fit_2d } => {
+            if fit_2d {
+                eval_fit_2d(&truth, &estimate, json)
+            } else {
+                eval(&truth, &estimate, json)
+            }
+        }
+        Command::RosImport { bag, out, topics, static_tf, track_m, joint_names, wheel_radius_m } => {
+            ros_import(&bag, &out, &topics, &static_tf, track_m, joint_names.as_deref(), wheel_radius_m)
+        }
+        Command::RosExport { estimate, out, with_input, frame_id, child_frame_id } => {
+            let frame = frame_id.clone();
+            let opts = locfuse::ros::export::Options { with_input, frame_id, child_frame_id };
+            let r = locfuse::ros::export::export(&estimate, &out, &opts)?;
+            eprintln!(
+                "wrote {}: {} poses as nav_msgs/msg/Odometry on {} and /tf ({} → {}){}",
+                out.display(),
+                r.poses,
+                locfuse::ros::export::ODOMETRY_TOPIC,
+                frame,
+                r.child_frame_id,
+                if r.copied > 0 {
+                    format!(", and {} messages of the input bag", r.copied)
+                } else {
+                    String::new()
+                }
+            );
+            Ok(())
+        }
         Command::ToTum { input, out } => to_tum(&input, &out),
     }
 }
@@ -518,6 +606,81 @@ fn eval(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
         mr(m.heading_rmse_rad),
         mr(m.inclination_rmse_rad)
     )?;
+    Ok(())
+}
+
+fn eval_fit_2d(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
+    let f = locfuse::eval::evaluate_fit_2d(truth, estimate)?;
+    let mut out = std::io::stdout().lock();
+    if json {
+        serde_json::to_writer(&mut out, &f)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(out, "samples compared: {}", f.samples)?;
+    writeln!(out, "rigid 2-D fit: RMS {:.3} m   max {:.3} m", f.rms_m, f.max_m)?;
+    writeln!(
+        out,
+        "  (rotation {:.2}°, translation north {:.3} m, east {:.3} m)",
+        f.rotation_rad.to_degrees(),
+        f.translation_m[0],
+        f.translation_m[1]
+    )?;
+    Ok(())
+}
+
+fn ros_import(
+    bag: &Path,
+    out: &Path,
+    topics: &[String],
+    static_tf: &[String],
+    track_m: Option<f64>,
+    joint_names: Option<&str>,
+    wheel_radius_m: Option<f64>,
+) -> Result<()> {
+    use locfuse::ros::import::{Options, StaticTf};
+    let topics = topics
+        .iter()
+        .map(|t| {
+            t.split_once('=')
+                .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
+                .with_context(|| format!("--topic {t}: expected KIND=TOPIC"))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let mut static_tfs = Vec::new();
+    for a in static_tf.chunks(8) {
+        let num = |i: usize| -> Result<f64> {
+            let v: f64 = a[i].parse().with_context(|| format!("--static-tf: `{}` is not a number", a[i]))?;
+            if !v.is_finite() {
+                bail!("--static-tf: `{}` is not finite", a[i]);
+            }
+            Ok(v)
+        };
+        static_tfs.push(StaticTf {
+            parent: a[0].clone(),
+            child: a[1].clone(),
+            translation_m: [num(2)?, num(3)?, num(4)?],
+            yaw_rad: num(5)?,
+            pitch_rad: num(6)?,
+            roll_rad: num(7)?,
+        });
+    }
+    let joint_names = joint_names
+        .map(|j| {
+            j.split_once(',')
+                .map(|(l, r)| (l.trim().to_owned(), r.trim().to_owned()))
+                .with_context(|| format!("--joint-names {j}: expected LEFT,RIGHT"))
+        })
+        .transpose()?;
+    let opts = Options { topics, static_tfs, track_m, joint_names, wheel_radius_m };
+    let r = locfuse::ros::import::import(bag, out, &opts)?;
+    for l in &r.lines {
+        eprintln!("{l}");
+    }
+    for w in &r.warnings {
+        eprintln!("warning: {w}");
+    }
+    eprintln!("imported {} messages of {} into {}", r.messages, bag.display(), out.display());
     Ok(())
 }
 

@@ -80,6 +80,8 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             yaw_rms_rad: 0.0,
             align_from_sensors: false,
         },
+        imu_mount: None,
+        magnetometer_mount: None,
     }
 }
 

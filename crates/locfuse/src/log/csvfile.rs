@@ -20,6 +20,34 @@ pub struct Row {
     pub values: [f64; MAX_COLUMNS],
 }
 
+/// A decimal `[+-]digits[.digits]` (no exponent) read exactly to the nanosecond, digits past the
+/// ninth rounded half away from zero; `None` for any other text or out of the i64 range.
+/// Absolute stamps such as `1432235498.025043042` have more digits than an `f64` holds.
+pub fn exact_nanos_from_text(text: &str) -> Option<i64> {
+    let (neg, rest) = match text.as_bytes().first()? {
+        b'-' => (true, &text[1..]),
+        b'+' => (false, &text[1..]),
+        _ => (false, text),
+    };
+    let (int, frac) = rest.split_once('.').unwrap_or((rest, ""));
+    if (int.is_empty() && frac.is_empty()) || !int.bytes().chain(frac.bytes()).all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let mut n: i64 = 0;
+    for b in int.bytes() {
+        n = n.checked_mul(10)?.checked_add(i64::from(b - b'0'))?;
+    }
+    let mut f: i64 = 0;
+    for i in 0..9 {
+        f = f * 10 + frac.as_bytes().get(i).map_or(0, |b| i64::from(b - b'0'));
+    }
+    if frac.as_bytes().get(9).is_some_and(|b| *b >= b'5') {
+        f += 1;
+    }
+    let t = n.checked_mul(1_000_000_000)?.checked_add(f)?;
+    Some(if neg { -t } else { t })
+}
+
 /// Seconds to integer nanoseconds; `None` out of the i64 range.
 pub fn nanos_from_secs(t: f64) -> Option<i64> {
     let n = (t * 1e9).round();
@@ -179,6 +207,7 @@ impl CsvFile {
         self.ahead = Some(next);
         let mut values = [0.0; MAX_COLUMNS];
         let mut t = 0.0;
+        let mut exact_t = None;
         for (i, field) in self.record.iter().map(str::trim).enumerate() {
             if i > 0 && self.allow_empty && field.is_empty() {
                 values[i - 1] = f64::NAN;
@@ -191,12 +220,14 @@ impl CsvFile {
             }
             if i == 0 {
                 t = v;
+                exact_t = exact_nanos_from_text(field);
             } else {
                 values[i - 1] = v;
             }
         }
-        let t_nanos =
-            nanos_from_secs(t).ok_or_else(|| self.field_error(0, format!("{t} s is out of range")))?;
+        let t_nanos = exact_t
+            .or_else(|| nanos_from_secs(t))
+            .ok_or_else(|| self.field_error(0, format!("{t} s is out of range")))?;
         if let Some(last) = self.last_t
             && t_nanos < last
         {
@@ -231,5 +262,31 @@ impl CsvFile {
             LogError::Row { path: self.path.clone(), line, reason }
         })?;
         Ok((more, record))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn exact_stamps() {
+        assert_eq!(exact_nanos_from_text("1432235498.025043042"), Some(1_432_235_498_025_043_042));
+        assert_eq!(exact_nanos_from_text("-0.5"), Some(-500_000_000));
+        assert_eq!(exact_nanos_from_text("+2"), Some(2_000_000_000));
+        assert_eq!(exact_nanos_from_text(".000000001"), Some(1));
+        assert_eq!(exact_nanos_from_text("0.0000000015"), Some(2), "rounded half away from zero");
+        assert_eq!(exact_nanos_from_text("1e3"), None, "exponents take the f64 path");
+        assert_eq!(exact_nanos_from_text("."), None);
+        assert_eq!(exact_nanos_from_text("99999999999999999999"), None);
+    }
+
+    proptest! {
+        /// The text `secs_text` writes reads back to the very nanosecond.
+        #[test]
+        fn stamps_round_trip(t in -4_000_000_000_000_000_000i64..4_000_000_000_000_000_000) {
+            prop_assert_eq!(exact_nanos_from_text(&crate::log::write::secs_text(t)), Some(t));
+        }
     }
 }

@@ -100,6 +100,8 @@ pub mod columns {
     pub const MARKERS: &[&str] = &["t", "id", "u", "v", "psi"];
     /// `ground_truth.csv`, full pose.
     pub const TRUTH: &[&str] = &["t", "x", "y", "z", "roll", "pitch", "yaw"];
+    /// `ground_truth.csv`, position only (a GNSS reference; `locfuse eval --fit-2d`).
+    pub const TRUTH_POSITION: &[&str] = &["t", "x", "y", "z"];
     /// `ground_truth.csv`, attitude only.
     pub const TRUTH_ATTITUDE: &[&str] = &["t", "roll", "pitch", "yaw"];
     /// Estimates written by `locfuse fuse`.
@@ -179,6 +181,10 @@ pub struct LogDir {
     pub rejected_markers: u64,
     /// The first few of them, with file and line.
     pub marker_warnings: Vec<String>,
+    /// `[imu_mount]`: rotates gyro and accelerometer samples into the body.
+    body_from_imu: nalgebra::Matrix3<f64>,
+    /// `[magnetometer_mount]` (default: the IMU's): rotates field samples into the body.
+    body_from_mag: nalgebra::Matrix3<f64>,
 }
 
 impl LogDir {
@@ -302,8 +308,11 @@ impl LogDir {
             .iter()
             .map(|m| Mark { id: m.id, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
             .collect();
+        let (body_from_imu, body_from_mag) = (robot.body_from_imu(), robot.body_from_magnetometer());
         let mut log = Self {
             dir: dir.to_path_buf(),
+            body_from_imu,
+            body_from_mag,
             robot,
             present,
             sources,
@@ -361,9 +370,12 @@ impl LogDir {
                             ));
                         }
                     }
+                    // Sensor axes → body axes ([imu_mount]).
+                    let gyro_imu_rad_per_s = Vector3::new(v[0], v[1], v[2]);
+                    let accel_imu_m_per_s2 = Vector3::new(v[3], v[4], v[5]);
                     Measurement::Imu {
-                        gyro_rad_per_s: Some(Vector3::new(v[0], v[1], v[2])),
-                        accel_m_per_s2: Some(Vector3::new(v[3], v[4], v[5])),
+                        gyro_rad_per_s: Some(self.body_from_imu * gyro_imu_rad_per_s),
+                        accel_m_per_s2: Some(self.body_from_imu * accel_imu_m_per_s2),
                     }
                 }
                 Kind::Mag => {
@@ -373,7 +385,9 @@ impl LogDir {
                             return Err(s.file.field_error(j + 1, reason));
                         }
                     }
-                    Measurement::Mag { field_ut: Vector3::new(v[0], v[1], v[2]) }
+                    // Sensor axes → body axes ([magnetometer_mount]).
+                    let field_mag_ut = Vector3::new(v[0], v[1], v[2]);
+                    Measurement::Mag { field_ut: self.body_from_mag * field_mag_ut }
                 }
                 Kind::Landmarks => {
                     let l = self
@@ -482,6 +496,48 @@ mod tests {
             0..60,
         )
         .prop_map(|v| v.concat())
+    }
+
+    /// `[imu_mount]` rotates gyro and accelerometer samples, `[magnetometer_mount]` defaults to
+    /// it and may differ: the Husky's mount (yaw −π/2, roll +π/2 from FLU, i.e. body FRD from
+    /// the IMU: roll −π/2, yaw +π/2) turns +g along the IMU's y into −g along the body's z.
+    #[test]
+    fn mounts_rotate_samples_into_the_body() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("imu.csv"), "t,gx,gy,gz,ax,ay,az\n0,0,0,1,0,9.81,0\n").unwrap();
+        std::fs::write(dir.path().join("magnetometer.csv"), "t,mx,my,mz\n0,0,20,0\n").unwrap();
+        let body_from_imu =
+            locfuse_core::frames::body_frd_from_ros_mount(&locfuse_core::pose::rotation_from_euler(
+                locfuse_core::Euler::new(std::f64::consts::FRAC_PI_2, 0.0, -std::f64::consts::FRAC_PI_2),
+            ));
+        let e = locfuse_core::pose::euler_of(&locfuse_core::pose::spatial_from_rotation(
+            &body_from_imu,
+            Vector3::zeros(),
+        ));
+        let mount = format!(
+            "[imu_mount]\nroll_rad = {}\npitch_rad = {}\nyaw_rad = {}\n",
+            e.roll_rad, e.pitch_rad, e.yaw_rad
+        );
+        for (extra, field) in
+            [("", Vector3::new(0.0, 0.0, -20.0)), ("[magnetometer_mount]\n", Vector3::new(0.0, 20.0, 0.0))]
+        {
+            std::fs::write(dir.path().join("robot.toml"), format!("{ROBOT}{mount}{extra}")).unwrap();
+            let mut log = LogDir::open(dir.path(), SensorSet::ALL).unwrap();
+            let mut seen = 0;
+            while let Some((_, m)) = log.next_measurement().unwrap() {
+                match m {
+                    Measurement::Imu { gyro_rad_per_s: Some(g), accel_m_per_s2: Some(a) } => {
+                        assert!((a - Vector3::new(0.0, 0.0, -9.81)).norm() < 1e-12, "{a}");
+                        // The IMU's z lies along the body's −x (its y is the body's up).
+                        assert!((g - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-12, "{g}");
+                    }
+                    Measurement::Mag { field_ut } => assert!((field_ut - field).norm() < 1e-12, "{field_ut}"),
+                    _ => unreachable!(),
+                }
+                seen += 1;
+            }
+            assert_eq!(seen, 2);
+        }
     }
 
     fn drain(dir: &Path) -> Result<usize, LogError> {

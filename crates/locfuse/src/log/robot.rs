@@ -162,6 +162,35 @@ pub struct InitialSection {
     pub align_from_sensors: bool,
 }
 
+/// `[imu_mount]` and `[magnetometer_mount]`: how a sensor sits in the body, as the rotation
+/// `body_from_sensor` (body FRD) in Z-Y-X Euler angles; applied to every sample (gyro,
+/// accelerometer, field) before fusion: `v_body = R(roll, pitch, yaw) · v_sensor`. Each angle is
+/// optional, default 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountSection {
+    /// Rotation about the body's x axis (rad), finite. Optional, default 0.
+    #[serde(default)]
+    pub roll_rad: f64,
+    /// Rotation about the body's y axis (rad), finite. Optional, default 0.
+    #[serde(default)]
+    pub pitch_rad: f64,
+    /// Rotation about the body's z axis (rad), finite. Optional, default 0.
+    #[serde(default)]
+    pub yaw_rad: f64,
+}
+
+impl MountSection {
+    /// The rotation `body_from_sensor`.
+    pub fn body_from_sensor(&self) -> nalgebra::Matrix3<f64> {
+        locfuse_core::pose::rotation_from_euler(locfuse_core::Euler::new(
+            self.roll_rad,
+            self.pitch_rad,
+            self.yaw_rad,
+        ))
+    }
+}
+
 /// The whole `robot.toml`. A section is needed only when its sensor's file is in the log
 /// (checked by the log reader); `[initial]` always.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -186,6 +215,26 @@ pub struct RobotConfig {
     pub marks: Vec<MarkEntry>,
     /// `[initial]`.
     pub initial: InitialSection,
+    /// `[imu_mount]`: `body_from_imu`. Optional, default identity (the IMU's axes are the
+    /// body's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imu_mount: Option<MountSection>,
+    /// `[magnetometer_mount]`: `body_from_magnetometer`. Optional, default `[imu_mount]` (the
+    /// magnetometer of a 9-axis IMU shares its axes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub magnetometer_mount: Option<MountSection>,
+}
+
+impl RobotConfig {
+    /// `body_from_imu`: `[imu_mount]`, or the identity.
+    pub fn body_from_imu(&self) -> nalgebra::Matrix3<f64> {
+        self.imu_mount.unwrap_or_default().body_from_sensor()
+    }
+    /// `body_from_magnetometer`: `[magnetometer_mount]`, or else `[imu_mount]`, or else the
+    /// identity.
+    pub fn body_from_magnetometer(&self) -> nalgebra::Matrix3<f64> {
+        self.magnetometer_mount.or(self.imu_mount).unwrap_or_default().body_from_sensor()
+    }
 }
 
 /// A checked value: finite and within its range.
@@ -345,6 +394,13 @@ impl RobotConfig {
             c.finite("marks", "x_m", m.x_m)?;
             c.finite("marks", "y_m", m.y_m)?;
             c.finite("marks", "yaw_rad", m.yaw_rad)?;
+        }
+        for (section, m) in [("imu_mount", self.imu_mount), ("magnetometer_mount", self.magnetometer_mount)] {
+            if let Some(m) = m {
+                c.finite(section, "roll_rad", m.roll_rad)?;
+                c.finite(section, "pitch_rad", m.pitch_rad)?;
+                c.finite(section, "yaw_rad", m.yaw_rad)?;
+            }
         }
         let i = &self.initial;
         for (k, v) in [

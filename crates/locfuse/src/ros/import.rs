@@ -1,0 +1,953 @@
+//! `locfuse ros-import`: a ROS 2 bag → a log directory (`docs/log-format.md`, `docs/ros.md`).
+//!
+//! One pass over the bag decodes every message of a known type (unknown types are counted and
+//! skipped); then the topics are chosen, by type when one topic has it, else from `--topic`;
+//! then the log is written into a temporary directory beside `--out` and renamed into place.
+//!
+//! What goes where:
+//! - `sensor_msgs/msg/Imu` → `imu.csv` in the IMU's own axes (rad/s, m/s²), and `[imu_mount]`
+//!   (`body_from_imu`, FRD) from the transform `body → imu frame` (`/tf_static` or
+//!   `--static-tf`); its orientation, when present, → `imu_orientation.csv` (attitude of the
+//!   body, a reference only: `locfuse eval --truth` reads it).
+//! - `sensor_msgs/msg/MagneticField` → `magnetometer.csv` (T → µT), sensor axes, and
+//!   `[magnetometer_mount]` when its frame is not the IMU's.
+//! - wheels: `sensor_msgs/msg/JointState` → `odometry.csv` (joint angle × `--wheel-radius-m`,
+//!   the mean of the joints named left and of those named right), or `nav_msgs/msg/Odometry` →
+//!   `odometry.csv` from the body twist: `v_L = v − ω·b/2`, `v_R = v + ω·b/2` (FLU, ω counter-
+//!   clockwise), integrated by the trapezoid rule, with the track b of `--track-m`.
+//! - truth: `geometry_msgs/msg/PoseStamped` or (only when named by `--topic truth=…`)
+//!   `nav_msgs/msg/Odometry` → `ground_truth.csv` (`t,x,y,z,roll,pitch,yaw`, NED/FRD);
+//!   `sensor_msgs/msg/NavSatFix` → `ground_truth.csv` with `t,x,y,z` (NED about the first fix).
+//! - Stamps: each message's `header.stamp`, or its log time when the stamp is zero.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use locfuse_core::frames::{
+    FRD_FROM_FLU, Geodetic, body_frd_from_ros_mount, ned_frd_from_enu_flu, ned_from_enu, ned_from_geodetic,
+};
+use locfuse_core::pose::{Euler, euler_of, rotation_from_euler, spatial_from_rotation};
+use nalgebra::{Matrix3, Vector3};
+
+use super::msg::{self, types};
+use super::{RosError, bag_files, for_each_message, type_of};
+use crate::log::RobotConfig;
+use crate::log::write::AtomicFile;
+
+/// The default track for wheels from a twist (m); it cancels out of the heading (the wheels
+/// are made from ω with the same b that Eq. (13) divides by) and enters only the error model.
+pub const DEFAULT_TRACK_M: f64 = 0.5;
+
+/// A mount given on the command line, in the argument order of ROS's
+/// `static_transform_publisher x y z yaw pitch roll parent child`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StaticTf {
+    /// Parent frame (e.g. `base_link`).
+    pub parent: String,
+    /// Child frame (e.g. `imu_link`).
+    pub child: String,
+    /// Translation (m) (recorded, not used: locfuse has no lever-arm model).
+    pub translation_m: [f64; 3],
+    /// Yaw (rad).
+    pub yaw_rad: f64,
+    /// Pitch (rad).
+    pub pitch_rad: f64,
+    /// Roll (rad).
+    pub roll_rad: f64,
+}
+
+/// Options of an import.
+#[derive(Clone, Debug, Default)]
+pub struct Options {
+    /// `KIND=TOPIC` choices (`imu`, `mag`, `wheels`, `truth`, `tf`); `TOPIC` `none` switches a
+    /// kind off.
+    pub topics: Vec<(String, String)>,
+    /// Mounts from the command line (they win over `/tf_static`).
+    pub static_tfs: Vec<StaticTf>,
+    /// Track (m) for wheels from a twist ([`DEFAULT_TRACK_M`]), the axle width written into
+    /// `robot.toml`; required with JointState wheels.
+    pub track_m: Option<f64>,
+    /// Left and right wheel joint names (JointState).
+    pub joint_names: Option<(String, String)>,
+    /// Wheel radius (m), required with JointState wheels.
+    pub wheel_radius_m: Option<f64>,
+}
+
+/// The sensor kinds a topic can be chosen for.
+pub const KINDS: [&str; 5] = ["imu", "mag", "wheels", "truth", "tf"];
+
+/// What an import did.
+#[derive(Clone, Debug, Default)]
+pub struct Report {
+    /// One line per file written, saying from which topic and how.
+    pub lines: Vec<String>,
+    /// Things the user should know (skipped samples, missing mounts, guesses).
+    pub warnings: Vec<String>,
+    /// Messages read.
+    pub messages: u64,
+}
+
+#[derive(Clone, Copy)]
+struct ImuRow {
+    t: i64,
+    gyro: [f64; 3],
+    accel: [f64; 3],
+    orientation: Option<msg::Quaternion>,
+}
+
+#[derive(Clone, Copy)]
+struct OdomRow {
+    t: i64,
+    v_m_per_s: f64,
+    omega_flu_rad_per_s: f64,
+    pose: msg::Pose,
+}
+
+#[derive(Clone, Copy)]
+struct FixRow {
+    t: i64,
+    lat_deg: f64,
+    lon_deg: f64,
+    alt_m: f64,
+    status: i8,
+}
+
+#[derive(Clone)]
+struct TfEdge {
+    parent: String,
+    child: String,
+    parent_from_child: Matrix3<f64>,
+}
+
+enum Data {
+    Imu(Vec<ImuRow>),
+    Mag(Vec<(i64, [f64; 3])>),
+    Joint(Vec<(i64, Vec<String>, Vec<f64>)>),
+    Odom(Vec<OdomRow>),
+    Pose(Vec<(i64, msg::Pose)>),
+    Fix(Vec<FixRow>),
+    Tf(Vec<TfEdge>),
+    Other,
+}
+
+struct Topic {
+    name: String,
+    type_name: String,
+    count: u64,
+    frame_id: String,
+    child_frame_id: String,
+    data: Data,
+}
+
+impl Topic {
+    fn label(&self) -> String {
+        format!("{} ({})", self.name, self.type_name)
+    }
+}
+
+fn stamp(h: &msg::Header, log_time: u64) -> i64 {
+    let t = h.stamp.nanos();
+    if t == 0 { i64::try_from(log_time).unwrap_or(i64::MAX) } else { t }
+}
+
+/// Decode one message into its topic's rows.
+fn decode_into(topic: &mut Topic, data: &[u8], log_time: u64) -> Result<(), String> {
+    let mut frame = |h: &msg::Header| {
+        if topic.frame_id.is_empty() && !h.frame_id.is_empty() {
+            topic.frame_id.clone_from(&h.frame_id);
+        }
+    };
+    match &mut topic.data {
+        Data::Imu(rows) => {
+            let m: msg::Imu = msg::decode(data)?;
+            frame(&m.header);
+            let o = m.orientation;
+            let has_orientation = (m.orientation_covariance[0] + 1.0).abs() > 1e-12
+                && (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w) > 1e-6;
+            rows.push(ImuRow {
+                t: stamp(&m.header, log_time),
+                gyro: [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z],
+                accel: [m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z],
+                orientation: has_orientation.then_some(o),
+            });
+        }
+        Data::Mag(rows) => {
+            let m: msg::MagneticField = msg::decode(data)?;
+            frame(&m.header);
+            let b = m.magnetic_field;
+            rows.push((stamp(&m.header, log_time), [b.x * 1e6, b.y * 1e6, b.z * 1e6]));
+        }
+        Data::Joint(rows) => {
+            let m: msg::JointState = msg::decode(data)?;
+            frame(&m.header);
+            rows.push((stamp(&m.header, log_time), m.name, m.position));
+        }
+        Data::Odom(rows) => {
+            let m: msg::Odometry = msg::decode(data)?;
+            frame(&m.header);
+            if topic.child_frame_id.is_empty() {
+                topic.child_frame_id.clone_from(&m.child_frame_id);
+            }
+            rows.push(OdomRow {
+                t: stamp(&m.header, log_time),
+                v_m_per_s: m.twist.twist.linear.x,
+                omega_flu_rad_per_s: m.twist.twist.angular.z,
+                pose: m.pose.pose,
+            });
+        }
+        Data::Pose(rows) => {
+            let m: msg::PoseStamped = msg::decode(data)?;
+            frame(&m.header);
+            rows.push((stamp(&m.header, log_time), m.pose));
+        }
+        Data::Fix(rows) => {
+            let m: msg::NavSatFix = msg::decode(data)?;
+            frame(&m.header);
+            rows.push(FixRow {
+                t: stamp(&m.header, log_time),
+                lat_deg: m.latitude,
+                lon_deg: m.longitude,
+                alt_m: m.altitude,
+                status: m.status.status,
+            });
+        }
+        Data::Tf(edges) => {
+            let m: msg::TfMessage = msg::decode(data)?;
+            for t in m.transforms {
+                let r =
+                    t.transform.rotation.rotation().map_err(|e| {
+                        format!("transform {} → {}: {e}", t.header.frame_id, t.child_frame_id)
+                    })?;
+                edges.push(TfEdge {
+                    parent: t.header.frame_id,
+                    child: t.child_frame_id,
+                    parent_from_child: r,
+                });
+            }
+        }
+        Data::Other => {}
+    }
+    Ok(())
+}
+
+fn new_topic(name: &str, type_name: &str) -> Topic {
+    let data = match type_name {
+        types::IMU => Data::Imu(Vec::new()),
+        types::MAGNETIC_FIELD => Data::Mag(Vec::new()),
+        types::JOINT_STATE => Data::Joint(Vec::new()),
+        types::ODOMETRY => Data::Odom(Vec::new()),
+        types::POSE_STAMPED => Data::Pose(Vec::new()),
+        types::NAV_SAT_FIX => Data::Fix(Vec::new()),
+        types::TF_MESSAGE if name == "/tf_static" => Data::Tf(Vec::new()),
+        _ => Data::Other,
+    };
+    Topic {
+        name: name.to_owned(),
+        type_name: type_name.to_owned(),
+        count: 0,
+        frame_id: String::new(),
+        child_frame_id: String::new(),
+        data,
+    }
+}
+
+/// The decoded bag.
+struct Decoded {
+    topics: Vec<Topic>,
+    messages: u64,
+}
+
+/// Read every file of `bag`, decoding the known types.
+fn read_bag(bag: &Path) -> Result<Decoded, RosError> {
+    let files = bag_files(bag)?;
+    let mut topics: Vec<Topic> = Vec::new();
+    let mut by_name: HashMap<String, usize> = HashMap::new();
+    // (file, channel id) → topic, so the name is hashed once per channel, not per message.
+    let mut by_channel: HashMap<(PathBuf, u16), usize> = HashMap::new();
+    let mut messages = 0u64;
+    for_each_message(&files, |path, m| {
+        messages += 1;
+        let key = (path.to_path_buf(), m.channel.id);
+        let i = if let Some(i) = by_channel.get(&key) {
+            *i
+        } else {
+            {
+                let ty = type_of(&m.channel);
+                let i = *by_name.entry(m.channel.topic.clone()).or_insert_with(|| {
+                    topics.push(new_topic(&m.channel.topic, ty));
+                    topics.len() - 1
+                });
+                if topics[i].type_name != ty {
+                    return Err(RosError::Bag {
+                        path: path.to_path_buf(),
+                        reason: format!(
+                            "topic {} has two types: {} and {ty}",
+                            m.channel.topic, topics[i].type_name
+                        ),
+                    });
+                }
+                if m.channel.message_encoding != "cdr" && !matches!(topics[i].data, Data::Other) {
+                    return Err(RosError::Bag {
+                        path: path.to_path_buf(),
+                        reason: format!(
+                            "topic {}: message encoding `{}`; ROS 2 bags use `cdr`",
+                            m.channel.topic, m.channel.message_encoding
+                        ),
+                    });
+                }
+                by_channel.insert(key, i);
+                i
+            }
+        };
+        let t = &mut topics[i];
+        let index = t.count;
+        t.count += 1;
+        decode_into(t, &m.data, m.log_time).map_err(|reason| RosError::Message {
+            path: path.to_path_buf(),
+            topic: t.name.clone(),
+            type_name: t.type_name.clone(),
+            index,
+            reason,
+        })
+    })?;
+    Ok(Decoded { topics, messages })
+}
+
+/// Decode every message of known type in `bag` and count them (what the import-speed bench
+/// times: reading, decompressing, decoding).
+///
+/// # Errors
+/// As [`import`].
+pub fn decode_only(bag: &Path) -> Result<u64, RosError> {
+    read_bag(bag).map(|d| d.messages)
+}
+
+fn list(topics: &[&Topic]) -> String {
+    if topics.is_empty() {
+        "none".to_owned()
+    } else {
+        topics.iter().map(|t| t.label()).collect::<Vec<_>>().join(", ")
+    }
+}
+
+/// Choose the topic of `kind` among `candidates` (or by `--topic`).
+fn choose<'a>(
+    bag: &Path,
+    all: &'a [Topic],
+    kind: &str,
+    candidates: &[&'a Topic],
+    explicit: Option<&str>,
+    accepted: &[&str],
+) -> Result<Option<&'a Topic>, RosError> {
+    match explicit {
+        Some("none") => Ok(None),
+        Some(name) => {
+            let t = all.iter().find(|t| t.name == name).ok_or_else(|| {
+                RosError::Usage(format!(
+                    "{}: --topic {kind}={name}: no such topic; topics in the bag: {}",
+                    bag.display(),
+                    list(&all.iter().collect::<Vec<_>>())
+                ))
+            })?;
+            if !accepted.contains(&t.type_name.as_str()) {
+                return Err(RosError::Usage(format!(
+                    "{}: --topic {kind}={name}: its type is {}, not {}",
+                    bag.display(),
+                    t.type_name,
+                    accepted.join(" or ")
+                )));
+            }
+            Ok(Some(t))
+        }
+        None => match candidates {
+            [] => Ok(None),
+            [t] => Ok(Some(t)),
+            many => Err(RosError::Usage(format!(
+                "{}: several topics could be the {kind} ({}); choose one with --topic {kind}=NAME (or --topic {kind}=none)",
+                bag.display(),
+                list(many)
+            ))),
+        },
+    }
+}
+
+/// The mount `parent_from_child` of `frame` below one of `bodies`, through the transforms
+/// given: returns the body frame found and the composed rotation.
+fn mount_of(edges: &[TfEdge], bodies: &[&str], frame: &str) -> Option<(String, Matrix3<f64>)> {
+    if bodies.contains(&frame) {
+        return Some((frame.to_owned(), Matrix3::identity()));
+    }
+    let mut r = Matrix3::identity();
+    let mut at = frame.to_owned();
+    for _ in 0..32 {
+        let e = edges.iter().rev().find(|e| e.child == at)?;
+        r = e.parent_from_child * r;
+        at.clone_from(&e.parent);
+        if bodies.contains(&at.as_str()) {
+            return Some((at, r));
+        }
+    }
+    None
+}
+
+fn euler_of_rotation(r: &Matrix3<f64>) -> Euler {
+    euler_of(&spatial_from_rotation(r, Vector3::zeros()))
+}
+
+/// The median interval between stamps (s), if there are two or more.
+fn median_dt_s(mut t: Vec<i64>) -> Option<f64> {
+    t.sort_unstable();
+    let mut d: Vec<i64> = t.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0).collect();
+    if d.is_empty() {
+        return None;
+    }
+    d.sort_unstable();
+    Some(d[d.len() / 2] as f64 * 1e-9)
+}
+
+fn rate_text(dt: Option<f64>) -> String {
+    dt.map_or_else(|| "one sample".to_owned(), |d| format!("{:.1} Hz", 1.0 / d))
+}
+
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// Import `bag` into the log directory `out` (which must not exist, or be empty).
+///
+/// # Errors
+/// An unreadable bag, a message that does not decode, no IMU and no wheel topic, an ambiguous
+/// topic choice, a missing argument (wheel radius for joints), or a write error. Nothing is
+/// left at `out` then.
+#[expect(clippy::too_many_lines, reason = "one block per output file, in the log format's order")]
+pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError> {
+    for (k, _) in &opts.topics {
+        if !KINDS.contains(&k.as_str()) {
+            return Err(RosError::Usage(format!(
+                "--topic {k}=…: unknown kind (expected one of {})",
+                KINDS.join(", ")
+            )));
+        }
+    }
+    if out.exists() && (!out.is_dir() || crate::log::write::is_non_empty_dir(out)) {
+        return Err(RosError::Usage(format!(
+            "{}: the output directory exists and is not empty",
+            out.display()
+        )));
+    }
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        return Err(RosError::Usage(format!(
+            "{}: the directory {} does not exist",
+            out.display(),
+            parent.display()
+        )));
+    }
+    let decoded = read_bag(bag)?;
+    let all = &decoded.topics;
+    let mut report = Report { messages: decoded.messages, ..Report::default() };
+    let explicit = |kind: &str| opts.topics.iter().rev().find(|(k, _)| k == kind).map(|(_, v)| v.as_str());
+    let of_type = |ty: &str| all.iter().filter(|t| t.type_name == ty && t.count > 0).collect::<Vec<_>>();
+
+    let imu = choose(bag, all, "imu", &of_type(types::IMU), explicit("imu"), &[types::IMU])?;
+    let mag =
+        choose(bag, all, "mag", &of_type(types::MAGNETIC_FIELD), explicit("mag"), &[types::MAGNETIC_FIELD])?;
+    let joints = of_type(types::JOINT_STATE);
+    let odoms = of_type(types::ODOMETRY);
+    let wheel_candidates: Vec<&Topic> = if joints.len() == 1 && opts.wheel_radius_m.is_some() {
+        joints.clone() // the user gave the radius: they mean the joints
+    } else {
+        joints.iter().chain(odoms.iter()).copied().collect()
+    };
+    let wheels = choose(
+        bag,
+        all,
+        "wheels",
+        &wheel_candidates,
+        explicit("wheels"),
+        &[types::JOINT_STATE, types::ODOMETRY],
+    )?;
+    let truth_candidates: Vec<&Topic> =
+        of_type(types::POSE_STAMPED).into_iter().chain(of_type(types::NAV_SAT_FIX)).collect();
+    let truth = choose(
+        bag,
+        all,
+        "truth",
+        &truth_candidates,
+        explicit("truth"),
+        &[types::POSE_STAMPED, types::ODOMETRY, types::NAV_SAT_FIX],
+    )?;
+    if let (Some(w), Some(t)) = (wheels, truth)
+        && w.name == t.name
+    {
+        return Err(RosError::Usage(format!(
+            "{}: {} cannot be both the wheels and the truth",
+            bag.display(),
+            w.name
+        )));
+    }
+    let tf = choose(
+        bag,
+        all,
+        "tf",
+        &all.iter().filter(|t| matches!(t.data, Data::Tf(_))).collect::<Vec<_>>(),
+        explicit("tf"),
+        &[types::TF_MESSAGE],
+    )?;
+    if imu.is_none() && wheels.is_none() {
+        return Err(RosError::Bag {
+            path: bag.to_path_buf(),
+            reason: format!(
+                "nothing to fuse: no {} topic and no wheel topic ({} or {}); topics in the bag: {}",
+                types::IMU,
+                types::JOINT_STATE,
+                types::ODOMETRY,
+                list(&all.iter().collect::<Vec<_>>())
+            ),
+        });
+    }
+
+    // Mounts: --static-tf first, then /tf_static.
+    let mut edges: Vec<TfEdge> = Vec::new();
+    if let Some(Topic { data: Data::Tf(e), .. }) = tf {
+        edges.extend(e.iter().cloned());
+    }
+    for s in &opts.static_tfs {
+        edges.push(TfEdge {
+            parent: s.parent.clone(),
+            child: s.child.clone(),
+            parent_from_child: rotation_from_euler(Euler::new(s.roll_rad, s.pitch_rad, s.yaw_rad)),
+        });
+    }
+    let odom_child = wheels.filter(|w| w.type_name == types::ODOMETRY).map(|w| w.child_frame_id.as_str());
+    let mut bodies: Vec<&str> = odom_child.filter(|c| !c.is_empty()).into_iter().collect();
+    bodies.extend(["base_link", "base_footprint"]);
+    let mount_for = |frame: &str, what: &str, warnings: &mut Vec<String>| -> (Matrix3<f64>, String) {
+        if let Some((body, flu_from_sensor)) = mount_of(&edges, &bodies, frame) {
+            let text = if body == frame {
+                format!("{what} frame `{frame}` is the body frame (FLU)")
+            } else {
+                format!(
+                    "mount {body} → {frame} from {}",
+                    if opts.static_tfs.iter().any(|s| s.child == frame) {
+                        "--static-tf"
+                    } else {
+                        "/tf_static"
+                    }
+                )
+            };
+            (body_frd_from_ros_mount(&flu_from_sensor), text)
+        } else {
+            warnings.push(format!(
+                "no transform from the body ({}) to the {what} frame `{frame}` in /tf_static or --static-tf: \
+                 its axes are taken as the body's (FLU); give the mount with --static-tf {} {frame} X Y Z YAW PITCH ROLL",
+                bodies.join(" or "),
+                bodies[0]
+            ));
+            (FRD_FROM_FLU, format!("no mount found for `{frame}`: taken as FLU"))
+        }
+    };
+
+    let tmp = tempfile::Builder::new().prefix(".locfuse-import-").tempdir_in(parent).map_err(|e| {
+        RosError::Usage(format!("{}: cannot create a directory in {}: {e}", out.display(), parent.display()))
+    })?;
+    let dir = tmp.path();
+    let mut toml = String::new();
+    let mut comments = String::new();
+    let _ = writeln!(comments, "# robot.toml written by `locfuse ros-import` from {}", bag.display());
+    let _ = writeln!(
+        comments,
+        "# Values marked GUESS are generic: measure them for your robot (docs/log-format.md)."
+    );
+    let mut first_t: Vec<i64> = Vec::new();
+
+    // IMU.
+    let mut body_from_imu = None;
+    let mut imu_t0 = None;
+    if let Some(t) = imu
+        && let Data::Imu(rows) = &t.data
+    {
+        let mut rows = rows.clone();
+        rows.sort_by_key(|r| r.t);
+        let before = rows.len();
+        rows.retain(|r| finite(&r.gyro) && finite(&r.accel));
+        if rows.len() < before {
+            report.warnings.push(format!(
+                "{}: {} samples with NaN or infinite values skipped",
+                t.name,
+                before - rows.len()
+            ));
+        }
+        let (mount, how) = mount_for(&t.frame_id, "IMU", &mut report.warnings);
+        let mut f = AtomicFile::create(&dir.join("imu.csv"), &crate::log::columns::IMU.join(","))?;
+        for r in &rows {
+            f.write_row(r.t, &[r.gyro[0], r.gyro[1], r.gyro[2], r.accel[0], r.accel[1], r.accel[2]])?;
+        }
+        f.finish()?;
+        let dt = median_dt_s(rows.iter().map(|r| r.t).collect());
+        report.lines.push(format!(
+            "imu.csv: {} samples from {}, {}, sensor axes; {how}",
+            rows.len(),
+            t.label(),
+            rate_text(dt)
+        ));
+        let e = euler_of_rotation(&mount);
+        let _ = writeln!(
+            toml,
+            "\n# body_from_imu (FRD): {how}\n[imu_mount]\nroll_rad = {}\npitch_rad = {}\nyaw_rad = {}",
+            e.roll_rad, e.pitch_rad, e.yaw_rad
+        );
+        body_from_imu = Some(mount);
+        imu_t0 = rows.first().map(|r| r.t);
+        first_t.extend(imu_t0);
+        // The IMU's own orientation, as a reference attitude of the body.
+        if rows.iter().any(|r| r.orientation.is_some()) {
+            let flu_from_imu = FRD_FROM_FLU * mount;
+            let mut f = AtomicFile::create(
+                &dir.join("imu_orientation.csv"),
+                &crate::log::columns::TRUTH_ATTITUDE.join(","),
+            )?;
+            let mut n = 0u64;
+            for r in &rows {
+                if let Some(q) = r.orientation
+                    && let Ok(enu_from_imu) = q.rotation()
+                {
+                    let e =
+                        euler_of_rotation(&ned_frd_from_enu_flu(&(enu_from_imu * flu_from_imu.transpose())));
+                    f.write_row(r.t, &[e.roll_rad, e.pitch_rad, e.yaw_rad])?;
+                    n += 1;
+                }
+            }
+            f.finish()?;
+            report.lines.push(format!(
+                "imu_orientation.csv: {n} attitudes of the body from the IMU's own orientation (a reference, not fused)"
+            ));
+        }
+    }
+    if let Some(t) = imu {
+        let dt = median_dt_s(match &t.data {
+            Data::Imu(r) => r.iter().map(|r| r.t).collect(),
+            _ => Vec::new(),
+        });
+        let _ = writeln!(comments, "# imu.csv: {}, {}, frame `{}`", t.label(), rate_text(dt), t.frame_id);
+    }
+
+    // Magnetometer.
+    if let Some(t) = mag
+        && let Data::Mag(rows) = &t.data
+    {
+        let mut rows = rows.clone();
+        rows.sort_by_key(|r| r.0);
+        rows.retain(|r| finite(&r.1));
+        let mut f = AtomicFile::create(&dir.join("magnetometer.csv"), &crate::log::columns::MAG.join(","))?;
+        for (tt, b) in &rows {
+            f.write_row(*tt, b)?;
+        }
+        f.finish()?;
+        let same = imu.is_some_and(|i| i.frame_id == t.frame_id);
+        let how = if same {
+            format!("frame `{}` is the IMU's: [magnetometer_mount] defaults to [imu_mount]", t.frame_id)
+        } else {
+            let (mount, how) = mount_for(&t.frame_id, "magnetometer", &mut report.warnings);
+            let e = euler_of_rotation(&mount);
+            let _ = writeln!(
+                toml,
+                "\n# body_from_magnetometer (FRD): {how}\n[magnetometer_mount]\nroll_rad = {}\npitch_rad = {}\nyaw_rad = {}",
+                e.roll_rad, e.pitch_rad, e.yaw_rad
+            );
+            how
+        };
+        report.lines.push(format!(
+            "magnetometer.csv: {} samples from {}, T → µT, sensor axes; {how}",
+            rows.len(),
+            t.label()
+        ));
+        let _ = writeln!(comments, "# magnetometer.csv: {}, frame `{}`", t.label(), t.frame_id);
+        let _ = writeln!(
+            toml,
+            "\n[magnetometer]\nrms_ut = 1.0              # GUESS\ninclination_rad = 1.1     # GUESS: the dip of the Earth field where you are\ndeclination_rad = 0.0     # GUESS"
+        );
+    }
+
+    // Wheels.
+    let mut initial = None;
+    let mut move_t = None;
+    let track_m = opts.track_m.unwrap_or(DEFAULT_TRACK_M);
+    if !(track_m.is_finite() && track_m > 0.0) {
+        return Err(RosError::Usage(format!("--track-m {track_m}: must be a positive number of metres")));
+    }
+    if let Some(w) = wheels {
+        let mut rows: Vec<(i64, f64, f64)> = Vec::new();
+        let mut radius = 0.1;
+        let how = match &w.data {
+            Data::Odom(odo) => {
+                let mut odo = odo.clone();
+                odo.sort_by_key(|r| r.t);
+                odo.retain(|r| r.v_m_per_s.is_finite() && r.omega_flu_rad_per_s.is_finite());
+                let (mut l, mut r) = (0.0, 0.0);
+                for (i, o) in odo.iter().enumerate() {
+                    if i > 0 {
+                        let p = &odo[i - 1];
+                        let dt = (o.t - p.t) as f64 * 1e-9;
+                        let v = 0.5 * (o.v_m_per_s + p.v_m_per_s);
+                        let om = 0.5 * (o.omega_flu_rad_per_s + p.omega_flu_rad_per_s);
+                        l += (v - om * track_m / 2.0) * dt;
+                        r += (v + om * track_m / 2.0) * dt;
+                    }
+                    if move_t.is_none() && o.v_m_per_s.abs() + o.omega_flu_rad_per_s.abs() * track_m > 0.01 {
+                        move_t = Some(o.t);
+                    }
+                    rows.push((o.t, l, r));
+                }
+                if let Some(o) = odo.first() {
+                    initial = Some((o.pose, format!("the first pose of {}", w.name)));
+                }
+                format!(
+                    "left/right wheel distances integrated from the body twist (v, ω) with the track {track_m} m{}",
+                    if opts.track_m.is_some() { " (--track-m)" } else { " (the default; --track-m sets it)" }
+                )
+            }
+            Data::Joint(js) => {
+                let Some(rad) = opts.wheel_radius_m else {
+                    return Err(RosError::Usage(format!(
+                        "{}: the wheels are {}: give the wheel radius with --wheel-radius-m and the track with --track-m",
+                        bag.display(),
+                        w.label()
+                    )));
+                };
+                if opts.track_m.is_none() {
+                    return Err(RosError::Usage(format!(
+                        "{}: the wheels are {}: give the track (the axle width) with --track-m",
+                        bag.display(),
+                        w.label()
+                    )));
+                }
+                if !(rad.is_finite() && rad > 0.0) {
+                    return Err(RosError::Usage(format!(
+                        "--wheel-radius-m {rad}: must be a positive number of metres"
+                    )));
+                }
+                radius = rad;
+                let names: Vec<String> = js.first().map(|j| j.1.clone()).unwrap_or_default();
+                let pick = |want: &dyn Fn(&str) -> bool| {
+                    names.iter().filter(|n| want(n)).cloned().collect::<Vec<_>>()
+                };
+                let (left, right) = match &opts.joint_names {
+                    Some((l, r)) => (vec![l.clone()], vec![r.clone()]),
+                    None => (
+                        pick(&|n: &str| n.to_lowercase().contains("left")),
+                        pick(&|n: &str| n.to_lowercase().contains("right")),
+                    ),
+                };
+                for side in [&left, &right] {
+                    if side.is_empty() || side.iter().any(|n| !names.contains(n)) {
+                        return Err(RosError::Usage(format!(
+                            "{}: topic {}: the wheel joints {} are not among its joints ({}); name them with --joint-names LEFT,RIGHT",
+                            bag.display(),
+                            w.name,
+                            if side.is_empty() { "named *left*/*right*".to_owned() } else { side.join(", ") },
+                            names.join(", ")
+                        )));
+                    }
+                }
+                let mut skipped = 0u64;
+                let mean = |ns: &[String], jn: &[String], p: &[f64]| -> Option<f64> {
+                    let mut s = 0.0;
+                    for n in ns {
+                        let i = jn.iter().position(|x| x == n)?;
+                        s += *p.get(i)?;
+                    }
+                    Some(s / ns.len() as f64)
+                };
+                let mut js: Vec<&(i64, Vec<String>, Vec<f64>)> = js.iter().collect();
+                js.sort_by_key(|j| j.0);
+                let mut s0 = None;
+                for (t, jn, p) in js {
+                    match (mean(&left, jn, p), mean(&right, jn, p)) {
+                        (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
+                            let (l, r) = (a * rad, b * rad);
+                            let (l0, r0) = *s0.get_or_insert((l, r));
+                            if move_t.is_none() && ((l - l0).abs() > 1e-3 || (r - r0).abs() > 1e-3) {
+                                move_t = Some(*t);
+                            }
+                            rows.push((*t, l, r));
+                        }
+                        _ => skipped += 1,
+                    }
+                }
+                if skipped > 0 {
+                    report.warnings.push(format!(
+                        "{}: {skipped} messages without the wheel joints' positions skipped",
+                        w.name
+                    ));
+                }
+                format!(
+                    "wheel joint angles × {rad} m (left: {}; right: {})",
+                    left.join(" + "),
+                    right.join(" + ")
+                )
+            }
+            _ => unreachable!("wheel candidates are JointState or Odometry"),
+        };
+        let mut f =
+            AtomicFile::create(&dir.join("odometry.csv"), &crate::log::columns::ODOMETRY_M.join(","))?;
+        for (t, l, r) in &rows {
+            f.write_row(*t, &[*l, *r])?;
+        }
+        f.finish()?;
+        let odometry_dt = median_dt_s(rows.iter().map(|r| r.0).collect());
+        first_t.extend(rows.first().map(|r| r.0));
+        report.lines.push(format!(
+            "odometry.csv: {} samples from {}, {}: {how}",
+            rows.len(),
+            w.label(),
+            rate_text(odometry_dt)
+        ));
+        let _ = writeln!(comments, "# odometry.csv: {}, {}: {how}", w.label(), rate_text(odometry_dt));
+        let window = odometry_dt.map_or(3, |d| {
+            (1..=32u32).min_by_key(|n| (f64::from(*n) * d - 0.15).abs().to_bits()).unwrap_or(3)
+        });
+        let _ = writeln!(
+            toml,
+            "\n[robot]\nwheel_radius_m = {radius}{}\naxle_width_m = {track_m}\nticks_per_turn = 1000     # not used: odometry.csv holds distances\n\n[odometry]\nrelative_error = 0.03     # GUESS\nspeed_window = {window}          # samples: {} at this odometry rate (0.1–0.2 s wanted)",
+            if matches!(w.data, Data::Odom(_)) {
+                "      # not used: odometry.csv holds distances"
+            } else {
+                ""
+            },
+            odometry_dt.map_or_else(|| "?".to_owned(), |d| format!("{:.2} s", f64::from(window) * d))
+        );
+    }
+    if imu.is_some() {
+        let rest = match (imu_t0, move_t) {
+            (Some(t0), Some(tm)) => ((tm - t0) as f64 * 1e-9 - 0.5).min(30.0),
+            _ => 0.0,
+        };
+        let rest = if rest >= 1.0 { (rest * 10.0).floor() / 10.0 } else { 0.0 };
+        let _ = writeln!(
+            toml,
+            "\n[gyro]\nrms_rad_per_s = 0.01       # GUESS\nrest_calibration_s = {rest}{}\n\n[accelerometer]\nrms_m_per_s2 = 0.1         # GUESS",
+            if rest > 0.0 {
+                "      # the wheels do not move for this long at the start: the gyro bias is measured there"
+            } else {
+                "      # the wheels move at once (or no wheels): no rest to measure the gyro bias"
+            }
+        );
+    }
+
+    // Truth / reference.
+    if let Some(t) = truth {
+        let (how, n) = match &t.data {
+            Data::Fix(fixes) => {
+                let mut fixes: Vec<FixRow> = fixes
+                    .iter()
+                    .filter(|f| f.status >= 0 && finite(&[f.lat_deg, f.lon_deg, f.alt_m]))
+                    .copied()
+                    .collect();
+                fixes.sort_by_key(|f| f.t);
+                let mut f = AtomicFile::create(
+                    &dir.join("ground_truth.csv"),
+                    &crate::log::columns::TRUTH_POSITION.join(","),
+                )?;
+                let g = |r: &FixRow| Geodetic {
+                    lat_rad: r.lat_deg.to_radians(),
+                    lon_rad: r.lon_deg.to_radians(),
+                    height_m: r.alt_m,
+                };
+                if let Some(o) = fixes.first().map(g) {
+                    for r in &fixes {
+                        let p = ned_from_geodetic(&o, &g(r));
+                        f.write_row(r.t, &[p.x, p.y, p.z])?;
+                    }
+                }
+                f.finish()?;
+                let o = fixes.first().map_or_else(String::new, |r| {
+                    format!(" ({:.7}°, {:.7}°, {:.2} m)", r.lat_deg, r.lon_deg, r.alt_m)
+                });
+                (
+                    format!(
+                        "GNSS fixes in NED about the first fix{o}, position only (t,x,y,z); fixes without a fix status skipped"
+                    ),
+                    fixes.len(),
+                )
+            }
+            Data::Pose(_) | Data::Odom(_) => {
+                let mut poses: Vec<(i64, msg::Pose)> = match &t.data {
+                    Data::Pose(p) => p.clone(),
+                    Data::Odom(o) => o.iter().map(|r| (r.t, r.pose)).collect(),
+                    _ => Vec::new(),
+                };
+                poses.sort_by_key(|p| p.0);
+                let mut f =
+                    AtomicFile::create(&dir.join("ground_truth.csv"), &crate::log::columns::TRUTH.join(","))?;
+                let mut n = 0;
+                let mut bad = 0u64;
+                for (tt, p) in &poses {
+                    let (Ok(r), true) =
+                        (p.orientation.rotation(), finite(&[p.position.x, p.position.y, p.position.z]))
+                    else {
+                        bad += 1;
+                        continue;
+                    };
+                    let pos = ned_from_enu(&p.position.na());
+                    let e = euler_of_rotation(&ned_frd_from_enu_flu(&r));
+                    f.write_row(*tt, &[pos.x, pos.y, pos.z, e.roll_rad, e.pitch_rad, e.yaw_rad])?;
+                    n += 1;
+                }
+                f.finish()?;
+                if bad > 0 {
+                    report.warnings.push(format!(
+                        "{}: {bad} poses with a non-finite position or a zero quaternion skipped",
+                        t.name
+                    ));
+                }
+                if initial.is_none()
+                    && let Some((_, p)) = poses.first()
+                {
+                    initial = Some((*p, format!("the first pose of {}", t.name)));
+                }
+                ("poses, ENU/FLU → NED/FRD".to_owned(), n)
+            }
+            _ => unreachable!("truth candidates are poses or fixes"),
+        };
+        report.lines.push(format!("ground_truth.csv: {n} samples from {}: {how}", t.label()));
+        let _ = writeln!(comments, "# ground_truth.csv: {}", t.label());
+    }
+
+    // [initial]
+    let (x, y, z, yaw, from) = match &initial {
+        Some((p, from)) => {
+            let pos = ned_from_enu(&p.position.na());
+            let yaw = p
+                .orientation
+                .rotation()
+                .map_or(0.0, |r| euler_of_rotation(&ned_frd_from_enu_flu(&r)).yaw_rad);
+            (pos.x, pos.y, pos.z, yaw, from.clone())
+        }
+        None => (0.0, 0.0, 0.0, 0.0, "nothing in the bag tells it: the origin, facing north".to_owned()),
+    };
+    let _ = writeln!(
+        toml,
+        "\n# The start: {from} (ENU → NED). Roll and pitch are left to the accelerometer.\n[initial]\nx_m = {x}\ny_m = {y}\nz_m = {z}\nroll_rad = 0.0\npitch_rad = 0.0\nyaw_rad = {yaw}\nroll_pitch_rms_rad = 0.05"
+    );
+    let text = format!("{comments}{toml}");
+    let robot_path = dir.join("robot.toml");
+    RobotConfig::parse(&text, &robot_path)?;
+    crate::log::write::write_text(&robot_path, &text)?;
+    let _ = body_from_imu;
+    let _ = first_t;
+    report.lines.push(
+        "robot.toml: a skeleton (frames, rates, mounts, the start); the values marked GUESS are generic"
+            .into(),
+    );
+    if out.exists() {
+        std::fs::remove_dir(out).map_err(|e| RosError::Usage(format!("{}: {e}", out.display())))?;
+    }
+    let kept = tmp.keep();
+    std::fs::rename(&kept, out).map_err(|e| {
+        let _ = std::fs::remove_dir_all(&kept);
+        RosError::Usage(format!("{}: cannot move the log into place: {e}", out.display()))
+    })?;
+    Ok(report)
+}

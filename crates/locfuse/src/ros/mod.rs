@@ -1,0 +1,204 @@
+//! ROS 2 bags in and out (`docs/ros.md`): [`import`] turns a rosbag2 recording (MCAP storage,
+//! CDR messages) into a log directory, [`export`] writes an estimate as a bag that Foxglove,
+//! RViz and `ros2 bag` open. The frame conversions (REP 103/105 ↔ NED/FRD) are those of
+//! `locfuse_core::frames`.
+//!
+//! Storage: MCAP (`.mcap`, chunks uncompressed or zstd/lz4-compressed), as a rosbag2 directory
+//! (`metadata.yaml` beside one or more `.mcap` files, read in the order of their split index) or
+//! a bare file. rosbag2's older sqlite3 storage (`.db3`) is not read: convert it with
+//! `ros2 bag convert` (output `storage_id: mcap`).
+
+pub mod export;
+pub mod import;
+pub mod msg;
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+/// Anything wrong with a bag or with what was asked of it.
+#[derive(Debug, thiserror::Error)]
+pub enum RosError {
+    /// The bag (or a file of it) is unreadable, truncated or corrupt, or a message in it.
+    #[error("{}: {reason}", path.display())]
+    Bag {
+        /// The bag or its file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A message of a topic does not decode as its type says.
+    #[error("{}: topic {topic} ({type_name}): message {index}: {reason}", path.display())]
+    Message {
+        /// The bag file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// Its type.
+        type_name: String,
+        /// 0-based index of the message within the topic.
+        index: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The arguments do not fit the bag.
+    #[error("{0}")]
+    Usage(String),
+    /// Writing the output.
+    #[error(transparent)]
+    Log(#[from] crate::log::LogError),
+}
+
+/// The files of a bag: a rosbag2 directory's `.mcap` files in split order, or the file itself.
+///
+/// # Errors
+/// Nothing there, sqlite3 storage, file-compressed splits, or no `.mcap` file.
+pub fn bag_files(bag: &Path) -> Result<Vec<PathBuf>, RosError> {
+    let err = |reason: String| RosError::Bag { path: bag.to_path_buf(), reason };
+    let db3 = |p: &Path| {
+        err(format!(
+            "{} is rosbag2's sqlite3 storage, which locfuse does not read; convert the bag to MCAP with \
+             `ros2 bag convert -i {} -o out.yaml` (out.yaml: `output_bags: [{{uri: converted, storage_id: mcap}}]`)",
+            p.display(),
+            bag.display()
+        ))
+    };
+    let ext = |p: &Path, e: &str| p.extension().is_some_and(|x| x.eq_ignore_ascii_case(e));
+    if bag.is_file() {
+        if ext(bag, "db3") {
+            return Err(db3(bag));
+        }
+        return Ok(vec![bag.to_path_buf()]);
+    }
+    if !bag.is_dir() {
+        return Err(err("no such bag (a rosbag2 directory or an .mcap file)".into()));
+    }
+    let mut files = Vec::new();
+    let entries = std::fs::read_dir(bag).map_err(|e| err(e.to_string()))?;
+    for e in entries {
+        let p = e.map_err(|e| err(e.to_string()))?.path();
+        if ext(&p, "db3") {
+            return Err(db3(&p));
+        }
+        if ext(&p, "zstd") || ext(&p, "lz4") {
+            return Err(err(format!(
+                "{} is compressed as a whole file; run `ros2 bag decompress` (or `zstd -d`) first",
+                p.display()
+            )));
+        }
+        if ext(&p, "mcap") {
+            files.push(p);
+        }
+    }
+    if files.is_empty() {
+        return Err(err("the directory holds no .mcap file (is it a rosbag2 directory?)".into()));
+    }
+    // rosbag2 names splits NAME_0.mcap, NAME_1.mcap, …, NAME_10.mcap: order by that index.
+    let index = |p: &Path| {
+        let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or("");
+        stem.rsplit_once('_').and_then(|(_, n)| n.parse::<u64>().ok()).unwrap_or(0)
+    };
+    files.sort_by(|a, b| index(a).cmp(&index(b)).then_with(|| a.cmp(b)));
+    Ok(files)
+}
+
+/// Every message of the bag's files in file order, handed to `f` with its channel; a `Break`
+/// from `f` stops early.
+///
+/// # Errors
+/// An unreadable, truncated or corrupt file (naming it), or the error of `f`.
+pub fn for_each_message(
+    files: &[PathBuf],
+    mut f: impl FnMut(&Path, &mcap::Message<'_>) -> Result<(), RosError>,
+) -> Result<(), RosError> {
+    for path in files {
+        let file =
+            File::open(path).map_err(|e| RosError::Bag { path: path.clone(), reason: e.to_string() })?;
+        let reader = mcap::io::MessageReader::new(BufReader::with_capacity(1 << 20, file));
+        for m in reader {
+            let m = m.map_err(|e| RosError::Bag {
+                path: path.clone(),
+                reason: format!("not a readable MCAP file (truncated or corrupt?): {e}"),
+            })?;
+            f(path, &m)?;
+        }
+    }
+    Ok(())
+}
+
+/// The type name of a channel (its schema's name), or `""`.
+pub fn type_of<'a>(channel: &'a mcap::Channel<'_>) -> &'a str {
+    channel.schema.as_ref().map_or("", |s| s.name.as_str())
+}
+
+/// A small writer of ROS 2 MCAP bags (ros2 profile, CDR, ros2msg schemas), one channel per
+/// topic, for tests, benches and tools. Not atomic: write into a temporary place.
+pub struct BagWriter {
+    path: PathBuf,
+    w: mcap::Writer<std::io::BufWriter<File>>,
+    channels: std::collections::HashMap<String, u16>,
+    seq: u32,
+}
+
+impl BagWriter {
+    /// Create `path`; `compression` `None` writes uncompressed chunks.
+    ///
+    /// # Errors
+    /// The file cannot be created.
+    pub fn create(path: &Path, compression: Option<mcap::Compression>) -> Result<Self, RosError> {
+        let err = |e: String| RosError::Bag { path: path.to_path_buf(), reason: e };
+        let f = File::create(path).map_err(|e| err(e.to_string()))?;
+        let w = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library("locfuse")
+            .compression(compression)
+            .create(std::io::BufWriter::new(f))
+            .map_err(|e| err(e.to_string()))?;
+        Ok(Self { path: path.to_path_buf(), w, channels: std::collections::HashMap::new(), seq: 0 })
+    }
+
+    /// Write `msg` of `type_name` on `topic`, logged at `t_nanos` (≥ 0).
+    ///
+    /// # Errors
+    /// An unknown type (no schema), a negative stamp, or a write error.
+    pub fn write<T: serde::Serialize>(
+        &mut self,
+        topic: &str,
+        type_name: &str,
+        t_nanos: i64,
+        msg: &T,
+    ) -> Result<(), RosError> {
+        let err = |e: String| RosError::Bag { path: self.path.clone(), reason: e };
+        let id = if let Some(id) = self.channels.get(topic) {
+            *id
+        } else {
+            let text =
+                msg::schema_text(type_name).ok_or_else(|| err(format!("no schema for {type_name}")))?;
+            let s =
+                self.w.add_schema(type_name, "ros2msg", text.as_bytes()).map_err(|e| err(e.to_string()))?;
+            let meta = std::collections::BTreeMap::from([("offered_qos_profiles".to_owned(), String::new())]);
+            let id = self.w.add_channel(s, topic, "cdr", &meta).map_err(|e| err(e.to_string()))?;
+            self.channels.insert(topic.to_owned(), id);
+            id
+        };
+        let t = u64::try_from(t_nanos).map_err(|_| err(format!("stamp {t_nanos} ns < 0")))?;
+        let data = msg::encode(msg).map_err(err)?;
+        let header =
+            mcap::records::MessageHeader { channel_id: id, sequence: self.seq, log_time: t, publish_time: t };
+        self.seq = self.seq.wrapping_add(1);
+        self.w
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| RosError::Bag { path: self.path.clone(), reason: e.to_string() })
+    }
+
+    /// Write the summary and close.
+    ///
+    /// # Errors
+    /// A write error.
+    pub fn finish(mut self) -> Result<(), RosError> {
+        self.w
+            .finish()
+            .map(drop)
+            .map_err(|e| RosError::Bag { path: self.path.clone(), reason: e.to_string() })
+    }
+}
