@@ -681,6 +681,24 @@ fn ros_import(
         eprintln!("warning: {w}");
     }
     eprintln!("imported {} messages of {} into {}", r.messages, bag.display(), out.display());
+    let c = locfuse::ros::import::sign_checks(out)?;
+    if c.samples_at_rest > 0 || c.intervals > 0 {
+        let [x, y, z] = c.specific_force_body_m_per_s2;
+        eprintln!(
+            "check: mean specific force in the body (FRD, after [imu_mount]) {}: ({x:.2}, {y:.2}, {z:.2}) m/s² (level: (0, 0, -9.81))",
+            if c.samples_at_rest > 0 {
+                format!("over {} samples at rest", c.samples_at_rest)
+            } else {
+                "over the whole log (never at rest)".to_owned()
+            }
+        );
+    }
+    if let Some(r) = c.yaw_rate_correlation {
+        eprintln!(
+            "check: gyro yaw rate against the wheels' turn rate over {} odometry intervals: correlation {r:.3} (same sign: > 0)",
+            c.intervals
+        );
+    }
     Ok(())
 }
 

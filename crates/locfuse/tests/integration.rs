@@ -4,4 +4,5 @@ mod broad;
 mod cli;
 mod fuse;
 mod reproduce;
+mod ros;
 mod util;

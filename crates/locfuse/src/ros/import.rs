@@ -522,7 +522,11 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
     }
     let odom_child = wheels.filter(|w| w.type_name == types::ODOMETRY).map(|w| w.child_frame_id.as_str());
     let mut bodies: Vec<&str> = odom_child.filter(|c| !c.is_empty()).into_iter().collect();
-    bodies.extend(["base_link", "base_footprint"]);
+    for b in ["base_link", "base_footprint"] {
+        if !bodies.contains(&b) {
+            bodies.push(b);
+        }
+    }
     let mount_for = |frame: &str, what: &str, warnings: &mut Vec<String>| -> (Matrix3<f64>, String) {
         if let Some((body, flu_from_sensor)) = mount_of(&edges, &bodies, frame) {
             let text = if body == frame {
@@ -950,4 +954,92 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
         RosError::Usage(format!("{}: cannot move the log into place: {e}", out.display()))
     })?;
     Ok(report)
+}
+
+/// Sign checks of a log with IMU and wheels (printed by `ros-import`, used by the tests).
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct SignChecks {
+    /// Mean specific force in the body (FRD, after `[imu_mount]`) over the IMU samples taken
+    /// while the wheels stood still, or over the whole log when they never did (m/s²). Level
+    /// and at rest: `(0, 0, −9.81)`.
+    pub specific_force_body_m_per_s2: [f64; 3],
+    /// IMU samples at rest in that mean (0: the whole log was averaged).
+    pub samples_at_rest: u64,
+    /// Pearson correlation of the gyro's body yaw rate (mean over each odometry interval) with
+    /// the wheels' turn rate `(Δs_L − Δs_R) / (b·Δt)` (Eq. (13)); `None` without both.
+    pub yaw_rate_correlation: Option<f64>,
+    /// Odometry intervals compared.
+    pub intervals: u64,
+}
+
+/// Compute [`SignChecks`] over the log directory `dir`.
+///
+/// # Errors
+/// A malformed log.
+pub fn sign_checks(dir: &Path) -> Result<SignChecks, crate::log::LogError> {
+    use locfuse_core::{Measurement, SensorKind, SensorSet};
+    let set = SensorSet::NONE.with(SensorKind::Odometry).with(SensorKind::Gyro).with(SensorKind::Accel);
+    let mut log = crate::log::LogDir::open(dir, set)?;
+    let b = log.robot.robot.map_or(DEFAULT_TRACK_M, |r| r.axle_width_m);
+    let mut last_odo: Option<(i64, f64, f64)> = None;
+    let (mut gz_sum, mut gz_n) = (0.0, 0u64);
+    let mut acc_interval = Vector3::zeros();
+    let mut acc_interval_n = 0u64;
+    let (mut acc_rest, mut n_rest) = (Vector3::zeros(), 0u64);
+    let (mut acc_all, mut n_all) = (Vector3::zeros(), 0u64);
+    let mut pairs: Vec<(f64, f64)> = Vec::new();
+    while let Some((t, m)) = log.next_measurement()? {
+        match m {
+            Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
+                if let Some(g) = gyro_rad_per_s {
+                    gz_sum += g.z;
+                    gz_n += 1;
+                }
+                if let Some(a) = accel_m_per_s2 {
+                    acc_interval += a;
+                    acc_interval_n += 1;
+                    acc_all += a;
+                    n_all += 1;
+                }
+            }
+            Measurement::Odometry { left_m, right_m } => {
+                if let Some((t0, l0, r0)) = last_odo
+                    && t > t0
+                {
+                    let dt = (t - t0) as f64 * 1e-9;
+                    let (dl, dr) = (left_m - l0, right_m - r0);
+                    if gz_n > 0 {
+                        pairs.push((gz_sum / gz_n as f64, (dl - dr) / (b * dt)));
+                    }
+                    if dl.abs() < 1e-4 && dr.abs() < 1e-4 {
+                        acc_rest += acc_interval;
+                        n_rest += acc_interval_n;
+                    }
+                }
+                last_odo = Some((t, left_m, right_m));
+                (gz_sum, gz_n) = (0.0, 0);
+                acc_interval = Vector3::zeros();
+                acc_interval_n = 0;
+            }
+            _ => {}
+        }
+    }
+    let mean = if n_rest > 0 { acc_rest / n_rest as f64 } else { acc_all / (n_all.max(1) as f64) };
+    let corr = (pairs.len() >= 3).then(|| {
+        let n = pairs.len() as f64;
+        let (mx, my) = pairs.iter().fold((0.0, 0.0), |s, p| (s.0 + p.0 / n, s.1 + p.1 / n));
+        let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+        for (x, y) in &pairs {
+            sxy += (x - mx) * (y - my);
+            sxx += (x - mx) * (x - mx);
+            syy += (y - my) * (y - my);
+        }
+        sxy / (sxx * syy).sqrt()
+    });
+    Ok(SignChecks {
+        specific_force_body_m_per_s2: [mean.x, mean.y, mean.z],
+        samples_at_rest: n_rest,
+        yaw_rate_correlation: corr.filter(|c| c.is_finite()),
+        intervals: pairs.len() as u64,
+    })
 }
