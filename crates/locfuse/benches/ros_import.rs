@@ -9,8 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use divan::{Bencher, black_box, counter::ItemsCount};
-use locfuse::ros::msg::{self, types};
-use locfuse::ros::{BagWriter, import};
+use locfuse::ros::import;
 
 fn main() {
     divan::main();
@@ -20,45 +19,7 @@ const MESSAGES: usize = 200_000;
 
 fn bag(dir: &Path, compression: Option<mcap::Compression>) -> PathBuf {
     let path = dir.join(if compression.is_some() { "zstd.mcap" } else { "plain.mcap" });
-    let mut w = BagWriter::create(&path, compression).expect("a bag");
-    let t0 = 1_700_000_000_000_000_000i64;
-    for k in 0..MESSAGES {
-        let kk = k as f64;
-        let ki = i64::try_from(k).expect("small");
-        if k % 3 == 2 {
-            let t = t0 + (ki / 3) * 20_000_000;
-            let m = msg::Odometry {
-                header: msg::Header {
-                    stamp: msg::Time::from_nanos(t).expect("in range"),
-                    frame_id: "odom".into(),
-                },
-                child_frame_id: "base_link".into(),
-                twist: msg::TwistWithCovariance {
-                    twist: msg::Twist {
-                        linear: msg::Vector3 { x: 0.5, y: 0.0, z: 0.0 },
-                        angular: msg::Vector3 { x: 0.0, y: 0.0, z: (kk * 1e-3).sin() },
-                    },
-                    covariance: [[0.0; 6]; 6],
-                },
-                ..msg::Odometry::default()
-            };
-            w.write("/odom", types::ODOMETRY, t, &m).expect("written");
-        } else {
-            let t = t0 + ki * 10_000_000 * 2 / 3;
-            let m = msg::Imu {
-                header: msg::Header {
-                    stamp: msg::Time::from_nanos(t).expect("in range"),
-                    frame_id: "base_link".into(),
-                },
-                angular_velocity: msg::Vector3 { x: 1e-3, y: -2e-3, z: (kk * 1e-3).sin() },
-                linear_acceleration: msg::Vector3 { x: 0.1, y: 0.0, z: 9.81 },
-                orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                ..msg::Imu::default()
-            };
-            w.write("/imu", types::IMU, t, &m).expect("written");
-        }
-    }
-    w.finish().expect("finished");
+    locfuse::ros::synthetic_bag(&path, MESSAGES as u64, compression).expect("a bag");
     path
 }
 

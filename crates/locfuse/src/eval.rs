@@ -371,6 +371,29 @@ pub fn evaluate_fit_2d(reference_path: &Path, estimate_path: &Path) -> Result<Fi
     Ok(fit_rigid_2d(&a_pts, &b_pts))
 }
 
+/// The horizontal track of a pose file, `[north, east]` per sample with a position (m).
+///
+/// # Errors
+/// A malformed file.
+pub fn track_2d(path: &Path) -> Result<Vec<[f64; 2]>, LogError> {
+    let mut r = PoseReader::open(path)?;
+    let mut v = Vec::new();
+    while let Some(s) = r.next_sample()? {
+        if let Some(p) = s.position {
+            v.push([p.x, p.y]);
+        }
+    }
+    Ok(v)
+}
+
+impl Fit2d {
+    /// Apply the fitted motion to a point `[north, east]`.
+    pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
+        let (s, c) = self.rotation_rad.sin_cos();
+        [c * p[0] - s * p[1] + self.translation_m[0], s * p[0] + c * p[1] + self.translation_m[1]]
+    }
+}
+
 #[cfg(test)]
 mod fit_tests {
     use super::*;

@@ -184,6 +184,26 @@ enum Command {
         #[arg(long, default_value = "base_link")]
         child_frame_id: String,
     },
+    /// Fit each estimate rigidly onto a reference (as `eval --fit-2d`) and draw them on it: an
+    /// SVG, north up, equal scale, the reference as dots; the RMS of each fit is printed and
+    /// shown in the legend.
+    PlotFit {
+        /// The reference (e.g. DIR/ground_truth.csv from GNSS).
+        #[arg(long)]
+        truth: PathBuf,
+        /// An estimate, NAME=FILE (repeatable), e.g. --estimate "fused=est.csv".
+        #[arg(long = "estimate", value_name = "NAME=FILE", required = true)]
+        estimates: Vec<String>,
+        /// The title.
+        #[arg(long, default_value = "Estimates fitted rigidly (2-D) onto the reference")]
+        title: String,
+        /// The legend entry of the reference.
+        #[arg(long, default_value = "reference")]
+        truth_name: String,
+        /// The SVG file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Convert a pose CSV (ground_truth.csv or an estimate) to the TUM format for other tools.
     ToTum {
         /// The CSV file.
@@ -243,6 +263,11 @@ enum Command {
         /// Print one JSON object: steps, mse_ns_per_step, ekf_ns_per_step, ratio.
         #[arg(long)]
         json: bool,
+        /// Instead: time `ros-import` on a synthetic bag of N messages (IMU 100 Hz, odometry
+        /// 50 Hz, zstd-compressed and uncompressed chunks), written first into a temporary
+        /// directory (not timed): decoding alone and the whole import with its files.
+        #[arg(long, value_name = "N")]
+        ros_import: Option<u64>,
     },
 }
 
@@ -363,9 +388,10 @@ fn run() -> Result<()> {
         Command::Reproduce { trajectories, duration, seed, record, json, plots, set, threads } => {
             reproduce(trajectories, duration, seed, record, json, plots, set, threads)
         }
-        Command::Bench { duration, method, repeat, seed, json } => {
-            bench(duration, method, repeat, seed, json)
-        }
+        Command::Bench { duration, method, repeat, seed, json, ros_import } => match ros_import {
+            Some(n) => bench_ros_import(n, repeat, json),
+            None => bench(duration, method, repeat, seed, json),
+        },
         Command::Fuse { dir, method, sensors, out, format, gap_limit, robot } => {
             fuse(&dir, method, sensors.as_deref(), out.as_deref(), format, gap_limit, robot)
         }
@@ -399,6 +425,9 @@ fn run() -> Result<()> {
             Ok(())
         }
         Command::ToTum { input, out } => to_tum(&input, &out),
+        Command::PlotFit { truth, estimates, title, truth_name, out } => {
+            plot_fit(&truth, &estimates, &title, &truth_name, &out)
+        }
     }
 }
 
@@ -487,6 +516,61 @@ fn reproduce(
     if let Some(dir) = plots {
         let files = locfuse::plots::write_all(&dir, &report, &opts)?;
         eprintln!("wrote {} plots into {}", files.len(), dir.display());
+    }
+    Ok(())
+}
+
+fn bench_ros_import(n: u64, repeat: usize, json: bool) -> Result<()> {
+    if n == 0 || repeat == 0 {
+        bail!("--ros-import and --repeat must be at least 1");
+    }
+    let dir = tempfile::tempdir().context("a temporary directory")?;
+    let mut results = Vec::new();
+    for (name, c) in [("zstd", Some(mcap::Compression::Zstd)), ("uncompressed", None)] {
+        let bag = dir.path().join(format!("{name}.mcap"));
+        eprintln!("writing a synthetic bag of {n} messages ({name} chunks; not timed)…");
+        locfuse::ros::synthetic_bag(&bag, n, c)?;
+        let median = |f: &mut dyn FnMut() -> Result<()>| -> Result<f64> {
+            let mut t = Vec::new();
+            for _ in 0..repeat {
+                let s = std::time::Instant::now();
+                f()?;
+                t.push(s.elapsed().as_secs_f64());
+            }
+            t.sort_by(f64::total_cmp);
+            Ok(t[t.len() / 2])
+        };
+        let decode = median(&mut || {
+            locfuse::ros::import::decode_only(&bag)?;
+            Ok(())
+        })?;
+        let mut k = 0;
+        let import = median(&mut || {
+            k += 1;
+            let out = dir.path().join(format!("log-{name}-{k}"));
+            locfuse::ros::import::import(&bag, &out, &locfuse::ros::import::Options::default())?;
+            std::fs::remove_dir_all(&out)?;
+            Ok(())
+        })?;
+        results.push((name, n as f64 / decode, n as f64 / import));
+    }
+    let mut out = std::io::stdout().lock();
+    if json {
+        let v: Vec<_> = results
+            .iter()
+            .map(|(n, d, i)| serde_json::json!({"chunks": n, "decode_messages_per_s": d, "import_messages_per_s": i}))
+            .collect();
+        writeln!(out, "{}", serde_json::json!({"messages": n, "repeat": repeat, "results": v}))?;
+    } else {
+        writeln!(out, "ros-import of a synthetic bag of {n} messages; median of {repeat} passes")?;
+        for (name, d, i) in results {
+            writeln!(
+                out,
+                "{name:>12} chunks: decode {:6.2} M messages/s, whole import (CSV files) {:6.2} M messages/s",
+                d * 1e-6,
+                i * 1e-6
+            )?;
+        }
     }
     Ok(())
 }
@@ -626,6 +710,25 @@ fn eval_fit_2d(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
         f.translation_m[0],
         f.translation_m[1]
     )?;
+    Ok(())
+}
+
+fn plot_fit(truth: &Path, estimates: &[String], title: &str, truth_name: &str, out: &Path) -> Result<()> {
+    locfuse::log::write::check_output(out)?;
+    let reference = locfuse::eval::track_2d(truth)?;
+    let mut tracks = Vec::new();
+    let mut stdout = std::io::stdout().lock();
+    for e in estimates {
+        let (name, file) =
+            e.split_once('=').with_context(|| format!("--estimate {e}: expected NAME=FILE"))?;
+        let f = locfuse::eval::evaluate_fit_2d(truth, Path::new(file))?;
+        let fitted: Vec<[f64; 2]> =
+            locfuse::eval::track_2d(Path::new(file))?.into_iter().map(|p| f.apply(p)).collect();
+        writeln!(stdout, "{name}: rigid 2-D fit RMS {:.3} m over {} samples ({file})", f.rms_m, f.samples)?;
+        tracks.push((format!("{name} ({:.2} m RMS)", f.rms_m), fitted));
+    }
+    locfuse::plots::tracks_svg(out, title, (truth_name, &reference), &tracks)?;
+    eprintln!("wrote {}", out.display());
     Ok(())
 }
 

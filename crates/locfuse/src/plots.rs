@@ -301,6 +301,62 @@ fn bars(dir: &Path, index: usize, t: &crate::reproduce::Table) -> Result<PathBuf
     Ok(path)
 }
 
+/// An SVG of tracks on a reference track, north up, equal scale: `reference` in black, each
+/// of `tracks` in its colour, with its name in the legend (`locfuse plot-fit`).
+///
+/// # Errors
+/// A write error.
+pub fn tracks_svg(
+    path: &Path,
+    title: &str,
+    reference: (&str, &[[f64; 2]]),
+    tracks: &[(String, Vec<[f64; 2]>)],
+) -> Result<PathBuf> {
+    let (mut lo, mut hi) = ((f64::INFINITY, f64::INFINITY), (f64::NEG_INFINITY, f64::NEG_INFINITY));
+    for p in reference.1.iter().chain(tracks.iter().flat_map(|t| t.1.iter())) {
+        lo = (lo.0.min(p[1]), lo.1.min(p[0]));
+        hi = (hi.0.max(p[1]), hi.1.max(p[0]));
+    }
+    if !lo.0.is_finite() {
+        (lo, hi) = ((0.0, 0.0), (1.0, 1.0));
+    }
+    let colors = [COLORS[1], COLORS[0], COLORS[2], RGBColor(148, 103, 189), RGBColor(255, 127, 14)];
+    let mut items: Vec<(&str, RGBColor)> = vec![(reference.0, COLORS[3])];
+    items.extend(tracks.iter().zip(colors.iter().cycle()).map(|(t, c)| (t.0.as_str(), *c)));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let (top, body) = root.split_vertically(HEAD_PX);
+        head(&top, title, &items, Key::Line)?;
+        let (px_w, px_h) = {
+            let mut scratch = String::new();
+            let area = SVGBackend::with_string(&mut scratch, body.dim_in_pixel()).into_drawing_area();
+            let c = trajectory_chart(&area, (0.0, 1.0), (0.0, 1.0))?;
+            c.plotting_area().dim_in_pixel()
+        };
+        let (x, y) = equal_scale(lo, hi, (px_w, px_h));
+        let mut c = trajectory_chart(&body, x, y)?;
+        c.configure_mesh()
+            .x_desc("east (m)")
+            .y_desc("north (m)")
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .label_style(("sans-serif", 15))
+            .draw()
+            .map_err(err)?;
+        c.draw_series(reference.1.iter().map(|p| Circle::new((p[1], p[0]), 2, COLORS[3].filled())))
+            .map_err(err)?;
+        for ((_, t), color) in tracks.iter().zip(colors.iter().cycle()) {
+            c.draw_series(LineSeries::new(t.iter().map(|p| (p[1], p[0])), color.stroke_width(2)))
+                .map_err(err)?;
+        }
+        root.present().map_err(err)?;
+    }
+    crate::log::write::write_text(path, &svg)?;
+    Ok(path.to_path_buf())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -72,7 +72,7 @@ pub fn export(estimate: &Path, out: &Path, opts: &Options) -> Result<Report, Ros
     let input_files = opts.with_input.as_deref().map(bag_files).transpose()?;
     if let Some(files) = &input_files {
         let mut children = std::collections::BTreeSet::new();
-        for_each_message(files, |_, m| {
+        for_each_message(files, |_, _, m| {
             if (m.channel.topic == "/tf" || m.channel.topic == "/tf_static")
                 && let Ok(tf) = msg::decode::<msg::TfMessage>(&m.data)
             {
@@ -119,7 +119,7 @@ pub fn export(estimate: &Path, out: &Path, opts: &Options) -> Result<Report, Ros
             return Err(est.row_error("the attitude and MSE columns must be numbers".into()).into());
         }
         let r_ned_frd = rotation_from_euler(Euler::new(v[3], v[4], v[5]));
-        let p = enu_from_ned(&p_ned);
+        let p = enu_from_ned(&p_ned).add_scalar(0.0); // never −0
         let q = msg::Quaternion::of(&enu_flu_from_ned_frd(&r_ned_frd));
         let mut cov = [[0.0; 6]; 6];
         for (i, var) in [mse_y, mse_x, mse_z, mse_roll, mse_pitch, mse_yaw].into_iter().enumerate() {
@@ -156,9 +156,9 @@ pub fn export(estimate: &Path, out: &Path, opts: &Options) -> Result<Report, Ros
     }
     if let Some(files) = &input_files {
         // Channel ids differ between files: map (file, id) to the output's channel.
-        let mut ids: std::collections::HashMap<(PathBuf, u16), u16> = std::collections::HashMap::new();
-        for_each_message(files, |path, m| {
-            let key = (path.to_path_buf(), m.channel.id);
+        let mut ids: std::collections::HashMap<(usize, u16), u16> = std::collections::HashMap::new();
+        for_each_message(files, |file, _, m| {
+            let key = (file, m.channel.id);
             let id = if let Some(id) = ids.get(&key) {
                 *id
             } else {

@@ -22,7 +22,7 @@
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use locfuse_core::frames::{
     FRD_FROM_FLU, Geodetic, body_frd_from_ros_mount, ned_frd_from_enu_flu, ned_from_enu, ned_from_geodetic,
@@ -264,12 +264,13 @@ fn read_bag(bag: &Path) -> Result<Decoded, RosError> {
     let mut topics: Vec<Topic> = Vec::new();
     let mut by_name: HashMap<String, usize> = HashMap::new();
     // (file, channel id) → topic, so the name is hashed once per channel, not per message.
-    let mut by_channel: HashMap<(PathBuf, u16), usize> = HashMap::new();
+    let mut by_channel: Vec<Vec<Option<usize>>> = vec![Vec::new(); files.len()];
     let mut messages = 0u64;
-    for_each_message(&files, |path, m| {
+    for_each_message(&files, |file, path, m| {
         messages += 1;
-        let key = (path.to_path_buf(), m.channel.id);
-        let i = if let Some(i) = by_channel.get(&key) {
+        let slots = &mut by_channel[file];
+        let id = usize::from(m.channel.id);
+        let i = if let Some(Some(i)) = slots.get(id) {
             *i
         } else {
             {
@@ -296,7 +297,10 @@ fn read_bag(bag: &Path) -> Result<Decoded, RosError> {
                         ),
                     });
                 }
-                by_channel.insert(key, i);
+                if slots.len() <= id {
+                    slots.resize(id + 1, None);
+                }
+                slots[id] = Some(i);
                 i
             }
         };
@@ -392,7 +396,8 @@ fn mount_of(edges: &[TfEdge], bodies: &[&str], frame: &str) -> Option<(String, M
 }
 
 fn euler_of_rotation(r: &Matrix3<f64>) -> Euler {
-    euler_of(&spatial_from_rotation(r, Vector3::zeros()))
+    let e = euler_of(&spatial_from_rotation(r, Vector3::zeros()));
+    Euler::new(e.roll_rad + 0.0, e.pitch_rad + 0.0, e.yaw_rad + 0.0) // never −0
 }
 
 /// The median interval between stamps (s), if there are two or more.
@@ -599,7 +604,7 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
         let e = euler_of_rotation(&mount);
         let _ = writeln!(
             toml,
-            "\n# body_from_imu (FRD): {how}\n[imu_mount]\nroll_rad = {}\npitch_rad = {}\nyaw_rad = {}",
+            "\n# body_from_imu (FRD): {how}\n[imu_mount]\nroll_rad = {:?}\npitch_rad = {:?}\nyaw_rad = {:?}",
             e.roll_rad, e.pitch_rad, e.yaw_rad
         );
         body_from_imu = Some(mount);
@@ -657,7 +662,7 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
             let e = euler_of_rotation(&mount);
             let _ = writeln!(
                 toml,
-                "\n# body_from_magnetometer (FRD): {how}\n[magnetometer_mount]\nroll_rad = {}\npitch_rad = {}\nyaw_rad = {}",
+                "\n# body_from_magnetometer (FRD): {how}\n[magnetometer_mount]\nroll_rad = {:?}\npitch_rad = {:?}\nyaw_rad = {:?}",
                 e.roll_rad, e.pitch_rad, e.yaw_rad
             );
             how
@@ -814,7 +819,7 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
         });
         let _ = writeln!(
             toml,
-            "\n[robot]\nwheel_radius_m = {radius}{}\naxle_width_m = {track_m}\nticks_per_turn = 1000     # not used: odometry.csv holds distances\n\n[odometry]\nrelative_error = 0.03     # GUESS\nspeed_window = {window}          # samples: {} at this odometry rate (0.1–0.2 s wanted)",
+            "\n[robot]\nwheel_radius_m = {radius:?}{}\naxle_width_m = {track_m:?}\nticks_per_turn = 1000     # not used: odometry.csv holds distances\n\n[odometry]\nrelative_error = 0.03     # GUESS\nspeed_window = {window}          # samples: {} at this odometry rate (0.1–0.2 s wanted)",
             if matches!(w.data, Data::Odom(_)) {
                 "      # not used: odometry.csv holds distances"
             } else {
@@ -933,7 +938,11 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
     };
     let _ = writeln!(
         toml,
-        "\n# The start: {from} (ENU → NED). Roll and pitch are left to the accelerometer.\n[initial]\nx_m = {x}\ny_m = {y}\nz_m = {z}\nroll_rad = 0.0\npitch_rad = 0.0\nyaw_rad = {yaw}\nroll_pitch_rms_rad = 0.05"
+        "\n# The start: {from} (ENU → NED). Roll and pitch are left to the accelerometer.\n[initial]\nx_m = {:?}\ny_m = {:?}\nz_m = {:?}\nroll_rad = 0.0\npitch_rad = 0.0\nyaw_rad = {:?}\nroll_pitch_rms_rad = 0.05",
+        x + 0.0,
+        y + 0.0,
+        z + 0.0,
+        yaw + 0.0
     );
     let text = format!("{comments}{toml}");
     let robot_path = dir.join("robot.toml");

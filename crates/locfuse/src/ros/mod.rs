@@ -102,29 +102,40 @@ pub fn bag_files(bag: &Path) -> Result<Vec<PathBuf>, RosError> {
     Ok(files)
 }
 
-/// Every message of the bag's files in file order, handed to `f` with its channel; a `Break`
-/// from `f` stops early.
+/// Every message of the bag's files in file order, handed to `f` with the index of its file
+/// in `files`.
 ///
 /// # Errors
 /// An unreadable, truncated or corrupt file (naming it), or the error of `f`.
 pub fn for_each_message(
     files: &[PathBuf],
-    mut f: impl FnMut(&Path, &mcap::Message<'_>) -> Result<(), RosError>,
+    mut f: impl FnMut(usize, &Path, &mcap::Message<'_>) -> Result<(), RosError>,
 ) -> Result<(), RosError> {
-    for path in files {
-        let file =
-            File::open(path).map_err(|e| RosError::Bag { path: path.clone(), reason: e.to_string() })?;
-        let reader = mcap::io::MessageReader::new(BufReader::with_capacity(1 << 20, file));
-        for m in reader {
-            let m = m.map_err(|e| RosError::Bag {
-                path: path.clone(),
-                reason: format!("not a readable MCAP file (truncated or corrupt?): {e}"),
-            })?;
-            f(path, &m)?;
+    let corrupt = |path: &Path, e: mcap::McapError| RosError::Bag {
+        path: path.to_path_buf(),
+        reason: format!("not a readable MCAP file (truncated or corrupt?): {e}"),
+    };
+    for (i, path) in files.iter().enumerate() {
+        let io = |e: std::io::Error| RosError::Bag { path: path.clone(), reason: e.to_string() };
+        let len = std::fs::metadata(path).map_err(io)?.len();
+        if len <= IN_MEMORY_BYTES {
+            // Read whole: messages in uncompressed chunks are then borrowed, not copied.
+            let buf = std::fs::read(path).map_err(io)?;
+            for m in mcap::MessageStream::new(&buf).map_err(|e| corrupt(path, e))? {
+                f(i, path, &m.map_err(|e| corrupt(path, e))?)?;
+            }
+        } else {
+            let file = File::open(path).map_err(io)?;
+            for m in mcap::io::MessageReader::new(BufReader::with_capacity(1 << 20, file)) {
+                f(i, path, &m.map_err(|e| corrupt(path, e))?)?;
+            }
         }
     }
     Ok(())
 }
+
+/// Bag files up to this size are read into memory whole (faster); larger ones are streamed.
+pub const IN_MEMORY_BYTES: u64 = 1 << 30;
 
 /// The type name of a channel (its schema's name), or `""`.
 pub fn type_of<'a>(channel: &'a mcap::Channel<'_>) -> &'a str {
@@ -201,4 +212,51 @@ impl BagWriter {
             .map(drop)
             .map_err(|e| RosError::Bag { path: self.path.clone(), reason: e.to_string() })
     }
+}
+
+/// Write a synthetic bag of `messages` messages for timing the import: `sensor_msgs/msg/Imu`
+/// at 100 Hz and `nav_msgs/msg/Odometry` at 50 Hz (two IMU messages to one odometry message),
+/// in the given chunk compression.
+///
+/// # Errors
+/// A write error.
+pub fn synthetic_bag(
+    path: &Path,
+    messages: u64,
+    compression: Option<mcap::Compression>,
+) -> Result<(), RosError> {
+    let mut w = BagWriter::create(path, compression)?;
+    let t0 = 1_700_000_000_000_000_000i64;
+    for k in 0..messages {
+        let kk = k as f64;
+        let ki = i64::try_from(k).unwrap_or(i64::MAX / 2_000_000_000);
+        let stamp = |t: i64| msg::Time::from_nanos(t).unwrap_or_default();
+        if k % 3 == 2 {
+            let t = t0 + (ki / 3) * 20_000_000;
+            let m = msg::Odometry {
+                header: msg::Header { stamp: stamp(t), frame_id: "odom".into() },
+                child_frame_id: "base_link".into(),
+                twist: msg::TwistWithCovariance {
+                    twist: msg::Twist {
+                        linear: msg::Vector3 { x: 0.5, y: 0.0, z: 0.0 },
+                        angular: msg::Vector3 { x: 0.0, y: 0.0, z: (kk * 1e-3).sin() },
+                    },
+                    covariance: [[0.0; 6]; 6],
+                },
+                ..msg::Odometry::default()
+            };
+            w.write("/odom", msg::types::ODOMETRY, t, &m)?;
+        } else {
+            let t = t0 + ki * 20_000_000 / 3;
+            let m = msg::Imu {
+                header: msg::Header { stamp: stamp(t), frame_id: "base_link".into() },
+                angular_velocity: msg::Vector3 { x: 1e-3, y: -2e-3, z: (kk * 1e-3).sin() },
+                linear_acceleration: msg::Vector3 { x: 0.1, y: 0.0, z: 9.81 },
+                orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                ..msg::Imu::default()
+            };
+            w.write("/imu", msg::types::IMU, t, &m)?;
+        }
+    }
+    w.finish()
 }
