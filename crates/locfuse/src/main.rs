@@ -540,6 +540,16 @@ fn bench_ros_import(n: u64, repeat: usize, json: bool) -> Result<()> {
             t.sort_by(f64::total_cmp);
             Ok(t[t.len() / 2])
         };
+        let files = locfuse::ros::bag_files(&bag)?;
+        let read = median(&mut || {
+            let mut k = 0u64;
+            locfuse::ros::for_each_message(&files, |_, _, m| {
+                k += m.data.len() as u64;
+                Ok(())
+            })?;
+            std::hint::black_box(k);
+            Ok(())
+        })?;
         let decode = median(&mut || {
             locfuse::ros::import::decode_only(&bag)?;
             Ok(())
@@ -552,21 +562,22 @@ fn bench_ros_import(n: u64, repeat: usize, json: bool) -> Result<()> {
             std::fs::remove_dir_all(&out)?;
             Ok(())
         })?;
-        results.push((name, n as f64 / decode, n as f64 / import));
+        results.push((name, n as f64 / read, n as f64 / decode, n as f64 / import));
     }
     let mut out = std::io::stdout().lock();
     if json {
         let v: Vec<_> = results
             .iter()
-            .map(|(n, d, i)| serde_json::json!({"chunks": n, "decode_messages_per_s": d, "import_messages_per_s": i}))
+            .map(|(n, r, d, i)| serde_json::json!({"chunks": n, "read_messages_per_s": r, "decode_messages_per_s": d, "import_messages_per_s": i}))
             .collect();
         writeln!(out, "{}", serde_json::json!({"messages": n, "repeat": repeat, "results": v}))?;
     } else {
         writeln!(out, "ros-import of a synthetic bag of {n} messages; median of {repeat} passes")?;
-        for (name, d, i) in results {
+        for (name, r, d, i) in results {
             writeln!(
                 out,
-                "{name:>12} chunks: decode {:6.2} M messages/s, whole import (CSV files) {:6.2} M messages/s",
+                "{name:>12} chunks: MCAP only {:6.2}, + CDR decoding {:6.2}, whole import (CSV files) {:6.2} M messages/s",
+                r * 1e-6,
                 d * 1e-6,
                 i * 1e-6
             )?;

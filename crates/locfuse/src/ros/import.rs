@@ -160,10 +160,10 @@ fn decode_into(topic: &mut Topic, data: &[u8], log_time: u64) -> Result<(), Stri
     };
     match &mut topic.data {
         Data::Imu(rows) => {
-            let m: msg::Imu = msg::decode(data)?;
+            let m = msg::fast::imu(data)?;
             frame(&m.header);
             let o = m.orientation;
-            let has_orientation = (m.orientation_covariance[0] + 1.0).abs() > 1e-12
+            let has_orientation = (m.orientation_covariance0 + 1.0).abs() > 1e-12
                 && (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w) > 1e-6;
             rows.push(ImuRow {
                 t: stamp(&m.header, log_time),
@@ -184,16 +184,16 @@ fn decode_into(topic: &mut Topic, data: &[u8], log_time: u64) -> Result<(), Stri
             rows.push((stamp(&m.header, log_time), m.name, m.position));
         }
         Data::Odom(rows) => {
-            let m: msg::Odometry = msg::decode(data)?;
+            let m = msg::fast::odometry(data)?;
             frame(&m.header);
             if topic.child_frame_id.is_empty() {
                 topic.child_frame_id.clone_from(&m.child_frame_id);
             }
             rows.push(OdomRow {
                 t: stamp(&m.header, log_time),
-                v_m_per_s: m.twist.twist.linear.x,
-                omega_flu_rad_per_s: m.twist.twist.angular.z,
-                pose: m.pose.pose,
+                v_m_per_s: m.twist.linear.x,
+                omega_flu_rad_per_s: m.twist.angular.z,
+                pose: m.pose,
             });
         }
         Data::Pose(rows) => {

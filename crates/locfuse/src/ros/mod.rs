@@ -134,8 +134,9 @@ pub fn for_each_message(
     Ok(())
 }
 
-/// Bag files up to this size are read into memory whole (faster); larger ones are streamed.
-pub const IN_MEMORY_BYTES: u64 = 1 << 30;
+/// Bag files up to this size (256 MiB) are read into memory whole, so that messages in
+/// uncompressed chunks are borrowed; larger ones are streamed.
+pub const IN_MEMORY_BYTES: u64 = 256 << 20;
 
 /// The type name of a channel (its schema's name), or `""`.
 pub fn type_of<'a>(channel: &'a mcap::Channel<'_>) -> &'a str {

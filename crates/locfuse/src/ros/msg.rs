@@ -279,6 +279,121 @@ pub fn decode<T: DeserializeOwned>(data: &[u8]) -> Result<T, String> {
     r.map(|(v, _)| v).map_err(|e| format!("does not decode as CDR: {e}"))
 }
 
+/// The parts of `Imu` and `Odometry` the import needs, decoded without the covariance arrays
+/// it does not read (most of those messages' bytes): the leading header and strings by serde,
+/// then each needed part by serde from its offset. Every field after the strings is a
+/// `float64`, so each part starts 8-byte aligned and its offset follows from the message
+/// definition: `Imu`: orientation (4), its covariance (9; the first is read), angular
+/// velocity (3), covariance (9), linear acceleration (3), covariance (9); `Odometry`: pose
+/// (7), covariance (36), twist (6), covariance (36).
+pub mod fast {
+    use super::{
+        BigEndian, Deserialize, DeserializeOwned, Header, LittleEndian, Pose, Quaternion, Twist, Vector3,
+    };
+
+    /// What the import reads of an `Imu`.
+    #[derive(Clone, Debug, PartialEq)]
+    pub struct ImuPart {
+        /// Header.
+        pub header: Header,
+        /// Orientation.
+        pub orientation: Quaternion,
+        /// `orientation_covariance[0]` (−1: no orientation).
+        pub orientation_covariance0: f64,
+        /// Angular velocity.
+        pub angular_velocity: Vector3,
+        /// Linear acceleration.
+        pub linear_acceleration: Vector3,
+    }
+
+    /// What the import reads of an `Odometry`.
+    #[derive(Clone, Debug, PartialEq)]
+    pub struct OdometryPart {
+        /// Header.
+        pub header: Header,
+        /// Child frame.
+        pub child_frame_id: String,
+        /// Pose.
+        pub pose: Pose,
+        /// Twist.
+        pub twist: Twist,
+    }
+
+    struct Cdr<'a> {
+        body: &'a [u8],
+        little: bool,
+    }
+
+    impl<'a> Cdr<'a> {
+        fn new(data: &'a [u8]) -> Result<Self, String> {
+            let Some((head, body)) = data.split_first_chunk::<4>() else {
+                return Err(format!("{} bytes: too short for a CDR message", data.len()));
+            };
+            match head[..2] {
+                [0, 1] => Ok(Self { body, little: true }),
+                [0, 0] => Ok(Self { body, little: false }),
+                _ => Err(format!(
+                    "encapsulation {:02x} {:02x} is not plain CDR (XCDR2 and parameter lists are not supported)",
+                    head[0], head[1]
+                )),
+            }
+        }
+        /// `T` at `offset` of the body (an offset that keeps `T`'s alignment); bytes consumed.
+        fn at<T: DeserializeOwned>(&self, offset: usize) -> Result<(T, usize), String> {
+            let b = self.body.get(offset..).ok_or_else(|| "message too short".to_owned())?;
+            let r = if self.little {
+                cdr_encoding::from_bytes::<T, LittleEndian>(b)
+            } else {
+                cdr_encoding::from_bytes::<T, BigEndian>(b)
+            };
+            r.map_err(|e| format!("does not decode as CDR: {e}"))
+        }
+    }
+
+    fn align8(n: usize) -> usize {
+        n.div_ceil(8) * 8
+    }
+
+    #[derive(Deserialize)]
+    struct F64(f64);
+
+    /// Decode the parts of an `Imu`.
+    ///
+    /// # Errors
+    /// As [`super::decode`].
+    pub fn imu(data: &[u8]) -> Result<ImuPart, String> {
+        let c = Cdr::new(data)?;
+        let (header, n): (Header, usize) = c.at(0)?;
+        let o = align8(n);
+        let (orientation, _): (Quaternion, _) = c.at(o)?;
+        let (F64(cov0), _) = c.at(o + 32)?;
+        let (angular_velocity, _): (Vector3, _) = c.at(o + 32 + 72)?;
+        let (linear_acceleration, _): (Vector3, _) = c.at(o + 32 + 72 + 24 + 72)?;
+        c.at::<[f64; 9]>(o + 32 + 72 + 24 + 72 + 24)?; // the message is complete
+        Ok(ImuPart {
+            header,
+            orientation,
+            orientation_covariance0: cov0,
+            angular_velocity,
+            linear_acceleration,
+        })
+    }
+
+    /// Decode the parts of an `Odometry`.
+    ///
+    /// # Errors
+    /// As [`super::decode`].
+    pub fn odometry(data: &[u8]) -> Result<OdometryPart, String> {
+        let c = Cdr::new(data)?;
+        let ((header, child_frame_id), n): ((Header, String), usize) = c.at(0)?;
+        let o = align8(n);
+        let (pose, _): (Pose, _) = c.at(o)?;
+        let (twist, _): (Twist, _) = c.at(o + 56 + 288)?;
+        c.at::<F64>(o + 56 + 288 + 48 + 280)?; // the message is complete
+        Ok(OdometryPart { header, child_frame_id, pose, twist })
+    }
+}
+
 /// Encode a message as little-endian CDR with its encapsulation header.
 ///
 /// # Errors
@@ -466,6 +581,70 @@ mod tests {
         let n = j.len();
         j[n - 16..n - 12].copy_from_slice(&u32::MAX.to_le_bytes());
         assert!(decode::<JointState>(&j).is_err());
+    }
+
+    /// The fast decoders read the same values as the full ones, whatever the strings' lengths
+    /// (and so the padding), in both byte orders; a cut message is an error.
+    #[test]
+    fn fast_decoders_agree_with_full_ones() {
+        for len in 0..20 {
+            let frame: String = "f".repeat(len);
+            let imu = Imu {
+                header: Header { stamp: Time { sec: 3, nanosec: 4 }, frame_id: frame.clone() },
+                orientation: Quaternion { x: 0.1, y: 0.2, z: 0.3, w: 0.9 },
+                orientation_covariance: [-1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0],
+                angular_velocity: Vector3 { x: 1.5, y: -2.5, z: 3.5 },
+                angular_velocity_covariance: [7.0; 9],
+                linear_acceleration: Vector3 { x: -0.5, y: 9.5, z: 0.25 },
+                linear_acceleration_covariance: [8.0; 9],
+            };
+            let odo = Odometry {
+                header: Header { stamp: Time { sec: 5, nanosec: 6 }, frame_id: "odom".into() },
+                child_frame_id: frame.clone(),
+                pose: PoseWithCovariance {
+                    pose: Pose {
+                        position: Vector3 { x: 1.0, y: 2.0, z: 3.0 },
+                        orientation: Quaternion { x: 0.5, y: 0.5, z: 0.5, w: 0.5 },
+                    },
+                    covariance: [[11.0; 6]; 6],
+                },
+                twist: TwistWithCovariance {
+                    twist: Twist {
+                        linear: Vector3 { x: 0.7, y: 0.0, z: 0.0 },
+                        angular: Vector3 { x: 0.0, y: 0.0, z: -0.3 },
+                    },
+                    covariance: [[12.0; 6]; 6],
+                },
+            };
+            for big in [false, true] {
+                let (bi, bo) = if big {
+                    let enc = |b: Vec<u8>| [vec![0, 0, 0, 0], b].concat();
+                    (
+                        enc(cdr_encoding::to_vec::<_, BigEndian>(&imu).unwrap()),
+                        enc(cdr_encoding::to_vec::<_, BigEndian>(&odo).unwrap()),
+                    )
+                } else {
+                    (encode(&imu).unwrap(), encode(&odo).unwrap())
+                };
+                let f = fast::imu(&bi).unwrap();
+                let full: Imu = decode(&bi).unwrap();
+                assert_eq!(f.header, full.header);
+                assert_eq!(
+                    (f.orientation, f.angular_velocity, f.linear_acceleration),
+                    (full.orientation, full.angular_velocity, full.linear_acceleration)
+                );
+                assert!(f.orientation_covariance0.to_bits() == full.orientation_covariance[0].to_bits());
+                let g = fast::odometry(&bo).unwrap();
+                let full: Odometry = decode(&bo).unwrap();
+                assert_eq!(
+                    (g.header, g.child_frame_id, g.pose, g.twist),
+                    (full.header, full.child_frame_id, full.pose.pose, full.twist.twist)
+                );
+                assert!(
+                    fast::imu(&bi[..bi.len() - 1]).is_err() && fast::odometry(&bo[..bo.len() - 1]).is_err()
+                );
+            }
+        }
     }
 
     #[test]
