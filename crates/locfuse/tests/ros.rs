@@ -4,6 +4,7 @@
 //! directory that holds `husky-parking-lot/`.
 #![expect(clippy::unwrap_used, reason = "test helpers: a failed unwrap is a failed test")]
 
+use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -188,10 +189,45 @@ fn simulated_log_round_trips_through_a_bag() {
         m += 1;
     }
     assert!(m > 10 && tb.next_sample().unwrap().is_none());
-    // It fuses as it is.
+    // It fuses as it is; the fit to a position-only copy of the truth moved rigidly (30°,
+    // 100 m north) leaves what eval reports without the move.
     let est = work.path().join("est.csv");
     let o = crate::util::locfuse(&["fuse", s(&out), "--out", s(&est)], None);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let moved = work.path().join("moved.csv");
+    let mut text = String::from("t,x,y,z\n");
+    let mut truth = PoseReader::open(&out.join("ground_truth.csv")).unwrap();
+    let (sn, cs) = 30.0_f64.to_radians().sin_cos();
+    while let Some(p) = truth.next_sample().unwrap() {
+        let v = p.position.unwrap();
+        let t = locfuse::log::write::secs_text(p.t_nanos);
+        let _ = writeln!(text, "{t},{},{},{}", cs * v.x - sn * v.y + 100.0, sn * v.x + cs * v.y, v.z);
+    }
+    std::fs::write(&moved, text).unwrap();
+    let e = fails(&["eval", "--truth", s(&moved), "--estimate", s(&est)]);
+    assert!(e.contains("--fit-2d"), "{e}");
+    let j: serde_json::Value = serde_json::from_str(&ok(&[
+        "eval",
+        "--fit-2d",
+        "--truth",
+        s(&moved),
+        "--estimate",
+        s(&est),
+        "--json",
+    ]))
+    .unwrap();
+    let plain: serde_json::Value = serde_json::from_str(&ok(&[
+        "eval",
+        "--truth",
+        s(&out.join("ground_truth.csv")),
+        "--estimate",
+        s(&est),
+        "--json",
+    ]))
+    .unwrap();
+    let (fit, rmse) = (j["rms_m"].as_f64().unwrap(), plain["rmse_xyz_m"].as_f64().unwrap());
+    assert!(fit <= rmse + 1e-9, "the fit can only lower the error: {fit} vs {rmse}");
+    assert!((j["rotation_rad"].as_f64().unwrap() - 30.0_f64.to_radians()).abs() < 0.05, "{j}");
 }
 
 /// `ros-export`: the estimate read back from the bag (ENU/FLU → NED/FRD) equals the CSV, the

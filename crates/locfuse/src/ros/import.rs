@@ -648,7 +648,15 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
     {
         let mut rows = rows.clone();
         rows.sort_by_key(|r| r.0);
+        let before = rows.len();
         rows.retain(|r| finite(&r.1));
+        if rows.len() < before {
+            report.warnings.push(format!(
+                "{}: {} samples with NaN or infinite values skipped",
+                t.name,
+                before - rows.len()
+            ));
+        }
         let mut f = AtomicFile::create(&dir.join("magnetometer.csv"), &crate::log::columns::MAG.join(","))?;
         for (tt, b) in &rows {
             f.write_row(*tt, b)?;
@@ -693,7 +701,15 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
             Data::Odom(odo) => {
                 let mut odo = odo.clone();
                 odo.sort_by_key(|r| r.t);
+                let before = odo.len();
                 odo.retain(|r| r.v_m_per_s.is_finite() && r.omega_flu_rad_per_s.is_finite());
+                if odo.len() < before {
+                    report.warnings.push(format!(
+                        "{}: {} twists with NaN or infinite values skipped",
+                        w.name,
+                        before - odo.len()
+                    ));
+                }
                 let (mut l, mut r) = (0.0, 0.0);
                 for (i, o) in odo.iter().enumerate() {
                     if i > 0 {
