@@ -231,7 +231,7 @@ fn decode_into(topic: &mut Topic, data: &[u8], log_time: u64) -> Result<(), Stri
     Ok(())
 }
 
-fn new_topic(name: &str, type_name: &str) -> Topic {
+fn new_topic(name: &str, type_name: &str, tf_topic: &str) -> Topic {
     let data = match type_name {
         types::IMU => Data::Imu(Vec::new()),
         types::MAGNETIC_FIELD => Data::Mag(Vec::new()),
@@ -239,7 +239,8 @@ fn new_topic(name: &str, type_name: &str) -> Topic {
         types::ODOMETRY => Data::Odom(Vec::new()),
         types::POSE_STAMPED => Data::Pose(Vec::new()),
         types::NAV_SAT_FIX => Data::Fix(Vec::new()),
-        types::TF_MESSAGE if name == "/tf_static" => Data::Tf(Vec::new()),
+        // Only the static transforms (or the topic named by --topic tf=…): /tf is large.
+        types::TF_MESSAGE if name == tf_topic => Data::Tf(Vec::new()),
         _ => Data::Other,
     };
     Topic {
@@ -259,7 +260,7 @@ struct Decoded {
 }
 
 /// Read every file of `bag`, decoding the known types.
-fn read_bag(bag: &Path) -> Result<Decoded, RosError> {
+fn read_bag(bag: &Path, tf_topic: &str) -> Result<Decoded, RosError> {
     let files = bag_files(bag)?;
     let mut topics: Vec<Topic> = Vec::new();
     let mut by_name: HashMap<String, usize> = HashMap::new();
@@ -276,7 +277,7 @@ fn read_bag(bag: &Path) -> Result<Decoded, RosError> {
             {
                 let ty = type_of(&m.channel);
                 let i = *by_name.entry(m.channel.topic.clone()).or_insert_with(|| {
-                    topics.push(new_topic(&m.channel.topic, ty));
+                    topics.push(new_topic(&m.channel.topic, ty, tf_topic));
                     topics.len() - 1
                 });
                 if topics[i].type_name != ty {
@@ -324,7 +325,7 @@ fn read_bag(bag: &Path) -> Result<Decoded, RosError> {
 /// # Errors
 /// As [`import`].
 pub fn decode_only(bag: &Path) -> Result<u64, RosError> {
-    read_bag(bag).map(|d| d.messages)
+    read_bag(bag, "/tf_static").map(|d| d.messages)
 }
 
 fn list(topics: &[&Topic]) -> String {
@@ -449,10 +450,10 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
             parent.display()
         )));
     }
-    let decoded = read_bag(bag)?;
+    let explicit = |kind: &str| opts.topics.iter().rev().find(|(k, _)| k == kind).map(|(_, v)| v.as_str());
+    let decoded = read_bag(bag, explicit("tf").unwrap_or("/tf_static"))?;
     let all = &decoded.topics;
     let mut report = Report { messages: decoded.messages, ..Report::default() };
-    let explicit = |kind: &str| opts.topics.iter().rev().find(|(k, _)| k == kind).map(|(_, v)| v.as_str());
     let of_type = |ty: &str| all.iter().filter(|t| t.type_name == ty && t.count > 0).collect::<Vec<_>>();
 
     let imu = choose(bag, all, "imu", &of_type(types::IMU), explicit("imu"), &[types::IMU])?;
