@@ -21,8 +21,20 @@
 //! - **Magnetometer samples and landmark fixes** are fused in the first step that ends at or
 //!   after their stamp; one stamped before the estimator's time (camera latency) goes into the
 //!   next step, its MSE aged by Eq. (51) over the age.
+//! - **Every magnetometer sample and landmark fix is used**: up to [`PENDING_LEN`] of each
+//!   may wait for the next step; when more than one is due at a step, the oldest goes into the
+//!   step and each further one into a step of `dt = 0` at the same stamp after it.
 //! - **Rejected** with a [`Rejection`] and no change of state: a measurement of a switched-off
-//!   sensor, one with a non-finite value, and one not newer than the previous one of its sensor.
+//!   sensor, one with a non-finite value, one not newer than the previous one of its sensor, an
+//!   implausible one (a wheel faster than [`StreamParams::max_wheel_speed_m_per_s`], a fix
+//!   farther than [`StreamParams::max_abs_position_m`] from the origin, a stamp more than
+//!   [`StreamParams::max_time_jump_secs`] ahead of the estimator), odometry that arrives after
+//!   the estimator has stepped past its stamp (late by more than
+//!   [`StreamParams::odometry_latency_secs`]), and any measurement whose step would make the
+//!   estimate non-finite (the estimator's state before the step is kept).
+//! - **Odometry that jumps** (a counter glitch: an increment no wheel could make) is rejected;
+//!   if the next sample agrees with the jumped one rather than with the last accepted one (the
+//!   counter was reset), that sample becomes the new reference, as after a failure.
 
 use nalgebra::Vector3;
 
@@ -207,8 +219,10 @@ pub struct StepOutput {
     pub fused: SensorSet,
 }
 
-/// A pose estimator driven by steps: the paper's method and the EKF implement it.
-pub trait Estimator {
+/// A pose estimator driven by steps: the paper's method and the EKF implement it. `Clone`, so
+/// that a [`Stream`] can keep the state from before a step and restore it if the step would make
+/// the estimate non-finite.
+pub trait Estimator: Clone {
     /// Fuse one step; returns the sensors that contributed.
     fn step(&mut self, input: &StepInput) -> SensorSet;
     /// The current estimate.
@@ -239,6 +253,86 @@ pub enum Rejection {
         /// The estimator's time (ns).
         state_nanos: i64,
     },
+    /// An odometry sample that arrived after the estimator had stepped past its stamp (by
+    /// more than the latency tolerance the stream waits for odometry).
+    Late {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The estimator's time (ns).
+        state_nanos: i64,
+    },
+    /// A wheel moved faster than any wheel of the robot can (m/s): an encoder glitch.
+    WheelSpeed {
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The larger of the two wheel speeds since the last accepted sample (m/s).
+        speed_m_per_s: f64,
+        /// The limit (m/s).
+        limit_m_per_s: f64,
+    },
+    /// A stamp far ahead of the estimator's time: a clock jump.
+    TimeJump {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The estimator's time (ns).
+        state_nanos: i64,
+    },
+    /// A landmark fix outside the plausible world.
+    FixOutOfBounds {
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+    },
+    /// The step this measurement completed would have made the estimate non-finite; the
+    /// estimator kept its state from before the step.
+    NonFiniteResult {
+        /// The step's stamp (ns).
+        t_nanos: i64,
+    },
+    /// More magnetometer samples or landmark fixes arrived between two steps than the stream
+    /// holds ([`PENDING_LEN`]); the oldest waiting one was dropped.
+    Overflow {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The stamp of the dropped sample (ns).
+        t_nanos: i64,
+    },
+}
+
+impl Rejection {
+    /// A short name of the reason, the same for every instance (for counting).
+    pub const fn reason(&self) -> &'static str {
+        match self {
+            Self::Disabled(_) => "sensor switched off",
+            Self::NonFinite(_) => "non-finite value",
+            Self::NotNewer { .. } => "stamp not newer than the previous one",
+            Self::BeforeEstimatorTime { .. } => "IMU sample older than the estimator",
+            Self::Late { .. } => "late odometry",
+            Self::WheelSpeed { .. } => "implausible wheel speed (encoder glitch)",
+            Self::TimeJump { .. } => "time jump",
+            Self::FixOutOfBounds { .. } => "landmark fix out of bounds",
+            Self::NonFiniteResult { .. } => "step refused: non-finite result",
+            Self::Overflow { .. } => "too many samples between two steps",
+        }
+    }
+
+    /// The stamp of the rejected measurement (ns), where it has one.
+    pub const fn t_nanos(&self) -> Option<i64> {
+        match *self {
+            Self::Disabled(_) | Self::NonFinite(_) => None,
+            Self::NotNewer { t_nanos, .. }
+            | Self::BeforeEstimatorTime { t_nanos, .. }
+            | Self::Late { t_nanos, .. }
+            | Self::WheelSpeed { t_nanos, .. }
+            | Self::TimeJump { t_nanos, .. }
+            | Self::FixOutOfBounds { t_nanos }
+            | Self::NonFiniteResult { t_nanos }
+            | Self::Overflow { t_nanos, .. } => Some(t_nanos),
+        }
+    }
 }
 
 impl core::fmt::Display for Rejection {
@@ -257,6 +351,37 @@ impl core::fmt::Display for Rejection {
                 "IMU sample at {} s is older than the estimator's time {} s",
                 Secs(*t_nanos),
                 Secs(*state_nanos)
+            ),
+            Self::Late { sensor, t_nanos, state_nanos } => write!(
+                f,
+                "{sensor} sample at {} s arrived after the estimator had reached {} s (late by more than the latency tolerance)",
+                Secs(*t_nanos),
+                Secs(*state_nanos)
+            ),
+            Self::WheelSpeed { t_nanos, speed_m_per_s, limit_m_per_s } => write!(
+                f,
+                "odometry sample at {} s implies a wheel speed of {speed_m_per_s:.3e} m/s, above the limit {limit_m_per_s} m/s (an encoder glitch?)",
+                Secs(*t_nanos)
+            ),
+            Self::TimeJump { sensor, t_nanos, state_nanos } => write!(
+                f,
+                "{sensor} sample at {} s is {:.3e} s ahead of the estimator's time {} s (a clock jump?)",
+                Secs(*t_nanos),
+                (*t_nanos - *state_nanos) as f64 * 1e-9,
+                Secs(*state_nanos)
+            ),
+            Self::FixOutOfBounds { t_nanos } => {
+                write!(f, "landmark fix at {} s lies outside the plausible world", Secs(*t_nanos))
+            }
+            Self::NonFiniteResult { t_nanos } => write!(
+                f,
+                "the step at {} s would have made the estimate non-finite; the estimator kept its state",
+                Secs(*t_nanos)
+            ),
+            Self::Overflow { sensor, t_nanos } => write!(
+                f,
+                "{sensor} sample at {} s dropped: more than {PENDING_LEN} waited for one step",
+                Secs(*t_nanos)
             ),
         }
     }
@@ -305,6 +430,18 @@ pub struct StreamParams {
     /// gyro reading over that time is its bias (on top of [`Self::gyro_bias_rad_per_s`]). The
     /// running mean so far is subtracted meanwhile, so the estimate is causal. Default 0 (off).
     pub gyro_rest_calibration_secs: f64,
+    /// How long IMU steps wait for a late odometry sample (s): up to this, odometry that
+    /// arrives after the IMU samples of its time is still used; later, it is rejected as late.
+    /// Default 0.25; at most [`IMU_QUEUE_LEN`] IMU samples wait.
+    pub odometry_latency_secs: f64,
+    /// A wheel faster than this is an encoder glitch (m/s). Default 20.
+    pub max_wheel_speed_m_per_s: f64,
+    /// A landmark fix farther than this from the origin along x or y is implausible (m).
+    /// Default 10⁷ (10 000 km).
+    pub max_abs_position_m: f64,
+    /// A sample stamped more than this ahead of the estimator's time is a clock jump (s).
+    /// Default 3600.
+    pub max_time_jump_secs: f64,
 }
 
 impl Default for StreamParams {
@@ -317,12 +454,53 @@ impl Default for StreamParams {
             axle_width_m: 0.053,
             gyro_bias_rad_per_s: Vector3::zeros(),
             gyro_rest_calibration_secs: 0.0,
+            odometry_latency_secs: 0.25,
+            max_wheel_speed_m_per_s: 20.0,
+            max_abs_position_m: 1e7,
+            max_time_jump_secs: 3600.0,
         }
     }
 }
 
-/// How many IMU samples may wait for the odometer (at 200 Hz: 0.32 s).
-pub const IMU_QUEUE_LEN: usize = 64;
+/// How many IMU samples may wait for the odometer at most (at 200 Hz: 0.64 s); the wait itself
+/// is [`StreamParams::odometry_latency_secs`].
+pub const IMU_QUEUE_LEN: usize = 128;
+
+/// How many magnetometer samples, and how many landmark fixes, may wait for one step.
+pub const PENDING_LEN: usize = 8;
+
+/// A small FIFO of stamped samples (no allocation).
+#[derive(Clone, Copy, Debug)]
+struct Pending<T: Copy> {
+    items: [Option<(i64, T)>; PENDING_LEN],
+    len: usize,
+}
+
+impl<T: Copy> Pending<T> {
+    const EMPTY: Self = Self { items: [None; PENDING_LEN], len: 0 };
+
+    /// Append; returns the stamp of the oldest sample if it had to be dropped.
+    fn push(&mut self, t_nanos: i64, v: T) -> Option<i64> {
+        let mut dropped = None;
+        if self.len == PENDING_LEN {
+            dropped = self.items[0].map(|(t, _)| t);
+            self.items.copy_within(1.., 0);
+            self.len -= 1;
+        }
+        self.items[self.len] = Some((t_nanos, v));
+        self.len += 1;
+        dropped
+    }
+
+    /// Take the oldest sample stamped at or before `t_nanos`.
+    fn pop_due(&mut self, t_nanos: i64) -> Option<(i64, T)> {
+        let first = self.items[0].filter(|(t, _)| *t <= t_nanos)?;
+        self.items.copy_within(1.., 0);
+        self.items[PENDING_LEN - 1] = None;
+        self.len -= 1;
+        Some(first)
+    }
+}
 
 #[derive(Clone, Copy, Debug, Default)]
 struct ImuSample {
@@ -362,8 +540,12 @@ pub struct Stream<E> {
     gyro_prev: Option<(i64, Vector3<f64>)>,
     /// Rest calibration: first gyro stamp, sum and count of the samples in the window.
     gyro_rest: Option<(i64, Vector3<f64>, u32)>,
-    pending_mag: Option<(i64, Vector3<f64>)>,
-    pending_landmark: Option<(i64, LandmarkFix)>,
+    pending_mag: Pending<Vector3<f64>>,
+    pending_landmark: Pending<LandmarkFix>,
+    /// An odometry sample rejected as a jump, kept to tell a glitch from a counter reset.
+    odo_jumped: Option<OdoSample>,
+    /// The stamp of a step refused because its result was not finite, since the last push.
+    refused: Option<i64>,
 }
 
 impl<E: Estimator> Stream<E> {
@@ -384,8 +566,10 @@ impl<E: Estimator> Stream<E> {
             imu_last: None,
             gyro_prev: None,
             gyro_rest: None,
-            pending_mag: None,
-            pending_landmark: None,
+            pending_mag: Pending::EMPTY,
+            pending_landmark: Pending::EMPTY,
+            odo_jumped: None,
+            refused: None,
         }
     }
 
@@ -426,23 +610,81 @@ impl<E: Estimator> Stream<E> {
         {
             return Err(Rejection::NotNewer { sensor: kind, t_nanos, last_nanos: last });
         }
-        if let (Measurement::Imu { .. }, Some(ts)) = (m, self.t_state)
-            && t_nanos < ts
-        {
-            return Err(Rejection::BeforeEstimatorTime { t_nanos, state_nanos: ts });
+        if let Some(ts) = self.t_state {
+            if secs(t_nanos.saturating_sub(ts)) > self.params.max_time_jump_secs {
+                return Err(Rejection::TimeJump { sensor: kind, t_nanos, state_nanos: ts });
+            }
+            match m {
+                Measurement::Imu { .. } if t_nanos < ts => {
+                    return Err(Rejection::BeforeEstimatorTime { t_nanos, state_nanos: ts });
+                }
+                Measurement::Odometry { .. } if t_nanos < ts && self.odo_last.is_some() => {
+                    return Err(Rejection::Late { sensor: kind, t_nanos, state_nanos: ts });
+                }
+                _ => {}
+            }
         }
-        self.last[slot] = Some(t_nanos);
         match m {
             Measurement::Odometry { left_m, right_m } => {
-                self.on_odometry(OdoSample { t_nanos, left_m, right_m }, &mut on_step);
+                let s = OdoSample { t_nanos, left_m, right_m };
+                if let Some(r) = self.implausible_odometry(s) {
+                    return Err(r);
+                }
+                self.last[slot] = Some(t_nanos);
+                self.on_odometry(s, &mut on_step);
             }
             Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
+                self.last[slot] = Some(t_nanos);
                 self.on_imu(ImuSample { t_nanos, gyro: gyro_rad_per_s, accel: accel_m_per_s2 }, &mut on_step);
             }
-            Measurement::Mag { field_ut } => self.pending_mag = Some((t_nanos, field_ut)),
-            Measurement::Landmark(fix) => self.pending_landmark = Some((t_nanos, fix)),
+            Measurement::Mag { field_ut } => {
+                self.last[slot] = Some(t_nanos);
+                if let Some(t) = self.pending_mag.push(t_nanos, field_ut) {
+                    return Err(Rejection::Overflow { sensor: kind, t_nanos: t });
+                }
+            }
+            Measurement::Landmark(fix) => {
+                let bound = self.params.max_abs_position_m;
+                if fix.x_m.abs() > bound || fix.y_m.abs() > bound {
+                    return Err(Rejection::FixOutOfBounds { t_nanos });
+                }
+                self.last[slot] = Some(t_nanos);
+                if let Some(t) = self.pending_landmark.push(t_nanos, fix) {
+                    return Err(Rejection::Overflow { sensor: kind, t_nanos: t });
+                }
+            }
         }
-        Ok(())
+        match self.refused.take() {
+            Some(t) => Err(Rejection::NonFiniteResult { t_nanos: t }),
+            None => Ok(()),
+        }
+    }
+
+    /// A rejection if odometry sample `s` moves a wheel faster than the limit since the last
+    /// accepted sample; a sample that agrees with an earlier jumped one (a counter reset) is
+    /// accepted and becomes the new reference.
+    fn implausible_odometry(&mut self, s: OdoSample) -> Option<Rejection> {
+        let speed = |a: OdoSample| {
+            let dt = secs(s.t_nanos - a.t_nanos).max(1e-9);
+            (s.left_m - a.left_m).abs().max((s.right_m - a.right_m).abs()) / dt
+        };
+        let limit = self.params.max_wheel_speed_m_per_s;
+        let last = self.odo_last?;
+        let v = speed(last);
+        if v <= limit {
+            self.odo_jumped = None;
+            return None;
+        }
+        if let Some(j) = self.odo_jumped.replace(s)
+            && speed(j) <= limit
+        {
+            // Two samples that agree with each other and not with the past: the counter was
+            // reset (or the sensor restarted). Start again from here, as after a failure.
+            self.odo_jumped = None;
+            self.odo_last = None;
+            return None;
+        }
+        Some(Rejection::WheelSpeed { t_nanos: s.t_nanos, speed_m_per_s: v, limit_m_per_s: limit })
     }
 
     /// Emit the IMU steps still waiting for the odometer (at the end of a log).
@@ -547,9 +789,13 @@ impl<E: Estimator> Stream<E> {
             let wheels = self.wheels_to(s.t_nanos);
             self.emit(s.t_nanos, wheels, s.gyro, s.accel, on_step);
         } else {
-            if self.q_len == IMU_QUEUE_LEN
-                && let Some(q) = self.pop()
+            // Samples that waited longer than the latency tolerance step without the odometer
+            // (it holds its last distance); a full queue releases its oldest too.
+            let latency = self.params.odometry_latency_secs;
+            while let Some(q) = self.peek()
+                && (self.q_len == IMU_QUEUE_LEN || secs(s.t_nanos - q.t_nanos) > latency)
             {
+                let q = self.pop().unwrap_or(q);
                 let wheels = self.wheels_to(q.t_nanos);
                 self.emit(q.t_nanos, wheels, q.gyro, q.accel, on_step);
             }
@@ -610,21 +856,9 @@ impl<E: Estimator> Stream<E> {
             self.gyro_prev = Some((t_nanos, w));
             prev.map_or(w, |(_, wp)| (wp + w) * 0.5)
         });
-        let mag = match self.pending_mag {
-            Some((tm, b)) if tm <= t_nanos => {
-                self.pending_mag = None;
-                Some((b, secs(t_nanos - tm)))
-            }
-            _ => None,
-        };
-        let landmark = match self.pending_landmark {
-            Some((tl, f)) if tl <= t_nanos => {
-                self.pending_landmark = None;
-                Some((f, secs(t_nanos - tl)))
-            }
-            _ => None,
-        };
         let own_accel = if self.odometry_alive_at(t_nanos) { self.own.latest() } else { None };
+        let mag = self.pending_mag.pop_due(t_nanos).map(|(tm, b)| (b, secs(t_nanos - tm)));
+        let landmark = self.pending_landmark.pop_due(t_nanos).map(|(tl, f)| (f, secs(t_nanos - tl)));
         let input = StepInput {
             t_nanos,
             dt_secs: dt,
@@ -635,9 +869,33 @@ impl<E: Estimator> Stream<E> {
             mag,
             landmark,
         };
-        let fused = self.estimator.step(&input);
-        self.t_state = Some(t_nanos);
-        on_step(&StepOutput { t_nanos, pose: self.estimator.pose(), fused });
+        self.guarded_step(&input, on_step);
+        // More magnetometer samples or fixes of this step: each fused in a step of dt = 0 at the
+        // same stamp, aged by its own age.
+        loop {
+            let mag = self.pending_mag.pop_due(t_nanos).map(|(tm, b)| (b, secs(t_nanos - tm)));
+            let landmark = self.pending_landmark.pop_due(t_nanos).map(|(tl, f)| (f, secs(t_nanos - tl)));
+            if mag.is_none() && landmark.is_none() {
+                break;
+            }
+            let input = StepInput { t_nanos, dt_secs: 0.0, own_accel, mag, landmark, ..StepInput::default() };
+            self.guarded_step(&input, on_step);
+        }
+    }
+
+    /// One estimator step; if it would make the estimate non-finite, the state from before it
+    /// is kept and the step is reported through [`Self::push`]'s result.
+    fn guarded_step(&mut self, input: &StepInput, on_step: &mut impl FnMut(&StepOutput)) {
+        let before = self.estimator.clone();
+        let fused = self.estimator.step(input);
+        let pose = self.estimator.pose();
+        if !pose.is_finite() {
+            self.estimator = before;
+            self.refused = Some(input.t_nanos);
+            return;
+        }
+        self.t_state = Some(input.t_nanos.max(self.t_state.unwrap_or(i64::MIN)));
+        on_step(&StepOutput { t_nanos: input.t_nanos, pose, fused });
     }
 }
 

@@ -576,21 +576,26 @@ mod tests {
     #[test]
     fn stale_and_invalid_measurements_are_rejected_and_leave_the_state() {
         let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-4));
-        push_all(&mut s, 1_000, &[Measurement::Odometry { left_m: 0.0, right_m: 0.0 }]);
-        push_all(&mut s, 2_000, &[Measurement::Odometry { left_m: 0.01, right_m: 0.01 }]);
+        push_all(&mut s, 10_000_000, &[Measurement::Odometry { left_m: 0.0, right_m: 0.0 }]);
+        push_all(&mut s, 20_000_000, &[Measurement::Odometry { left_m: 0.01, right_m: 0.01 }]);
         let before = s.pose();
-        let r = s.push(1_500, &Measurement::Odometry { left_m: 5.0, right_m: 5.0 }, |_| ());
+        let r = s.push(15_000_000, &Measurement::Odometry { left_m: 5.0, right_m: 5.0 }, |_| ());
         assert_eq!(
             r,
-            Err(Rejection::NotNewer { sensor: SensorKind::Odometry, t_nanos: 1_500, last_nanos: 2_000 })
+            Err(Rejection::NotNewer {
+                sensor: SensorKind::Odometry,
+                t_nanos: 15_000_000,
+                last_nanos: 20_000_000
+            })
         );
-        let r = s.push(3_000, &Measurement::Odometry { left_m: f64::NAN, right_m: 0.0 }, |_| ());
+        let r = s.push(30_000_000, &Measurement::Odometry { left_m: f64::NAN, right_m: 0.0 }, |_| ());
         assert_eq!(r, Err(Rejection::NonFinite(SensorKind::Odometry)));
-        let r = s.push(3_000, &Measurement::Mag { field_ut: Vector3::new(f64::INFINITY, 0.0, 0.0) }, |_| ());
+        let r =
+            s.push(30_000_000, &Measurement::Mag { field_ut: Vector3::new(f64::INFINITY, 0.0, 0.0) }, |_| ());
         assert_eq!(r, Err(Rejection::NonFinite(SensorKind::Mag)));
         assert_eq!(s.pose(), before);
         // A stale sample of one sensor does not block another.
-        push_all(&mut s, 3_000, &[Measurement::Odometry { left_m: 0.02, right_m: 0.02 }]);
+        push_all(&mut s, 30_000_000, &[Measurement::Odometry { left_m: 0.02, right_m: 0.02 }]);
         assert!(s.pose().position_m.x > before.position_m.x);
         // A switched-off sensor is reported.
         let mut s = stream(Variant::Consistent, SensorSet::cumulative(1), origin(1e-4));

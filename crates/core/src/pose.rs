@@ -242,6 +242,15 @@ pub struct PoseMse {
 }
 
 impl PoseMse {
+    /// Whether every value and every MSE is finite.
+    pub fn is_finite(&self) -> bool {
+        let (a, m) = (self.attitude, self.mse_attitude_rad2);
+        self.position_m.iter().chain(self.mse_position_m2.iter()).all(|v| v.is_finite())
+            && [a.roll_rad, a.pitch_rad, a.yaw_rad, m.roll_rad, m.pitch_rad, m.yaw_rad]
+                .iter()
+                .all(|v| v.is_finite())
+    }
+
     /// The spatial matrix of Eq. (1).
     pub fn world_from_body(&self) -> Mat4 {
         spatial_from_euler(self.attitude, self.position_m)

@@ -306,11 +306,9 @@ pub fn fuse(
                         return Err(e.into());
                     }
                     if let Err(rej) = r {
-                        let key = format!("{rej}");
-                        let reason = key.split(" at ").next().unwrap_or(&key).to_owned();
                         push_warning(
                             &mut summary,
-                            &reason,
+                            rej.reason(),
                             format!("{}:{line}: rejected: {rej}", paths[src].display()),
                         );
                     }

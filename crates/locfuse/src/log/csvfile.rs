@@ -5,6 +5,8 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use locfuse_core::estimator::Secs;
+
 use super::LogError;
 use super::input::Input;
 
@@ -20,11 +22,50 @@ pub struct Row {
     pub values: [f64; MAX_COLUMNS],
 }
 
-/// Seconds to integer nanoseconds; `None` out of the i64 range.
-pub fn nanos_from_secs(t: f64) -> Option<i64> {
-    let n = (t * 1e9).round();
-    #[expect(clippy::cast_possible_truncation, reason = "range checked just before")]
-    (n.abs() < 9.0e18).then_some(n as i64)
+/// A decimal number of seconds (`12`, `-0.5`, `1700000000.005`, `1.5e-3`) as integer
+/// nanoseconds, exactly: the text is read digit by digit, never through `f64` (which would turn
+/// `1700000000.005` into `1700000000.005000192`). Digits below the nanosecond are rounded to the
+/// nearest nanosecond, halves away from zero.
+///
+/// # Errors
+/// Not a decimal number, or out of the range of `i64` nanoseconds (about ±292 years).
+pub fn parse_stamp_nanos(text: &str) -> Result<i64, String> {
+    let bad = || format!("`{text}` is not a number of seconds");
+    let (neg, rest) = match text.as_bytes().first() {
+        Some(b'-') => (true, &text[1..]),
+        Some(b'+') => (false, &text[1..]),
+        _ => (false, text),
+    };
+    let (mantissa, exp) = match rest.find(['e', 'E']) {
+        Some(i) => (&rest[..i], rest[i + 1..].parse::<i32>().map_err(|_| bad())?),
+        None => (rest, 0),
+    };
+    let (int, frac) = mantissa.split_once('.').unwrap_or((mantissa, ""));
+    if (int.is_empty() && frac.is_empty()) || !int.bytes().chain(frac.bytes()).all(|b| b.is_ascii_digit()) {
+        return Err(bad());
+    }
+    let frac = frac.trim_end_matches('0');
+    let digits = int.trim_start_matches('0').bytes().chain(frac.bytes());
+    // value = D · 10^(exp − |frac|) s = D · 10^scale ns
+    let scale = i64::from(exp) - i64::try_from(frac.len()).map_err(|_| bad())? + 9;
+    let range = || format!("{text} s is out of range");
+    let mut d: u128 = 0;
+    for b in digits {
+        d = d.checked_mul(10).and_then(|x| x.checked_add(u128::from(b - b'0'))).ok_or_else(range)?;
+    }
+    let ns = if d == 0 {
+        0
+    } else if scale >= 0 {
+        let p = 10u128.checked_pow(u32::try_from(scale).map_err(|_| range())?).ok_or_else(range)?;
+        d.checked_mul(p).ok_or_else(range)?
+    } else if scale < -38 {
+        0
+    } else {
+        let p = 10u128.pow(u32::try_from(-scale).map_err(|_| range())?);
+        (d + p / 2) / p
+    };
+    let ns = i128::try_from(ns).map_err(|_| range())?;
+    i64::try_from(if neg { -ns } else { ns }).map_err(|_| range())
 }
 
 /// A CSV file of the log format, read one row at a time.
@@ -178,9 +219,13 @@ impl CsvFile {
         }
         self.ahead = Some(next);
         let mut values = [0.0; MAX_COLUMNS];
-        let mut t = 0.0;
+        let mut t_nanos = 0;
         for (i, field) in self.record.iter().map(str::trim).enumerate() {
-            if i > 0 && self.allow_empty && field.is_empty() {
+            if i == 0 {
+                t_nanos = parse_stamp_nanos(field).map_err(|e| self.field_error(0, e))?;
+                continue;
+            }
+            if self.allow_empty && field.is_empty() {
                 values[i - 1] = f64::NAN;
                 continue;
             }
@@ -189,20 +234,13 @@ impl CsvFile {
             if !v.is_finite() {
                 return Err(self.field_error(i, format!("`{field}` is not finite")));
             }
-            if i == 0 {
-                t = v;
-            } else {
-                values[i - 1] = v;
-            }
+            values[i - 1] = v;
         }
-        let t_nanos =
-            nanos_from_secs(t).ok_or_else(|| self.field_error(0, format!("{t} s is out of range")))?;
         if let Some(last) = self.last_t
             && t_nanos < last
         {
-            return Err(
-                self.field_error(0, format!("time goes backwards: {t} s after {} s", last as f64 * 1e-9))
-            );
+            return Err(self
+                .field_error(0, format!("time goes backwards: {} s after {} s", Secs(t_nanos), Secs(last))));
         }
         self.last_t = Some(t_nanos);
         self.rows += 1;
@@ -231,5 +269,43 @@ impl CsvFile {
             LogError::Row { path: self.path.clone(), line, reason }
         })?;
         Ok((more, record))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_stamp_nanos;
+
+    #[test]
+    fn stamps_are_read_to_the_nanosecond_without_floating_point() {
+        for (text, ns) in [
+            ("0", 0),
+            ("12", 12_000_000_000),
+            ("-0.5", -500_000_000),
+            ("+.25", 250_000_000),
+            ("7.", 7_000_000_000),
+            ("1700000000.005", 1_700_000_000_005_000_000),
+            ("1700000000.123456789", 1_700_000_000_123_456_789),
+            ("1.5e-3", 1_500_000),
+            ("2E2", 200_000_000_000),
+            ("0.0000000014", 1),
+            ("0.0000000015", 2),
+            ("-0.0000000015", -2),
+            ("1.000000000000000000000000000000000000000000000", 1_000_000_000),
+            ("9223372036.854775807", i64::MAX),
+            ("-9223372036.854775808", i64::MIN),
+            ("1e-60", 0),
+        ] {
+            assert_eq!(parse_stamp_nanos(text), Ok(ns), "{text}");
+        }
+        // What f64 would do: 1700000000.005 is not representable, so its text differs.
+        let via_f64: f64 = "1700000000.005".parse().unwrap();
+        assert_ne!(format!("{via_f64:.9}"), "1700000000.005000000");
+        for bad in ["", "-", ".", "1.2.3", "1e", "abc", "1,5", "nan", "inf", "0x10", " 1"] {
+            assert!(parse_stamp_nanos(bad).is_err(), "{bad:?}");
+        }
+        for out in ["9223372036.854775808", "1e30", "99999999999999999999999999999999999999999"] {
+            assert!(parse_stamp_nanos(out).unwrap_err().contains("out of range"), "{out}");
+        }
     }
 }

@@ -203,30 +203,65 @@ impl Check<'_> {
             reason,
         }
     }
-    fn range(
-        &self,
-        section: &str,
-        key: &str,
-        v: f64,
-        lo: f64,
-        hi: f64,
-        lo_open: bool,
-    ) -> Result<(), LogError> {
-        let ok = v.is_finite() && v <= hi && if lo_open { v > lo } else { v >= lo };
-        if ok {
+    /// `v` must be finite and within `[lo, hi]`.
+    fn within(&self, section: &str, key: &str, v: f64, (lo, hi): (f64, f64)) -> Result<(), LogError> {
+        if v.is_finite() && (lo..=hi).contains(&v) {
             Ok(())
         } else {
-            let bound = if lo_open { format!("> {lo}") } else { format!("≥ {lo}") };
-            let hi = if hi.is_finite() { format!(" and ≤ {hi}") } else { String::new() };
-            Err(self.err(section, key, format!("{v} is out of range: must be finite, {bound}{hi}")))
+            Err(self.err(section, key, format!("{v} is out of range: must be in [{lo}, {hi}]")))
         }
     }
-    fn positive(&self, section: &str, key: &str, v: f64) -> Result<(), LogError> {
-        self.range(section, key, v, 0.0, f64::INFINITY, true)
-    }
-    fn finite(&self, section: &str, key: &str, v: f64) -> Result<(), LogError> {
-        self.range(section, key, v, f64::NEG_INFINITY, f64::INFINITY, false)
-    }
+}
+
+/// The physical range of each numeric `robot.toml` key, inclusive (units in the names). Wide
+/// enough for any wheeled robot from a 1 cm toy to a truck, and any sensor from a MEMS chip to
+/// a navigation-grade unit; narrow enough that the estimators' arithmetic cannot overflow.
+pub mod ranges {
+    use std::f64::consts::PI;
+
+    /// `[robot] wheel_radius_m`.
+    pub const WHEEL_RADIUS_M: (f64, f64) = (1e-3, 5.0);
+    /// `[robot] axle_width_m`.
+    pub const AXLE_WIDTH_M: (f64, f64) = (1e-3, 20.0);
+    /// `[robot] ticks_per_turn`.
+    pub const TICKS_PER_TURN: (f64, f64) = (1.0, 1e9);
+    /// `[gyro] rms_rad_per_s`.
+    pub const GYRO_RMS_RAD_PER_S: (f64, f64) = (1e-7, 10.0);
+    /// Each of `[gyro] bias_rad_per_s`.
+    pub const GYRO_BIAS_RAD_PER_S: (f64, f64) = (-10.0, 10.0);
+    /// `[gyro] rest_calibration_s`.
+    pub const DURATION_S: (f64, f64) = (0.0, 3600.0);
+    /// `[accelerometer] rms_m_per_s2`.
+    pub const ACCEL_RMS_M_PER_S2: (f64, f64) = (1e-6, 100.0);
+    /// `[accelerometer] own_accel_bound_m_per_s2`.
+    pub const OWN_ACCEL_M_PER_S2: (f64, f64) = (0.0, 100.0);
+    /// `[magnetometer] rms_ut`.
+    pub const MAG_RMS_UT: (f64, f64) = (1e-4, 1000.0);
+    /// `[landmarks] position_rms_m`.
+    pub const FIX_RMS_M: (f64, f64) = (1e-6, 1000.0);
+    /// `[landmarks] heading_rms_rad`.
+    pub const FIX_RMS_RAD: (f64, f64) = (1e-6, PI);
+    /// `[camera] m_per_px`.
+    pub const M_PER_PX: (f64, f64) = (1e-6, 1.0);
+    /// `[camera] mark_size_m`.
+    pub const MARK_SIZE_M: (f64, f64) = (1e-3, 10.0);
+    /// `[camera] x_m`, `y_m`: a mount on the robot.
+    pub const MOUNT_M: (f64, f64) = (-100.0, 100.0);
+    /// Positions in the world (`[[marks]]`, `[initial]`): 10 000 km, enough for projected
+    /// coordinates (UTM northings reach 10⁷ m).
+    pub const WORLD_M: (f64, f64) = (-1e7, 1e7);
+    /// Angles (yaw, roll, pitch, declination): two turns either way.
+    pub const ANGLE_RAD: (f64, f64) = (-2.0 * PI, 2.0 * PI);
+    /// `[initial] position_rms_m`.
+    pub const INITIAL_RMS_M: (f64, f64) = (0.0, 1e6);
+    /// `[initial] roll_pitch_rms_rad`, `yaw_rms_rad`.
+    pub const INITIAL_RMS_RAD: (f64, f64) = (0.0, 2.0 * PI);
+}
+
+/// The 1-based line of the header of the `k`-th (0-based) `[[section]]` entry.
+fn find_nth_entry_line(text: &str, section: &str, k: usize) -> Option<usize> {
+    let header = format!("[[{section}]]");
+    text.lines().enumerate().filter(|(_, l)| l.trim() == header).nth(k).map(|(i, _)| i + 1)
 }
 
 /// `section.key` of the assignment on 1-based `line` (empty if the line assigns nothing).
@@ -288,82 +323,89 @@ impl RobotConfig {
         Ok(cfg)
     }
 
+    /// Every numeric key against its physical range (`docs/log-format.md` lists them): values
+    /// that pass "finite and > 0" but no sensor or robot has (an accelerometer noise of 1e308,
+    /// an axle of 1e-300 m) are errors too, since they drive the estimators to overflow.
     fn validate(&self, c: &Check<'_>) -> Result<(), LogError> {
-        if let Some(r) = &self.robot {
-            c.positive("robot", "wheel_radius_m", r.wheel_radius_m)?;
-            c.positive("robot", "axle_width_m", r.axle_width_m)?;
-            c.positive("robot", "ticks_per_turn", r.ticks_per_turn)?;
+        use ranges as r;
+        if let Some(x) = &self.robot {
+            c.within("robot", "wheel_radius_m", x.wheel_radius_m, r::WHEEL_RADIUS_M)?;
+            c.within("robot", "axle_width_m", x.axle_width_m, r::AXLE_WIDTH_M)?;
+            c.within("robot", "ticks_per_turn", x.ticks_per_turn, r::TICKS_PER_TURN)?;
         }
         if let Some(o) = &self.odometry {
-            c.range("odometry", "relative_error", o.relative_error, 0.0, 1.0, false)?;
+            if !(0.0..1.0).contains(&o.relative_error) {
+                return Err(c.err(
+                    "odometry",
+                    "relative_error",
+                    format!("{} is out of range: must be ≥ 0 and < 1", o.relative_error),
+                ));
+            }
             let max = f64::from(u32::try_from(locfuse_core::odometry::MAX_SPEED_WINDOW).unwrap_or(32));
-            c.range("odometry", "speed_window", f64::from(o.speed_window.unwrap_or(3)), 1.0, max, false)?;
+            c.within("odometry", "speed_window", f64::from(o.speed_window.unwrap_or(3)), (1.0, max))?;
         }
         if let Some(g) = &self.gyro {
-            c.positive("gyro", "rms_rad_per_s", g.rms_rad_per_s)?;
+            c.within("gyro", "rms_rad_per_s", g.rms_rad_per_s, r::GYRO_RMS_RAD_PER_S)?;
             for b in g.bias_rad_per_s.unwrap_or_default() {
-                c.range("gyro", "bias_rad_per_s", b, -10.0, 10.0, false)?;
+                c.within("gyro", "bias_rad_per_s", b, r::GYRO_BIAS_RAD_PER_S)?;
             }
-            c.range(
-                "gyro",
-                "rest_calibration_s",
-                g.rest_calibration_s.unwrap_or(0.0),
-                0.0,
-                f64::INFINITY,
-                false,
-            )?;
+            c.within("gyro", "rest_calibration_s", g.rest_calibration_s.unwrap_or(0.0), r::DURATION_S)?;
         }
         if let Some(a) = &self.accelerometer {
-            c.positive("accelerometer", "rms_m_per_s2", a.rms_m_per_s2)?;
-            c.range(
+            c.within("accelerometer", "rms_m_per_s2", a.rms_m_per_s2, r::ACCEL_RMS_M_PER_S2)?;
+            c.within(
                 "accelerometer",
                 "own_accel_bound_m_per_s2",
                 a.own_accel_bound_m_per_s2,
-                0.0,
-                f64::INFINITY,
-                false,
+                r::OWN_ACCEL_M_PER_S2,
             )?;
         }
         if let Some(m) = &self.magnetometer {
-            c.positive("magnetometer", "rms_ut", m.rms_ut)?;
+            c.within("magnetometer", "rms_ut", m.rms_ut, r::MAG_RMS_UT)?;
             let half = std::f64::consts::FRAC_PI_2;
-            c.range("magnetometer", "inclination_rad", m.inclination_rad, -half, half, false)?;
-            c.finite("magnetometer", "declination_rad", m.declination_rad)?;
+            c.within("magnetometer", "inclination_rad", m.inclination_rad, (-half, half))?;
+            c.within("magnetometer", "declination_rad", m.declination_rad, r::ANGLE_RAD)?;
         }
         if let Some(l) = &self.landmarks {
-            c.positive("landmarks", "position_rms_m", l.position_rms_m)?;
-            c.positive("landmarks", "heading_rms_rad", l.heading_rms_rad)?;
+            c.within("landmarks", "position_rms_m", l.position_rms_m, r::FIX_RMS_M)?;
+            c.within("landmarks", "heading_rms_rad", l.heading_rms_rad, r::FIX_RMS_RAD)?;
         }
         if let Some(cam) = &self.camera {
-            c.positive("camera", "m_per_px", cam.m_per_px)?;
-            c.positive("camera", "mark_size_m", cam.mark_size_m)?;
-            c.finite("camera", "x_m", cam.x_m)?;
-            c.finite("camera", "y_m", cam.y_m)?;
-            c.finite("camera", "yaw_rad", cam.yaw_rad)?;
+            c.within("camera", "m_per_px", cam.m_per_px, r::M_PER_PX)?;
+            c.within("camera", "mark_size_m", cam.mark_size_m, r::MARK_SIZE_M)?;
+            c.within("camera", "x_m", cam.x_m, r::MOUNT_M)?;
+            c.within("camera", "y_m", cam.y_m, r::MOUNT_M)?;
+            c.within("camera", "yaw_rad", cam.yaw_rad, r::ANGLE_RAD)?;
         }
-        for m in &self.marks {
-            c.finite("marks", "x_m", m.x_m)?;
-            c.finite("marks", "y_m", m.y_m)?;
-            c.finite("marks", "yaw_rad", m.yaw_rad)?;
+        let mut ids = std::collections::BTreeMap::new();
+        for (k, m) in self.marks.iter().enumerate() {
+            c.within("marks", "x_m", m.x_m, r::WORLD_M)?;
+            c.within("marks", "y_m", m.y_m, r::WORLD_M)?;
+            c.within("marks", "yaw_rad", m.yaw_rad, r::ANGLE_RAD)?;
+            if let Some(first) = ids.insert(m.id, k) {
+                return Err(LogError::Config {
+                    path: c.path.to_path_buf(),
+                    line: find_nth_entry_line(c.text, "marks", k),
+                    key: "marks.id".into(),
+                    reason: format!(
+                        "mark id {} appears twice (entries {} and {} of [[marks]]); every mark needs its own id",
+                        m.id,
+                        first + 1,
+                        k + 1
+                    ),
+                });
+            }
         }
         let i = &self.initial;
-        for (k, v) in [
-            ("x_m", i.x_m),
-            ("y_m", i.y_m),
-            ("z_m", i.z_m),
-            ("roll_rad", i.roll_rad),
-            ("pitch_rad", i.pitch_rad),
-            ("yaw_rad", i.yaw_rad),
-        ] {
-            c.finite("initial", k, v)?;
+        for (k, v) in [("x_m", i.x_m), ("y_m", i.y_m), ("z_m", i.z_m)] {
+            c.within("initial", k, v, r::WORLD_M)?;
         }
-        for (k, v) in [
-            ("position_rms_m", i.position_rms_m),
-            ("roll_pitch_rms_rad", i.roll_pitch_rms_rad),
-            ("yaw_rms_rad", i.yaw_rms_rad),
-        ] {
-            c.range("initial", k, v, 0.0, f64::INFINITY, false)?;
+        for (k, v) in [("roll_rad", i.roll_rad), ("pitch_rad", i.pitch_rad), ("yaw_rad", i.yaw_rad)] {
+            c.within("initial", k, v, r::ANGLE_RAD)?;
         }
+        c.within("initial", "position_rms_m", i.position_rms_m, r::INITIAL_RMS_M)?;
+        c.within("initial", "roll_pitch_rms_rad", i.roll_pitch_rms_rad, r::INITIAL_RMS_RAD)?;
+        c.within("initial", "yaw_rms_rad", i.yaw_rms_rad, r::INITIAL_RMS_RAD)?;
         Ok(())
     }
 

@@ -7,7 +7,7 @@ use locfuse_core::pose::{Euler, euler_of, spatial_from_rotation};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::LogError;
-use super::csvfile::nanos_from_secs;
+use super::csvfile::parse_stamp_nanos;
 use crate::eval::PoseSample;
 
 /// A TUM file read line by line.
@@ -45,6 +45,8 @@ impl TumFile {
             if l.is_empty() || l.starts_with('#') {
                 continue;
             }
+            let t =
+                l.split_whitespace().next().map(parse_stamp_nanos).transpose().map_err(|e| self.err(e))?;
             let v: Vec<f64> = l
                 .split_whitespace()
                 .map(|f| f.parse::<f64>().ok().filter(|x| x.is_finite()))
@@ -55,7 +57,7 @@ impl TumFile {
             if v.len() != 8 {
                 return Err(self.err(format!("{} fields where TUM has 8 (t x y z qx qy qz qw)", v.len())));
             }
-            let t = nanos_from_secs(v[0]).ok_or_else(|| self.err(format!("{} s is out of range", v[0])))?;
+            let t = t.unwrap_or_default();
             if self.last_t.is_some_and(|l| t < l) {
                 return Err(self.err("time goes backwards".into()));
             }
