@@ -442,6 +442,144 @@ mod tests {
         n
     }
 
+    fn odo(t: i64, l: f64, r: f64, s: &mut Stream<MseFusion>) -> Result<(), Rejection> {
+        s.push(t, &Measurement::Odometry { left_m: l, right_m: r }, |_| ())
+    }
+
+    #[test]
+    fn an_encoder_glitch_is_rejected_and_a_counter_reset_is_followed() {
+        let mut s = stream(Variant::Consistent, SensorSet::cumulative(1), origin(1e-6));
+        let ms = 1_000_000;
+        for k in 0..=10 {
+            odo(k * 50 * ms, 0.005 * k as f64, 0.005 * k as f64, &mut s).unwrap();
+        }
+        // One sample 1e6 counts off (129 m in 50 ms), then back on track: rejected, nothing moves.
+        let before = s.pose();
+        let r = odo(550 * ms, 129.0, 0.055, &mut s);
+        assert!(matches!(r, Err(Rejection::WheelSpeed { t_nanos, .. }) if t_nanos == 550 * ms), "{r:?}");
+        assert_eq!(s.pose(), before);
+        odo(600 * ms, 0.060, 0.060, &mut s).unwrap();
+        assert!((s.pose().position_m.x - 0.060).abs() < 1e-9, "{:?}", s.pose().position_m);
+        // The counter is reset to zero and goes on from there: the first sample is rejected,
+        // the second agrees with it and becomes the new reference; motion goes on from there.
+        assert!(matches!(odo(650 * ms, -5000.0, -5000.0, &mut s), Err(Rejection::WheelSpeed { .. })));
+        odo(700 * ms, -4999.995, -4999.995, &mut s).unwrap();
+        odo(750 * ms, -4999.990, -4999.990, &mut s).unwrap();
+        let x = s.pose().position_m.x;
+        assert!((x - 0.065).abs() < 1e-6, "the reset's jump is not travelled: x = {x}");
+    }
+
+    #[test]
+    fn late_odometry_clock_jumps_and_far_fixes_are_rejected_with_their_time() {
+        let ms = 1_000_000;
+        let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-6));
+        let imu = |s: &mut Stream<MseFusion>, t| {
+            s.push(
+                t,
+                &Measurement::Imu {
+                    gyro_rad_per_s: Some(Vector3::zeros()),
+                    accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+                },
+                |_| (),
+            )
+        };
+        odo(0, 0.0, 0.0, &mut s).unwrap();
+        // The IMU runs on for 0.5 s without odometry: beyond the latency tolerance (0.25 s)
+        // its steps go on; an odometry sample stamped 0.1 s then is late.
+        for k in 1..=100 {
+            imu(&mut s, k * 5 * ms).unwrap();
+        }
+        let r = odo(100 * ms, 0.01, 0.01, &mut s);
+        assert!(matches!(r, Err(Rejection::Late { t_nanos, .. }) if t_nanos == 100 * ms), "{r:?}");
+        assert!(std::string::ToString::to_string(&r.unwrap_err()).contains("at 0.1 s arrived after"));
+        // A clock jump of 8e9 s.
+        let r = imu(&mut s, 8_000_000_000 * 1_000_000_000);
+        assert!(matches!(r, Err(Rejection::TimeJump { .. })), "{r:?}");
+        // A fix at x = 1e300.
+        let fix = LandmarkFix {
+            x_m: 1e300,
+            y_m: 0.0,
+            yaw_rad: 0.0,
+            mse_x_m2: 1e-4,
+            mse_y_m2: 1e-4,
+            mse_yaw_rad2: 1e-2,
+        };
+        let r = s.push(501 * ms, &Measurement::Landmark(fix), |_| ());
+        assert_eq!(r, Err(Rejection::FixOutOfBounds { t_nanos: 501 * ms }));
+        assert!(s.pose().is_finite() && s.pose().position_m.x.abs() < 1.0);
+    }
+
+    #[test]
+    fn every_magnetometer_sample_between_two_steps_is_fused() {
+        // Two magnetometer samples of a field 30° to the right of north, then one IMU step: both
+        // are fused (two outputs at the step's stamp) and the heading moves twice.
+        let ms = 1_000_000;
+        let b = Vector3::new(20.0 * 30f64.to_radians().cos(), -20.0 * 30f64.to_radians().sin(), 40.0);
+        let mut s = stream(
+            Variant::Consistent,
+            SensorSet::NONE.with(SensorKind::Gyro).with(SensorKind::Mag),
+            origin(1e-2),
+        );
+        let gyro = Measurement::Imu { gyro_rad_per_s: Some(Vector3::zeros()), accel_m_per_s2: None };
+        s.push(0, &gyro, |_| ()).unwrap();
+        s.push(ms, &Measurement::Mag { field_ut: b }, |_| ()).unwrap();
+        s.push(2 * ms, &Measurement::Mag { field_ut: b }, |_| ()).unwrap();
+        let mut outs = std::vec::Vec::new();
+        s.push(5 * ms, &gyro, |o| outs.push(*o)).unwrap();
+        assert_eq!(outs.len(), 2, "one step, then one of dt = 0 for the second sample");
+        assert!(outs.iter().all(|o| o.t_nanos == 5 * ms && o.fused.contains(SensorKind::Mag)));
+        let (y1, y2) = (outs[0].pose.attitude.yaw_rad, outs[1].pose.attitude.yaw_rad);
+        assert!(y1.abs() > 1e-3 && y2.abs() > y1.abs(), "{y1} {y2}");
+        assert!(outs[1].pose.mse_attitude_rad2.yaw_rad < outs[0].pose.mse_attitude_rad2.yaw_rad);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// Whatever finite measurements arrive, in whatever order of magnitude, every output of
+        /// both estimators is finite.
+        #[test]
+        fn any_finite_measurements_give_finite_outputs(
+            steps in proptest::collection::vec(
+                (0u8..4, 1i64..2_000_000_000, proptest::array::uniform6(-300.0f64..300.0), -30i32..30),
+                1..120,
+            )
+        ) {
+            use crate::ekf::{Ekf, EkfParams};
+            let mut a = stream(Variant::Consistent, SensorSet::ALL, origin(1e-4));
+            let mut e = Stream::new(
+                Ekf::new(EkfParams { sensors: params(Variant::Consistent), ..EkfParams::default() }, origin(1e-4)).unwrap(),
+                StreamParams { sensors: SensorSet::ALL, ..stream_params() },
+            );
+            let mut t = 0i64;
+            let mut dist = (0.0, 0.0);
+            for (kind, dt, v, exp) in steps {
+                t += dt;
+                let scale = 10f64.powi(exp);
+                let v = v.map(|x| x * scale);
+                let m = match kind {
+                    0 => {
+                        dist = (dist.0 + v[0], dist.1 + v[1]);
+                        Measurement::Odometry { left_m: dist.0, right_m: dist.1 }
+                    }
+                    1 => Measurement::Imu {
+                        gyro_rad_per_s: Some(Vector3::new(v[0], v[1], v[2])),
+                        accel_m_per_s2: Some(Vector3::new(v[3], v[4], v[5])),
+                    },
+                    2 => Measurement::Mag { field_ut: Vector3::new(v[0], v[1], v[2]) },
+                    _ => Measurement::Landmark(LandmarkFix {
+                        x_m: v[0], y_m: v[1], yaw_rad: v[2],
+                        mse_x_m2: v[3].abs(), mse_y_m2: v[4].abs(), mse_yaw_rad2: v[5].abs(),
+                    }),
+                };
+                let mut ok = true;
+                let _ = a.push(t, &m, |o| ok &= o.pose.is_finite());
+                let _ = e.push(t, &m, |o| ok &= o.pose.is_finite());
+                proptest::prop_assert!(ok, "a non-finite output at t = {t} after {m:?}");
+                proptest::prop_assert!(a.pose().is_finite() && e.pose().is_finite());
+            }
+        }
+    }
+
     #[test]
     fn exact_circle_on_a_15_degree_slope_is_followed_closely() {
         let motion = SlopeCircle { slope_rad: 15f64.to_radians(), radius_m: 0.3, speed_m_per_s: 0.1 };

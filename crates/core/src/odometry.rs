@@ -16,6 +16,86 @@ pub fn wheel_distance_m(ticks: f64, ticks_per_turn: f64, wheel_radius_m: f64) ->
     TAU * wheel_radius_m * ticks / ticks_per_turn
 }
 
+/// A hardware encoder counter of `bits` bits (16, 32 or 64), signed or unsigned, unwrapped into
+/// a count that does not wrap: each reading's difference from the previous one is taken modulo
+/// 2^bits into `[−2^(bits−1), 2^(bits−1))`, which is the same for a signed and an unsigned
+/// counter. A wheel would have to turn 2^(bits−1) counts between two samples to fool it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TickCounter {
+    bits: u32,
+    last_raw: Option<i64>,
+    total: i64,
+}
+
+/// Why a counter reading cannot be taken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TickError {
+    /// The width is not 16, 32 or 64 bits.
+    Width(u32),
+    /// The reading does not fit a counter of this width, signed or unsigned.
+    OutOfRange {
+        /// The reading.
+        raw: i64,
+        /// The counter's width.
+        bits: u32,
+    },
+}
+
+impl core::fmt::Display for TickError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Width(b) => write!(f, "a counter of {b} bits: 16, 32 or 64 expected"),
+            Self::OutOfRange { raw, bits } => {
+                write!(f, "{raw} does not fit a {bits}-bit counter, signed or unsigned")
+            }
+        }
+    }
+}
+
+impl core::error::Error for TickError {}
+
+impl TickCounter {
+    /// A counter of `bits` bits.
+    ///
+    /// # Errors
+    /// A width other than 16, 32 or 64.
+    pub const fn new(bits: u32) -> Result<Self, TickError> {
+        match bits {
+            16 | 32 | 64 => Ok(Self { bits, last_raw: None, total: 0 }),
+            _ => Err(TickError::Width(bits)),
+        }
+    }
+
+    /// The unwrapped count after `raw`; the first reading is the origin of the count as it
+    /// is (so a log's cumulative counts keep their value).
+    ///
+    /// # Errors
+    /// A reading outside `[−2^(bits−1), 2^bits)`; the counter is unchanged.
+    pub fn unwrap(&mut self, raw: i64) -> Result<i64, TickError> {
+        if self.bits < 64 {
+            let lo = -(1i64 << (self.bits - 1));
+            let hi = 1i64 << self.bits;
+            if raw < lo || raw >= hi {
+                return Err(TickError::OutOfRange { raw, bits: self.bits });
+            }
+        }
+        let Some(last) = self.last_raw.replace(raw) else {
+            self.total = raw;
+            return Ok(raw);
+        };
+        let d = raw.wrapping_sub(last);
+        let d = if self.bits == 64 {
+            d
+        } else {
+            let m = 1i64 << self.bits;
+            let half = m >> 1;
+            (d % m + m + half) % m - half
+        };
+        self.total = self.total.wrapping_add(d);
+        Ok(self.total)
+    }
+}
+
 /// The pose increment of one odometry step in the body frame of the step's start, with its
 /// MSEs, Eqs. (13)–(16) and (19)–(21).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -319,6 +399,31 @@ mod tests {
             prev_gap = gap;
         }
         assert!(prev_gap < 1e-15);
+    }
+
+    #[test]
+    fn counters_unwrap_across_their_wrap_signed_and_unsigned() {
+        // A signed 32-bit counter going forward through 2^31 − 1 → −2^31.
+        let mut c = TickCounter::new(32).unwrap();
+        assert_eq!(c.unwrap(2_147_483_000), Ok(2_147_483_000));
+        assert_eq!(c.unwrap(2_147_483_647), Ok(2_147_483_647));
+        assert_eq!(c.unwrap(-2_147_483_648), Ok(2_147_483_648));
+        assert_eq!(c.unwrap(-2_147_483_000), Ok(2_147_484_296));
+        // ... and back.
+        assert_eq!(c.unwrap(2_147_483_600), Ok(2_147_483_600));
+        // An unsigned 16-bit counter going backwards through 0 → 65535.
+        let mut c = TickCounter::new(16).unwrap();
+        assert_eq!(c.unwrap(3), Ok(3));
+        assert_eq!(c.unwrap(65_530), Ok(-6), "3 → 0 → 65 535 → 65 530: nine counts back");
+        assert_eq!(c.unwrap(65_535), Ok(-1));
+        assert_eq!(c.unwrap(10), Ok(10));
+        assert_eq!(c.unwrap(70_000), Err(TickError::OutOfRange { raw: 70_000, bits: 16 }));
+        assert_eq!(c.unwrap(11), Ok(11), "a bad reading leaves the counter as it was");
+        // 64 bits: differences as they are.
+        let mut c = TickCounter::new(64).unwrap();
+        assert_eq!(c.unwrap(i64::MAX - 1), Ok(i64::MAX - 1));
+        assert_eq!(c.unwrap(i64::MAX), Ok(i64::MAX));
+        assert_eq!(TickCounter::new(24), Err(TickError::Width(24)));
     }
 
     #[test]

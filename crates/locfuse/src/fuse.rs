@@ -37,6 +37,9 @@ pub struct Options {
     /// treated as failed during it. Magnetometer and landmark gaps are reported when longer
     /// than this and five of their usual intervals.
     pub gap_limit_s: f64,
+    /// How long IMU steps wait for late odometry (s); odometry later than that is rejected as
+    /// late ([`StreamParams::odometry_latency_secs`]).
+    pub odometry_latency_s: f64,
 }
 
 /// What a run did.
@@ -120,6 +123,13 @@ struct Output {
 
 impl Output {
     fn write(&mut self, sink: &mut dyn Write, o: &StepOutput) {
+        if self.err.is_none() && !o.pose.is_finite() {
+            // The stream refuses such steps; this is the last line of defence: never write one.
+            self.err = Some(std::io::Error::other(format!(
+                "a non-finite estimate at t = {} s; nothing was written",
+                secs_text(o.t_nanos)
+            )));
+        }
         if self.err.is_none() {
             match self.rows.write(sink, o) {
                 Ok(()) => self.written += 1,
@@ -237,6 +247,7 @@ pub fn fuse(
     let sp = StreamParams {
         odometry_timeout_secs: opts.gap_limit_s,
         imu_timeout_secs: opts.gap_limit_s,
+        odometry_latency_secs: opts.odometry_latency_s,
         ..stream_params(&log.robot, sensors)
     };
     let mut stream = Stream::new(est, sp);

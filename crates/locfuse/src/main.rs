@@ -102,6 +102,11 @@ enum Command {
         /// treated as failed during it (s).
         #[arg(long, default_value_t = 0.25)]
         gap_limit: f64,
+        /// How long IMU samples wait for an odometry sample of their time (s): odometry that
+        /// arrives later than this is rejected as late and reported (its distance then enters
+        /// with the next sample in time).
+        #[arg(long, default_value_t = 0.25)]
+        odometry_latency: f64,
         /// Read the robot description from this file instead of DIR/robot.toml.
         #[arg(long)]
         robot: Option<PathBuf>,
@@ -306,9 +311,15 @@ fn run() -> Result<()> {
         Command::Bench { duration, method, repeat, seed, json } => {
             bench(duration, method, repeat, seed, json)
         }
-        Command::Fuse { dir, method, sensors, out, format, gap_limit, robot } => {
-            fuse(&dir, method, sensors.as_deref(), out.as_deref(), format, gap_limit, robot)
-        }
+        Command::Fuse { dir, method, sensors, out, format, gap_limit, odometry_latency, robot } => fuse(
+            &dir,
+            method,
+            sensors.as_deref(),
+            out.as_deref(),
+            format,
+            (gap_limit, odometry_latency),
+            robot,
+        ),
         Command::Eval { truth, estimate, json } => eval(&truth, &estimate, json),
         Command::ToTum { input, out } => to_tum(&input, &out),
     }
@@ -445,12 +456,15 @@ fn fuse(
     sensors: Option<&str>,
     out: Option<&Path>,
     format: FormatArg,
-    gap_limit: f64,
+    (gap_limit, latency): (f64, f64),
     robot: Option<PathBuf>,
 ) -> Result<()> {
     use locfuse::fuse::{Format, Options, parse_sensors};
     if !(gap_limit.is_finite() && gap_limit > 0.0) {
         bail!("--gap-limit must be a positive number of seconds");
+    }
+    if !(latency.is_finite() && latency >= 0.0) {
+        bail!("--odometry-latency must be a number of seconds ≥ 0");
     }
     let sensors = sensors.map(parse_sensors).transpose().map_err(|e| anyhow::anyhow!("--sensors: {e}"))?;
     let method = match method {
@@ -459,7 +473,8 @@ fn fuse(
         MethodArg::Ekf => locfuse::setup::Method::Ekf,
     };
     let format = if format == FormatArg::Csv { Format::Csv } else { Format::Tum };
-    let opts = Options { method, sensors, format, gap_limit_s: gap_limit, robot };
+    let opts =
+        Options { method, sensors, format, gap_limit_s: gap_limit, odometry_latency_s: latency, robot };
     let bar = progress_bar(0, "bytes");
     let summary = locfuse::fuse::fuse(dir, &opts, out, &mut |read, total| {
         bar.set_length(total);

@@ -107,6 +107,10 @@ pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
             .and_then(|o| o.speed_window)
             .and_then(|n| usize::try_from(n).ok())
             .unwrap_or(StreamParams::default().speed_window),
+        max_wheel_speed_m_per_s: robot
+            .robot
+            .and_then(|r| r.max_wheel_speed_m_per_s)
+            .unwrap_or(StreamParams::default().max_wheel_speed_m_per_s),
         ..StreamParams::default()
     }
 }

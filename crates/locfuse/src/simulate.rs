@@ -31,6 +31,8 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             wheel_radius_m: c.wheel_radius_m,
             axle_width_m: c.axle_width_m,
             ticks_per_turn: f64::from(c.ticks_per_turn),
+            counter_bits: None,
+            max_wheel_speed_m_per_s: None,
         }),
         odometry: Some(OdometrySection { relative_error: c.slip_rms, speed_window: None }),
         gyro: Some(GyroSection {

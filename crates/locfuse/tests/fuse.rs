@@ -1,5 +1,6 @@
 //! `locfuse fuse` and `locfuse eval` on simulated logs, and on bad input.
 
+use std::fmt::Write as _;
 use std::fs;
 use std::path::Path;
 
@@ -229,6 +230,120 @@ fn bad_robot_toml_fails_cleanly_naming_the_key() {
         |t| t.replacen("relative_error = 0.027", "relative_error = \"lots\"", 1),
         &["robot.toml:", "relative_error"],
     );
+    // Values that pass "finite and > 0" but no robot or sensor has: each names key and range.
+    for (name, value, key) in [
+        ("rms_m_per_s2", "1e308", "accelerometer.rms_m_per_s2"),
+        ("rms_m_per_s2", "1e-300", "accelerometer.rms_m_per_s2"),
+        ("rms_ut", "1e308", "magnetometer.rms_ut"),
+        ("rms_rad_per_s", "1e10", "gyro.rms_rad_per_s"),
+        ("axle_width_m", "1e-300", "robot.axle_width_m"),
+        ("wheel_radius_m", "1e10", "robot.wheel_radius_m"),
+        ("ticks_per_turn", "1e-10", "robot.ticks_per_turn"),
+    ] {
+        let set = |t: &str| {
+            t.lines()
+                .map(|l| {
+                    if l.starts_with(&format!("{name} = ")) {
+                        format!("{name} = {value}")
+                    } else {
+                        l.to_owned()
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join("\n")
+                + "\n"
+        };
+        bad("robot.toml", set, &["robot.toml:", key, "out of range: must be in ["]);
+    }
+    bad(
+        "robot.toml",
+        |t| t.replacen("[robot]\n", "[robot]\ncounter_bits = 24\n", 1),
+        &["robot.toml:", "robot.counter_bits", "24 is not 16, 32 or 64"],
+    );
+}
+
+#[test]
+fn a_duplicate_mark_id_is_an_error_naming_its_entry() {
+    let dir = simulated_log("3", &["--landmarks", "marks"]);
+    let robot = dir.path().join("robot.toml");
+    let text = fs::read_to_string(&robot).unwrap();
+    let first = text.find("[[marks]]").expect("a mark map");
+    let second = first + 9 + text[first + 9..].find("[[marks]]").expect("two marks");
+    let id_line = text[second..].lines().find(|l| l.starts_with("id = ")).unwrap().to_owned();
+    let first_id = text[first..].lines().find(|l| l.starts_with("id = ")).unwrap().to_owned();
+    let dup = format!("{}{}", &text[..second], text[second..].replacen(&id_line, &first_id, 1));
+    fs::write(&robot, dup).unwrap();
+    let err = fails(&["fuse", p(dir.path()), "--out", p(&dir.path().join("e.csv"))]);
+    assert!(err.contains("marks.id") && err.contains("appears twice (entries 1 and 2"), "{err}");
+}
+
+#[test]
+fn tick_counters_wrap_and_glitch_without_harm() {
+    // A straight run at 0.1 m/s with 32-bit tick counters starting just below 2^31 − 1, so
+    // they wrap to −2^31 mid-log; one sample of the right wheel then jumps by 10^6 counts.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    fs::write(
+        d.join("robot.toml"),
+        "[robot]\nwheel_radius_m = 0.0205\naxle_width_m = 0.053\nticks_per_turn = 1000\n\
+         [odometry]\nrelative_error = 0.027\n[initial]\nx_m = 0.0\ny_m = 0.0\nz_m = 0.0\n\
+         roll_rad = 0.0\npitch_rad = 0.0\nyaw_rad = 0.0\n",
+    )
+    .unwrap();
+    // 0.1 m/s for 50 ms is 0.005 m = 38.8 counts of 2π·0.0205/1000 m: 39 per sample.
+    let start = 2_147_483_647i64 - 300;
+    let mut text = String::from("t,ticks_left,ticks_right\n");
+    for k in 0..=200i64 {
+        let ticks = start + 39 * k;
+        let wrap = |n: i64| (n + (1 << 31)).rem_euclid(1 << 32) - (1 << 31);
+        let right = if k == 120 { wrap(ticks + 1_000_000) } else { wrap(ticks) };
+        writeln!(text, "{}.{:03},{},{}", k / 20, (k % 20) * 50, wrap(ticks), right).unwrap();
+    }
+    assert!(text.contains(",-2147483"), "the counters wrap in this log");
+    fs::write(d.join("odometry.csv"), text).unwrap();
+    let est = d.join("e.csv");
+    let o = locfuse(&["fuse", p(d), "--out", p(&est)], None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("odometry sample at 6.0 s implies a wheel speed of"), "{err}");
+    let last = fs::read_to_string(&est).unwrap().lines().last().unwrap().to_owned();
+    let f: Vec<f64> = last.split(',').map(|x| x.parse().unwrap()).collect();
+    let travelled = 39.0 * 200.0 * 2.0 * std::f64::consts::PI * 0.0205 / 1000.0;
+    assert!((f[1] - travelled).abs() < 1e-9 && f[2].abs() < 1e-9 && f[6].abs() < 1e-9, "{last}");
+}
+
+#[test]
+fn stamps_keep_every_nanosecond() {
+    // Unix-epoch stamps with nanosecond digits survive the trip through fuse unchanged.
+    let dir = simulated_log("2", &[]);
+    let d = dir.path();
+    for f in ["odometry.csv", "imu.csv", "magnetometer.csv", "landmarks.csv", "ground_truth.csv"] {
+        let text = fs::read_to_string(d.join(f)).unwrap();
+        let mut shifted = String::new();
+        for (i, l) in text.lines().enumerate() {
+            if i == 0 {
+                writeln!(shifted, "{l}").unwrap();
+                continue;
+            }
+            let (t, rest) = l.split_once(',').unwrap();
+            let (s, ns) = t.split_once('.').unwrap();
+            writeln!(shifted, "{}.{ns},{rest}", 1_700_000_000 + s.parse::<i64>().unwrap()).unwrap();
+        }
+        fs::write(d.join(f), shifted).unwrap();
+    }
+    let est = d.join("e.csv");
+    ok(&["fuse", p(d), "--out", p(&est)]);
+    let stamps = |f: &Path| -> Vec<String> {
+        fs::read_to_string(f)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap().to_owned())
+            .collect()
+    };
+    let (imu, out) = (stamps(&d.join("imu.csv")), stamps(&est));
+    assert_eq!(imu, out, "one output row per IMU stamp, the same text");
+    assert!(out.iter().any(|t| t == "1700000000.005000000"), "{:?}", &out[..3]);
 }
 
 #[test]

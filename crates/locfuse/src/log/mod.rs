@@ -11,6 +11,7 @@ use std::collections::BinaryHeap;
 use std::path::{Path, PathBuf};
 
 use locfuse_core::landmark::{CameraParams, Detection, LandmarkFix, Mark, fix_from_detection};
+use locfuse_core::odometry::TickCounter;
 use locfuse_core::{Measurement, SensorKind, SensorSet};
 use nalgebra::Vector3;
 
@@ -130,6 +131,26 @@ pub mod limits {
     pub const MAG_UT: f64 = 5000.0;
 }
 
+/// Cumulative wheel distances (m) from the encoder counts of a row, `k` metres per count:
+/// whole numbers that f64 holds exactly (|n| ≤ 2^53), unwrapped by the counters.
+fn tick_distances(
+    v: &[f64],
+    k: f64,
+    counters: &mut (TickCounter, TickCounter),
+    file: &CsvFile,
+) -> Result<(f64, f64), LogError> {
+    let count = |j: usize, c: &mut TickCounter| -> Result<f64, LogError> {
+        let x = v[j];
+        if x.fract() != 0.0 || x.abs() > 9_007_199_254_740_992.0 {
+            return Err(file.field_error(j + 1, format!("{x} is not a whole encoder count")));
+        }
+        #[expect(clippy::cast_possible_truncation, reason = "a whole number within ±2^53")]
+        let n = c.unwrap(x as i64).map_err(|e| file.field_error(j + 1, e.to_string()))?;
+        Ok(n as f64 * k)
+    };
+    Ok((count(0, &mut counters.0)?, count(1, &mut counters.1)?))
+}
+
 /// One source file and its next sample.
 struct Source {
     file: CsvFile,
@@ -175,6 +196,8 @@ pub struct LogDir {
     heap: BinaryHeap<Next>,
     marks: Vec<Mark>,
     camera: Option<CameraParams>,
+    /// The left and right encoder counters of `ticks_left`/`ticks_right`, unwrapped.
+    counters: (TickCounter, TickCounter),
     /// Detections whose id is not in the map, and why (the first few).
     pub rejected_markers: u64,
     /// The first few of them, with file and line.
@@ -297,6 +320,13 @@ impl LogDir {
             }
             add(f, &mut sources);
         }
+        let bits = robot.robot.and_then(|r| r.counter_bits).unwrap_or(32);
+        let counter = TickCounter::new(bits).map_err(|e| LogError::Config {
+            path: robot_path.clone(),
+            line: None,
+            key: "robot.counter_bits".into(),
+            reason: e.to_string(),
+        })?;
         let marks = robot
             .marks
             .iter()
@@ -310,6 +340,7 @@ impl LogDir {
             heap: BinaryHeap::new(),
             marks,
             camera,
+            counters: (counter, counter),
             rejected_markers: 0,
             marker_warnings: Vec::new(),
         };
@@ -343,7 +374,8 @@ impl LogDir {
                         .robot
                         .ok_or_else(|| s.file.row_error("[robot] is needed for encoder counts".into()))?;
                     let k = 2.0 * std::f64::consts::PI * r.wheel_radius_m / r.ticks_per_turn;
-                    Measurement::Odometry { left_m: v[0] * k, right_m: v[1] * k }
+                    let (l, r) = tick_distances(&v, k, &mut self.counters, &s.file)?;
+                    Measurement::Odometry { left_m: l, right_m: r }
                 }
                 Kind::Imu => {
                     for (j, lim) in [

@@ -17,6 +17,14 @@ pub struct RobotSection {
     pub axle_width_m: f64,
     /// Encoder counts per wheel turn, N_odo of Eq. (69), > 0.
     pub ticks_per_turn: f64,
+    /// Width of the encoder counters of `ticks_left`/`ticks_right` (bits): 16, 32 or 64,
+    /// signed or unsigned; wrap-arounds are unwrapped. Optional, default 32.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub counter_bits: Option<u32>,
+    /// A wheel faster than this is an encoder glitch and its sample is rejected (m/s).
+    /// Optional, default 20.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_wheel_speed_m_per_s: Option<f64>,
 }
 
 /// `[odometry]`.
@@ -225,6 +233,8 @@ pub mod ranges {
     pub const AXLE_WIDTH_M: (f64, f64) = (1e-3, 20.0);
     /// `[robot] ticks_per_turn`.
     pub const TICKS_PER_TURN: (f64, f64) = (1.0, 1e9);
+    /// `[robot] max_wheel_speed_m_per_s`.
+    pub const WHEEL_SPEED_M_PER_S: (f64, f64) = (0.01, 1000.0);
     /// `[gyro] rms_rad_per_s`.
     pub const GYRO_RMS_RAD_PER_S: (f64, f64) = (1e-7, 10.0);
     /// Each of `[gyro] bias_rad_per_s`.
@@ -332,6 +342,14 @@ impl RobotConfig {
             c.within("robot", "wheel_radius_m", x.wheel_radius_m, r::WHEEL_RADIUS_M)?;
             c.within("robot", "axle_width_m", x.axle_width_m, r::AXLE_WIDTH_M)?;
             c.within("robot", "ticks_per_turn", x.ticks_per_turn, r::TICKS_PER_TURN)?;
+            if let Some(b) = x.counter_bits
+                && ![16, 32, 64].contains(&b)
+            {
+                return Err(c.err("robot", "counter_bits", format!("{b} is not 16, 32 or 64")));
+            }
+            if let Some(v) = x.max_wheel_speed_m_per_s {
+                c.within("robot", "max_wheel_speed_m_per_s", v, r::WHEEL_SPEED_M_PER_S)?;
+            }
         }
         if let Some(o) = &self.odometry {
             if !(0.0..1.0).contains(&o.relative_error) {
