@@ -92,7 +92,9 @@ enum Command {
         /// every sensor with a file in the log).
         #[arg(long)]
         sensors: Option<String>,
-        /// Output file, written to a temporary file and renamed when complete (default: stdout).
+        /// Output file (`-` or none: standard output). A file is written to
+        /// `FILE.XXXXXX.partial` beside it and renamed when complete (a symbolic link's target
+        /// is replaced); a device or FIFO is written in place.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Output format.
@@ -133,7 +135,7 @@ enum Command {
     ToTum {
         /// The CSV file.
         input: PathBuf,
-        /// The TUM file to write.
+        /// The TUM file to write (`-`: standard output).
         #[arg(long)]
         out: PathBuf,
     },
@@ -220,7 +222,14 @@ enum BenchMethod {
 }
 
 fn main() -> ExitCode {
-    match run() {
+    if let Err(e) = locfuse::log::write::remove_partial_files_on_signals() {
+        eprintln!("warning: cannot install the signal handlers that remove unfinished files: {e}");
+    }
+    let result = run();
+    for n in locfuse::log::write::take_notices() {
+        eprintln!("notice: {n}");
+    }
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             let broken_pipe = |c: &(dyn std::error::Error + 'static)| {
@@ -315,7 +324,7 @@ fn run() -> Result<()> {
             &dir,
             method,
             sensors.as_deref(),
-            out.as_deref(),
+            out.as_deref().filter(|p| p.as_os_str() != "-"),
             format,
             (gap_limit, odometry_latency),
             robot,
@@ -537,19 +546,32 @@ fn eval(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
 }
 
 fn to_tum(input: &Path, out: &Path) -> Result<()> {
-    locfuse::log::write::check_output(out)?;
+    let to_stdout = out.as_os_str() == "-";
+    if !to_stdout {
+        locfuse::log::write::check_output(out)?;
+    }
     let mut r = locfuse::eval::PoseReader::open(input)?;
-    let mut f = locfuse::log::write::AtomicFile::create(out, "")?;
+    let mut f = if to_stdout { None } else { Some(locfuse::log::write::AtomicFile::create(out, "")?) };
+    let mut stdout = std::io::stdout().lock();
+    let mut line = String::new();
     let mut n = 0u64;
     while let Some(s) = r.next_sample()? {
         let rot = locfuse_core::pose::rotation_from_euler(s.attitude);
         let q =
             nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(rot));
         let p = s.position.unwrap_or_else(nalgebra::Vector3::zeros);
-        f.write_row_sep(s.t_nanos, &[p.x, p.y, p.z, q.i, q.j, q.k, q.w], ' ')?;
+        let row = [p.x, p.y, p.z, q.i, q.j, q.k, q.w];
+        if let Some(f) = f.as_mut() {
+            f.write_row_sep(s.t_nanos, &row, ' ')?;
+        } else {
+            locfuse::log::write::format_row(&mut line, s.t_nanos, &row, ' ');
+            writeln!(stdout, "{line}")?;
+        }
         n += 1;
     }
-    f.finish()?;
-    eprintln!("wrote {n} poses to {}", out.display());
+    if let Some(f) = f {
+        f.finish()?;
+        eprintln!("wrote {n} poses to {}", out.display());
+    }
     Ok(())
 }

@@ -3,5 +3,6 @@
 mod broad;
 mod cli;
 mod fuse;
+mod output;
 mod reproduce;
 mod util;

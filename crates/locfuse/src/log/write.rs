@@ -1,9 +1,11 @@
 //! Writing log files: every file goes to a temporary file beside its destination and is renamed
-//! into place only when complete, so a failed run leaves nothing that looks finished.
+//! into place only when complete, so a failed or interrupted run leaves nothing that looks
+//! finished ([`AtomicFile`]).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use tempfile::NamedTempFile;
 
@@ -35,38 +37,145 @@ pub fn push_secs(s: &mut String, t_nanos: i64) {
     s.push_str(std::str::from_utf8(&digits).unwrap_or("000000000"));
 }
 
+/// `line` := the stamp then the values, each value as the shortest text that reads back as the
+/// same `f64` (ryu), separated by `sep` (no line end).
+pub fn format_row(line: &mut String, t_nanos: i64, values: &[f64], sep: char) {
+    line.clear();
+    push_secs(line, t_nanos);
+    let mut buf = ryu::Buffer::new();
+    for v in values {
+        line.push(sep);
+        // `+ 0.0` turns −0 into 0; non-finite values never reach a log.
+        line.push_str(buf.format(v + 0.0));
+    }
+}
+
+/// Where an [`AtomicFile`] writes.
+enum Sink {
+    /// A temporary file beside the destination, renamed onto it when complete.
+    Temp(BufWriter<NamedTempFile>, Registered),
+    /// The destination itself: it exists and is not a regular file (a device, a FIFO).
+    InPlace(BufWriter<File>),
+}
+
 /// A CSV (or any text) file being written atomically.
+///
+/// - A new or regular file is written to a temporary file beside it, `NAME.XXXXXX.partial`
+///   (visible, named after the output), and renamed onto it when complete: a failed or
+///   interrupted run leaves nothing that looks finished. A `NAME.*.partial` left by an earlier
+///   run that was killed is removed, with a notice ([`take_notices`]).
+/// - A symbolic link is followed: its target is replaced atomically, the link stays.
+/// - A path that exists and is not a regular file (`/dev/null`, a FIFO, a terminal) is written
+///   in place, never replaced.
+/// - SIGINT, SIGTERM and SIGHUP remove the temporary files of the process before it exits
+///   ([`remove_partial_files_on_signals`]).
 pub struct AtomicFile {
     dest: PathBuf,
-    tmp: BufWriter<NamedTempFile>,
+    sink: Sink,
     line: String,
 }
 
+/// The temporary files being written, removed on a signal.
+static LIVE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+/// Notices for the user (stale temporary files removed).
+static NOTICES: Mutex<Vec<String>> = Mutex::new(Vec::new());
+
+fn live() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    LIVE.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// The notices gathered so far (stale temporary files that were removed), to print.
+pub fn take_notices() -> Vec<String> {
+    std::mem::take(&mut *NOTICES.lock().unwrap_or_else(std::sync::PoisonError::into_inner))
+}
+
+/// On SIGINT, SIGTERM or SIGHUP remove every temporary file this process is writing, then exit
+/// with status 128 + the signal's number. Call once, early in `main`.
+///
+/// # Errors
+/// The handlers cannot be installed.
+pub fn remove_partial_files_on_signals() -> std::io::Result<()> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP])?;
+    std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            for p in live().iter() {
+                let _ = std::fs::remove_file(p);
+            }
+            std::process::exit(128 + sig);
+        }
+    });
+    Ok(())
+}
+
+/// Remove `NAME.XXXXXX.partial` files of `dest` left by runs that were killed.
+fn remove_stale(dir: &Path, dest: &Path) {
+    let Some(name) = dest.file_name().and_then(|n| n.to_str()) else { return };
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let prefix = format!("{name}.");
+    for e in entries.flatten() {
+        let f = e.file_name();
+        let Some(f) = f.to_str() else { continue };
+        let stale = f.strip_prefix(&prefix).and_then(|r| r.strip_suffix(".partial")).is_some_and(|mid| {
+            mid.len() == PARTIAL_RANDOM_LEN && mid.bytes().all(|b| b.is_ascii_alphanumeric())
+        });
+        if stale && std::fs::remove_file(e.path()).is_ok() {
+            NOTICES.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push(format!(
+                "removed {}, the unfinished output of an earlier run that was killed",
+                e.path().display()
+            ));
+        }
+    }
+}
+
+const PARTIAL_RANDOM_LEN: usize = 6;
+
 impl AtomicFile {
     /// Start writing `dest` (its directory must exist), with `header` as the first line if
-    /// not empty.
+    /// not empty. See the type's docs for links, devices and FIFOs.
     ///
     /// # Errors
-    /// The temporary file cannot be created.
+    /// A bad path ([`check_output`]), or the file cannot be created.
     pub fn create(dest: &Path, header: &str) -> Result<Self, LogError> {
-        let dir = check_output(dest)?;
-        let mut builder = tempfile::Builder::new();
-        builder.prefix(".locfuse-").suffix(".partial");
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            builder.permissions(std::fs::Permissions::from_mode(0o644));
-        }
-        // tempfile's error names the temporary file; the user named the destination.
-        let tmp = builder.tempfile_in(&dir).map_err(|e| LogError::Path {
-            path: dest.to_path_buf(),
-            reason: format!("cannot create a file in {}: {}", dir.display(), e.kind()),
-        })?;
-        let mut f = Self {
-            dest: dest.to_path_buf(),
-            tmp: BufWriter::with_capacity(1 << 16, tmp),
-            line: String::new(),
+        check_output(dest)?;
+        let io = |e| LogError::Io { path: dest.to_path_buf(), source: e };
+        // Follow a symbolic link to the file it names (which may not exist yet).
+        let target = match std::fs::symlink_metadata(dest) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let t = std::fs::read_link(dest).map_err(io)?;
+                let base = dest.parent().unwrap_or(Path::new("."));
+                let t = base.join(t);
+                std::fs::canonicalize(&t).unwrap_or(t)
+            }
+            _ => dest.to_path_buf(),
         };
+        let sink = match std::fs::metadata(&target) {
+            Ok(m) if !m.is_file() && !m.is_dir() => {
+                let f = std::fs::OpenOptions::new().write(true).open(&target).map_err(io)?;
+                Sink::InPlace(BufWriter::with_capacity(1 << 16, f))
+            }
+            _ => {
+                let dir = check_output(&target)?;
+                remove_stale(&dir, &target);
+                let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                let prefix = format!("{name}.");
+                let mut builder = tempfile::Builder::new();
+                builder.prefix(&prefix).suffix(".partial").rand_bytes(PARTIAL_RANDOM_LEN);
+                #[cfg(unix)]
+                {
+                    use std::os::unix::fs::PermissionsExt;
+                    builder.permissions(std::fs::Permissions::from_mode(0o644));
+                }
+                // tempfile's error names the temporary file; the user named the destination.
+                let tmp = builder.tempfile_in(&dir).map_err(|e| LogError::Path {
+                    path: dest.to_path_buf(),
+                    reason: format!("cannot create a file in {}: {}", dir.display(), e.kind()),
+                })?;
+                let reg = Registered::new(tmp.path());
+                Sink::Temp(BufWriter::with_capacity(1 << 16, tmp), reg)
+            }
+        };
+        let mut f = Self { dest: target, sink, line: String::new() };
         if !header.is_empty() {
             f.write_line(header)?;
         }
@@ -82,7 +191,7 @@ impl AtomicFile {
     /// # Errors
     /// A write error.
     pub fn write_line(&mut self, text: &str) -> Result<(), LogError> {
-        self.tmp.write_all(text.as_bytes()).and_then(|()| self.tmp.write_all(b"\n")).map_err(|e| self.io(e))
+        self.write_all(text.as_bytes()).and_then(|()| self.write_all(b"\n")).map_err(|e| self.io(e))
     }
 
     /// Write a CSV row: the stamp then the values, comma separated, each value as the shortest
@@ -100,39 +209,60 @@ impl AtomicFile {
     /// A write error.
     pub fn write_row_sep(&mut self, t_nanos: i64, values: &[f64], sep: char) -> Result<(), LogError> {
         let mut line = std::mem::take(&mut self.line);
-        line.clear();
-        push_secs(&mut line, t_nanos);
-        let mut buf = ryu::Buffer::new();
-        for v in values {
-            line.push(sep);
-            // `+ 0.0` turns −0 into 0; non-finite values never reach a log.
-            line.push_str(buf.format(v + 0.0));
-        }
+        format_row(&mut line, t_nanos, values, sep);
         let r = self.write_line(&line);
         self.line = line;
         r
     }
 
-    /// Flush and rename into place. (No fsync: the rename guarantees that no partial file ever
-    /// carries the final name; surviving a power cut is not promised.)
+    /// Flush and rename into place (or just flush, in place). (No fsync: the rename guarantees
+    /// that no partial file ever carries the final name; surviving a power cut is not promised.)
     ///
     /// # Errors
     /// A write or rename error (the temporary file is then removed).
     pub fn finish(self) -> Result<PathBuf, LogError> {
         let dest = self.dest.clone();
         let io = |e| LogError::Io { path: dest.clone(), source: e };
-        let tmp = self.tmp.into_inner().map_err(|e| io(e.into_error()))?;
-        tmp.persist(&dest).map_err(|e| io(e.error))?;
+        match self.sink {
+            Sink::InPlace(mut f) => f.flush().map_err(io)?,
+            Sink::Temp(w, _registered) => {
+                let tmp = w.into_inner().map_err(|e| io(e.into_error()))?;
+                tmp.persist(&dest).map_err(|e| io(e.error))?;
+            }
+        }
         Ok(dest)
+    }
+}
+
+/// A temporary file's place in [`LIVE`], for as long as it exists (tempfile removes an
+/// unfinished one when dropped).
+struct Registered(PathBuf);
+
+impl Registered {
+    fn new(path: &Path) -> Self {
+        live().push(path.to_path_buf());
+        Self(path.to_path_buf())
+    }
+}
+
+impl Drop for Registered {
+    fn drop(&mut self) {
+        live().retain(|p| *p != self.0);
     }
 }
 
 impl Write for AtomicFile {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.tmp.write(buf)
+        match &mut self.sink {
+            Sink::Temp(w, _) => w.write(buf),
+            Sink::InPlace(w) => w.write(buf),
+        }
     }
     fn flush(&mut self) -> std::io::Result<()> {
-        self.tmp.flush()
+        match &mut self.sink {
+            Sink::Temp(w, _) => w.flush(),
+            Sink::InPlace(w) => w.flush(),
+        }
     }
 }
 
@@ -142,7 +272,7 @@ impl Write for AtomicFile {
 /// A write or rename error.
 pub fn write_text(dest: &Path, text: &str) -> Result<PathBuf, LogError> {
     let mut f = AtomicFile::create(dest, "")?;
-    f.tmp.write_all(text.as_bytes()).map_err(|e| f.io(e))?;
+    f.write_all(text.as_bytes()).map_err(|e| f.io(e))?;
     f.finish()
 }
 
@@ -183,9 +313,11 @@ pub fn check_output_dir(dir: &Path) -> Result<(), LogError> {
     Ok(())
 }
 
-/// Whether `dir` exists and holds anything.
+/// Whether `dir` exists and holds anything (other than the `*.partial` files of a killed run,
+/// which the next write removes).
 pub fn is_non_empty_dir(dir: &Path) -> bool {
-    std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some())
+    std::fs::read_dir(dir)
+        .is_ok_and(|d| d.flatten().any(|e| !e.file_name().to_string_lossy().ends_with(".partial")))
 }
 
 /// Create `dir` (and parents).
