@@ -103,8 +103,13 @@ impl PoseReader {
 /// The result of an evaluation (the `--json` object).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Metrics {
-    /// Truth samples compared.
+    /// Truth samples compared (those within the estimate's time span).
     pub samples: u64,
+    /// Truth samples in the file.
+    pub truth_samples: u64,
+    /// The share of the truth's time span that the compared samples cover (0–1); below 0.5
+    /// the evaluation is refused.
+    pub overlap_fraction: f64,
     /// Eq. (82) (m); `null` without position truth or estimate.
     pub rmse_xyz_m: Option<f64>,
     /// RMSE of roll (rad).
@@ -181,7 +186,12 @@ pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogE
     let mut max_xyz: f64 = 0.0;
     let mut a = est.next_sample()?;
     let mut b = est.next_sample()?;
+    let (mut truth_first, mut truth_last) = (None, None);
+    let (mut cmp_first, mut cmp_last) = (None, None);
     while let Some(tr) = truth.next_sample()? {
+        m.truth_samples += 1;
+        truth_first.get_or_insert(tr.t_nanos);
+        truth_last = Some(tr.t_nanos);
         // Advance the estimate until b is at or after the truth's time.
         while let Some(bb) = b.as_ref()
             && bb.t_nanos < tr.t_nanos
@@ -199,6 +209,8 @@ pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogE
             None => break, // after the estimate ends
         };
         m.samples += 1;
+        cmp_first.get_or_insert(tr.t_nanos);
+        cmp_last = Some(tr.t_nanos);
         let d = [
             angle_diff(e.attitude.roll_rad, tr.attitude.roll_rad),
             angle_diff(e.attitude.pitch_rad, tr.attitude.pitch_rad),
@@ -226,12 +238,25 @@ pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogE
         }
         // Keep `a` for the next truth sample (it may fall in the same interval).
     }
+    // The estimate's rows after the truth ends are read too: a malformed one is an error.
+    while b.is_some() {
+        b = est.next_sample()?;
+    }
+    let refuse = |reason: String| Err(LogError::Path { path: estimate_path.to_path_buf(), reason });
     if m.samples == 0 {
-        return Err(LogError::Row {
-            path: estimate_path.to_path_buf(),
-            line: 1,
-            reason: format!("no sample of {} lies within the estimate's time span", truth_path.display()),
-        });
+        return refuse(format!("no sample of {} lies within the estimate's time span", truth_path.display()));
+    }
+    let span = |a: Option<i64>, b: Option<i64>| a.zip(b).map_or(0.0, |(a, b)| (b - a) as f64 * 1e-9);
+    let (truth_span, cmp_span) = (span(truth_first, truth_last), span(cmp_first, cmp_last));
+    m.overlap_fraction = if truth_span > 0.0 { cmp_span / truth_span } else { 1.0 };
+    if m.overlap_fraction < MIN_OVERLAP {
+        return refuse(format!(
+            "only {} of {} samples of {} ({cmp_span:.3} s of its {truth_span:.3} s) lie within the estimate's \
+             time span, less than half: are both stamped in seconds on the same clock?",
+            m.samples,
+            m.truth_samples,
+            truth_path.display()
+        ));
     }
     let n = m.samples as f64;
     m.rmse_roll_rad = (s_r / n).sqrt();
@@ -246,5 +271,35 @@ pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogE
     } else {
         m.final_xyz_m = None;
     }
+    check_finite(&m, truth_path, estimate_path)?;
     Ok(m)
 }
+
+/// "No position" is `None`; an overflow is an error, never `null` or NaN.
+fn check_finite(m: &Metrics, truth_path: &Path, estimate_path: &Path) -> Result<(), LogError> {
+    let finite = [
+        ("rmse_xyz_m", m.rmse_xyz_m.unwrap_or(0.0)),
+        ("max_xyz_m", m.max_xyz_m.unwrap_or(0.0)),
+        ("final_xyz_m", m.final_xyz_m.unwrap_or(0.0)),
+        ("rmse_roll_rad", m.rmse_roll_rad),
+        ("rmse_pitch_rad", m.rmse_pitch_rad),
+        ("rmse_yaw_rad", m.rmse_yaw_rad),
+        ("total_rmse_rad", m.total_rmse_rad),
+        ("heading_rmse_rad", m.heading_rmse_rad),
+        ("inclination_rmse_rad", m.inclination_rmse_rad),
+    ];
+    match finite.iter().find(|(_, v)| !v.is_finite()) {
+        Some((name, v)) => Err(LogError::Path {
+            path: estimate_path.to_path_buf(),
+            reason: format!(
+                "{name} is {v}: the errors overflow (positions or angles of absurd size in {} or {})",
+                truth_path.display(),
+                estimate_path.display()
+            ),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// The share of the truth's time span the estimate must cover.
+pub const MIN_OVERLAP: f64 = 0.5;

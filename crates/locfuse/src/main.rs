@@ -524,7 +524,13 @@ fn eval(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
     }
     let mm = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{:.2} mm", 1e3 * x));
     let mr = |v: f64| format!("{:.2} mrad ({:.3}°)", 1e3 * v, v.to_degrees());
-    writeln!(out, "samples compared: {}", m.samples)?;
+    writeln!(
+        out,
+        "samples compared: {} of {} truth samples ({:.1} % of the truth's time span)",
+        m.samples,
+        m.truth_samples,
+        100.0 * m.overlap_fraction
+    )?;
     writeln!(
         out,
         "RMSE position (Eq. 82): {}   max {}   final {}",

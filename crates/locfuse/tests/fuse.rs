@@ -486,3 +486,44 @@ fn a_default_speed_window_that_does_not_fit_the_odometry_rate_is_noticed() {
     let o = locfuse(&["fuse", p(dir.path()), "--out", p(&dir.path().join("e.csv"))], None);
     assert!(!String::from_utf8_lossy(&o.stderr).contains("speed_window"));
 }
+
+#[test]
+fn eval_refuses_overflow_and_little_overlap_and_reads_every_estimate_row() {
+    let dir = simulated_log("10", &[]);
+    let d = dir.path();
+    let (truth, est) = (d.join("ground_truth.csv"), d.join("e.csv"));
+    ok(&["fuse", p(d), "--out", p(&est)]);
+    let m = eval_json(&truth, &est);
+    assert_eq!(m["samples"], m["truth_samples"]);
+    assert!((m["overlap_fraction"].as_f64().unwrap() - 1.0).abs() < 1e-12, "{m}");
+
+    // Truth x = 1e200 at one sample: the error overflows; an error, not `null`.
+    let text = fs::read_to_string(&truth).unwrap();
+    let bad_truth = d.join("bad_truth.csv");
+    fs::write(&bad_truth, replace_line(&text, 50, "0.245000000,1e200,0,0,0,0,0")).unwrap();
+    let err = fails(&["eval", "--truth", p(&bad_truth), "--estimate", p(&est), "--json"]);
+    assert!(err.contains("rmse_xyz_m is inf") && err.contains("overflow"), "{err}");
+
+    // Truth stamped in ns against an estimate in s: one sample overlaps; refused.
+    let mut ns = String::new();
+    for (i, l) in text.lines().enumerate() {
+        if i == 0 {
+            writeln!(ns, "{l}").unwrap();
+            continue;
+        }
+        let (t, rest) = l.split_once(',').unwrap();
+        let t: i64 = t.replace('.', "").parse().unwrap();
+        writeln!(ns, "{t},{rest}").unwrap();
+    }
+    let ns_truth = d.join("ns_truth.csv");
+    fs::write(&ns_truth, ns).unwrap();
+    let err = fails(&["eval", "--truth", p(&ns_truth), "--estimate", p(&est)]);
+    assert!(err.contains("less than half") && err.contains("same clock"), "{err}");
+
+    // A malformed estimate row after the truth's end is found.
+    let est_text = fs::read_to_string(&est).unwrap();
+    let long = d.join("long.csv");
+    fs::write(&long, format!("{est_text}99.000000000,0,0,0,0,0,zero,0,0,0,0,0,0\n")).unwrap();
+    let err = fails(&["eval", "--truth", p(&truth), "--estimate", p(&long)]);
+    assert!(err.contains("long.csv") && err.contains("`zero` is not a number"), "{err}");
+}
