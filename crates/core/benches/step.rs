@@ -63,6 +63,7 @@ fn inputs() -> Vec<StepInput> {
                     },
                     0.01,
                 )),
+                position_noise_m2: 0.0,
             }
         })
         .collect()

@@ -24,6 +24,7 @@ use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
 
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{angle_diff, wrap_angle};
+use crate::gate::{self, Gate, Verdict};
 use crate::math::{sin_cos, sq};
 use crate::mse_fusion::{MseFusionParams, ParamError, validate_pose};
 use crate::pose::{Euler, PoseMse, SinCos, rotation_partials_sc, rotation_sc};
@@ -73,6 +74,8 @@ pub struct Ekf {
     x: Vector6<f64>,
     cov: Matrix6<f64>,
     field_dir_world: Vector3<f64>,
+    /// Gates of the magnetometer and of landmark fixes ([`crate::gate`]).
+    gates: [Gate; 2],
 }
 
 /// The Euler-rate matrix `E(φ, θ)` of Eq. (72) and its partial derivatives by φ and θ.
@@ -120,6 +123,7 @@ impl Ekf {
             x: Vector6::zeros(),
             cov: Matrix6::zeros(),
             field_dir_world: Vector3::new(ci * cd, ci * sd, si),
+            gates: [Gate::default(); 2],
         };
         s.set_pose(initial);
         Ok(s)
@@ -264,6 +268,35 @@ impl Ekf {
 }
 
 impl Ekf {
+    /// [`Self::update`] behind gate `g` ([`crate::gate`]): the Mahalanobis distance of the
+    /// innovation against `S = H·P·Hᵀ + R` is tested against `threshold`; on re-acceptance the
+    /// squared innovation is first added to the variances of the states it observes. Returns
+    /// whether the update was applied.
+    fn gated_update(
+        &mut self,
+        g: usize,
+        t_nanos: i64,
+        e: &Vector3<f64>,
+        h: &Mat3x6,
+        r: &Matrix3<f64>,
+        threshold: f64,
+    ) -> bool {
+        let s = h * self.cov * h.transpose() + r;
+        let Some(s_inv) = s.try_inverse() else { return false };
+        let d2 = (e.transpose() * s_inv * e)[0];
+        match self.gates[g].check(t_nanos, d2, threshold) {
+            Verdict::Gated => false,
+            Verdict::Use => self.update(e, h, r),
+            Verdict::Reaccept => {
+                // Spread the squared innovation back onto the observed states: P += Hᵀ·diag(e²)·H
+                // (H's rows are unit or direction rows here, so this adds e² along each).
+                let inflate = h.transpose() * Matrix3::from_diagonal(&e.component_mul(e)) * h;
+                self.cov += (inflate + inflate.transpose()) * 0.5;
+                self.update(e, h, r)
+            }
+        }
+    }
+
     /// The accelerometer update (73): the gravity direction `−(a − own)/|a − own|` against
     /// `Rᵀ·e_z`; without odometry the noise grows with the own-acceleration bound, the norm
     /// deviation and the innovation, as in the fusion method. Returns whether it was applied.
@@ -347,6 +380,17 @@ impl Estimator for Ekf {
                 fused = fused.with(SensorKind::Gyro);
             }
         }
+        if input.wheels.is_none() && input.position_noise_m2 > 0.0 {
+            // Unobserved motion along the ground: in the plane whose normal is the body's z
+            // axis, Q = q·(I − n·nᵀ), so that a later landmark fix on x, y also moves z.
+            let n = rotation_sc(&SinCos::of(self.angles())).column(2).into_owned();
+            let q = (Matrix3::identity() - n * n.transpose()) * input.position_noise_m2;
+            for (a, i) in [IDX_X, IDX_Y, IDX_Z].into_iter().enumerate() {
+                for (b, j) in [IDX_X, IDX_Y, IDX_Z].into_iter().enumerate() {
+                    self.cov[(i, j)] += q[(a, b)];
+                }
+            }
+        }
         let yaw_rate = if dt > 0.0 { angle_diff(self.x[IDX_YAW], prev_yaw) / dt } else { 0.0 };
 
         // Accelerometer (73), gravity direction with the own acceleration removed.
@@ -362,7 +406,8 @@ impl Estimator for Ekf {
             if n > 1e-6 {
                 let (h_x, h) = Self::direction_model(&self.x, &self.field_dir_world);
                 let s2 = sq(sp.mag_rms_ut / n) + sq(yaw_rate * age);
-                if self.update(&(b / n - h_x), &h, &Matrix3::from_diagonal_element(s2)) {
+                let (e, r) = (b / n - h_x, Matrix3::from_diagonal_element(s2));
+                if self.gated_update(0, input.t_nanos, &e, &h, &r, gate::CHI2_3DOF) {
                     fused = fused.with(SensorKind::Mag);
                 }
             }
@@ -389,7 +434,7 @@ impl Estimator for Ekf {
                 fix.mse_y_m2 + sq(v.y * age),
                 fix.mse_yaw_rad2 + sq(yaw_rate * age),
             ));
-            if self.update(&e, &h, &r) {
+            if self.gated_update(1, input.t_nanos, &e, &h, &r, gate::CHI2_3DOF) {
                 fused = fused.with(SensorKind::Landmarks);
             }
         }
@@ -502,6 +547,7 @@ mod tests {
                         x_m: l * 100.0, y_m: r * 100.0, yaw_rad: w, mse_x_m2: 1e-4, mse_y_m2: 1e-4, mse_yaw_rad2: 1e-2,
                     }, 0.0)),
                     own_accel: None,
+                    position_noise_m2: 0.0,
                 };
                 ekf.step(&input);
                 let p = ekf.covariance();

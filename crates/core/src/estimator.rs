@@ -206,6 +206,10 @@ pub struct StepInput {
     pub mag: Option<(Vector3<f64>, f64)>,
     /// A landmark fix and its age at the step's end (s).
     pub landmark: Option<(LandmarkFix, f64)>,
+    /// Motion no sensor observed during the step (m², added to the MSE of each position
+    /// component): while the odometer has failed, the robot may have moved at up to its top
+    /// speed (beyond the paper, which has no such state).
+    pub position_noise_m2: f64,
 }
 
 /// A fused pose at the end of a step.
@@ -227,6 +231,11 @@ pub trait Estimator: Clone {
     fn step(&mut self, input: &StepInput) -> SensorSet;
     /// The current estimate.
     fn pose(&self) -> PoseMse;
+    /// Whether the stream may withhold magnetometer samples of a disturbed field from this
+    /// estimator (default yes; the paper's method as printed fuses every sample).
+    fn screens_magnetometer(&self) -> bool {
+        true
+    }
 }
 
 /// Why a measurement was not used. The estimator's state is unchanged.
@@ -292,6 +301,30 @@ pub enum Rejection {
         /// The step's stamp (ns).
         t_nanos: i64,
     },
+    /// A magnetometer sample of a disturbed field (magnitude or dip far from the Earth field's).
+    MagDisturbed {
+        /// The sample's stamp (ns).
+        t_nanos: i64,
+        /// Its magnitude (µT).
+        norm_ut: f64,
+        /// The field's magnitude (µT).
+        expected_ut: f64,
+        /// Its dip with the current roll and pitch (rad), if checked.
+        dip_rad: f64,
+    },
+    /// A gyro sample at the end of the gyro's range: its rate is unknown.
+    GyroSaturated {
+        /// The sample's stamp (ns).
+        t_nanos: i64,
+    },
+    /// The estimator did not use the sample: it disagreed with the prediction beyond what the
+    /// uncertainties explain ([`crate::gate`]).
+    Gated {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The sample's stamp (ns).
+        t_nanos: i64,
+    },
     /// More magnetometer samples or landmark fixes arrived between two steps than the stream
     /// holds ([`PENDING_LEN`]); the oldest waiting one was dropped.
     Overflow {
@@ -316,6 +349,10 @@ impl Rejection {
             Self::FixOutOfBounds { .. } => "landmark fix out of bounds",
             Self::NonFiniteResult { .. } => "step refused: non-finite result",
             Self::Overflow { .. } => "too many samples between two steps",
+            Self::MagDisturbed { .. } => "magnetic field disturbed",
+            Self::GyroSaturated { .. } => "gyro saturated",
+            Self::Gated { sensor: SensorKind::Landmarks, .. } => "landmark fix gated",
+            Self::Gated { .. } => "magnetometer sample gated",
         }
     }
 
@@ -330,7 +367,10 @@ impl Rejection {
             | Self::TimeJump { t_nanos, .. }
             | Self::FixOutOfBounds { t_nanos }
             | Self::NonFiniteResult { t_nanos }
-            | Self::Overflow { t_nanos, .. } => Some(t_nanos),
+            | Self::Overflow { t_nanos, .. }
+            | Self::MagDisturbed { t_nanos, .. }
+            | Self::GyroSaturated { t_nanos }
+            | Self::Gated { t_nanos, .. } => Some(t_nanos),
         }
     }
 }
@@ -376,6 +416,27 @@ impl core::fmt::Display for Rejection {
             Self::NonFiniteResult { t_nanos } => write!(
                 f,
                 "the step at {} s would have made the estimate non-finite; the estimator kept its state",
+                Secs(*t_nanos)
+            ),
+            Self::MagDisturbed { t_nanos, norm_ut, expected_ut, dip_rad } => write!(
+                f,
+                "magnetometer sample at {} s: the field is disturbed (|B| = {norm_ut:.1} µT against {expected_ut:.1} µT, dip {:.1}°); not used",
+                Secs(*t_nanos),
+                dip_rad.to_degrees()
+            ),
+            Self::GyroSaturated { t_nanos } => write!(
+                f,
+                "gyro sample at {} s is at the end of the gyro's range (saturated); the step goes on without it",
+                Secs(*t_nanos)
+            ),
+            Self::Gated { sensor: SensorKind::Landmarks, t_nanos } => write!(
+                f,
+                "landmark fix at {} s gated: it disagrees with the estimate beyond both uncertainties",
+                Secs(*t_nanos)
+            ),
+            Self::Gated { sensor, t_nanos } => write!(
+                f,
+                "{sensor} sample at {} s gated: it disagrees with the estimate beyond both uncertainties",
                 Secs(*t_nanos)
             ),
             Self::Overflow { sensor, t_nanos } => write!(
@@ -442,6 +503,19 @@ pub struct StreamParams {
     /// A sample stamped more than this ahead of the estimator's time is a clock jump (s).
     /// Default 3600.
     pub max_time_jump_secs: f64,
+    /// The Earth field's magnitude (µT); 0: learned as the mean of the first
+    /// [`MAG_LEARN_SAMPLES`] samples. Default 0.
+    pub mag_field_ut: f64,
+    /// The field's inclination (rad), for the dip check; `None`: no dip check. Default `None`.
+    pub mag_inclination_rad: Option<f64>,
+    /// A magnetometer sample whose magnitude differs from the field's by more than this share
+    /// of it, or whose dip (with the current roll and pitch) differs from the inclination by
+    /// more than this many radians, is taken as a disturbed field and not used. Default 0.2
+    /// (with a field of 49 µT and 2 µT of noise per axis, five standard deviations of either).
+    pub mag_disturbance_tolerance: f64,
+    /// The gyro's full scale (rad/s): a sample with an axis at 99.5 % of it or beyond is
+    /// saturated, and the step goes on without the gyro (heading from odometry). Default ∞.
+    pub gyro_range_rad_per_s: f64,
 }
 
 impl Default for StreamParams {
@@ -458,9 +532,16 @@ impl Default for StreamParams {
             max_wheel_speed_m_per_s: 20.0,
             max_abs_position_m: 1e7,
             max_time_jump_secs: 3600.0,
+            mag_field_ut: 0.0,
+            mag_inclination_rad: None,
+            mag_disturbance_tolerance: 0.2,
+            gyro_range_rad_per_s: f64::INFINITY,
         }
     }
 }
+
+/// Magnetometer samples averaged for the field's magnitude when it is not configured.
+pub const MAG_LEARN_SAMPLES: u32 = 20;
 
 /// How many IMU samples may wait for the odometer at most (at 200 Hz: 0.64 s); the wait itself
 /// is [`StreamParams::odometry_latency_secs`].
@@ -522,6 +603,11 @@ fn secs(d_nanos: i64) -> f64 {
     d_nanos as f64 / NANOS
 }
 
+#[expect(clippy::cast_possible_truncation, reason = "ages of samples, far inside i64 ns")]
+fn secs_to_nanos(s: f64) -> i64 {
+    libm::round(s * NANOS) as i64
+}
+
 /// Turns stamped measurements into estimator steps (see the module docs). No allocation.
 #[derive(Clone, Debug)]
 pub struct Stream<E> {
@@ -546,6 +632,23 @@ pub struct Stream<E> {
     odo_jumped: Option<OdoSample>,
     /// The stamp of a step refused because its result was not finite, since the last push.
     refused: Option<i64>,
+    /// The field magnitude being learned: sum and count of the first samples' norms.
+    mag_learn: (f64, u32),
+    /// Samples gated by the estimator since the last push (stamps of mag, landmark).
+    gated: (Option<i64>, Option<i64>),
+    /// Per sensor (in [`SensorKind::ALL`]'s order): samples used, gated, rejected.
+    counts: [SensorCounts; 5],
+}
+
+/// What became of one sensor's samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SensorCounts {
+    /// Accepted by the stream (and, for the magnetometer and landmarks, fused).
+    pub used: u64,
+    /// Not fused: disturbed, saturated, or gated by the estimator.
+    pub gated: u64,
+    /// Rejected by the stream (a [`Rejection`] other than the above).
+    pub rejected: u64,
 }
 
 impl<E: Estimator> Stream<E> {
@@ -570,7 +673,16 @@ impl<E: Estimator> Stream<E> {
             pending_landmark: Pending::EMPTY,
             odo_jumped: None,
             refused: None,
+            mag_learn: (0.0, 0),
+            gated: (None, None),
+            counts: [SensorCounts::default(); 5],
         }
+    }
+
+    /// Per sensor, in the order of [`SensorKind::ALL`]: how many samples were used, gated and
+    /// rejected so far.
+    pub fn counts(&self) -> [SensorCounts; 5] {
+        self.counts
     }
 
     /// The estimator.
@@ -594,6 +706,39 @@ impl<E: Estimator> Stream<E> {
     /// # Errors
     /// A [`Rejection`] when the measurement is not used; the state is then unchanged.
     pub fn push(
+        &mut self,
+        t_nanos: i64,
+        m: &Measurement,
+        on_step: impl FnMut(&StepOutput),
+    ) -> Result<(), Rejection> {
+        let kind = m.kind() as usize;
+        let r = self.push_inner(t_nanos, m, on_step);
+        let c = &mut self.counts[kind];
+        match r {
+            Ok(()) => c.used += 1,
+            Err(Rejection::MagDisturbed { .. } | Rejection::GyroSaturated { .. }) => c.gated += 1,
+            Err(Rejection::Disabled(_)) => {}
+            Err(_) => c.rejected += 1,
+        }
+        // Samples an estimator gated in the steps this push completed (they were counted as
+        // used when they arrived).
+        let (gm, gl) = (self.gated.0.take(), self.gated.1.take());
+        for (g, k) in [(gm, SensorKind::Mag), (gl, SensorKind::Landmarks)] {
+            if g.is_some() {
+                let c = &mut self.counts[k as usize];
+                c.used = c.used.saturating_sub(1);
+                c.gated += 1;
+            }
+        }
+        match (r, gl, gm) {
+            (Err(e), _, _) => Err(e),
+            (Ok(()), Some(t), _) => Err(Rejection::Gated { sensor: SensorKind::Landmarks, t_nanos: t }),
+            (Ok(()), None, Some(t)) => Err(Rejection::Gated { sensor: SensorKind::Mag, t_nanos: t }),
+            (Ok(()), None, None) => Ok(()),
+        }
+    }
+
+    fn push_inner(
         &mut self,
         t_nanos: i64,
         m: &Measurement,
@@ -635,10 +780,21 @@ impl<E: Estimator> Stream<E> {
             }
             Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
                 self.last[slot] = Some(t_nanos);
-                self.on_imu(ImuSample { t_nanos, gyro: gyro_rad_per_s, accel: accel_m_per_s2 }, &mut on_step);
+                let limit = 0.995 * self.params.gyro_range_rad_per_s;
+                let saturated = gyro_rad_per_s.is_some_and(|w| w.iter().any(|c| c.abs() >= limit));
+                let gyro = gyro_rad_per_s.filter(|_| !saturated);
+                self.on_imu(ImuSample { t_nanos, gyro, accel: accel_m_per_s2 }, &mut on_step);
+                if saturated {
+                    return Err(Rejection::GyroSaturated { t_nanos });
+                }
             }
             Measurement::Mag { field_ut } => {
                 self.last[slot] = Some(t_nanos);
+                if let Some(r) =
+                    self.disturbed(t_nanos, &field_ut).filter(|_| self.estimator.screens_magnetometer())
+                {
+                    return Err(r);
+                }
                 if let Some(t) = self.pending_mag.push(t_nanos, field_ut) {
                     return Err(Rejection::Overflow { sensor: kind, t_nanos: t });
                 }
@@ -658,6 +814,37 @@ impl<E: Estimator> Stream<E> {
             Some(t) => Err(Rejection::NonFiniteResult { t_nanos: t }),
             None => Ok(()),
         }
+    }
+
+    /// A rejection if magnetometer sample `b` is not of the Earth field: its magnitude far from
+    /// the configured (or learned) one, or its dip, with the estimator's roll and pitch, far
+    /// from the inclination.
+    fn disturbed(&mut self, t_nanos: i64, b: &Vector3<f64>) -> Option<Rejection> {
+        let n = b.norm();
+        let tol = self.params.mag_disturbance_tolerance;
+        let expected = if self.params.mag_field_ut > 0.0 {
+            self.params.mag_field_ut
+        } else if self.mag_learn.1 < MAG_LEARN_SAMPLES {
+            self.mag_learn = (self.mag_learn.0 + n, self.mag_learn.1 + 1);
+            return None;
+        } else {
+            self.mag_learn.0 / f64::from(self.mag_learn.1)
+        };
+        let a = self.estimator.pose().attitude;
+        // The field in a level frame: roll and pitch undone (R_y(β)·R_x(α)·b).
+        let (sr, cr) = (libm::sin(a.roll_rad), libm::cos(a.roll_rad));
+        let (sp, cp) = (libm::sin(a.pitch_rad), libm::cos(a.pitch_rad));
+        let (y1, z1) = (cr * b.y - sr * b.z, sr * b.y + cr * b.z);
+        let (x2, z2) = (cp * b.x + sp * z1, -sp * b.x + cp * z1);
+        let dip = libm::atan2(z2, libm::sqrt(x2 * x2 + y1 * y1));
+        let bad_norm = (n - expected).abs() > tol * expected;
+        let bad_dip = self.params.mag_inclination_rad.is_some_and(|i| (dip - i).abs() > tol);
+        (bad_norm || bad_dip).then_some(Rejection::MagDisturbed {
+            t_nanos,
+            norm_ut: n,
+            expected_ut: expected,
+            dip_rad: dip,
+        })
     }
 
     /// A rejection if odometry sample `s` moves a wheel faster than the limit since the last
@@ -856,7 +1043,18 @@ impl<E: Estimator> Stream<E> {
             self.gyro_prev = Some((t_nanos, w));
             prev.map_or(w, |(_, wp)| (wp + w) * 0.5)
         });
-        let own_accel = if self.odometry_alive_at(t_nanos) { self.own.latest() } else { None };
+        let odometry_alive = self.odometry_alive_at(t_nanos);
+        let own_accel = if odometry_alive { self.own.latest() } else { None };
+        // The odometer is on but silent: the robot may have moved at up to its top speed.
+        let position_noise_m2 = if self.params.sensors.contains(SensorKind::Odometry)
+            && wheels.is_none()
+            && self.odo_last.is_some()
+        {
+            let d = self.params.max_wheel_speed_m_per_s * dt;
+            d * d
+        } else {
+            0.0
+        };
         let mag = self.pending_mag.pop_due(t_nanos).map(|(tm, b)| (b, secs(t_nanos - tm)));
         let landmark = self.pending_landmark.pop_due(t_nanos).map(|(tl, f)| (f, secs(t_nanos - tl)));
         let input = StepInput {
@@ -868,6 +1066,7 @@ impl<E: Estimator> Stream<E> {
             own_accel,
             mag,
             landmark,
+            position_noise_m2,
         };
         self.guarded_step(&input, on_step);
         // More magnetometer samples or fixes of this step: each fused in a step of dt = 0 at the
@@ -888,6 +1087,12 @@ impl<E: Estimator> Stream<E> {
     fn guarded_step(&mut self, input: &StepInput, on_step: &mut impl FnMut(&StepOutput)) {
         let before = self.estimator.clone();
         let fused = self.estimator.step(input);
+        if input.mag.is_some() && !fused.contains(SensorKind::Mag) {
+            self.gated.0 = Some(input.t_nanos - secs_to_nanos(input.mag.map_or(0.0, |m| m.1)));
+        }
+        if input.landmark.is_some() && !fused.contains(SensorKind::Landmarks) {
+            self.gated.1 = Some(input.t_nanos - secs_to_nanos(input.landmark.map_or(0.0, |l| l.1)));
+        }
         let pose = self.estimator.pose();
         if !pose.is_finite() {
             self.estimator = before;

@@ -36,6 +36,7 @@ pub mod accel;
 pub mod ekf;
 pub mod estimator;
 pub mod fusion;
+pub mod gate;
 pub mod gyro;
 pub mod landmark;
 pub mod mag;

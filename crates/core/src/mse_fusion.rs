@@ -28,6 +28,7 @@ use nalgebra::Vector3;
 use crate::accel::{tilt_ignoring_own_accel, tilt_weighted_by_norm, tilt_with_own_accel};
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
+use crate::gate::{self, Gate, Verdict};
 use crate::math::{atan2, sin_cos, sq};
 use crate::odometry::{self, OdometryParams};
 use crate::pose::{
@@ -186,6 +187,11 @@ pub struct MseFusion {
     t2: Mat4,
     /// `MSE(T)`, rebuilt after every step by Eq. (8) on Eq. (1).
     m: Mat4,
+    /// Gates of the magnetometer heading and of landmark fixes ([`crate::gate`]).
+    gates: [Gate; 2],
+    /// Position MSE from unobserved motion ([`StepInput::position_noise_m2`]) since the last
+    /// landmark fix (m²).
+    unobserved_m2: f64,
 }
 
 impl MseFusion {
@@ -196,7 +202,15 @@ impl MseFusion {
     pub fn new(p: MseFusionParams, initial: PoseMse) -> Result<Self, ParamError> {
         p.validate()?;
         validate_pose(&initial)?;
-        let mut s = Self { p, pose: initial, t: Mat4::identity(), t2: Mat4::identity(), m: Mat4::zeros() };
+        let mut s = Self {
+            p,
+            pose: initial,
+            t: Mat4::identity(),
+            t2: Mat4::identity(),
+            m: Mat4::zeros(),
+            gates: [Gate::default(); 2],
+            unobserved_m2: 0.0,
+        };
         s.set_pose(initial);
         Ok(s)
     }
@@ -285,6 +299,7 @@ impl Propagated {
 }
 
 impl Estimator for MseFusion {
+    #[expect(clippy::too_many_lines, reason = "the steps of Algorithm 1 in their order, with their gates")]
     fn step(&mut self, input: &StepInput) -> SensorSet {
         let p = &self.p;
         let prev = self.pose;
@@ -313,6 +328,11 @@ impl Estimator for MseFusion {
             fused = fused.with(SensorKind::Gyro);
             Propagated::new(gyro::apply(&self.t, &w, dt), &self.t2, &self.m, &t_g, &m_g, paper)
         });
+
+        if odo.is_none() && input.position_noise_m2 > 0.0 {
+            mse_pos += Vector3::repeat(input.position_noise_m2);
+            self.unobserved_m2 += input.position_noise_m2;
+        }
 
         // Attitude from the gyro if there is one, else from odometry, with the angle MSEs: read
         // off the propagated MSE(T) (paper), or the prior's plus the step's increment.
@@ -365,20 +385,56 @@ impl Estimator for MseFusion {
         if let Some((b, age)) = input.mag {
             let ym =
                 mag::heading_sc(&b, sc_roll, sc_pitch, roll.mse, pitch.mse, p.mag_rms_ut, p.declination_rad);
-            yaw = fuse2_angle(yaw, aged(ym, yaw_rate, age));
-            fused = fused.with(SensorKind::Mag);
+            let ym = aged(ym, yaw_rate, age);
+            let e = angle_diff(ym.value, yaw.value);
+            let d2 = if paper { 0.0 } else { e * e / (ym.mse + yaw.mse) };
+            match self.gates[0].check(input.t_nanos, d2, gate::CHI2_1DOF) {
+                Verdict::Gated => {}
+                v => {
+                    if v == Verdict::Reaccept {
+                        yaw.mse += e * e;
+                    }
+                    yaw = fuse2_angle(yaw, ym);
+                    fused = fused.with(SensorKind::Mag);
+                }
+            }
         }
 
         // Step 5: a landmark fix (x, y, γ), aged by (51) with the step's own velocity.
         if let Some((fix, age)) = input.landmark {
             let v = if dt > 0.0 { (pos - prev.position_m) / dt } else { Vector3::zeros() };
-            let x =
-                fuse2(Estimate::new(pos.x, mse_pos.x), aged(Estimate::new(fix.x_m, fix.mse_x_m2), v.x, age));
-            let y =
-                fuse2(Estimate::new(pos.y, mse_pos.y), aged(Estimate::new(fix.y_m, fix.mse_y_m2), v.y, age));
-            (pos.x, pos.y, mse_pos.x, mse_pos.y) = (x.value, y.value, x.mse, y.mse);
-            yaw = fuse2_angle(yaw, aged(Estimate::new(fix.yaw_rad, fix.mse_yaw_rad2), yaw_rate, age));
-            fused = fused.with(SensorKind::Landmarks);
+            let (fx, fy) = (
+                aged(Estimate::new(fix.x_m, fix.mse_x_m2), v.x, age),
+                aged(Estimate::new(fix.y_m, fix.mse_y_m2), v.y, age),
+            );
+            let (ex, ey) = (fx.value - pos.x, fy.value - pos.y);
+            // The paper's method as printed fuses every fix: no gate.
+            let d2 =
+                if paper { 0.0 } else { ex * ex / (fx.mse + mse_pos.x) + ey * ey / (fy.mse + mse_pos.y) };
+            match self.gates[1].check(input.t_nanos, d2, gate::CHI2_2DOF * gate::POSITION_MSE_UNDERESTIMATE) {
+                Verdict::Gated => {}
+                verdict => {
+                    let fyaw = aged(Estimate::new(fix.yaw_rad, fix.mse_yaw_rad2), yaw_rate, age);
+                    if verdict == Verdict::Reaccept {
+                        mse_pos.x += ex * ex;
+                        mse_pos.y += ey * ey;
+                        yaw.mse += sq(angle_diff(fyaw.value, yaw.value));
+                    }
+                    let share = if mse_pos.x > 0.0 { (self.unobserved_m2 / mse_pos.x).min(1.0) } else { 0.0 };
+                    let x = fuse2(Estimate::new(pos.x, mse_pos.x), fx);
+                    let y = fuse2(Estimate::new(pos.y, mse_pos.y), fy);
+                    // The unobserved part of the correction moved the robot along the ground:
+                    // z follows the plane whose normal is the body's z axis (beyond the paper).
+                    let n = self.t.column(2);
+                    if share > 0.0 && n[2].abs() > 0.1 {
+                        pos.z -= share * (n[0] * (x.value - pos.x) + n[1] * (y.value - pos.y)) / n[2];
+                    }
+                    self.unobserved_m2 = 0.0;
+                    (pos.x, pos.y, mse_pos.x, mse_pos.y) = (x.value, y.value, x.mse, y.mse);
+                    yaw = fuse2_angle(yaw, fyaw);
+                    fused = fused.with(SensorKind::Landmarks);
+                }
+            }
         }
 
         // Step 6: the new T from the fused angles and position by (1); MSE(T) by (8) on (1).
@@ -396,6 +452,10 @@ impl Estimator for MseFusion {
 
     fn pose(&self) -> PoseMse {
         self.pose
+    }
+
+    fn screens_magnetometer(&self) -> bool {
+        self.p.variant != Variant::Paper
     }
 }
 

@@ -25,6 +25,7 @@ pub struct TickCounter {
     bits: u32,
     last_raw: Option<i64>,
     total: i64,
+    wraps: u64,
 }
 
 /// Why a counter reading cannot be taken.
@@ -61,7 +62,7 @@ impl TickCounter {
     /// A width other than 16, 32 or 64.
     pub const fn new(bits: u32) -> Result<Self, TickError> {
         match bits {
-            16 | 32 | 64 => Ok(Self { bits, last_raw: None, total: 0 }),
+            16 | 32 | 64 => Ok(Self { bits, last_raw: None, total: 0, wraps: 0 }),
             _ => Err(TickError::Width(bits)),
         }
     }
@@ -91,8 +92,16 @@ impl TickCounter {
             let half = m >> 1;
             (d % m + m + half) % m - half
         };
+        if raw.checked_sub(last) != Some(d) {
+            self.wraps += 1;
+        }
         self.total = self.total.wrapping_add(d);
         Ok(self.total)
+    }
+
+    /// How many times the counter has wrapped around so far.
+    pub const fn wraps(&self) -> u64 {
+        self.wraps
     }
 }
 
@@ -411,6 +420,7 @@ mod tests {
         assert_eq!(c.unwrap(-2_147_483_000), Ok(2_147_484_296));
         // ... and back.
         assert_eq!(c.unwrap(2_147_483_600), Ok(2_147_483_600));
+        assert_eq!(c.wraps(), 2, "forward through the wrap and back");
         // An unsigned 16-bit counter going backwards through 0 → 65535.
         let mut c = TickCounter::new(16).unwrap();
         assert_eq!(c.unwrap(3), Ok(3));

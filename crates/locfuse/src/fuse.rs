@@ -5,8 +5,9 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use locfuse_core::estimator::Secs;
 use locfuse_core::estimator::{LastPerStamp, StreamParams};
-use locfuse_core::{Measurement, SensorKind, SensorSet, StepOutput, Stream};
+use locfuse_core::{Measurement, Rejection, SensorKind, SensorSet, StepOutput, Stream};
 use nalgebra::{Rotation3, UnitQuaternion};
 
 use crate::log::write::{AtomicFile, push_secs, secs_text};
@@ -57,6 +58,8 @@ pub struct Summary {
     pub warnings: Vec<String>,
     /// The gyro bias subtracted (rad/s), when `robot.toml` configures one or a rest calibration.
     pub gyro_bias_rad_per_s: Option<[f64; 3]>,
+    /// Per sensor, in the order of [`SensorKind::ALL`]: samples used, gated, rejected.
+    pub counts: [locfuse_core::estimator::SensorCounts; 5],
 }
 
 /// Anything that stops a fusion run.
@@ -274,6 +277,7 @@ pub fn fuse(
         err: None,
     };
     let mut gaps = GapWatch::new(opts.gap_limit_s);
+    let mut episodes = Episodes::default();
     let paths: Vec<PathBuf> = (0..log.files().len()).map(|i| log.source_path(i).to_path_buf()).collect();
     // Two threads: one parses the files, the other fuses and writes; batches through a bounded
     // channel keep the memory constant.
@@ -317,11 +321,16 @@ pub fn fuse(
                         return Err(e.into());
                     }
                     if let Err(rej) = r {
-                        push_warning(
-                            &mut summary,
-                            rej.reason(),
-                            format!("{}:{line}: rejected: {rej}", paths[src].display()),
-                        );
+                        let episodic =
+                            matches!(rej, Rejection::MagDisturbed { .. } | Rejection::GyroSaturated { .. });
+                        match rej.t_nanos() {
+                            Some(t) if episodic => episodes.see(rej.reason(), t, &paths[src]),
+                            _ => push_warning(
+                                &mut summary,
+                                rej.reason(),
+                                format!("{}:{line}: {}: {rej}", paths[src].display(), rej_word(&rej)),
+                            ),
+                        }
                     }
                 }
             }
@@ -334,6 +343,26 @@ pub fn fuse(
             summary.rows = out.written;
             Ok(reader.join().unwrap_or_default())
         })?;
+    summary.counts = stream.counts();
+    for (reason, file, list) in episodes.0 {
+        for (k, (a, b, n)) in list.iter().enumerate() {
+            if k == 5 {
+                summary.warnings.push(format!(
+                    "{}: {reason}: {} more episodes",
+                    file.display(),
+                    list.len() - 5
+                ));
+                break;
+            }
+            summary.warnings.push(format!(
+                "{}: {reason} from {} s to {} s ({n} samples not used)",
+                file.display(),
+                Secs(*a),
+                Secs(*b)
+            ));
+        }
+        summary.rejected.insert(reason.to_owned(), list.iter().map(|e| e.2).sum());
+    }
     if let Some(w) = speed_window_notice(speed_window_default, sp.speed_window, gaps.odometry_interval_s()) {
         summary.warnings.push(w);
     }
@@ -426,6 +455,39 @@ struct Batch {
     total: u64,
 }
 
+/// "gated" for samples an estimator did not use, "rejected" for the others.
+fn rej_word(r: &Rejection) -> &'static str {
+    if matches!(r, Rejection::Gated { .. }) { "gated" } else { "rejected" }
+}
+
+/// One run of rejections: first and last stamp (ns), how many.
+type Episode = (i64, i64, u64);
+
+/// Runs of one kind of rejection (a disturbed field, a saturated gyro), merged while less than
+/// [`EPISODE_GAP_S`] apart: `(reason, file, runs)`.
+#[derive(Default)]
+struct Episodes(Vec<(&'static str, PathBuf, Vec<Episode>)>);
+
+/// Rejections of one kind closer than this (s) belong to one episode.
+const EPISODE_GAP_S: f64 = 1.0;
+
+impl Episodes {
+    fn see(&mut self, reason: &'static str, t: i64, file: &Path) {
+        let i = self.0.iter().position(|(r, _, _)| *r == reason).unwrap_or_else(|| {
+            self.0.push((reason, file.to_path_buf(), Vec::new()));
+            self.0.len() - 1
+        });
+        let list = &mut self.0[i].2;
+        match list.last_mut() {
+            Some((_, last, n)) if (t - *last) as f64 * 1e-9 <= EPISODE_GAP_S => {
+                *last = t;
+                *n += 1;
+            }
+            _ => list.push((t, t, 1)),
+        }
+    }
+}
+
 fn push_warning(s: &mut Summary, kind: &str, text: String) {
     let n = s.rejected.entry(kind.to_owned()).or_insert(0);
     *n += 1;
@@ -437,22 +499,21 @@ fn push_warning(s: &mut Summary, kind: &str, text: String) {
 /// Watches each stream for gaps.
 struct GapWatch {
     limit_s: f64,
-    first: [Option<i64>; 4],
     last: [Option<i64>; 4],
-    count: [u64; 4],
+    /// Sum (s) and count of the intervals that are not gaps.
+    intervals: [(f64, u64); 4],
     usual_s: [Option<f64>; 4],
 }
 
 impl GapWatch {
     fn new(limit_s: f64) -> Self {
-        Self { limit_s, first: [None; 4], last: [None; 4], count: [0; 4], usual_s: [None; 4] }
+        Self { limit_s, last: [None; 4], intervals: [(0.0, 0); 4], usual_s: [None; 4] }
     }
 
-    /// The mean interval of the odometry stream (s), once it has two samples.
+    /// The mean interval of the odometry stream (s) outside its gaps.
     fn odometry_interval_s(&self) -> Option<f64> {
-        let (first, last) = (self.first[0]?, self.last[0]?);
-        (self.count[0] >= 2 && last > first)
-            .then(|| (last - first) as f64 * 1e-9 / (self.count[0] - 1) as f64)
+        let (sum, n) = self.intervals[0];
+        (n > 0 && sum > 0.0).then(|| sum / n as f64)
     }
 
     fn see(&mut self, m: &Measurement, t: i64, path: &Path) -> Option<String> {
@@ -462,8 +523,6 @@ impl GapWatch {
             Measurement::Mag { .. } => 2,
             Measurement::Landmark(_) => 3,
         };
-        self.count[i] += 1;
-        self.first[i].get_or_insert(t);
         let prev = self.last[i].replace(t)?;
         let gap = (t - prev) as f64 * 1e-9;
         let usual = *self.usual_s[i].get_or_insert(gap);
@@ -471,6 +530,10 @@ impl GapWatch {
             self.usual_s[i] = Some(gap);
         }
         let limit = if i < 2 { self.limit_s } else { self.limit_s.max(5.0 * usual) };
+        if gap <= limit {
+            self.intervals[i].0 += gap;
+            self.intervals[i].1 += 1;
+        }
         (gap > limit).then(|| {
             let what = if i < 2 { "; the sensor is treated as failed during it" } else { "" };
             format!("{}: a gap of {gap:.3} s before t = {} s{what}", path.display(), secs_text(t))

@@ -493,6 +493,15 @@ fn fuse(
     for w in &summary.warnings {
         eprintln!("warning: {w}");
     }
+    let per_sensor: Vec<String> = locfuse_core::SensorKind::ALL
+        .iter()
+        .zip(summary.counts)
+        .filter(|(k, c)| summary.sensors.contains(**k) && (c.used + c.gated + c.rejected) > 0)
+        .map(|(k, c)| format!("{k} {} used, {} gated, {} rejected", c.used, c.gated, c.rejected))
+        .collect();
+    if !per_sensor.is_empty() {
+        eprintln!("samples: {}", per_sensor.join("; "));
+    }
     if let Some([x, y, z]) = summary.gyro_bias_rad_per_s {
         eprintln!("gyro bias subtracted: [{x:.5}, {y:.5}, {z:.5}] rad/s");
     }

@@ -52,6 +52,12 @@ impl Estimator for AnyEstimator {
             Self::Ekf(e) => e.pose(),
         }
     }
+    fn screens_magnetometer(&self) -> bool {
+        match self {
+            Self::Mse(e) => e.screens_magnetometer(),
+            Self::Ekf(e) => e.screens_magnetometer(),
+        }
+    }
 }
 
 /// The fusion method's parameters from `robot.toml` (absent sections keep their defaults:
@@ -111,6 +117,9 @@ pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
             .robot
             .and_then(|r| r.max_wheel_speed_m_per_s)
             .unwrap_or(StreamParams::default().max_wheel_speed_m_per_s),
+        mag_field_ut: robot.magnetometer.and_then(|m| m.field_ut).unwrap_or(0.0),
+        mag_inclination_rad: robot.magnetometer.map(|m| m.inclination_rad),
+        gyro_range_rad_per_s: robot.gyro.and_then(|g| g.range_rad_per_s).unwrap_or(f64::INFINITY),
         ..StreamParams::default()
     }
 }

@@ -39,6 +39,7 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             rms_rad_per_s: c.gyro.rms_error(),
             bias_rad_per_s: None,
             rest_calibration_s: None,
+            range_rad_per_s: Some(c.gyro.range),
         }),
         accelerometer: Some(AccelSection {
             rms_m_per_s2: c.accel.rms_error(),
@@ -50,6 +51,7 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             rms_ut: c.mag.rms_error(),
             inclination_rad: c.field_inclination_rad,
             declination_rad: c.field_declination_rad,
+            field_ut: Some(c.field_total_ut),
         }),
         landmarks: Some(LandmarkSection {
             position_rms_m: c.landmark_position_rms_m,

@@ -478,7 +478,7 @@ fn a_default_speed_window_that_does_not_fit_the_odometry_rate_is_noticed() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("speed_window: the default 3 samples span 0.060 s")
-            && err.contains("set speed_window = 8"),
+            && err.contains("set speed_window = 7"),
         "{err}"
     );
     // The simulator's 20 Hz fits (0.15 s), and a window set in robot.toml is the user's choice.

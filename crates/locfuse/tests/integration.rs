@@ -2,6 +2,7 @@
 
 mod broad;
 mod cli;
+mod faults;
 mod fuse;
 mod output;
 mod reproduce;

@@ -37,3 +37,12 @@ pub fn simulated_log(duration: &str, extra: &[&str]) -> tempfile::TempDir {
     ok(&[&["simulate", "--duration", duration, "--seed", "3", "--out", out, "--force"], extra].concat());
     dir
 }
+
+/// A simulated log of `duration` seconds with extra options and a seed.
+pub fn simulated_log_with(duration: &str, extra: &[&str], seed: u64) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let out = dir.path().to_str().expect("UTF-8 path");
+    let seed = seed.to_string();
+    ok(&[&["simulate", "--duration", duration, "--seed", &seed, "--out", out, "--force"], extra].concat());
+    dir
+}

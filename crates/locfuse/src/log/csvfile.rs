@@ -161,6 +161,10 @@ impl CsvFile {
     pub fn path(&self) -> &Path {
         &self.path
     }
+    /// The stamp of the last row read (ns).
+    pub fn last_stamp(&self) -> Option<i64> {
+        self.last_t
+    }
     /// The 1-based line of the last row read.
     pub fn line(&self) -> u64 {
         self.line

@@ -138,6 +138,7 @@ fn tick_distances(
     k: f64,
     counters: &mut (TickCounter, TickCounter),
     file: &CsvFile,
+    warnings: &mut Vec<String>,
 ) -> Result<(f64, f64), LogError> {
     let count = |j: usize, c: &mut TickCounter| -> Result<f64, LogError> {
         let x = v[j];
@@ -148,7 +149,18 @@ fn tick_distances(
         let n = c.unwrap(x as i64).map_err(|e| file.field_error(j + 1, e.to_string()))?;
         Ok(n as f64 * k)
     };
-    Ok((count(0, &mut counters.0)?, count(1, &mut counters.1)?))
+    let wraps = counters.0.wraps() + counters.1.wraps();
+    let d = (count(0, &mut counters.0)?, count(1, &mut counters.1)?);
+    // The first wrap of each counter is told; 16-bit counters wrap all the time.
+    if counters.0.wraps() + counters.1.wraps() > wraps && wraps < 2 {
+        warnings.push(format!(
+            "{}:{}: an encoder counter wrapped at t = {} s (unwrapped)",
+            file.path().display(),
+            file.line(),
+            locfuse_core::estimator::Secs(file.last_stamp().unwrap_or_default())
+        ));
+    }
+    Ok(d)
 }
 
 /// One source file and its next sample.
@@ -200,7 +212,8 @@ pub struct LogDir {
     counters: (TickCounter, TickCounter),
     /// Detections whose id is not in the map, and why (the first few).
     pub rejected_markers: u64,
-    /// The first few of them, with file and line.
+    /// Warnings of the reader with file and line: the first few unknown mark ids, the first
+    /// wrap of each encoder counter.
     pub marker_warnings: Vec<String>,
 }
 
@@ -374,7 +387,8 @@ impl LogDir {
                         .robot
                         .ok_or_else(|| s.file.row_error("[robot] is needed for encoder counts".into()))?;
                     let k = 2.0 * std::f64::consts::PI * r.wheel_radius_m / r.ticks_per_turn;
-                    let (l, r) = tick_distances(&v, k, &mut self.counters, &s.file)?;
+                    let (l, r) =
+                        tick_distances(&v, k, &mut self.counters, &s.file, &mut self.marker_warnings)?;
                     Measurement::Odometry { left_m: l, right_m: r }
                 }
                 Kind::Imu => {

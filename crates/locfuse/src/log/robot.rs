@@ -51,6 +51,10 @@ pub struct GyroSection {
     /// it is taken as the bias. Optional, default 0 (off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rest_calibration_s: Option<f64>,
+    /// Full scale of the gyro (rad/s): a sample at it is saturated and not used. Optional,
+    /// default none (no check).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_rad_per_s: Option<f64>,
 }
 
 /// `[accelerometer]`.
@@ -96,6 +100,10 @@ pub struct MagSection {
     pub inclination_rad: f64,
     /// Declination: magnetic north east of the map's north (rad).
     pub declination_rad: f64,
+    /// Magnitude of the undisturbed Earth field (µT): samples far from it are a disturbed
+    /// field and not used. Optional, default: learned from the first 20 samples.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field_ut: Option<f64>,
 }
 
 /// `[landmarks]`: noise of the pose fixes in `landmarks.csv`.
@@ -241,6 +249,10 @@ pub mod ranges {
     pub const GYRO_BIAS_RAD_PER_S: (f64, f64) = (-10.0, 10.0);
     /// `[gyro] rest_calibration_s`.
     pub const DURATION_S: (f64, f64) = (0.0, 3600.0);
+    /// `[gyro] range_rad_per_s`.
+    pub const GYRO_RANGE_RAD_PER_S: (f64, f64) = (0.1, 1000.0);
+    /// `[magnetometer] field_ut`: the Earth field is 22–67 µT; a robot's steel may scale it.
+    pub const FIELD_UT: (f64, f64) = (1.0, 1000.0);
     /// `[accelerometer] rms_m_per_s2`.
     pub const ACCEL_RMS_M_PER_S2: (f64, f64) = (1e-6, 100.0);
     /// `[accelerometer] own_accel_bound_m_per_s2`.
@@ -368,6 +380,9 @@ impl RobotConfig {
                 c.within("gyro", "bias_rad_per_s", b, r::GYRO_BIAS_RAD_PER_S)?;
             }
             c.within("gyro", "rest_calibration_s", g.rest_calibration_s.unwrap_or(0.0), r::DURATION_S)?;
+            if let Some(v) = g.range_rad_per_s {
+                c.within("gyro", "range_rad_per_s", v, r::GYRO_RANGE_RAD_PER_S)?;
+            }
         }
         if let Some(a) = &self.accelerometer {
             c.within("accelerometer", "rms_m_per_s2", a.rms_m_per_s2, r::ACCEL_RMS_M_PER_S2)?;
@@ -383,6 +398,9 @@ impl RobotConfig {
             let half = std::f64::consts::FRAC_PI_2;
             c.within("magnetometer", "inclination_rad", m.inclination_rad, (-half, half))?;
             c.within("magnetometer", "declination_rad", m.declination_rad, r::ANGLE_RAD)?;
+            if let Some(v) = m.field_ut {
+                c.within("magnetometer", "field_ut", v, r::FIELD_UT)?;
+            }
         }
         if let Some(l) = &self.landmarks {
             c.within("landmarks", "position_rms_m", l.position_rms_m, r::FIX_RMS_M)?;

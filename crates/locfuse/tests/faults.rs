@@ -1,0 +1,218 @@
+//! Faults that happen on real robots, injected into a simulated log (slope30, 60 s): each must
+//! give exit 0, a finite estimate, a warning that names the fault and its time, and an error
+//! over the last 10 s within 2× the clean run's + 20 mm / 20 mrad, for both estimators.
+//!
+//! `cargo test --release -p locfuse --test integration faults -- --nocapture` prints the table
+//! of docs/reliability.md.
+
+use std::fmt::Write as _;
+use std::fs;
+use std::path::Path;
+
+use serde_json::Value;
+
+use crate::util::{locfuse, ok, simulated_log_with};
+
+fn p(path: &Path) -> &str {
+    path.to_str().expect("UTF-8 path")
+}
+
+/// Metres per encoder count of the simulated e-puck.
+const PER_TICK_M: f64 = 2.0 * std::f64::consts::PI * 0.0205 / 1000.0;
+
+/// Rewrite the data rows of `file` in `dir` with `edit(t, fields)`; `None` drops the row.
+fn edit_rows(
+    dir: &Path,
+    file: &str,
+    header: Option<&str>,
+    edit: impl Fn(f64, &[f64]) -> Option<Vec<String>>,
+) {
+    let path = dir.join(file);
+    let text = fs::read_to_string(&path).expect("the file");
+    let mut out = String::new();
+    for (i, l) in text.lines().enumerate() {
+        if i == 0 {
+            writeln!(out, "{}", header.unwrap_or(l)).expect("a test step");
+            continue;
+        }
+        let (t_text, _) = l.split_once(',').expect("a row");
+        let v: Vec<f64> = l.split(',').map(|x| x.parse().expect("a number")).collect();
+        if let Some(f) = edit(v[0], &v[1..]) {
+            writeln!(out, "{t_text},{}", f.join(",")).expect("a test step");
+        }
+    }
+    fs::write(&path, out).expect("written");
+}
+
+fn keep(v: &[f64]) -> Vec<String> {
+    v.iter().map(ToString::to_string).collect()
+}
+
+/// Odometry as 32-bit tick counters that start `offset` counts below the wrap.
+fn as_ticks(dir: &Path, offset: i64, glitch_at_s: Option<f64>) {
+    edit_rows(dir, "odometry.csv", Some("t,ticks_left,ticks_right"), |t, v| {
+        let wrap = |n: i64| (n + (1 << 31)).rem_euclid(1 << 32) - (1 << 31);
+        let start = (1i64 << 31) - 1 - offset;
+        #[expect(clippy::cast_possible_truncation, reason = "a few thousand counts")]
+        let c = |d: f64| start + (d / PER_TICK_M).round() as i64;
+        let (l, mut r) = (c(v[0]), c(v[1]));
+        if glitch_at_s.is_some_and(|g| (t - g).abs() < 1e-6) {
+            r += 1_000_000;
+        }
+        Some(vec![wrap(l).to_string(), wrap(r).to_string()])
+    });
+}
+
+struct Fault {
+    name: &'static str,
+    inject: fn(&Path),
+    /// Words the warnings must contain (the fault and its time).
+    warning: &'static [&'static str],
+}
+
+const FAULTS: &[Fault] = &[
+    Fault {
+        name: "32-bit tick counter wraps",
+        inject: |d| as_ticks(d, 50, None),
+        warning: &["counter wrapped at t = ", "odometry.csv"],
+    },
+    Fault {
+        name: "one tick sample jumps by 1e6",
+        inject: |d| as_ticks(d, 1_000_000_000, Some(30.0)),
+        warning: &["implausible wheel speed", "at 30.0 s"],
+    },
+    Fault {
+        name: "magnetometer +200 µT for 10 s",
+        inject: |d| {
+            edit_rows(d, "magnetometer.csv", None, |t, v| {
+                let mut v = v.to_vec();
+                if (20.0..30.0).contains(&t) {
+                    v[0] += 200.0;
+                }
+                Some(keep(&v))
+            });
+        },
+        warning: &["magnetic field disturbed", "from 20."],
+    },
+    Fault {
+        name: "gyro saturated (34.9 rad/s) for 1 s",
+        inject: |d| {
+            edit_rows(d, "imu.csv", None, |t, v| {
+                let mut v = v.to_vec();
+                if (30.0..31.0).contains(&t) {
+                    v[2] = 34.906_585;
+                }
+                Some(keep(&v))
+            });
+        },
+        warning: &["gyro saturated", "from 30.0"],
+    },
+    Fault {
+        name: "odometry silent 30 s",
+        inject: |d| edit_rows(d, "odometry.csv", None, |t, v| (!(20.0..50.0).contains(&t)).then(|| keep(v))),
+        warning: &["odometry.csv", "gap of 30.0"],
+    },
+    Fault {
+        name: "one landmark fix 5 m off",
+        inject: |d| {
+            edit_rows(d, "landmarks.csv", None, |t, v| {
+                let mut v = v.to_vec();
+                if (t - 30.0).abs() < 1e-6 {
+                    v[0] += 5.0;
+                }
+                Some(keep(&v))
+            });
+        },
+        warning: &["landmark fix at 30.0 s", "gated"],
+    },
+    Fault {
+        name: "IMU silent 10 s",
+        inject: |d| edit_rows(d, "imu.csv", None, |t, v| (!(20.0..30.0).contains(&t)).then(|| keep(v))),
+        warning: &["imu.csv", "gap of 10.0"],
+    },
+    Fault {
+        name: "landmarks silent 30 s",
+        inject: |d| edit_rows(d, "landmarks.csv", None, |t, v| (!(20.0..50.0).contains(&t)).then(|| keep(v))),
+        warning: &["landmarks.csv", "gap of 3"],
+    },
+];
+
+/// Position (m) and yaw (rad) RMSE over the last 10 s, and the warnings.
+fn run(dir: &Path, method: &str) -> (f64, f64, String) {
+    let est = dir.join(format!("est-{method}.csv"));
+    let o = locfuse(&["fuse", p(dir), "--method", method, "--out", p(&est)], None);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{method}: {err}");
+    let text = fs::read_to_string(&est).expect("a test step");
+    assert!(
+        text.lines().skip(1).all(|l| l.split(',').all(|x| x.parse::<f64>().is_ok_and(f64::is_finite))),
+        "{method}: a non-finite value in the estimate"
+    );
+    let truth = fs::read_to_string(dir.join("ground_truth.csv")).expect("a test step");
+    let last: String = truth
+        .lines()
+        .enumerate()
+        .filter(|(i, l)| {
+            *i == 0 || l.split(',').next().expect("a test step").parse::<f64>().expect("a test step") >= 50.0
+        })
+        .fold(String::new(), |mut acc, (_, l)| {
+            acc.push_str(l);
+            acc.push('\n');
+            acc
+        });
+    let last_path = dir.join("truth-last-10s.csv");
+    fs::write(&last_path, last).expect("a test step");
+    let m: Value =
+        serde_json::from_str(&ok(&["eval", "--truth", p(&last_path), "--estimate", p(&est), "--json"]))
+            .expect("a test step");
+    (m["rmse_xyz_m"].as_f64().expect("a test step"), m["rmse_yaw_rad"].as_f64().expect("a test step"), err)
+}
+
+#[test]
+fn faults_are_reported_and_ridden_through() {
+    let clean = simulated_log_with("60", &["--scenario", "slope30"], 5);
+    let base: Vec<(f64, f64)> = ["mse", "ekf"]
+        .iter()
+        .map(|m| {
+            let (x, y, _) = run(clean.path(), m);
+            (x, y)
+        })
+        .collect();
+    let mut table = String::from(
+        "| fault | mse: position, yaw (last 10 s) | ekf: position, yaw (last 10 s) |\n|---|---|---|\n",
+    );
+    writeln!(
+        table,
+        "| none (clean) | {:.1} mm, {:.1} mrad | {:.1} mm, {:.1} mrad |",
+        1e3 * base[0].0,
+        1e3 * base[0].1,
+        1e3 * base[1].0,
+        1e3 * base[1].1
+    )
+    .expect("a test step");
+    let mut failures = Vec::new();
+    for f in FAULTS {
+        let dir = simulated_log_with("60", &["--scenario", "slope30"], 5);
+        (f.inject)(dir.path());
+        let mut cells = Vec::new();
+        for (k, method) in ["mse", "ekf"].iter().enumerate() {
+            let (x, y, warnings) = run(dir.path(), method);
+            let (lim_x, lim_y) = (2.0 * base[k].0 + 0.020, 2.0 * base[k].1 + 0.020);
+            let pass = x <= lim_x && y <= lim_y;
+            let warned = f.warning.iter().all(|w| warnings.contains(w));
+            cells.push(format!(
+                "{:.1} mm, {:.1} mrad{}{}",
+                1e3 * x,
+                1e3 * y,
+                if pass { "" } else { " **(over the target)**" },
+                if warned { "" } else { " **(no warning)**" }
+            ));
+            if !pass || !warned {
+                failures.push(format!("{} / {method}: {:.4} m (≤ {lim_x:.4}), {:.4} rad (≤ {lim_y:.4}), warned {warned}:\n{warnings}", f.name, x, y));
+            }
+        }
+        writeln!(table, "| {} | {} | {} |", f.name, cells[0], cells[1]).expect("a test step");
+    }
+    println!("{table}");
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
