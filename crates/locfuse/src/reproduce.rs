@@ -9,7 +9,7 @@ use locfuse_sim::{Scenario, SimConfig, Simulator};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::run::{ErrorSums, measurement, run_sim};
+use crate::run::{Consistency, ErrorSums, measurement, run_sim};
 use crate::setup::{Method, estimator, stream_params};
 use crate::simulate::robot_config;
 
@@ -132,6 +132,21 @@ pub struct Report {
     pub tables: Vec<Table>,
     /// Table 6, if timed.
     pub timing: Option<Timing>,
+    /// How honest each method's reported uncertainty is on Table 4's runs with every sensor.
+    pub consistency: Vec<ConsistencyOut>,
+}
+
+/// The consistency of one method (the `consistency` entries of the JSON).
+#[derive(Clone, Debug, Serialize)]
+pub struct ConsistencyOut {
+    /// The method.
+    pub method: &'static str,
+    /// Steps compared (after each run's first second).
+    pub steps: u64,
+    /// Shares of the steps whose true error lies within 3 reported σ, in x, y and yaw.
+    pub within_3_sigma_x_y_yaw: [f64; 3],
+    /// Mean NEES of (x, y, ψ) with the reported variances (3 when consistent).
+    pub nees_x_y_yaw: f64,
 }
 
 /// The parameters fitted to the odometer-only row of Table 4.
@@ -149,6 +164,26 @@ pub fn config(scenario: Scenario, opts: &Options) -> Result<SimConfig, String> {
     Ok(cfg)
 }
 
+/// The consistency of each method, merged over the runs (in job order).
+fn consistency_out(results: &[(Vec<ErrorSums>, Vec<Consistency>)]) -> Vec<ConsistencyOut> {
+    let mut merged = vec![Consistency::default(); METHODS.len()];
+    for (_, cons) in results {
+        for (a, b) in merged.iter_mut().zip(cons) {
+            a.merge(b);
+        }
+    }
+    METHODS
+        .iter()
+        .zip(&merged)
+        .map(|(m, c)| ConsistencyOut {
+            method: m.name(),
+            steps: c.n,
+            within_3_sigma_x_y_yaw: c.coverage(),
+            nees_x_y_yaw: c.nees(),
+        })
+        .collect()
+}
+
 /// Run the reproduction; `progress(done, total)` after each trajectory.
 ///
 /// # Errors
@@ -163,20 +198,27 @@ pub fn reproduce(opts: &Options, progress: &(dyn Fn(u64, u64) + Sync)) -> Result
     let done = AtomicU64::new(0);
     // Each job is deterministic in its own seed; results are collected in job order and summed
     // in that order, so the thread count cannot change a bit of the output.
-    let results: Vec<Vec<ErrorSums>> = jobs
+    let results: Vec<(Vec<ErrorSums>, Vec<Consistency>)> = jobs
         .par_iter()
         .map(|&(s, r, k)| {
+            let mut cons = vec![Consistency::default(); METHODS.len()];
+            let with_all = s == 0 && r == 4;
             let sums = run_sim(
                 &cfgs[s],
                 opts.seed.wrapping_add(k),
                 SensorSet::cumulative(r + 1),
                 &METHODS,
-                |_, _, _| (),
+                |i, o, tr| {
+                    if with_all {
+                        cons[i].add(o, tr);
+                    }
+                },
             );
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
-            sums
+            (sums, cons)
         })
         .collect();
+    let consistency = consistency_out(&results);
     let mut tables = Vec::new();
     for (s, cfg) in cfgs.iter().enumerate() {
         let slope_deg = if s == 0 { 0.0 } else { (cfg.plane_slope_rad.to_degrees() * 1e6).round() / 1e6 };
@@ -184,7 +226,7 @@ pub fn reproduce(opts: &Options, progress: &(dyn Fn(u64, u64) + Sync)) -> Result
         for (r, name) in SENSOR_ROWS.iter().enumerate() {
             for (m, method) in METHODS.iter().enumerate() {
                 let mut acc = [0.0; 4];
-                for (job, res) in jobs.iter().zip(&results) {
+                for (job, (res, _)) in jobs.iter().zip(&results) {
                     if job.0 == s && job.1 == r {
                         let e = res[m].rmse();
                         for (a, v) in acc.iter_mut().zip([e.xyz_m, e.roll_rad, e.pitch_rad, e.yaw_rad]) {
@@ -239,7 +281,7 @@ pub fn reproduce(opts: &Options, progress: &(dyn Fn(u64, u64) + Sync)) -> Result
         parameters.push(ParamOut { name: name.into(), value, unit, source: "derived" });
     }
     let timing = (opts.record_s > 0.0).then(|| timing(&cfgs[0], opts.seed, opts.record_s, 1));
-    Ok(Report { parameters, tables, timing })
+    Ok(Report { parameters, tables, timing, consistency })
 }
 
 /// A record held in memory: the measurements of one simulation.
@@ -363,6 +405,20 @@ pub fn render(r: &Report, opts: &Options) -> String {
         s,
         "  mse = its consistent reading (the default of `locfuse fuse`). [paper] is the paper's EKF for ekf rows."
     );
+    let _ = writeln!(
+        s,
+        "\nConsistency - Table 4's runs with every sensor, after each run's first second: the share of steps whose"
+    );
+    let _ = writeln!(
+        s,
+        "true error lies within 3 reported sigma (consistent: about 0.997), and the mean NEES of (x, y, yaw) with"
+    );
+    let _ = writeln!(s, "the reported variances (consistent: 3):");
+    let _ = writeln!(s, "  {:<10} {:>8} {:>8} {:>8} {:>12}", "method", "x", "y", "yaw", "NEES");
+    for c in &r.consistency {
+        let [x, y, w] = c.within_3_sigma_x_y_yaw;
+        let _ = writeln!(s, "  {:<10} {x:>8.3} {y:>8.3} {w:>8.3} {:>12.1}", c.method, c.nees_x_y_yaw);
+    }
     if let Some(t) = &r.timing {
         let _ = writeln!(
             s,

@@ -25,6 +25,62 @@ pub struct ErrorSums {
     pub yaw: f64,
 }
 
+/// How honest an estimator's reported uncertainty is: over the compared steps after the first
+/// second, how often the true error lies within 3 reported standard deviations, and the mean
+/// normalised squared error of (x, y, ψ) with the reported variances (the NEES with a diagonal
+/// covariance; 3 for a consistent estimator with independent errors).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Consistency {
+    /// Steps compared.
+    pub n: u64,
+    /// Steps with |error| ≤ 3σ, in x, y and yaw.
+    pub within_3_sigma: [u64; 3],
+    /// Σ of the normalised squared errors of (x, y, ψ).
+    pub nees_sum: f64,
+}
+
+impl Consistency {
+    /// Add one comparison (steps in the first second are skipped: the start is known exactly).
+    pub fn add(&mut self, est: &StepOutput, truth: &TruthSample) {
+        if est.t_nanos <= 1_000_000_000 {
+            return;
+        }
+        let p = est.pose;
+        let e = [
+            p.position_m.x - truth.position_m.x,
+            p.position_m.y - truth.position_m.y,
+            angle_diff(p.attitude.yaw_rad, truth.attitude.yaw_rad),
+        ];
+        let var = [p.mse_position_m2.x, p.mse_position_m2.y, p.mse_attitude_rad2.yaw_rad];
+        self.n += 1;
+        for ((w, e), v) in self.within_3_sigma.iter_mut().zip(e).zip(var) {
+            if e * e <= 9.0 * v {
+                *w += 1;
+            }
+        }
+        self.nees_sum += e.iter().zip(var).map(|(e, v)| e * e / v.max(1e-300)).sum::<f64>();
+    }
+
+    /// Merge another run's figures.
+    pub fn merge(&mut self, o: &Self) {
+        self.n += o.n;
+        for (a, b) in self.within_3_sigma.iter_mut().zip(o.within_3_sigma) {
+            *a += b;
+        }
+        self.nees_sum += o.nees_sum;
+    }
+
+    /// The shares within 3σ in x, y and yaw.
+    pub fn coverage(&self) -> [f64; 3] {
+        self.within_3_sigma.map(|w| w as f64 / self.n.max(1) as f64)
+    }
+
+    /// The mean NEES of (x, y, ψ).
+    pub fn nees(&self) -> f64 {
+        self.nees_sum / self.n.max(1) as f64
+    }
+}
+
 /// RMS errors of one run, Eq. (82).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Rmse {

@@ -137,8 +137,17 @@ const FAULTS: &[Fault] = &[
     },
 ];
 
-/// Position (m) and yaw (rad) RMSE over the last 10 s, and the warnings.
-fn run(dir: &Path, method: &str) -> (f64, f64, String) {
+/// Position (m) and yaw (rad) RMSE over the whole run.
+fn whole_run(dir: &Path, est: &Path) -> (f64, f64) {
+    let truth = dir.join("ground_truth.csv");
+    let m: Value = serde_json::from_str(&ok(&["eval", "--truth", p(&truth), "--estimate", p(est), "--json"]))
+        .expect("a test step");
+    (m["rmse_xyz_m"].as_f64().expect("a test step"), m["rmse_yaw_rad"].as_f64().expect("a test step"))
+}
+
+/// Position (m) and yaw (rad) RMSE over the last 10 s, the same over the whole run, and the
+/// warnings.
+fn run(dir: &Path, method: &str) -> (f64, f64, (f64, f64), String) {
     let est = dir.join(format!("est-{method}.csv"));
     let o = locfuse(&["fuse", p(dir), "--method", method, "--out", p(&est)], None);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
@@ -165,29 +174,40 @@ fn run(dir: &Path, method: &str) -> (f64, f64, String) {
     let m: Value =
         serde_json::from_str(&ok(&["eval", "--truth", p(&last_path), "--estimate", p(&est), "--json"]))
             .expect("a test step");
-    (m["rmse_xyz_m"].as_f64().expect("a test step"), m["rmse_yaw_rad"].as_f64().expect("a test step"), err)
+    let whole = whole_run(dir, &est);
+    (
+        m["rmse_xyz_m"].as_f64().expect("a test step"),
+        m["rmse_yaw_rad"].as_f64().expect("a test step"),
+        whole,
+        err,
+    )
+}
+
+/// A table cell: position (mm) and yaw (mrad) RMSE.
+fn cell((x, y): (f64, f64)) -> String {
+    format!("{:.1} mm, {:.1} mrad", 1e3 * x, 1e3 * y)
 }
 
 #[test]
 fn faults_are_reported_and_ridden_through() {
     let clean = simulated_log_with("60", &["--scenario", "slope30"], 5);
-    let base: Vec<(f64, f64)> = ["mse", "ekf"]
+    let base: Vec<(f64, f64, (f64, f64))> = ["mse", "ekf"]
         .iter()
         .map(|m| {
-            let (x, y, _) = run(clean.path(), m);
-            (x, y)
+            let (x, y, w, _) = run(clean.path(), m);
+            (x, y, w)
         })
         .collect();
     let mut table = String::from(
-        "| fault | mse: position, yaw (last 10 s) | ekf: position, yaw (last 10 s) |\n|---|---|---|\n",
+        "| fault | mse: last 10 s | mse: whole run | ekf: last 10 s | ekf: whole run |\n|---|---|---|---|---|\n",
     );
     writeln!(
         table,
-        "| none (clean) | {:.1} mm, {:.1} mrad | {:.1} mm, {:.1} mrad |",
-        1e3 * base[0].0,
-        1e3 * base[0].1,
-        1e3 * base[1].0,
-        1e3 * base[1].1
+        "| none (clean) | {} | {} | {} | {} |",
+        cell((base[0].0, base[0].1)),
+        cell(base[0].2),
+        cell((base[1].0, base[1].1)),
+        cell(base[1].2)
     )
     .expect("a test step");
     let mut failures = Vec::new();
@@ -196,19 +216,22 @@ fn faults_are_reported_and_ridden_through() {
         (f.inject)(dir.path());
         let mut cells = Vec::new();
         for (k, method) in ["mse", "ekf"].iter().enumerate() {
-            let (x, y, warnings) = run(dir.path(), method);
+            let (x, y, whole, warnings) = run(dir.path(), method);
             let (lim_x, lim_y) = (2.0 * base[k].0 + 0.020, 2.0 * base[k].1 + 0.020);
             let pass = x <= lim_x && y <= lim_y;
             let warned = f.warning.iter().all(|w| warnings.contains(w));
             cells.push(format!(
-                "{:.1} mm, {:.1} mrad{}{}",
-                1e3 * x,
-                1e3 * y,
+                "{}{}{} | {}",
+                cell((x, y)),
                 if pass { "" } else { " **(over the target)**" },
-                if warned { "" } else { " **(no warning)**" }
+                if warned { "" } else { " **(no warning)**" },
+                cell(whole)
             ));
             if !pass || !warned {
-                failures.push(format!("{} / {method}: {:.4} m (≤ {lim_x:.4}), {:.4} rad (≤ {lim_y:.4}), warned {warned}:\n{warnings}", f.name, x, y));
+                failures.push(format!(
+                    "{} / {method}: {x:.4} m (≤ {lim_x:.4}), {y:.4} rad (≤ {lim_y:.4}), warned {warned}:\n{warnings}",
+                    f.name
+                ));
             }
         }
         writeln!(table, "| {} | {} | {} |", f.name, cells[0], cells[1]).expect("a test step");

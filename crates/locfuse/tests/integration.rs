@@ -4,6 +4,7 @@ mod broad;
 mod cli;
 mod faults;
 mod fuse;
+mod fuzz;
 mod output;
 mod reproduce;
 mod util;
