@@ -74,8 +74,8 @@ pub struct Ekf {
     x: Vector6<f64>,
     cov: Matrix6<f64>,
     field_dir_world: Vector3<f64>,
-    /// Gates of the magnetometer and of landmark fixes ([`crate::gate`]).
-    gates: [Gate; 2],
+    /// Gates of the magnetometer, of landmark fixes and of the accelerometer ([`crate::gate`]).
+    gates: [Gate; 3],
 }
 
 /// The Euler-rate matrix `E(φ, θ)` of Eq. (72) and its partial derivatives by φ and θ.
@@ -123,7 +123,7 @@ impl Ekf {
             x: Vector6::zeros(),
             cov: Matrix6::zeros(),
             field_dir_world: Vector3::new(ci * cd, ci * sd, si),
-            gates: [Gate::default(); 2],
+            gates: [Gate::default(); 3],
         };
         s.set_pose(initial);
         Ok(s)
@@ -300,7 +300,7 @@ impl Ekf {
     /// The accelerometer update (73): the gravity direction `−(a − own)/|a − own|` against
     /// `Rᵀ·e_z`; without odometry the noise grows with the own-acceleration bound, the norm
     /// deviation and the innovation, as in the fusion method. Returns whether it was applied.
-    fn update_accel(&mut self, a: &Vector3<f64>, own: Option<Vector3<f64>>) -> bool {
+    fn update_accel(&mut self, t_nanos: i64, a: &Vector3<f64>, own: Option<Vector3<f64>>) -> bool {
         let sp = self.p.sensors;
         let g = -(a - own.unwrap_or_else(Vector3::zeros));
         let n = g.norm();
@@ -329,7 +329,7 @@ impl Ekf {
             Vector3::zeros()
         };
         let r = Matrix3::from_diagonal(&(r0 + robust));
-        self.update(&e, &h, &r)
+        self.gated_update(2, t_nanos, &e, &h, &r, gate::CHI2_3DOF * gate::TILT_MSE_UNDERESTIMATE)
     }
 }
 
@@ -395,7 +395,7 @@ impl Estimator for Ekf {
 
         // Accelerometer (73), gravity direction with the own acceleration removed.
         if let Some(a) = input.accel_m_per_s2
-            && self.update_accel(&a, input.own_accel.map(|o| o.body_m_per_s2()))
+            && self.update_accel(input.t_nanos, &a, input.own_accel.map(|o| o.body_m_per_s2()))
         {
             fused = fused.with(SensorKind::Accel);
         }

@@ -352,6 +352,7 @@ impl Rejection {
             Self::MagDisturbed { .. } => "magnetic field disturbed",
             Self::GyroSaturated { .. } => "gyro saturated",
             Self::Gated { sensor: SensorKind::Landmarks, .. } => "landmark fix gated",
+            Self::Gated { sensor: SensorKind::Accel, .. } => "accelerometer sample gated",
             Self::Gated { .. } => "magnetometer sample gated",
         }
     }
@@ -634,8 +635,8 @@ pub struct Stream<E> {
     refused: Option<i64>,
     /// The field magnitude being learned: sum and count of the first samples' norms.
     mag_learn: (f64, u32),
-    /// Samples gated by the estimator since the last push (stamps of mag, landmark).
-    gated: (Option<i64>, Option<i64>),
+    /// Samples gated by the estimator since the last push (stamps of mag, landmark, accel).
+    gated: (Option<i64>, Option<i64>, Option<i64>),
     /// Per sensor (in [`SensorKind::ALL`]'s order): samples used, gated, rejected.
     counts: [SensorCounts; 5],
 }
@@ -674,7 +675,7 @@ impl<E: Estimator> Stream<E> {
             odo_jumped: None,
             refused: None,
             mag_learn: (0.0, 0),
-            gated: (None, None),
+            gated: (None, None, None),
             counts: [SensorCounts::default(); 5],
         }
     }
@@ -722,19 +723,21 @@ impl<E: Estimator> Stream<E> {
         }
         // Samples an estimator gated in the steps this push completed (they were counted as
         // used when they arrived).
-        let (gm, gl) = (self.gated.0.take(), self.gated.1.take());
-        for (g, k) in [(gm, SensorKind::Mag), (gl, SensorKind::Landmarks)] {
+        let (gm, gl, ga) = (self.gated.0.take(), self.gated.1.take(), self.gated.2.take());
+        for (g, k) in [(gm, SensorKind::Mag), (gl, SensorKind::Landmarks), (ga, SensorKind::Accel)] {
             if g.is_some() {
                 let c = &mut self.counts[k as usize];
                 c.used = c.used.saturating_sub(1);
                 c.gated += 1;
             }
         }
-        match (r, gl, gm) {
-            (Err(e), _, _) => Err(e),
-            (Ok(()), Some(t), _) => Err(Rejection::Gated { sensor: SensorKind::Landmarks, t_nanos: t }),
-            (Ok(()), None, Some(t)) => Err(Rejection::Gated { sensor: SensorKind::Mag, t_nanos: t }),
-            (Ok(()), None, None) => Ok(()),
+        let gated = [(gl, SensorKind::Landmarks), (gm, SensorKind::Mag), (ga, SensorKind::Accel)]
+            .into_iter()
+            .find_map(|(g, sensor)| g.map(|t_nanos| Rejection::Gated { sensor, t_nanos }));
+        match (r, gated) {
+            (Err(e), _) => Err(e),
+            (Ok(()), Some(g)) => Err(g),
+            (Ok(()), None) => Ok(()),
         }
     }
 
@@ -1089,6 +1092,9 @@ impl<E: Estimator> Stream<E> {
         let fused = self.estimator.step(input);
         if input.mag.is_some() && !fused.contains(SensorKind::Mag) {
             self.gated.0 = Some(input.t_nanos - secs_to_nanos(input.mag.map_or(0.0, |m| m.1)));
+        }
+        if input.accel_m_per_s2.is_some() && !fused.contains(SensorKind::Accel) {
+            self.gated.2 = Some(input.t_nanos);
         }
         if input.landmark.is_some() && !fused.contains(SensorKind::Landmarks) {
             self.gated.1 = Some(input.t_nanos - secs_to_nanos(input.landmark.map_or(0.0, |l| l.1)));

@@ -24,6 +24,11 @@ pub const CHI2_3DOF: f64 = 30.66;
 /// that it does not gate good fixes for its own over-confidence; the EKF's is not.
 pub const POSITION_MSE_UNDERESTIMATE: f64 = 40.0;
 
+/// The accelerometer gates (both estimators) are widened by this factor: the tilt's reported
+/// MSE is too small on the simulations of the reproduction too (`docs/reliability.md`), and at
+/// χ² alone a few good samples per run are gated. A shock or a bump of several m/s² still is.
+pub const TILT_MSE_UNDERESTIMATE: f64 = 40.0;
+
 /// After this long with every sample of a sensor gated, the next is re-accepted (s).
 pub const REACCEPT_AFTER_SECS: f64 = 3.0;
 

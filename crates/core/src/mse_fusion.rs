@@ -187,8 +187,9 @@ pub struct MseFusion {
     t2: Mat4,
     /// `MSE(T)`, rebuilt after every step by Eq. (8) on Eq. (1).
     m: Mat4,
-    /// Gates of the magnetometer heading and of landmark fixes ([`crate::gate`]).
-    gates: [Gate; 2],
+    /// Gates of the magnetometer heading, of landmark fixes and of the accelerometer's tilt
+    /// ([`crate::gate`]).
+    gates: [Gate; 3],
     /// Position MSE from unobserved motion ([`StepInput::position_noise_m2`]) since the last
     /// landmark fix (m²).
     unobserved_m2: f64,
@@ -208,7 +209,7 @@ impl MseFusion {
             t: Mat4::identity(),
             t2: Mat4::identity(),
             m: Mat4::zeros(),
-            gates: [Gate::default(); 2],
+            gates: [Gate::default(); 3],
             unobserved_m2: 0.0,
         };
         s.set_pose(initial);
@@ -373,9 +374,19 @@ impl Estimator for MseFusion {
         // gives the own acceleration; then α_aog, β_aog by (67)–(68).
         if let Some(a) = input.accel_m_per_s2 {
             let (ra, pa) = accel_tilt(p, &a, input.own_accel.as_ref(), roll, pitch);
-            roll = fuse2_angle(roll, ra);
-            pitch = fuse2_angle(pitch, pa);
-            fused = fused.with(SensorKind::Accel);
+            let (er, ep) = (angle_diff(ra.value, roll.value), angle_diff(pa.value, pitch.value));
+            let d2 = if paper { 0.0 } else { er * er / (ra.mse + roll.mse) + ep * ep / (pa.mse + pitch.mse) };
+            let verdict =
+                self.gates[2].check(input.t_nanos, d2, gate::CHI2_2DOF * gate::TILT_MSE_UNDERESTIMATE);
+            if verdict != Verdict::Gated {
+                if verdict == Verdict::Reaccept {
+                    roll.mse += er * er;
+                    pitch.mse += ep * ep;
+                }
+                roll = fuse2_angle(roll, ra);
+                pitch = fuse2_angle(pitch, pa);
+                fused = fused.with(SensorKind::Accel);
+            }
         }
         let (sc_roll, sc_pitch) = (sin_cos(roll.value), sin_cos(pitch.value));
 
@@ -591,6 +602,34 @@ mod tests {
         let (y1, y2) = (outs[0].pose.attitude.yaw_rad, outs[1].pose.attitude.yaw_rad);
         assert!(y1.abs() > 1e-3 && y2.abs() > y1.abs(), "{y1} {y2}");
         assert!(outs[1].pose.mse_attitude_rad2.yaw_rad < outs[0].pose.mse_attitude_rad2.yaw_rad);
+    }
+
+    #[test]
+    fn a_shock_is_gated_with_odometry_and_reported() {
+        // A robot at rest, level, with odometry and IMU; one accelerometer sample reads a
+        // lateral shock of 2 g. Without the gate it would tilt the estimate by several mrad.
+        let ms = 1_000_000;
+        let mut s = stream(Variant::Consistent, SensorSet::cumulative(3), origin(1e-6));
+        let imu = |a: Vector3<f64>| Measurement::Imu {
+            gyro_rad_per_s: Some(Vector3::zeros()),
+            accel_m_per_s2: Some(a),
+        };
+        let level = Vector3::new(0.0, 0.0, -G);
+        for k in 0..400 {
+            if k % 10 == 0 {
+                odo(k * 5 * ms, 0.0, 0.0, &mut s).unwrap();
+            }
+            s.push(k * 5 * ms + 1, &imu(level), |_| ()).unwrap();
+        }
+        let before = s.pose().attitude;
+        odo(2000 * ms, 0.0, 0.0, &mut s).unwrap();
+        s.push(2000 * ms + 1, &imu(Vector3::new(0.0, 2.0 * G, -G)), |_| ()).unwrap();
+        // The IMU sample waits for the odometer; the next odometry sample completes its step.
+        let r = odo(2050 * ms, 0.0, 0.0, &mut s);
+        assert!(matches!(r, Err(Rejection::Gated { sensor: SensorKind::Accel, .. })), "{r:?}");
+        let after = s.pose().attitude;
+        assert!((after.roll_rad - before.roll_rad).abs() < 1e-6, "{before:?} → {after:?}");
+        assert_eq!(s.counts()[SensorKind::Accel as usize].gated, 1);
     }
 
     proptest::proptest! {
