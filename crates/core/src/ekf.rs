@@ -255,6 +255,12 @@ impl Ekf {
     fn update(&mut self, innovation: &Vector3<f64>, h: &Mat3x6, r: &Matrix3<f64>) -> bool {
         let s = h * self.cov * h.transpose() + r; // (78)
         let Some(s_inv) = s.try_inverse() else { return false };
+        self.update_with(innovation, h, r, &s_inv);
+        true
+    }
+
+    /// [`Self::update`] with `S⁻¹` already computed.
+    fn update_with(&mut self, innovation: &Vector3<f64>, h: &Mat3x6, r: &Matrix3<f64>, s_inv: &Matrix3<f64>) {
         let k: Mat6x3 = self.cov * h.transpose() * s_inv; // (79)
         self.x += k * innovation; // (80)
         let ikh = Matrix6::identity() - k * h;
@@ -263,7 +269,6 @@ impl Ekf {
         self.cov = (p + p.transpose()) * 0.5;
         self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
         self.x[IDX_YAW] = wrap_angle(self.x[IDX_YAW]);
-        true
     }
 }
 
@@ -286,7 +291,10 @@ impl Ekf {
         let d2 = (e.transpose() * s_inv * e)[0];
         match self.gates[g].check(t_nanos, d2, threshold) {
             Verdict::Gated => false,
-            Verdict::Use => self.update(e, h, r),
+            Verdict::Use => {
+                self.update_with(e, h, r, &s_inv);
+                true
+            }
             Verdict::Reaccept => {
                 // Spread the squared innovation back onto the observed states: P += Hᵀ·diag(e²)·H
                 // (H's rows are unit or direction rows here, so this adds e² along each).
