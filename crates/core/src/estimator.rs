@@ -21,8 +21,20 @@
 //! - **Magnetometer samples and landmark fixes** are fused in the first step that ends at or
 //!   after their stamp; one stamped before the estimator's time (camera latency) goes into the
 //!   next step, its MSE aged by Eq. (51) over the age.
+//! - **Every magnetometer sample and landmark fix is used**: up to [`PENDING_LEN`] of each
+//!   may wait for the next step; when more than one is due at a step, the oldest goes into the
+//!   step and each further one into a step of `dt = 0` at the same stamp after it.
 //! - **Rejected** with a [`Rejection`] and no change of state: a measurement of a switched-off
-//!   sensor, one with a non-finite value, and one not newer than the previous one of its sensor.
+//!   sensor, one with a non-finite value, one not newer than the previous one of its sensor, an
+//!   implausible one (a wheel faster than [`StreamParams::max_wheel_speed_m_per_s`], a fix
+//!   farther than [`StreamParams::max_abs_position_m`] from the origin, a stamp more than
+//!   [`StreamParams::max_time_jump_secs`] ahead of the estimator), odometry that arrives after
+//!   the estimator has stepped past its stamp (late by more than
+//!   [`StreamParams::odometry_latency_secs`]), and any measurement whose step would make the
+//!   estimate non-finite (the estimator's state before the step is kept).
+//! - **Odometry that jumps** (a counter glitch: an increment no wheel could make) is rejected;
+//!   if the next sample agrees with the jumped one rather than with the last accepted one (the
+//!   counter was reset), that sample becomes the new reference, as after a failure.
 
 use nalgebra::Vector3;
 
@@ -194,6 +206,10 @@ pub struct StepInput {
     pub mag: Option<(Vector3<f64>, f64)>,
     /// A landmark fix and its age at the step's end (s).
     pub landmark: Option<(LandmarkFix, f64)>,
+    /// Motion no sensor observed during the step (m², added to the MSE of each position
+    /// component): while the odometer has failed, the robot may have moved at up to its top
+    /// speed (beyond the paper, which has no such state).
+    pub position_noise_m2: f64,
 }
 
 /// A fused pose at the end of a step.
@@ -207,12 +223,19 @@ pub struct StepOutput {
     pub fused: SensorSet,
 }
 
-/// A pose estimator driven by steps: the paper's method and the EKF implement it.
-pub trait Estimator {
+/// A pose estimator driven by steps: the paper's method and the EKF implement it. `Clone`, so
+/// that a [`Stream`] can keep the state from before a step and restore it if the step would make
+/// the estimate non-finite.
+pub trait Estimator: Clone {
     /// Fuse one step; returns the sensors that contributed.
     fn step(&mut self, input: &StepInput) -> SensorSet;
     /// The current estimate.
     fn pose(&self) -> PoseMse;
+    /// Whether the stream may withhold magnetometer samples of a disturbed field from this
+    /// estimator (default yes; the paper's method as printed fuses every sample).
+    fn screens_magnetometer(&self) -> bool {
+        true
+    }
 }
 
 /// Why a measurement was not used. The estimator's state is unchanged.
@@ -239,6 +262,118 @@ pub enum Rejection {
         /// The estimator's time (ns).
         state_nanos: i64,
     },
+    /// An odometry sample that arrived after the estimator had stepped past its stamp (by
+    /// more than the latency tolerance the stream waits for odometry).
+    Late {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The estimator's time (ns).
+        state_nanos: i64,
+    },
+    /// A wheel moved faster than any wheel of the robot can (m/s): an encoder glitch.
+    WheelSpeed {
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The larger of the two wheel speeds since the last accepted sample (m/s).
+        speed_m_per_s: f64,
+        /// The limit (m/s).
+        limit_m_per_s: f64,
+    },
+    /// A stamp far ahead of the estimator's time: a clock jump.
+    TimeJump {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The estimator's time (ns).
+        state_nanos: i64,
+    },
+    /// A landmark fix outside the plausible world.
+    FixOutOfBounds {
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+    },
+    /// The step this measurement completed would have made the estimate non-finite; the
+    /// estimator kept its state from before the step.
+    NonFiniteResult {
+        /// The step's stamp (ns).
+        t_nanos: i64,
+    },
+    /// A magnetometer sample of a disturbed field (magnitude or dip far from the Earth field's).
+    MagDisturbed {
+        /// The sample's stamp (ns).
+        t_nanos: i64,
+        /// Its magnitude (µT).
+        norm_ut: f64,
+        /// The field's magnitude (µT).
+        expected_ut: f64,
+        /// Its dip with the current roll and pitch (rad), if checked.
+        dip_rad: f64,
+    },
+    /// A gyro sample at the end of the gyro's range: its rate is unknown.
+    GyroSaturated {
+        /// The sample's stamp (ns).
+        t_nanos: i64,
+    },
+    /// The estimator did not use the sample: it disagreed with the prediction beyond what the
+    /// uncertainties explain ([`crate::gate`]).
+    Gated {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The sample's stamp (ns).
+        t_nanos: i64,
+    },
+    /// More magnetometer samples or landmark fixes arrived between two steps than the stream
+    /// holds ([`PENDING_LEN`]); the oldest waiting one was dropped.
+    Overflow {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The stamp of the dropped sample (ns).
+        t_nanos: i64,
+    },
+}
+
+impl Rejection {
+    /// A short name of the reason, the same for every instance (for counting).
+    pub const fn reason(&self) -> &'static str {
+        match self {
+            Self::Disabled(_) => "sensor switched off",
+            Self::NonFinite(_) => "non-finite value",
+            Self::NotNewer { .. } => "stamp not newer than the previous one",
+            Self::BeforeEstimatorTime { .. } => "IMU sample older than the estimator",
+            Self::Late { .. } => "late odometry",
+            Self::WheelSpeed { .. } => "implausible wheel speed (encoder glitch)",
+            Self::TimeJump { .. } => "time jump",
+            Self::FixOutOfBounds { .. } => "landmark fix out of bounds",
+            Self::NonFiniteResult { .. } => "step refused: non-finite result",
+            Self::Overflow { .. } => "too many samples between two steps",
+            Self::MagDisturbed { .. } => "magnetic field disturbed",
+            Self::GyroSaturated { .. } => "gyro saturated",
+            Self::Gated { sensor: SensorKind::Landmarks, .. } => "landmark fix gated",
+            Self::Gated { sensor: SensorKind::Accel, .. } => "accelerometer sample gated",
+            Self::Gated { .. } => "magnetometer sample gated",
+        }
+    }
+
+    /// The stamp of the rejected measurement (ns), where it has one.
+    pub const fn t_nanos(&self) -> Option<i64> {
+        match *self {
+            Self::Disabled(_) | Self::NonFinite(_) => None,
+            Self::NotNewer { t_nanos, .. }
+            | Self::BeforeEstimatorTime { t_nanos, .. }
+            | Self::Late { t_nanos, .. }
+            | Self::WheelSpeed { t_nanos, .. }
+            | Self::TimeJump { t_nanos, .. }
+            | Self::FixOutOfBounds { t_nanos }
+            | Self::NonFiniteResult { t_nanos }
+            | Self::Overflow { t_nanos, .. }
+            | Self::MagDisturbed { t_nanos, .. }
+            | Self::GyroSaturated { t_nanos }
+            | Self::Gated { t_nanos, .. } => Some(t_nanos),
+        }
+    }
 }
 
 impl core::fmt::Display for Rejection {
@@ -257,6 +392,58 @@ impl core::fmt::Display for Rejection {
                 "IMU sample at {} s is older than the estimator's time {} s",
                 Secs(*t_nanos),
                 Secs(*state_nanos)
+            ),
+            Self::Late { sensor, t_nanos, state_nanos } => write!(
+                f,
+                "{sensor} sample at {} s arrived after the estimator had reached {} s (late by more than the latency tolerance)",
+                Secs(*t_nanos),
+                Secs(*state_nanos)
+            ),
+            Self::WheelSpeed { t_nanos, speed_m_per_s, limit_m_per_s } => write!(
+                f,
+                "odometry sample at {} s implies a wheel speed of {speed_m_per_s:.3e} m/s, above the limit {limit_m_per_s} m/s (an encoder glitch?)",
+                Secs(*t_nanos)
+            ),
+            Self::TimeJump { sensor, t_nanos, state_nanos } => write!(
+                f,
+                "{sensor} sample at {} s is {:.3e} s ahead of the estimator's time {} s (a clock jump?)",
+                Secs(*t_nanos),
+                (*t_nanos - *state_nanos) as f64 * 1e-9,
+                Secs(*state_nanos)
+            ),
+            Self::FixOutOfBounds { t_nanos } => {
+                write!(f, "landmark fix at {} s lies outside the plausible world", Secs(*t_nanos))
+            }
+            Self::NonFiniteResult { t_nanos } => write!(
+                f,
+                "the step at {} s would have made the estimate non-finite; the estimator kept its state",
+                Secs(*t_nanos)
+            ),
+            Self::MagDisturbed { t_nanos, norm_ut, expected_ut, dip_rad } => write!(
+                f,
+                "magnetometer sample at {} s: the field is disturbed (|B| = {norm_ut:.1} µT against {expected_ut:.1} µT, dip {:.1}°); not used",
+                Secs(*t_nanos),
+                dip_rad.to_degrees()
+            ),
+            Self::GyroSaturated { t_nanos } => write!(
+                f,
+                "gyro sample at {} s is at the end of the gyro's range (saturated); the step goes on without it",
+                Secs(*t_nanos)
+            ),
+            Self::Gated { sensor: SensorKind::Landmarks, t_nanos } => write!(
+                f,
+                "landmark fix at {} s gated: it disagrees with the estimate beyond both uncertainties",
+                Secs(*t_nanos)
+            ),
+            Self::Gated { sensor, t_nanos } => write!(
+                f,
+                "{sensor} sample at {} s gated: it disagrees with the estimate beyond both uncertainties",
+                Secs(*t_nanos)
+            ),
+            Self::Overflow { sensor, t_nanos } => write!(
+                f,
+                "{sensor} sample at {} s dropped: more than {PENDING_LEN} waited for one step",
+                Secs(*t_nanos)
             ),
         }
     }
@@ -305,6 +492,31 @@ pub struct StreamParams {
     /// gyro reading over that time is its bias (on top of [`Self::gyro_bias_rad_per_s`]). The
     /// running mean so far is subtracted meanwhile, so the estimate is causal. Default 0 (off).
     pub gyro_rest_calibration_secs: f64,
+    /// How long IMU steps wait for a late odometry sample (s): up to this, odometry that
+    /// arrives after the IMU samples of its time is still used; later, it is rejected as late.
+    /// Default 0.25; at most [`IMU_QUEUE_LEN`] IMU samples wait.
+    pub odometry_latency_secs: f64,
+    /// A wheel faster than this is an encoder glitch (m/s). Default 20.
+    pub max_wheel_speed_m_per_s: f64,
+    /// A landmark fix farther than this from the origin along x or y is implausible (m).
+    /// Default 10⁷ (10 000 km).
+    pub max_abs_position_m: f64,
+    /// A sample stamped more than this ahead of the estimator's time is a clock jump (s).
+    /// Default 3600.
+    pub max_time_jump_secs: f64,
+    /// The Earth field's magnitude (µT); 0: learned as the mean of the first
+    /// [`MAG_LEARN_SAMPLES`] samples. Default 0.
+    pub mag_field_ut: f64,
+    /// The field's inclination (rad), for the dip check; `None`: no dip check. Default `None`.
+    pub mag_inclination_rad: Option<f64>,
+    /// A magnetometer sample whose magnitude differs from the field's by more than this share
+    /// of it, or whose dip (with the current roll and pitch) differs from the inclination by
+    /// more than this many radians, is taken as a disturbed field and not used. Default 0.2
+    /// (with a field of 49 µT and 2 µT of noise per axis, five standard deviations of either).
+    pub mag_disturbance_tolerance: f64,
+    /// The gyro's full scale (rad/s): a sample with an axis at 99.5 % of it or beyond is
+    /// saturated, and the step goes on without the gyro (heading from odometry). Default ∞.
+    pub gyro_range_rad_per_s: f64,
 }
 
 impl Default for StreamParams {
@@ -317,12 +529,60 @@ impl Default for StreamParams {
             axle_width_m: 0.053,
             gyro_bias_rad_per_s: Vector3::zeros(),
             gyro_rest_calibration_secs: 0.0,
+            odometry_latency_secs: 0.25,
+            max_wheel_speed_m_per_s: 20.0,
+            max_abs_position_m: 1e7,
+            max_time_jump_secs: 3600.0,
+            mag_field_ut: 0.0,
+            mag_inclination_rad: None,
+            mag_disturbance_tolerance: 0.2,
+            gyro_range_rad_per_s: f64::INFINITY,
         }
     }
 }
 
-/// How many IMU samples may wait for the odometer (at 200 Hz: 0.32 s).
-pub const IMU_QUEUE_LEN: usize = 64;
+/// Magnetometer samples averaged for the field's magnitude when it is not configured.
+pub const MAG_LEARN_SAMPLES: u32 = 20;
+
+/// How many IMU samples may wait for the odometer at most (at 200 Hz: 0.64 s); the wait itself
+/// is [`StreamParams::odometry_latency_secs`].
+pub const IMU_QUEUE_LEN: usize = 128;
+
+/// How many magnetometer samples, and how many landmark fixes, may wait for one step.
+pub const PENDING_LEN: usize = 8;
+
+/// A small FIFO of stamped samples (no allocation).
+#[derive(Clone, Copy, Debug)]
+struct Pending<T: Copy> {
+    items: [Option<(i64, T)>; PENDING_LEN],
+    len: usize,
+}
+
+impl<T: Copy> Pending<T> {
+    const EMPTY: Self = Self { items: [None; PENDING_LEN], len: 0 };
+
+    /// Append; returns the stamp of the oldest sample if it had to be dropped.
+    fn push(&mut self, t_nanos: i64, v: T) -> Option<i64> {
+        let mut dropped = None;
+        if self.len == PENDING_LEN {
+            dropped = self.items[0].map(|(t, _)| t);
+            self.items.copy_within(1.., 0);
+            self.len -= 1;
+        }
+        self.items[self.len] = Some((t_nanos, v));
+        self.len += 1;
+        dropped
+    }
+
+    /// Take the oldest sample stamped at or before `t_nanos`.
+    fn pop_due(&mut self, t_nanos: i64) -> Option<(i64, T)> {
+        let first = self.items[0].filter(|(t, _)| *t <= t_nanos)?;
+        self.items.copy_within(1.., 0);
+        self.items[PENDING_LEN - 1] = None;
+        self.len -= 1;
+        Some(first)
+    }
+}
 
 #[derive(Clone, Copy, Debug, Default)]
 struct ImuSample {
@@ -344,6 +604,11 @@ fn secs(d_nanos: i64) -> f64 {
     d_nanos as f64 / NANOS
 }
 
+#[expect(clippy::cast_possible_truncation, reason = "ages of samples, far inside i64 ns")]
+fn secs_to_nanos(s: f64) -> i64 {
+    libm::round(s * NANOS) as i64
+}
+
 /// Turns stamped measurements into estimator steps (see the module docs). No allocation.
 #[derive(Clone, Debug)]
 pub struct Stream<E> {
@@ -362,8 +627,29 @@ pub struct Stream<E> {
     gyro_prev: Option<(i64, Vector3<f64>)>,
     /// Rest calibration: first gyro stamp, sum and count of the samples in the window.
     gyro_rest: Option<(i64, Vector3<f64>, u32)>,
-    pending_mag: Option<(i64, Vector3<f64>)>,
-    pending_landmark: Option<(i64, LandmarkFix)>,
+    pending_mag: Pending<Vector3<f64>>,
+    pending_landmark: Pending<LandmarkFix>,
+    /// An odometry sample rejected as a jump, kept to tell a glitch from a counter reset.
+    odo_jumped: Option<OdoSample>,
+    /// The stamp of a step refused because its result was not finite, since the last push.
+    refused: Option<i64>,
+    /// The field magnitude being learned: sum and count of the first samples' norms.
+    mag_learn: (f64, u32),
+    /// Samples gated by the estimator since the last push (stamps of mag, landmark, accel).
+    gated: (Option<i64>, Option<i64>, Option<i64>),
+    /// Per sensor (in [`SensorKind::ALL`]'s order): samples used, gated, rejected.
+    counts: [SensorCounts; 5],
+}
+
+/// What became of one sensor's samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SensorCounts {
+    /// Accepted by the stream (and, for the magnetometer and landmarks, fused).
+    pub used: u64,
+    /// Not fused: disturbed, saturated, or gated by the estimator.
+    pub gated: u64,
+    /// Rejected by the stream (a [`Rejection`] other than the above).
+    pub rejected: u64,
 }
 
 impl<E: Estimator> Stream<E> {
@@ -384,9 +670,20 @@ impl<E: Estimator> Stream<E> {
             imu_last: None,
             gyro_prev: None,
             gyro_rest: None,
-            pending_mag: None,
-            pending_landmark: None,
+            pending_mag: Pending::EMPTY,
+            pending_landmark: Pending::EMPTY,
+            odo_jumped: None,
+            refused: None,
+            mag_learn: (0.0, 0),
+            gated: (None, None, None),
+            counts: [SensorCounts::default(); 5],
         }
+    }
+
+    /// Per sensor, in the order of [`SensorKind::ALL`]: how many samples were used, gated and
+    /// rejected so far.
+    pub fn counts(&self) -> [SensorCounts; 5] {
+        self.counts
     }
 
     /// The estimator.
@@ -413,6 +710,41 @@ impl<E: Estimator> Stream<E> {
         &mut self,
         t_nanos: i64,
         m: &Measurement,
+        on_step: impl FnMut(&StepOutput),
+    ) -> Result<(), Rejection> {
+        let kind = m.kind() as usize;
+        let r = self.push_inner(t_nanos, m, on_step);
+        let c = &mut self.counts[kind];
+        match r {
+            Ok(()) => c.used += 1,
+            Err(Rejection::MagDisturbed { .. } | Rejection::GyroSaturated { .. }) => c.gated += 1,
+            Err(Rejection::Disabled(_)) => {}
+            Err(_) => c.rejected += 1,
+        }
+        // Samples an estimator gated in the steps this push completed (they were counted as
+        // used when they arrived).
+        let (gm, gl, ga) = (self.gated.0.take(), self.gated.1.take(), self.gated.2.take());
+        for (g, k) in [(gm, SensorKind::Mag), (gl, SensorKind::Landmarks), (ga, SensorKind::Accel)] {
+            if g.is_some() {
+                let c = &mut self.counts[k as usize];
+                c.used = c.used.saturating_sub(1);
+                c.gated += 1;
+            }
+        }
+        let gated = [(gl, SensorKind::Landmarks), (gm, SensorKind::Mag), (ga, SensorKind::Accel)]
+            .into_iter()
+            .find_map(|(g, sensor)| g.map(|t_nanos| Rejection::Gated { sensor, t_nanos }));
+        match (r, gated) {
+            (Err(e), _) => Err(e),
+            (Ok(()), Some(g)) => Err(g),
+            (Ok(()), None) => Ok(()),
+        }
+    }
+
+    fn push_inner(
+        &mut self,
+        t_nanos: i64,
+        m: &Measurement,
         mut on_step: impl FnMut(&StepOutput),
     ) -> Result<(), Rejection> {
         let m = self.filter(m)?;
@@ -426,23 +758,123 @@ impl<E: Estimator> Stream<E> {
         {
             return Err(Rejection::NotNewer { sensor: kind, t_nanos, last_nanos: last });
         }
-        if let (Measurement::Imu { .. }, Some(ts)) = (m, self.t_state)
-            && t_nanos < ts
-        {
-            return Err(Rejection::BeforeEstimatorTime { t_nanos, state_nanos: ts });
+        if let Some(ts) = self.t_state {
+            if secs(t_nanos.saturating_sub(ts)) > self.params.max_time_jump_secs {
+                return Err(Rejection::TimeJump { sensor: kind, t_nanos, state_nanos: ts });
+            }
+            match m {
+                Measurement::Imu { .. } if t_nanos < ts => {
+                    return Err(Rejection::BeforeEstimatorTime { t_nanos, state_nanos: ts });
+                }
+                Measurement::Odometry { .. } if t_nanos < ts && self.odo_last.is_some() => {
+                    return Err(Rejection::Late { sensor: kind, t_nanos, state_nanos: ts });
+                }
+                _ => {}
+            }
         }
-        self.last[slot] = Some(t_nanos);
         match m {
             Measurement::Odometry { left_m, right_m } => {
-                self.on_odometry(OdoSample { t_nanos, left_m, right_m }, &mut on_step);
+                let s = OdoSample { t_nanos, left_m, right_m };
+                if let Some(r) = self.implausible_odometry(s) {
+                    return Err(r);
+                }
+                self.last[slot] = Some(t_nanos);
+                self.on_odometry(s, &mut on_step);
             }
             Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
-                self.on_imu(ImuSample { t_nanos, gyro: gyro_rad_per_s, accel: accel_m_per_s2 }, &mut on_step);
+                self.last[slot] = Some(t_nanos);
+                let limit = 0.995 * self.params.gyro_range_rad_per_s;
+                let saturated = gyro_rad_per_s.is_some_and(|w| w.iter().any(|c| c.abs() >= limit));
+                let gyro = gyro_rad_per_s.filter(|_| !saturated);
+                self.on_imu(ImuSample { t_nanos, gyro, accel: accel_m_per_s2 }, &mut on_step);
+                if saturated {
+                    return Err(Rejection::GyroSaturated { t_nanos });
+                }
             }
-            Measurement::Mag { field_ut } => self.pending_mag = Some((t_nanos, field_ut)),
-            Measurement::Landmark(fix) => self.pending_landmark = Some((t_nanos, fix)),
+            Measurement::Mag { field_ut } => {
+                self.last[slot] = Some(t_nanos);
+                if let Some(r) =
+                    self.disturbed(t_nanos, &field_ut).filter(|_| self.estimator.screens_magnetometer())
+                {
+                    return Err(r);
+                }
+                if let Some(t) = self.pending_mag.push(t_nanos, field_ut) {
+                    return Err(Rejection::Overflow { sensor: kind, t_nanos: t });
+                }
+            }
+            Measurement::Landmark(fix) => {
+                let bound = self.params.max_abs_position_m;
+                if fix.x_m.abs() > bound || fix.y_m.abs() > bound {
+                    return Err(Rejection::FixOutOfBounds { t_nanos });
+                }
+                self.last[slot] = Some(t_nanos);
+                if let Some(t) = self.pending_landmark.push(t_nanos, fix) {
+                    return Err(Rejection::Overflow { sensor: kind, t_nanos: t });
+                }
+            }
         }
-        Ok(())
+        match self.refused.take() {
+            Some(t) => Err(Rejection::NonFiniteResult { t_nanos: t }),
+            None => Ok(()),
+        }
+    }
+
+    /// A rejection if magnetometer sample `b` is not of the Earth field: its magnitude far from
+    /// the configured (or learned) one, or its dip, with the estimator's roll and pitch, far
+    /// from the inclination.
+    fn disturbed(&mut self, t_nanos: i64, b: &Vector3<f64>) -> Option<Rejection> {
+        let n = b.norm();
+        let tol = self.params.mag_disturbance_tolerance;
+        let expected = if self.params.mag_field_ut > 0.0 {
+            self.params.mag_field_ut
+        } else if self.mag_learn.1 < MAG_LEARN_SAMPLES {
+            self.mag_learn = (self.mag_learn.0 + n, self.mag_learn.1 + 1);
+            return None;
+        } else {
+            self.mag_learn.0 / f64::from(self.mag_learn.1)
+        };
+        let a = self.estimator.pose().attitude;
+        // The field in a level frame: roll and pitch undone (R_y(β)·R_x(α)·b).
+        let (sr, cr) = (libm::sin(a.roll_rad), libm::cos(a.roll_rad));
+        let (sp, cp) = (libm::sin(a.pitch_rad), libm::cos(a.pitch_rad));
+        let (y1, z1) = (cr * b.y - sr * b.z, sr * b.y + cr * b.z);
+        let (x2, z2) = (cp * b.x + sp * z1, -sp * b.x + cp * z1);
+        let dip = libm::atan2(z2, libm::sqrt(x2 * x2 + y1 * y1));
+        let bad_norm = (n - expected).abs() > tol * expected;
+        let bad_dip = self.params.mag_inclination_rad.is_some_and(|i| (dip - i).abs() > tol);
+        (bad_norm || bad_dip).then_some(Rejection::MagDisturbed {
+            t_nanos,
+            norm_ut: n,
+            expected_ut: expected,
+            dip_rad: dip,
+        })
+    }
+
+    /// A rejection if odometry sample `s` moves a wheel faster than the limit since the last
+    /// accepted sample; a sample that agrees with an earlier jumped one (a counter reset) is
+    /// accepted and becomes the new reference.
+    fn implausible_odometry(&mut self, s: OdoSample) -> Option<Rejection> {
+        let speed = |a: OdoSample| {
+            let dt = secs(s.t_nanos - a.t_nanos).max(1e-9);
+            (s.left_m - a.left_m).abs().max((s.right_m - a.right_m).abs()) / dt
+        };
+        let limit = self.params.max_wheel_speed_m_per_s;
+        let last = self.odo_last?;
+        let v = speed(last);
+        if v <= limit {
+            self.odo_jumped = None;
+            return None;
+        }
+        if let Some(j) = self.odo_jumped.replace(s)
+            && speed(j) <= limit
+        {
+            // Two samples that agree with each other and not with the past: the counter was
+            // reset (or the sensor restarted). Start again from here, as after a failure.
+            self.odo_jumped = None;
+            self.odo_last = None;
+            return None;
+        }
+        Some(Rejection::WheelSpeed { t_nanos: s.t_nanos, speed_m_per_s: v, limit_m_per_s: limit })
     }
 
     /// Emit the IMU steps still waiting for the odometer (at the end of a log).
@@ -547,9 +979,13 @@ impl<E: Estimator> Stream<E> {
             let wheels = self.wheels_to(s.t_nanos);
             self.emit(s.t_nanos, wheels, s.gyro, s.accel, on_step);
         } else {
-            if self.q_len == IMU_QUEUE_LEN
-                && let Some(q) = self.pop()
+            // Samples that waited longer than the latency tolerance step without the odometer
+            // (it holds its last distance); a full queue releases its oldest too.
+            let latency = self.params.odometry_latency_secs;
+            while let Some(q) = self.peek()
+                && (self.q_len == IMU_QUEUE_LEN || secs(s.t_nanos - q.t_nanos) > latency)
             {
+                let q = self.pop().unwrap_or(q);
                 let wheels = self.wheels_to(q.t_nanos);
                 self.emit(q.t_nanos, wheels, q.gyro, q.accel, on_step);
             }
@@ -610,21 +1046,20 @@ impl<E: Estimator> Stream<E> {
             self.gyro_prev = Some((t_nanos, w));
             prev.map_or(w, |(_, wp)| (wp + w) * 0.5)
         });
-        let mag = match self.pending_mag {
-            Some((tm, b)) if tm <= t_nanos => {
-                self.pending_mag = None;
-                Some((b, secs(t_nanos - tm)))
-            }
-            _ => None,
+        let odometry_alive = self.odometry_alive_at(t_nanos);
+        let own_accel = if odometry_alive { self.own.latest() } else { None };
+        // The odometer is on but silent: the robot may have moved at up to its top speed.
+        let position_noise_m2 = if self.params.sensors.contains(SensorKind::Odometry)
+            && wheels.is_none()
+            && self.odo_last.is_some()
+        {
+            let d = self.params.max_wheel_speed_m_per_s * dt;
+            d * d
+        } else {
+            0.0
         };
-        let landmark = match self.pending_landmark {
-            Some((tl, f)) if tl <= t_nanos => {
-                self.pending_landmark = None;
-                Some((f, secs(t_nanos - tl)))
-            }
-            _ => None,
-        };
-        let own_accel = if self.odometry_alive_at(t_nanos) { self.own.latest() } else { None };
+        let mag = self.pending_mag.pop_due(t_nanos).map(|(tm, b)| (b, secs(t_nanos - tm)));
+        let landmark = self.pending_landmark.pop_due(t_nanos).map(|(tl, f)| (f, secs(t_nanos - tl)));
         let input = StepInput {
             t_nanos,
             dt_secs: dt,
@@ -634,10 +1069,44 @@ impl<E: Estimator> Stream<E> {
             own_accel,
             mag,
             landmark,
+            position_noise_m2,
         };
-        let fused = self.estimator.step(&input);
-        self.t_state = Some(t_nanos);
-        on_step(&StepOutput { t_nanos, pose: self.estimator.pose(), fused });
+        self.guarded_step(&input, on_step);
+        // More magnetometer samples or fixes of this step: each fused in a step of dt = 0 at the
+        // same stamp, aged by its own age.
+        loop {
+            let mag = self.pending_mag.pop_due(t_nanos).map(|(tm, b)| (b, secs(t_nanos - tm)));
+            let landmark = self.pending_landmark.pop_due(t_nanos).map(|(tl, f)| (f, secs(t_nanos - tl)));
+            if mag.is_none() && landmark.is_none() {
+                break;
+            }
+            let input = StepInput { t_nanos, dt_secs: 0.0, own_accel, mag, landmark, ..StepInput::default() };
+            self.guarded_step(&input, on_step);
+        }
+    }
+
+    /// One estimator step; if it would make the estimate non-finite, the state from before it
+    /// is kept and the step is reported through [`Self::push`]'s result.
+    fn guarded_step(&mut self, input: &StepInput, on_step: &mut impl FnMut(&StepOutput)) {
+        let before = self.estimator.clone();
+        let fused = self.estimator.step(input);
+        if input.mag.is_some() && !fused.contains(SensorKind::Mag) {
+            self.gated.0 = Some(input.t_nanos - secs_to_nanos(input.mag.map_or(0.0, |m| m.1)));
+        }
+        if input.accel_m_per_s2.is_some() && !fused.contains(SensorKind::Accel) {
+            self.gated.2 = Some(input.t_nanos);
+        }
+        if input.landmark.is_some() && !fused.contains(SensorKind::Landmarks) {
+            self.gated.1 = Some(input.t_nanos - secs_to_nanos(input.landmark.map_or(0.0, |l| l.1)));
+        }
+        let pose = self.estimator.pose();
+        if !pose.is_finite() {
+            self.estimator = before;
+            self.refused = Some(input.t_nanos);
+            return;
+        }
+        self.t_state = Some(input.t_nanos.max(self.t_state.unwrap_or(i64::MIN)));
+        on_step(&StepOutput { t_nanos: input.t_nanos, pose, fused });
     }
 }
 

@@ -37,6 +37,7 @@ pub mod ekf;
 pub mod estimator;
 pub mod frames;
 pub mod fusion;
+pub mod gate;
 pub mod gyro;
 pub mod landmark;
 pub mod mag;

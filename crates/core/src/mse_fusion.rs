@@ -28,6 +28,7 @@ use nalgebra::Vector3;
 use crate::accel::{tilt_ignoring_own_accel, tilt_weighted_by_norm, tilt_with_own_accel};
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
+use crate::gate::{self, Gate, Verdict};
 use crate::math::{atan2, sin_cos, sq};
 use crate::odometry::{self, OdometryParams};
 use crate::pose::{
@@ -186,6 +187,12 @@ pub struct MseFusion {
     t2: Mat4,
     /// `MSE(T)`, rebuilt after every step by Eq. (8) on Eq. (1).
     m: Mat4,
+    /// Gates of the magnetometer heading, of landmark fixes and of the accelerometer's tilt
+    /// ([`crate::gate`]).
+    gates: [Gate; 3],
+    /// Position MSE from unobserved motion ([`StepInput::position_noise_m2`]) since the last
+    /// landmark fix (m²).
+    unobserved_m2: f64,
 }
 
 impl MseFusion {
@@ -196,7 +203,15 @@ impl MseFusion {
     pub fn new(p: MseFusionParams, initial: PoseMse) -> Result<Self, ParamError> {
         p.validate()?;
         validate_pose(&initial)?;
-        let mut s = Self { p, pose: initial, t: Mat4::identity(), t2: Mat4::identity(), m: Mat4::zeros() };
+        let mut s = Self {
+            p,
+            pose: initial,
+            t: Mat4::identity(),
+            t2: Mat4::identity(),
+            m: Mat4::zeros(),
+            gates: [Gate::default(); 3],
+            unobserved_m2: 0.0,
+        };
         s.set_pose(initial);
         Ok(s)
     }
@@ -285,6 +300,7 @@ impl Propagated {
 }
 
 impl Estimator for MseFusion {
+    #[expect(clippy::too_many_lines, reason = "the steps of Algorithm 1 in their order, with their gates")]
     fn step(&mut self, input: &StepInput) -> SensorSet {
         let p = &self.p;
         let prev = self.pose;
@@ -313,6 +329,11 @@ impl Estimator for MseFusion {
             fused = fused.with(SensorKind::Gyro);
             Propagated::new(gyro::apply(&self.t, &w, dt), &self.t2, &self.m, &t_g, &m_g, paper)
         });
+
+        if odo.is_none() && input.position_noise_m2 > 0.0 {
+            mse_pos += Vector3::repeat(input.position_noise_m2);
+            self.unobserved_m2 += input.position_noise_m2;
+        }
 
         // Attitude from the gyro if there is one, else from odometry, with the angle MSEs: read
         // off the propagated MSE(T) (paper), or the prior's plus the step's increment.
@@ -353,9 +374,19 @@ impl Estimator for MseFusion {
         // gives the own acceleration; then α_aog, β_aog by (67)–(68).
         if let Some(a) = input.accel_m_per_s2 {
             let (ra, pa) = accel_tilt(p, &a, input.own_accel.as_ref(), roll, pitch);
-            roll = fuse2_angle(roll, ra);
-            pitch = fuse2_angle(pitch, pa);
-            fused = fused.with(SensorKind::Accel);
+            let (er, ep) = (angle_diff(ra.value, roll.value), angle_diff(pa.value, pitch.value));
+            let d2 = if paper { 0.0 } else { er * er / (ra.mse + roll.mse) + ep * ep / (pa.mse + pitch.mse) };
+            let verdict =
+                self.gates[2].check(input.t_nanos, d2, gate::CHI2_2DOF * gate::TILT_MSE_UNDERESTIMATE);
+            if verdict != Verdict::Gated {
+                if verdict == Verdict::Reaccept {
+                    roll.mse += er * er;
+                    pitch.mse += ep * ep;
+                }
+                roll = fuse2_angle(roll, ra);
+                pitch = fuse2_angle(pitch, pa);
+                fused = fused.with(SensorKind::Accel);
+            }
         }
         let (sc_roll, sc_pitch) = (sin_cos(roll.value), sin_cos(pitch.value));
 
@@ -365,20 +396,56 @@ impl Estimator for MseFusion {
         if let Some((b, age)) = input.mag {
             let ym =
                 mag::heading_sc(&b, sc_roll, sc_pitch, roll.mse, pitch.mse, p.mag_rms_ut, p.declination_rad);
-            yaw = fuse2_angle(yaw, aged(ym, yaw_rate, age));
-            fused = fused.with(SensorKind::Mag);
+            let ym = aged(ym, yaw_rate, age);
+            let e = angle_diff(ym.value, yaw.value);
+            let d2 = if paper { 0.0 } else { e * e / (ym.mse + yaw.mse) };
+            match self.gates[0].check(input.t_nanos, d2, gate::CHI2_1DOF) {
+                Verdict::Gated => {}
+                v => {
+                    if v == Verdict::Reaccept {
+                        yaw.mse += e * e;
+                    }
+                    yaw = fuse2_angle(yaw, ym);
+                    fused = fused.with(SensorKind::Mag);
+                }
+            }
         }
 
         // Step 5: a landmark fix (x, y, γ), aged by (51) with the step's own velocity.
         if let Some((fix, age)) = input.landmark {
             let v = if dt > 0.0 { (pos - prev.position_m) / dt } else { Vector3::zeros() };
-            let x =
-                fuse2(Estimate::new(pos.x, mse_pos.x), aged(Estimate::new(fix.x_m, fix.mse_x_m2), v.x, age));
-            let y =
-                fuse2(Estimate::new(pos.y, mse_pos.y), aged(Estimate::new(fix.y_m, fix.mse_y_m2), v.y, age));
-            (pos.x, pos.y, mse_pos.x, mse_pos.y) = (x.value, y.value, x.mse, y.mse);
-            yaw = fuse2_angle(yaw, aged(Estimate::new(fix.yaw_rad, fix.mse_yaw_rad2), yaw_rate, age));
-            fused = fused.with(SensorKind::Landmarks);
+            let (fx, fy) = (
+                aged(Estimate::new(fix.x_m, fix.mse_x_m2), v.x, age),
+                aged(Estimate::new(fix.y_m, fix.mse_y_m2), v.y, age),
+            );
+            let (ex, ey) = (fx.value - pos.x, fy.value - pos.y);
+            // The paper's method as printed fuses every fix: no gate.
+            let d2 =
+                if paper { 0.0 } else { ex * ex / (fx.mse + mse_pos.x) + ey * ey / (fy.mse + mse_pos.y) };
+            match self.gates[1].check(input.t_nanos, d2, gate::CHI2_2DOF * gate::POSITION_MSE_UNDERESTIMATE) {
+                Verdict::Gated => {}
+                verdict => {
+                    let fyaw = aged(Estimate::new(fix.yaw_rad, fix.mse_yaw_rad2), yaw_rate, age);
+                    if verdict == Verdict::Reaccept {
+                        mse_pos.x += ex * ex;
+                        mse_pos.y += ey * ey;
+                        yaw.mse += sq(angle_diff(fyaw.value, yaw.value));
+                    }
+                    let share = if mse_pos.x > 0.0 { (self.unobserved_m2 / mse_pos.x).min(1.0) } else { 0.0 };
+                    let x = fuse2(Estimate::new(pos.x, mse_pos.x), fx);
+                    let y = fuse2(Estimate::new(pos.y, mse_pos.y), fy);
+                    // The unobserved part of the correction moved the robot along the ground:
+                    // z follows the plane whose normal is the body's z axis (beyond the paper).
+                    let n = self.t.column(2);
+                    if share > 0.0 && n[2].abs() > 0.1 {
+                        pos.z -= share * (n[0] * (x.value - pos.x) + n[1] * (y.value - pos.y)) / n[2];
+                    }
+                    self.unobserved_m2 = 0.0;
+                    (pos.x, pos.y, mse_pos.x, mse_pos.y) = (x.value, y.value, x.mse, y.mse);
+                    yaw = fuse2_angle(yaw, fyaw);
+                    fused = fused.with(SensorKind::Landmarks);
+                }
+            }
         }
 
         // Step 6: the new T from the fused angles and position by (1); MSE(T) by (8) on (1).
@@ -396,6 +463,10 @@ impl Estimator for MseFusion {
 
     fn pose(&self) -> PoseMse {
         self.pose
+    }
+
+    fn screens_magnetometer(&self) -> bool {
+        self.p.variant != Variant::Paper
     }
 }
 
@@ -440,6 +511,172 @@ mod tests {
             }
         }
         n
+    }
+
+    fn odo(t: i64, l: f64, r: f64, s: &mut Stream<MseFusion>) -> Result<(), Rejection> {
+        s.push(t, &Measurement::Odometry { left_m: l, right_m: r }, |_| ())
+    }
+
+    #[test]
+    fn an_encoder_glitch_is_rejected_and_a_counter_reset_is_followed() {
+        let mut s = stream(Variant::Consistent, SensorSet::cumulative(1), origin(1e-6));
+        let ms = 1_000_000;
+        for k in 0..=10 {
+            odo(k * 50 * ms, 0.005 * k as f64, 0.005 * k as f64, &mut s).unwrap();
+        }
+        // One sample 1e6 counts off (129 m in 50 ms), then back on track: rejected, nothing moves.
+        let before = s.pose();
+        let r = odo(550 * ms, 129.0, 0.055, &mut s);
+        assert!(matches!(r, Err(Rejection::WheelSpeed { t_nanos, .. }) if t_nanos == 550 * ms), "{r:?}");
+        assert_eq!(s.pose(), before);
+        odo(600 * ms, 0.060, 0.060, &mut s).unwrap();
+        assert!((s.pose().position_m.x - 0.060).abs() < 1e-9, "{:?}", s.pose().position_m);
+        // The counter is reset to zero and goes on from there: the first sample is rejected,
+        // the second agrees with it and becomes the new reference; motion goes on from there.
+        assert!(matches!(odo(650 * ms, -5000.0, -5000.0, &mut s), Err(Rejection::WheelSpeed { .. })));
+        odo(700 * ms, -4999.995, -4999.995, &mut s).unwrap();
+        odo(750 * ms, -4999.990, -4999.990, &mut s).unwrap();
+        let x = s.pose().position_m.x;
+        assert!((x - 0.065).abs() < 1e-6, "the reset's jump is not travelled: x = {x}");
+    }
+
+    #[test]
+    fn late_odometry_clock_jumps_and_far_fixes_are_rejected_with_their_time() {
+        let ms = 1_000_000;
+        let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-6));
+        let imu = |s: &mut Stream<MseFusion>, t| {
+            s.push(
+                t,
+                &Measurement::Imu {
+                    gyro_rad_per_s: Some(Vector3::zeros()),
+                    accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+                },
+                |_| (),
+            )
+        };
+        odo(0, 0.0, 0.0, &mut s).unwrap();
+        // The IMU runs on for 0.5 s without odometry: beyond the latency tolerance (0.25 s)
+        // its steps go on; an odometry sample stamped 0.1 s then is late.
+        for k in 1..=100 {
+            imu(&mut s, k * 5 * ms).unwrap();
+        }
+        let r = odo(100 * ms, 0.01, 0.01, &mut s);
+        assert!(matches!(r, Err(Rejection::Late { t_nanos, .. }) if t_nanos == 100 * ms), "{r:?}");
+        assert!(std::string::ToString::to_string(&r.unwrap_err()).contains("at 0.1 s arrived after"));
+        // A clock jump of 8e9 s.
+        let r = imu(&mut s, 8_000_000_000 * 1_000_000_000);
+        assert!(matches!(r, Err(Rejection::TimeJump { .. })), "{r:?}");
+        // A fix at x = 1e300.
+        let fix = LandmarkFix {
+            x_m: 1e300,
+            y_m: 0.0,
+            yaw_rad: 0.0,
+            mse_x_m2: 1e-4,
+            mse_y_m2: 1e-4,
+            mse_yaw_rad2: 1e-2,
+        };
+        let r = s.push(501 * ms, &Measurement::Landmark(fix), |_| ());
+        assert_eq!(r, Err(Rejection::FixOutOfBounds { t_nanos: 501 * ms }));
+        assert!(s.pose().is_finite() && s.pose().position_m.x.abs() < 1.0);
+    }
+
+    #[test]
+    fn every_magnetometer_sample_between_two_steps_is_fused() {
+        // Two magnetometer samples of a field 30° to the right of north, then one IMU step: both
+        // are fused (two outputs at the step's stamp) and the heading moves twice.
+        let ms = 1_000_000;
+        let b = Vector3::new(20.0 * 30f64.to_radians().cos(), -20.0 * 30f64.to_radians().sin(), 40.0);
+        let mut s = stream(
+            Variant::Consistent,
+            SensorSet::NONE.with(SensorKind::Gyro).with(SensorKind::Mag),
+            origin(1e-2),
+        );
+        let gyro = Measurement::Imu { gyro_rad_per_s: Some(Vector3::zeros()), accel_m_per_s2: None };
+        s.push(0, &gyro, |_| ()).unwrap();
+        s.push(ms, &Measurement::Mag { field_ut: b }, |_| ()).unwrap();
+        s.push(2 * ms, &Measurement::Mag { field_ut: b }, |_| ()).unwrap();
+        let mut outs = std::vec::Vec::new();
+        s.push(5 * ms, &gyro, |o| outs.push(*o)).unwrap();
+        assert_eq!(outs.len(), 2, "one step, then one of dt = 0 for the second sample");
+        assert!(outs.iter().all(|o| o.t_nanos == 5 * ms && o.fused.contains(SensorKind::Mag)));
+        let (y1, y2) = (outs[0].pose.attitude.yaw_rad, outs[1].pose.attitude.yaw_rad);
+        assert!(y1.abs() > 1e-3 && y2.abs() > y1.abs(), "{y1} {y2}");
+        assert!(outs[1].pose.mse_attitude_rad2.yaw_rad < outs[0].pose.mse_attitude_rad2.yaw_rad);
+    }
+
+    #[test]
+    fn a_shock_is_gated_with_odometry_and_reported() {
+        // A robot at rest, level, with odometry and IMU; one accelerometer sample reads a
+        // lateral shock of 2 g. Without the gate it would tilt the estimate by several mrad.
+        let ms = 1_000_000;
+        let mut s = stream(Variant::Consistent, SensorSet::cumulative(3), origin(1e-6));
+        let imu = |a: Vector3<f64>| Measurement::Imu {
+            gyro_rad_per_s: Some(Vector3::zeros()),
+            accel_m_per_s2: Some(a),
+        };
+        let level = Vector3::new(0.0, 0.0, -G);
+        for k in 0..400 {
+            if k % 10 == 0 {
+                odo(k * 5 * ms, 0.0, 0.0, &mut s).unwrap();
+            }
+            s.push(k * 5 * ms + 1, &imu(level), |_| ()).unwrap();
+        }
+        let before = s.pose().attitude;
+        odo(2000 * ms, 0.0, 0.0, &mut s).unwrap();
+        s.push(2000 * ms + 1, &imu(Vector3::new(0.0, 2.0 * G, -G)), |_| ()).unwrap();
+        // The IMU sample waits for the odometer; the next odometry sample completes its step.
+        let r = odo(2050 * ms, 0.0, 0.0, &mut s);
+        assert!(matches!(r, Err(Rejection::Gated { sensor: SensorKind::Accel, .. })), "{r:?}");
+        let after = s.pose().attitude;
+        assert!((after.roll_rad - before.roll_rad).abs() < 1e-6, "{before:?} → {after:?}");
+        assert_eq!(s.counts()[SensorKind::Accel as usize].gated, 1);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// Whatever finite measurements arrive, in whatever order of magnitude, every output of
+        /// both estimators is finite.
+        #[test]
+        fn any_finite_measurements_give_finite_outputs(
+            steps in proptest::collection::vec(
+                (0u8..4, 1i64..2_000_000_000, proptest::array::uniform6(-300.0f64..300.0), -30i32..30),
+                1..120,
+            )
+        ) {
+            use crate::ekf::{Ekf, EkfParams};
+            let mut a = stream(Variant::Consistent, SensorSet::ALL, origin(1e-4));
+            let mut e = Stream::new(
+                Ekf::new(EkfParams { sensors: params(Variant::Consistent), ..EkfParams::default() }, origin(1e-4)).unwrap(),
+                StreamParams { sensors: SensorSet::ALL, ..stream_params() },
+            );
+            let mut t = 0i64;
+            let mut dist = (0.0, 0.0);
+            for (kind, dt, v, exp) in steps {
+                t += dt;
+                let scale = 10f64.powi(exp);
+                let v = v.map(|x| x * scale);
+                let m = match kind {
+                    0 => {
+                        dist = (dist.0 + v[0], dist.1 + v[1]);
+                        Measurement::Odometry { left_m: dist.0, right_m: dist.1 }
+                    }
+                    1 => Measurement::Imu {
+                        gyro_rad_per_s: Some(Vector3::new(v[0], v[1], v[2])),
+                        accel_m_per_s2: Some(Vector3::new(v[3], v[4], v[5])),
+                    },
+                    2 => Measurement::Mag { field_ut: Vector3::new(v[0], v[1], v[2]) },
+                    _ => Measurement::Landmark(LandmarkFix {
+                        x_m: v[0], y_m: v[1], yaw_rad: v[2],
+                        mse_x_m2: v[3].abs(), mse_y_m2: v[4].abs(), mse_yaw_rad2: v[5].abs(),
+                    }),
+                };
+                let mut ok = true;
+                let _ = a.push(t, &m, |o| ok &= o.pose.is_finite());
+                let _ = e.push(t, &m, |o| ok &= o.pose.is_finite());
+                proptest::prop_assert!(ok, "a non-finite output at t = {t} after {m:?}");
+                proptest::prop_assert!(a.pose().is_finite() && e.pose().is_finite());
+            }
+        }
     }
 
     #[test]
@@ -576,21 +813,26 @@ mod tests {
     #[test]
     fn stale_and_invalid_measurements_are_rejected_and_leave_the_state() {
         let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-4));
-        push_all(&mut s, 1_000, &[Measurement::Odometry { left_m: 0.0, right_m: 0.0 }]);
-        push_all(&mut s, 2_000, &[Measurement::Odometry { left_m: 0.01, right_m: 0.01 }]);
+        push_all(&mut s, 10_000_000, &[Measurement::Odometry { left_m: 0.0, right_m: 0.0 }]);
+        push_all(&mut s, 20_000_000, &[Measurement::Odometry { left_m: 0.01, right_m: 0.01 }]);
         let before = s.pose();
-        let r = s.push(1_500, &Measurement::Odometry { left_m: 5.0, right_m: 5.0 }, |_| ());
+        let r = s.push(15_000_000, &Measurement::Odometry { left_m: 5.0, right_m: 5.0 }, |_| ());
         assert_eq!(
             r,
-            Err(Rejection::NotNewer { sensor: SensorKind::Odometry, t_nanos: 1_500, last_nanos: 2_000 })
+            Err(Rejection::NotNewer {
+                sensor: SensorKind::Odometry,
+                t_nanos: 15_000_000,
+                last_nanos: 20_000_000
+            })
         );
-        let r = s.push(3_000, &Measurement::Odometry { left_m: f64::NAN, right_m: 0.0 }, |_| ());
+        let r = s.push(30_000_000, &Measurement::Odometry { left_m: f64::NAN, right_m: 0.0 }, |_| ());
         assert_eq!(r, Err(Rejection::NonFinite(SensorKind::Odometry)));
-        let r = s.push(3_000, &Measurement::Mag { field_ut: Vector3::new(f64::INFINITY, 0.0, 0.0) }, |_| ());
+        let r =
+            s.push(30_000_000, &Measurement::Mag { field_ut: Vector3::new(f64::INFINITY, 0.0, 0.0) }, |_| ());
         assert_eq!(r, Err(Rejection::NonFinite(SensorKind::Mag)));
         assert_eq!(s.pose(), before);
         // A stale sample of one sensor does not block another.
-        push_all(&mut s, 3_000, &[Measurement::Odometry { left_m: 0.02, right_m: 0.02 }]);
+        push_all(&mut s, 30_000_000, &[Measurement::Odometry { left_m: 0.02, right_m: 0.02 }]);
         assert!(s.pose().position_m.x > before.position_m.x);
         // A switched-off sensor is reported.
         let mut s = stream(Variant::Consistent, SensorSet::cumulative(1), origin(1e-4));

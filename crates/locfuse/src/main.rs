@@ -92,7 +92,9 @@ enum Command {
         /// every sensor with a file in the log).
         #[arg(long)]
         sensors: Option<String>,
-        /// Output file, written to a temporary file and renamed when complete (default: stdout).
+        /// Output file (`-` or none: standard output). A file is written to
+        /// `FILE.XXXXXX.partial` beside it and renamed when complete (a symbolic link's target
+        /// is replaced); a device or FIFO is written in place.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Output format.
@@ -102,6 +104,11 @@ enum Command {
         /// treated as failed during it (s).
         #[arg(long, default_value_t = 0.25)]
         gap_limit: f64,
+        /// How long IMU samples wait for an odometry sample of their time (s): odometry that
+        /// arrives later than this is rejected as late and reported (its distance then enters
+        /// with the next sample in time).
+        #[arg(long, default_value_t = 0.25)]
+        odometry_latency: f64,
         /// Read the robot description from this file instead of DIR/robot.toml.
         #[arg(long)]
         robot: Option<PathBuf>,
@@ -208,7 +215,7 @@ enum Command {
     ToTum {
         /// The CSV file.
         input: PathBuf,
-        /// The TUM file to write.
+        /// The TUM file to write (`-`: standard output).
         #[arg(long)]
         out: PathBuf,
     },
@@ -300,7 +307,14 @@ enum BenchMethod {
 }
 
 fn main() -> ExitCode {
-    match run() {
+    if let Err(e) = locfuse::log::write::remove_partial_files_on_signals() {
+        eprintln!("warning: cannot install the signal handlers that remove unfinished files: {e}");
+    }
+    let result = run();
+    for n in locfuse::log::write::take_notices() {
+        eprintln!("notice: {n}");
+    }
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             let broken_pipe = |c: &(dyn std::error::Error + 'static)| {
@@ -392,9 +406,16 @@ fn run() -> Result<()> {
             Some(n) => bench_ros_import(n, repeat, json),
             None => bench(duration, method, repeat, seed, json),
         },
-        Command::Fuse { dir, method, sensors, out, format, gap_limit, robot } => {
-            fuse(&dir, method, sensors.as_deref(), out.as_deref(), format, gap_limit, robot)
-        }
+        Command::Fuse { dir, method, sensors, out, format, gap_limit, odometry_latency, robot } => fuse(
+            &dir,
+            method,
+            sensors.as_deref(),
+            out.as_deref().filter(|p| p.as_os_str() != "-"),
+            format,
+            (gap_limit, odometry_latency),
+            robot,
+        ),
+
         Command::Eval { truth, estimate, json, fit_2d } => {
             if fit_2d {
                 eval_fit_2d(&truth, &estimate, json)
@@ -628,12 +649,15 @@ fn fuse(
     sensors: Option<&str>,
     out: Option<&Path>,
     format: FormatArg,
-    gap_limit: f64,
+    (gap_limit, latency): (f64, f64),
     robot: Option<PathBuf>,
 ) -> Result<()> {
     use locfuse::fuse::{Format, Options, parse_sensors};
     if !(gap_limit.is_finite() && gap_limit > 0.0) {
         bail!("--gap-limit must be a positive number of seconds");
+    }
+    if !(latency.is_finite() && latency >= 0.0) {
+        bail!("--odometry-latency must be a number of seconds ≥ 0");
     }
     let sensors = sensors.map(parse_sensors).transpose().map_err(|e| anyhow::anyhow!("--sensors: {e}"))?;
     let method = match method {
@@ -642,7 +666,8 @@ fn fuse(
         MethodArg::Ekf => locfuse::setup::Method::Ekf,
     };
     let format = if format == FormatArg::Csv { Format::Csv } else { Format::Tum };
-    let opts = Options { method, sensors, format, gap_limit_s: gap_limit, robot };
+    let opts =
+        Options { method, sensors, format, gap_limit_s: gap_limit, odometry_latency_s: latency, robot };
     let bar = progress_bar(0, "bytes");
     let summary = locfuse::fuse::fuse(dir, &opts, out, &mut |read, total| {
         bar.set_length(total);
@@ -651,6 +676,15 @@ fn fuse(
     bar.finish_and_clear();
     for w in &summary.warnings {
         eprintln!("warning: {w}");
+    }
+    let per_sensor: Vec<String> = locfuse_core::SensorKind::ALL
+        .iter()
+        .zip(summary.counts)
+        .filter(|(k, c)| summary.sensors.contains(**k) && (c.used + c.gated + c.rejected) > 0)
+        .map(|(k, c)| format!("{k} {} used, {} gated, {} rejected", c.used, c.gated, c.rejected))
+        .collect();
+    if !per_sensor.is_empty() {
+        eprintln!("samples: {}", per_sensor.join("; "));
     }
     if let Some([x, y, z]) = summary.gyro_bias_rad_per_s {
         eprintln!("gyro bias subtracted: [{x:.5}, {y:.5}, {z:.5}] rad/s");
@@ -683,7 +717,13 @@ fn eval(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
     }
     let mm = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{:.2} mm", 1e3 * x));
     let mr = |v: f64| format!("{:.2} mrad ({:.3}°)", 1e3 * v, v.to_degrees());
-    writeln!(out, "samples compared: {}", m.samples)?;
+    writeln!(
+        out,
+        "samples compared: {} of {} truth samples ({:.1} % of the truth's time span)",
+        m.samples,
+        m.truth_samples,
+        100.0 * m.overlap_fraction
+    )?;
     writeln!(
         out,
         "RMSE position (Eq. 82): {}   max {}   final {}",
@@ -817,19 +857,32 @@ fn ros_import(
 }
 
 fn to_tum(input: &Path, out: &Path) -> Result<()> {
-    locfuse::log::write::check_output(out)?;
+    let to_stdout = out.as_os_str() == "-";
+    if !to_stdout {
+        locfuse::log::write::check_output(out)?;
+    }
     let mut r = locfuse::eval::PoseReader::open(input)?;
-    let mut f = locfuse::log::write::AtomicFile::create(out, "")?;
+    let mut f = if to_stdout { None } else { Some(locfuse::log::write::AtomicFile::create(out, "")?) };
+    let mut stdout = std::io::stdout().lock();
+    let mut line = String::new();
     let mut n = 0u64;
     while let Some(s) = r.next_sample()? {
         let rot = locfuse_core::pose::rotation_from_euler(s.attitude);
         let q =
             nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(rot));
         let p = s.position.unwrap_or_else(nalgebra::Vector3::zeros);
-        f.write_row_sep(s.t_nanos, &[p.x, p.y, p.z, q.i, q.j, q.k, q.w], ' ')?;
+        let row = [p.x, p.y, p.z, q.i, q.j, q.k, q.w];
+        if let Some(f) = f.as_mut() {
+            f.write_row_sep(s.t_nanos, &row, ' ')?;
+        } else {
+            locfuse::log::write::format_row(&mut line, s.t_nanos, &row, ' ');
+            writeln!(stdout, "{line}")?;
+        }
         n += 1;
     }
-    f.finish()?;
-    eprintln!("wrote {n} poses to {}", out.display());
+    if let Some(f) = f {
+        f.finish()?;
+        eprintln!("wrote {n} poses to {}", out.display());
+    }
     Ok(())
 }

@@ -2,7 +2,10 @@
 
 mod broad;
 mod cli;
+mod faults;
 mod fuse;
+mod fuzz;
+mod output;
 mod reproduce;
 mod ros;
 mod util;

@@ -11,6 +11,7 @@ use std::collections::BinaryHeap;
 use std::path::{Path, PathBuf};
 
 use locfuse_core::landmark::{CameraParams, Detection, LandmarkFix, Mark, fix_from_detection};
+use locfuse_core::odometry::TickCounter;
 use locfuse_core::{Measurement, SensorKind, SensorSet};
 use nalgebra::Vector3;
 
@@ -132,6 +133,38 @@ pub mod limits {
     pub const MAG_UT: f64 = 5000.0;
 }
 
+/// Cumulative wheel distances (m) from the encoder counts of a row, `k` metres per count:
+/// whole numbers that f64 holds exactly (|n| ≤ 2^53), unwrapped by the counters.
+fn tick_distances(
+    v: &[f64],
+    k: f64,
+    counters: &mut (TickCounter, TickCounter),
+    file: &CsvFile,
+    warnings: &mut Vec<String>,
+) -> Result<(f64, f64), LogError> {
+    let count = |j: usize, c: &mut TickCounter| -> Result<f64, LogError> {
+        let x = v[j];
+        if x.fract() != 0.0 || x.abs() > 9_007_199_254_740_992.0 {
+            return Err(file.field_error(j + 1, format!("{x} is not a whole encoder count")));
+        }
+        #[expect(clippy::cast_possible_truncation, reason = "a whole number within ±2^53")]
+        let n = c.unwrap(x as i64).map_err(|e| file.field_error(j + 1, e.to_string()))?;
+        Ok(n as f64 * k)
+    };
+    let wraps = counters.0.wraps() + counters.1.wraps();
+    let d = (count(0, &mut counters.0)?, count(1, &mut counters.1)?);
+    // The first wrap of each counter is told; 16-bit counters wrap all the time.
+    if counters.0.wraps() + counters.1.wraps() > wraps && wraps < 2 {
+        warnings.push(format!(
+            "{}:{}: an encoder counter wrapped at t = {} s (unwrapped)",
+            file.path().display(),
+            file.line(),
+            locfuse_core::estimator::Secs(file.last_stamp().unwrap_or_default())
+        ));
+    }
+    Ok(d)
+}
+
 /// One source file and its next sample.
 struct Source {
     file: CsvFile,
@@ -177,9 +210,12 @@ pub struct LogDir {
     heap: BinaryHeap<Next>,
     marks: Vec<Mark>,
     camera: Option<CameraParams>,
+    /// The left and right encoder counters of `ticks_left`/`ticks_right`, unwrapped.
+    counters: (TickCounter, TickCounter),
     /// Detections whose id is not in the map, and why (the first few).
     pub rejected_markers: u64,
-    /// The first few of them, with file and line.
+    /// Warnings of the reader with file and line: the first few unknown mark ids, the first
+    /// wrap of each encoder counter.
     pub marker_warnings: Vec<String>,
     /// `[imu_mount]`: rotates gyro and accelerometer samples into the body.
     body_from_imu: nalgebra::Matrix3<f64>,
@@ -303,6 +339,13 @@ impl LogDir {
             }
             add(f, &mut sources);
         }
+        let bits = robot.robot.and_then(|r| r.counter_bits).unwrap_or(32);
+        let counter = TickCounter::new(bits).map_err(|e| LogError::Config {
+            path: robot_path.clone(),
+            line: None,
+            key: "robot.counter_bits".into(),
+            reason: e.to_string(),
+        })?;
         let marks = robot
             .marks
             .iter()
@@ -319,6 +362,7 @@ impl LogDir {
             heap: BinaryHeap::new(),
             marks,
             camera,
+            counters: (counter, counter),
             rejected_markers: 0,
             marker_warnings: Vec::new(),
         };
@@ -338,6 +382,24 @@ impl LogDir {
         self.sources.iter().fold((0, 0), |(t, r), s| (t + s.file.len_bytes(), r + s.file.position_bytes()))
     }
 
+    /// An IMU sample in sensor axes (rad/s, m/s²) → body axes (`[imu_mount]`).
+    fn imu_to_body(
+        body_from_imu: &nalgebra::Matrix3<f64>,
+        gyro_imu_rad_per_s: Vector3<f64>,
+        accel_imu_m_per_s2: Vector3<f64>,
+    ) -> Measurement {
+        Measurement::Imu {
+            gyro_rad_per_s: Some(body_from_imu * gyro_imu_rad_per_s),
+            accel_m_per_s2: Some(body_from_imu * accel_imu_m_per_s2),
+        }
+    }
+
+    /// A field sample in the magnetometer's axes (µT) → body axes (`[magnetometer_mount]`).
+    /// (A hard/soft-iron calibration belongs before this, in the sensor's axes.)
+    fn mag_to_body(body_from_mag: &nalgebra::Matrix3<f64>, field_mag_ut: Vector3<f64>) -> Vector3<f64> {
+        body_from_mag * field_mag_ut
+    }
+
     fn fill(&mut self, i: usize) -> Result<(), LogError> {
         let s = &mut self.sources[i];
         s.next = None;
@@ -352,7 +414,9 @@ impl LogDir {
                         .robot
                         .ok_or_else(|| s.file.row_error("[robot] is needed for encoder counts".into()))?;
                     let k = 2.0 * std::f64::consts::PI * r.wheel_radius_m / r.ticks_per_turn;
-                    Measurement::Odometry { left_m: v[0] * k, right_m: v[1] * k }
+                    let (l, r) =
+                        tick_distances(&v, k, &mut self.counters, &s.file, &mut self.marker_warnings)?;
+                    Measurement::Odometry { left_m: l, right_m: r }
                 }
                 Kind::Imu => {
                     for (j, lim) in [
@@ -370,13 +434,9 @@ impl LogDir {
                             ));
                         }
                     }
-                    // Sensor axes → body axes ([imu_mount]).
-                    let gyro_imu_rad_per_s = Vector3::new(v[0], v[1], v[2]);
-                    let accel_imu_m_per_s2 = Vector3::new(v[3], v[4], v[5]);
-                    Measurement::Imu {
-                        gyro_rad_per_s: Some(self.body_from_imu * gyro_imu_rad_per_s),
-                        accel_m_per_s2: Some(self.body_from_imu * accel_imu_m_per_s2),
-                    }
+                    let (gyro_imu, accel_imu) =
+                        (Vector3::new(v[0], v[1], v[2]), Vector3::new(v[3], v[4], v[5]));
+                    Self::imu_to_body(&self.body_from_imu, gyro_imu, accel_imu)
                 }
                 Kind::Mag => {
                     for (j, b) in v.iter().take(3).enumerate() {
@@ -385,9 +445,9 @@ impl LogDir {
                             return Err(s.file.field_error(j + 1, reason));
                         }
                     }
-                    // Sensor axes → body axes ([magnetometer_mount]).
-                    let field_mag_ut = Vector3::new(v[0], v[1], v[2]);
-                    Measurement::Mag { field_ut: self.body_from_mag * field_mag_ut }
+                    Measurement::Mag {
+                        field_ut: Self::mag_to_body(&self.body_from_mag, Vector3::new(v[0], v[1], v[2])),
+                    }
                 }
                 Kind::Landmarks => {
                     let l = self
