@@ -231,6 +231,19 @@ pub trait Estimator: Clone {
     fn step(&mut self, input: &StepInput) -> SensorSet;
     /// The current estimate.
     fn pose(&self) -> PoseMse;
+    /// [`Self::step`], unless the estimate would become non-finite: then the state is left as
+    /// it was and the result is `None`. The default keeps a copy of the whole estimator; an
+    /// estimator that can check before it commits overrides it.
+    fn checked_step(&mut self, input: &StepInput) -> Option<SensorSet> {
+        let before = self.clone();
+        let fused = self.step(input);
+        if self.pose().is_finite() {
+            Some(fused)
+        } else {
+            *self = before;
+            None
+        }
+    }
     /// Whether the stream may withhold magnetometer samples of a disturbed field from this
     /// estimator (default yes; the paper's method as printed fuses every sample).
     fn screens_magnetometer(&self) -> bool {
@@ -1088,8 +1101,10 @@ impl<E: Estimator> Stream<E> {
     /// One estimator step; if it would make the estimate non-finite, the state from before it
     /// is kept and the step is reported through [`Self::push`]'s result.
     fn guarded_step(&mut self, input: &StepInput, on_step: &mut impl FnMut(&StepOutput)) {
-        let before = self.estimator.clone();
-        let fused = self.estimator.step(input);
+        let Some(fused) = self.estimator.checked_step(input) else {
+            self.refused = Some(input.t_nanos);
+            return;
+        };
         if input.mag.is_some() && !fused.contains(SensorKind::Mag) {
             self.gated.0 = Some(input.t_nanos - secs_to_nanos(input.mag.map_or(0.0, |m| m.1)));
         }
@@ -1100,11 +1115,6 @@ impl<E: Estimator> Stream<E> {
             self.gated.1 = Some(input.t_nanos - secs_to_nanos(input.landmark.map_or(0.0, |l| l.1)));
         }
         let pose = self.estimator.pose();
-        if !pose.is_finite() {
-            self.estimator = before;
-            self.refused = Some(input.t_nanos);
-            return;
-        }
         self.t_state = Some(input.t_nanos.max(self.t_state.unwrap_or(i64::MIN)));
         on_step(&StepOutput { t_nanos: input.t_nanos, pose, fused });
     }

@@ -300,8 +300,29 @@ impl Propagated {
 }
 
 impl Estimator for MseFusion {
-    #[expect(clippy::too_many_lines, reason = "the steps of Algorithm 1 in their order, with their gates")]
     fn step(&mut self, input: &StepInput) -> SensorSet {
+        self.advance(input, false).unwrap_or_default()
+    }
+
+    fn checked_step(&mut self, input: &StepInput) -> Option<SensorSet> {
+        self.advance(input, true)
+    }
+
+    fn pose(&self) -> PoseMse {
+        self.pose
+    }
+
+    fn screens_magnetometer(&self) -> bool {
+        self.p.variant != Variant::Paper
+    }
+}
+
+impl MseFusion {
+    /// One step of Algorithm 1; with `check`, a step whose pose would not be finite is not
+    /// committed (the state stays as it was) and gives `None`.
+    #[expect(clippy::too_many_lines, reason = "the steps of Algorithm 1 in their order, with their gates")]
+    fn advance(&mut self, input: &StepInput, check: bool) -> Option<SensorSet> {
+        let (gates, unobserved) = (self.gates, self.unobserved_m2);
         let p = &self.p;
         let prev = self.pose;
         let dt = input.dt_secs;
@@ -457,16 +478,12 @@ impl Estimator for MseFusion {
             mse_position_m2: mse_pos,
             mse_attitude_rad2: Euler::new(roll.mse, pitch.mse, yaw.mse),
         };
+        if check && !pose.is_finite() {
+            (self.gates, self.unobserved_m2) = (gates, unobserved);
+            return None;
+        }
         self.rebuild(pose, &sc);
-        fused
-    }
-
-    fn pose(&self) -> PoseMse {
-        self.pose
-    }
-
-    fn screens_magnetometer(&self) -> bool {
-        self.p.variant != Variant::Paper
+        Some(fused)
     }
 }
 

@@ -52,6 +52,12 @@ impl Estimator for AnyEstimator {
             Self::Ekf(e) => e.pose(),
         }
     }
+    fn checked_step(&mut self, input: &StepInput) -> Option<SensorSet> {
+        match self {
+            Self::Mse(e) => e.checked_step(input),
+            Self::Ekf(e) => e.checked_step(input),
+        }
+    }
     fn screens_magnetometer(&self) -> bool {
         match self {
             Self::Mse(e) => e.screens_magnetometer(),
