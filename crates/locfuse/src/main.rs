@@ -130,6 +130,86 @@ enum Command {
         /// Print one JSON object (docs/evaluation.md has the schema).
         #[arg(long)]
         json: bool,
+        /// Instead: fit the estimate's horizontal track rigidly (rotation about the vertical and
+        /// translation, no scale) onto the truth's positions and report the RMS of what is
+        /// left: for references in another frame, such as GNSS (t,x,y,z) against odometry.
+        #[arg(long)]
+        fit_2d: bool,
+    },
+    /// Turn a ROS 2 bag (a rosbag2 directory with MCAP storage, or an .mcap file) into a log
+    /// directory with a robot.toml skeleton (docs/ros.md).
+    ///
+    /// Reads sensor_msgs/msg/Imu, sensor_msgs/msg/MagneticField, sensor_msgs/msg/JointState or
+    /// nav_msgs/msg/Odometry (wheels), geometry_msgs/msg/PoseStamped, sensor_msgs/msg/NavSatFix
+    /// (reference) and /tf_static (mounts). Topics are found by type when one topic has it;
+    /// otherwise name them with --topic. Sensor data stay in the sensor's axes; the mounts go
+    /// into robot.toml ([imu_mount], [magnetometer_mount]).
+    RosImport {
+        /// The bag: a rosbag2 directory or an .mcap file.
+        bag: PathBuf,
+        /// The log directory to write (must not exist, or be empty).
+        #[arg(long)]
+        out: PathBuf,
+        /// Which topic to use for KIND (imu, mag, wheels, truth, tf), e.g.
+        /// --topic wheels=/odom; TOPIC `none` leaves the kind out (repeatable).
+        #[arg(long = "topic", value_name = "KIND=TOPIC")]
+        topics: Vec<String>,
+        /// A sensor mount, in the argument order of ROS's static_transform_publisher (angles in
+        /// rad): PARENT CHILD X Y Z YAW PITCH ROLL, e.g. base_link imu_link 0 -0.3 0.52
+        /// -1.5707963 0 1.5707963 (repeatable; wins over /tf_static).
+        #[arg(long = "static-tf", num_args = 8, value_names = ["PARENT", "CHILD", "X", "Y", "Z", "YAW", "PITCH", "ROLL"], allow_negative_numbers = true)]
+        static_tf: Vec<String>,
+        /// Track (axle width) of the robot (m): for wheels made from an Odometry twist
+        /// (default 0.5; it cancels out of the heading and enters only the error model), and
+        /// required for JointState wheels.
+        #[arg(long)]
+        track_m: Option<f64>,
+        /// The left and right wheel joints of a JointState topic (default: the joints whose
+        /// names contain `left` and `right`, averaged per side).
+        #[arg(long, value_name = "LEFT,RIGHT")]
+        joint_names: Option<String>,
+        /// Wheel radius (m): required for JointState wheels (joint angle × radius).
+        #[arg(long)]
+        wheel_radius_m: Option<f64>,
+    },
+    /// Write an estimate of `locfuse fuse` (CSV) as an MCAP bag in ROS 2 conventions:
+    /// nav_msgs/msg/Odometry on /locfuse/odometry (pose covariance from the MSEs) and /tf
+    /// (FRAME → CHILD), ENU/FLU, CDR-encoded with ros2msg schemas (Foxglove, ros2 bag).
+    RosExport {
+        /// The estimate CSV.
+        estimate: PathBuf,
+        /// The .mcap file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Copy every message of this bag beside the estimate, so one file shows both.
+        #[arg(long)]
+        with_input: Option<PathBuf>,
+        /// The world frame of the poses.
+        #[arg(long, default_value = "odom")]
+        frame_id: String,
+        /// The body frame (renamed CHILD_locfuse when the input bag's /tf already has it).
+        #[arg(long, default_value = "base_link")]
+        child_frame_id: String,
+    },
+    /// Fit each estimate rigidly onto a reference (as `eval --fit-2d`) and draw them on it: an
+    /// SVG, north up, equal scale, the reference as dots; the RMS of each fit is printed and
+    /// shown in the legend.
+    PlotFit {
+        /// The reference (e.g. DIR/ground_truth.csv from GNSS).
+        #[arg(long)]
+        truth: PathBuf,
+        /// An estimate, NAME=FILE (repeatable), e.g. --estimate "fused=est.csv".
+        #[arg(long = "estimate", value_name = "NAME=FILE", required = true)]
+        estimates: Vec<String>,
+        /// The title.
+        #[arg(long, default_value = "Estimates fitted rigidly (2-D) onto the reference")]
+        title: String,
+        /// The legend entry of the reference.
+        #[arg(long, default_value = "reference")]
+        truth_name: String,
+        /// The SVG file to write.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Convert a pose CSV (ground_truth.csv or an estimate) to the TUM format for other tools.
     ToTum {
@@ -190,6 +270,11 @@ enum Command {
         /// Print one JSON object: steps, mse_ns_per_step, ekf_ns_per_step, ratio.
         #[arg(long)]
         json: bool,
+        /// Instead: time `ros-import` on a synthetic bag of N messages (IMU 100 Hz, odometry
+        /// 50 Hz, zstd-compressed and uncompressed chunks), written first into a temporary
+        /// directory (not timed): decoding alone and the whole import with its files.
+        #[arg(long, value_name = "N")]
+        ros_import: Option<u64>,
     },
 }
 
@@ -317,9 +402,10 @@ fn run() -> Result<()> {
         Command::Reproduce { trajectories, duration, seed, record, json, plots, set, threads } => {
             reproduce(trajectories, duration, seed, record, json, plots, set, threads)
         }
-        Command::Bench { duration, method, repeat, seed, json } => {
-            bench(duration, method, repeat, seed, json)
-        }
+        Command::Bench { duration, method, repeat, seed, json, ros_import } => match ros_import {
+            Some(n) => bench_ros_import(n, repeat, json),
+            None => bench(duration, method, repeat, seed, json),
+        },
         Command::Fuse { dir, method, sensors, out, format, gap_limit, odometry_latency, robot } => fuse(
             &dir,
             method,
@@ -329,8 +415,40 @@ fn run() -> Result<()> {
             (gap_limit, odometry_latency),
             robot,
         ),
-        Command::Eval { truth, estimate, json } => eval(&truth, &estimate, json),
+
+        Command::Eval { truth, estimate, json, fit_2d } => {
+            if fit_2d {
+                eval_fit_2d(&truth, &estimate, json)
+            } else {
+                eval(&truth, &estimate, json)
+            }
+        }
+        Command::RosImport { bag, out, topics, static_tf, track_m, joint_names, wheel_radius_m } => {
+            ros_import(&bag, &out, &topics, &static_tf, track_m, joint_names.as_deref(), wheel_radius_m)
+        }
+        Command::RosExport { estimate, out, with_input, frame_id, child_frame_id } => {
+            let frame = frame_id.clone();
+            let opts = locfuse::ros::export::Options { with_input, frame_id, child_frame_id };
+            let r = locfuse::ros::export::export(&estimate, &out, &opts)?;
+            eprintln!(
+                "wrote {}: {} poses as nav_msgs/msg/Odometry on {} and /tf ({} → {}){}",
+                out.display(),
+                r.poses,
+                locfuse::ros::export::ODOMETRY_TOPIC,
+                frame,
+                r.child_frame_id,
+                if r.copied > 0 {
+                    format!(", and {} messages of the input bag", r.copied)
+                } else {
+                    String::new()
+                }
+            );
+            Ok(())
+        }
         Command::ToTum { input, out } => to_tum(&input, &out),
+        Command::PlotFit { truth, estimates, title, truth_name, out } => {
+            plot_fit(&truth, &estimates, &title, &truth_name, &out)
+        }
     }
 }
 
@@ -419,6 +537,72 @@ fn reproduce(
     if let Some(dir) = plots {
         let files = locfuse::plots::write_all(&dir, &report, &opts)?;
         eprintln!("wrote {} plots into {}", files.len(), dir.display());
+    }
+    Ok(())
+}
+
+fn bench_ros_import(n: u64, repeat: usize, json: bool) -> Result<()> {
+    if n == 0 || repeat == 0 {
+        bail!("--ros-import and --repeat must be at least 1");
+    }
+    let dir = tempfile::tempdir().context("a temporary directory")?;
+    let mut results = Vec::new();
+    for (name, c) in [("zstd", Some(mcap::Compression::Zstd)), ("uncompressed", None)] {
+        let bag = dir.path().join(format!("{name}.mcap"));
+        eprintln!("writing a synthetic bag of {n} messages ({name} chunks; not timed)…");
+        locfuse::ros::synthetic_bag(&bag, n, c)?;
+        let median = |f: &mut dyn FnMut() -> Result<()>| -> Result<f64> {
+            let mut t = Vec::new();
+            for _ in 0..repeat {
+                let s = std::time::Instant::now();
+                f()?;
+                t.push(s.elapsed().as_secs_f64());
+            }
+            t.sort_by(f64::total_cmp);
+            Ok(t[t.len() / 2])
+        };
+        let files = locfuse::ros::bag_files(&bag)?;
+        let read = median(&mut || {
+            let mut k = 0u64;
+            locfuse::ros::for_each_message(&files, |_, _, m| {
+                k += m.data.len() as u64;
+                Ok(())
+            })?;
+            std::hint::black_box(k);
+            Ok(())
+        })?;
+        let decode = median(&mut || {
+            locfuse::ros::import::decode_only(&bag)?;
+            Ok(())
+        })?;
+        let mut k = 0;
+        let import = median(&mut || {
+            k += 1;
+            let out = dir.path().join(format!("log-{name}-{k}"));
+            locfuse::ros::import::import(&bag, &out, &locfuse::ros::import::Options::default())?;
+            std::fs::remove_dir_all(&out)?;
+            Ok(())
+        })?;
+        results.push((name, n as f64 / read, n as f64 / decode, n as f64 / import));
+    }
+    let mut out = std::io::stdout().lock();
+    if json {
+        let v: Vec<_> = results
+            .iter()
+            .map(|(n, r, d, i)| serde_json::json!({"chunks": n, "read_messages_per_s": r, "decode_messages_per_s": d, "import_messages_per_s": i}))
+            .collect();
+        writeln!(out, "{}", serde_json::json!({"messages": n, "repeat": repeat, "results": v}))?;
+    } else {
+        writeln!(out, "ros-import of a synthetic bag of {n} messages; median of {repeat} passes")?;
+        for (name, r, d, i) in results {
+            writeln!(
+                out,
+                "{name:>12} chunks: MCAP only {:6.2}, + CDR decoding {:6.2}, whole import (CSV files) {:6.2} M messages/s",
+                r * 1e-6,
+                d * 1e-6,
+                i * 1e-6
+            )?;
+        }
     }
     Ok(())
 }
@@ -557,6 +741,118 @@ fn eval(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
         mr(m.heading_rmse_rad),
         mr(m.inclination_rmse_rad)
     )?;
+    Ok(())
+}
+
+fn eval_fit_2d(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
+    let f = locfuse::eval::evaluate_fit_2d(truth, estimate)?;
+    let mut out = std::io::stdout().lock();
+    if json {
+        serde_json::to_writer(&mut out, &f)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(out, "samples compared: {}", f.samples)?;
+    writeln!(out, "rigid 2-D fit: RMS {:.3} m   max {:.3} m", f.rms_m, f.max_m)?;
+    writeln!(
+        out,
+        "  (rotation {:.2}°, translation north {:.3} m, east {:.3} m)",
+        f.rotation_rad.to_degrees(),
+        f.translation_m[0],
+        f.translation_m[1]
+    )?;
+    Ok(())
+}
+
+fn plot_fit(truth: &Path, estimates: &[String], title: &str, truth_name: &str, out: &Path) -> Result<()> {
+    locfuse::log::write::check_output(out)?;
+    let reference = locfuse::eval::track_2d(truth)?;
+    let mut tracks = Vec::new();
+    let mut stdout = std::io::stdout().lock();
+    for e in estimates {
+        let (name, file) =
+            e.split_once('=').with_context(|| format!("--estimate {e}: expected NAME=FILE"))?;
+        let f = locfuse::eval::evaluate_fit_2d(truth, Path::new(file))?;
+        let fitted: Vec<[f64; 2]> =
+            locfuse::eval::track_2d(Path::new(file))?.into_iter().map(|p| f.apply(p)).collect();
+        writeln!(stdout, "{name}: rigid 2-D fit RMS {:.3} m over {} samples ({file})", f.rms_m, f.samples)?;
+        tracks.push((format!("{name} ({:.2} m RMS)", f.rms_m), fitted));
+    }
+    locfuse::plots::tracks_svg(out, title, (truth_name, &reference), &tracks)?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
+fn ros_import(
+    bag: &Path,
+    out: &Path,
+    topics: &[String],
+    static_tf: &[String],
+    track_m: Option<f64>,
+    joint_names: Option<&str>,
+    wheel_radius_m: Option<f64>,
+) -> Result<()> {
+    use locfuse::ros::import::{Options, StaticTf};
+    let topics = topics
+        .iter()
+        .map(|t| {
+            t.split_once('=')
+                .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
+                .with_context(|| format!("--topic {t}: expected KIND=TOPIC"))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let mut static_tfs = Vec::new();
+    for a in static_tf.chunks(8) {
+        let num = |i: usize| -> Result<f64> {
+            let v: f64 = a[i].parse().with_context(|| format!("--static-tf: `{}` is not a number", a[i]))?;
+            if !v.is_finite() {
+                bail!("--static-tf: `{}` is not finite", a[i]);
+            }
+            Ok(v)
+        };
+        static_tfs.push(StaticTf {
+            parent: a[0].clone(),
+            child: a[1].clone(),
+            translation_m: [num(2)?, num(3)?, num(4)?],
+            yaw_rad: num(5)?,
+            pitch_rad: num(6)?,
+            roll_rad: num(7)?,
+        });
+    }
+    let joint_names = joint_names
+        .map(|j| {
+            j.split_once(',')
+                .map(|(l, r)| (l.trim().to_owned(), r.trim().to_owned()))
+                .with_context(|| format!("--joint-names {j}: expected LEFT,RIGHT"))
+        })
+        .transpose()?;
+    let opts = Options { topics, static_tfs, track_m, joint_names, wheel_radius_m };
+    let r = locfuse::ros::import::import(bag, out, &opts)?;
+    for l in &r.lines {
+        eprintln!("{l}");
+    }
+    for w in &r.warnings {
+        eprintln!("warning: {w}");
+    }
+    eprintln!("imported {} messages of {} into {}", r.messages, bag.display(), out.display());
+    let c = locfuse::ros::import::sign_checks(out)?;
+    if c.samples_at_rest > 0 || c.intervals > 0 {
+        let [x, y, z] = c.specific_force_body_m_per_s2;
+        eprintln!(
+            "check: mean specific force in the body (FRD, after [imu_mount]) {}: ({x:.2}, {y:.2}, {z:.2}) m/s² (level: (0, 0, -9.81))",
+            if c.samples_at_rest > 0 {
+                format!("over {} samples at rest", c.samples_at_rest)
+            } else {
+                "over the whole log (never at rest)".to_owned()
+            }
+        );
+    }
+    if let Some(r) = c.yaw_rate_correlation {
+        eprintln!(
+            "check: gyro yaw rate against the wheels' turn rate over {} odometry intervals: correlation {r:.3} (same sign: > 0)",
+            c.intervals
+        );
+    }
     Ok(())
 }
 

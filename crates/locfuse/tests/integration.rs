@@ -7,4 +7,5 @@ mod fuse;
 mod fuzz;
 mod output;
 mod reproduce;
+mod ros;
 mod util;

@@ -178,6 +178,35 @@ pub struct InitialSection {
     pub align_from_sensors: bool,
 }
 
+/// `[imu_mount]` and `[magnetometer_mount]`: how a sensor sits in the body, as the rotation
+/// `body_from_sensor` (body FRD) in Z-Y-X Euler angles; applied to every sample (gyro,
+/// accelerometer, field) before fusion: `v_body = R(roll, pitch, yaw) · v_sensor`. Each angle is
+/// optional, default 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountSection {
+    /// Rotation about the body's x axis (rad), finite. Optional, default 0.
+    #[serde(default)]
+    pub roll_rad: f64,
+    /// Rotation about the body's y axis (rad), finite. Optional, default 0.
+    #[serde(default)]
+    pub pitch_rad: f64,
+    /// Rotation about the body's z axis (rad), finite. Optional, default 0.
+    #[serde(default)]
+    pub yaw_rad: f64,
+}
+
+impl MountSection {
+    /// The rotation `body_from_sensor`.
+    pub fn body_from_sensor(&self) -> nalgebra::Matrix3<f64> {
+        locfuse_core::pose::rotation_from_euler(locfuse_core::Euler::new(
+            self.roll_rad,
+            self.pitch_rad,
+            self.yaw_rad,
+        ))
+    }
+}
+
 /// The whole `robot.toml`. A section is needed only when its sensor's file is in the log
 /// (checked by the log reader); `[initial]` always.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -202,6 +231,26 @@ pub struct RobotConfig {
     pub marks: Vec<MarkEntry>,
     /// `[initial]`.
     pub initial: InitialSection,
+    /// `[imu_mount]`: `body_from_imu`. Optional, default identity (the IMU's axes are the
+    /// body's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imu_mount: Option<MountSection>,
+    /// `[magnetometer_mount]`: `body_from_magnetometer`. Optional, default `[imu_mount]` (the
+    /// magnetometer of a 9-axis IMU shares its axes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub magnetometer_mount: Option<MountSection>,
+}
+
+impl RobotConfig {
+    /// `body_from_imu`: `[imu_mount]`, or the identity.
+    pub fn body_from_imu(&self) -> nalgebra::Matrix3<f64> {
+        self.imu_mount.unwrap_or_default().body_from_sensor()
+    }
+    /// `body_from_magnetometer`: `[magnetometer_mount]`, or else `[imu_mount]`, or else the
+    /// identity.
+    pub fn body_from_magnetometer(&self) -> nalgebra::Matrix3<f64> {
+        self.magnetometer_mount.or(self.imu_mount).unwrap_or_default().body_from_sensor()
+    }
 }
 
 /// A checked value: finite and within its range.
@@ -348,6 +397,17 @@ impl RobotConfig {
     /// Every numeric key against its physical range (`docs/log-format.md` lists them): values
     /// that pass "finite and > 0" but no sensor or robot has (an accelerometer noise of 1e308,
     /// an axle of 1e-300 m) are errors too, since they drive the estimators to overflow.
+    fn validate_mounts(&self, c: &Check<'_>) -> Result<(), LogError> {
+        for (section, m) in [("imu_mount", self.imu_mount), ("magnetometer_mount", self.magnetometer_mount)] {
+            if let Some(m) = m {
+                c.within(section, "roll_rad", m.roll_rad, ranges::ANGLE_RAD)?;
+                c.within(section, "pitch_rad", m.pitch_rad, ranges::ANGLE_RAD)?;
+                c.within(section, "yaw_rad", m.yaw_rad, ranges::ANGLE_RAD)?;
+            }
+        }
+        Ok(())
+    }
+
     fn validate(&self, c: &Check<'_>) -> Result<(), LogError> {
         use ranges as r;
         if let Some(x) = &self.robot {
@@ -411,13 +471,13 @@ impl RobotConfig {
             c.within("camera", "mark_size_m", cam.mark_size_m, r::MARK_SIZE_M)?;
             c.within("camera", "x_m", cam.x_m, r::MOUNT_M)?;
             c.within("camera", "y_m", cam.y_m, r::MOUNT_M)?;
-            c.within("camera", "yaw_rad", cam.yaw_rad, r::ANGLE_RAD)?;
+            c.within("camera", "yaw_rad", cam.yaw_rad, ranges::ANGLE_RAD)?;
         }
         let mut ids = std::collections::BTreeMap::new();
         for (k, m) in self.marks.iter().enumerate() {
             c.within("marks", "x_m", m.x_m, r::WORLD_M)?;
             c.within("marks", "y_m", m.y_m, r::WORLD_M)?;
-            c.within("marks", "yaw_rad", m.yaw_rad, r::ANGLE_RAD)?;
+            c.within("marks", "yaw_rad", m.yaw_rad, ranges::ANGLE_RAD)?;
             if let Some(first) = ids.insert(m.id, k) {
                 return Err(LogError::Config {
                     path: c.path.to_path_buf(),
@@ -432,6 +492,7 @@ impl RobotConfig {
                 });
             }
         }
+        self.validate_mounts(c)?;
         let i = &self.initial;
         for (k, v) in [("x_m", i.x_m), ("y_m", i.y_m), ("z_m", i.z_m)] {
             c.within("initial", k, v, r::WORLD_M)?;
