@@ -31,8 +31,10 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             wheel_radius_m: c.wheel_radius_m,
             axle_width_m: c.axle_width_m,
             ticks_per_turn: f64::from(c.ticks_per_turn),
+            wheel_radius_left_m: None,
+            wheel_radius_right_m: None,
         }),
-        odometry: Some(OdometrySection { relative_error: c.slip_rms, speed_window: None }),
+        odometry: Some(OdometrySection { relative_error: c.slip_rms, speed_window: None, right_scale: None }),
         gyro: Some(GyroSection {
             rms_rad_per_s: c.gyro.rms_error(),
             bias_rad_per_s: None,
@@ -48,6 +50,9 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             rms_ut: c.mag.rms_error(),
             inclination_rad: c.field_inclination_rad,
             declination_rad: c.field_declination_rad,
+            field_ut: Some(c.field_total_ut),
+            hard_iron_ut: None,
+            soft_iron: None,
         }),
         landmarks: Some(LandmarkSection {
             position_rms_m: c.landmark_position_rms_m,
@@ -80,6 +85,7 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             yaw_rms_rad: 0.0,
             align_from_sensors: false,
         },
+        time_offsets: None,
     }
 }
 

@@ -137,6 +137,8 @@ struct Source {
     next: Option<(i64, Measurement, u64)>,
     /// Order among sources for equal stamps.
     rank: usize,
+    /// `[time_offsets]` of this file (ns), added to every stamp.
+    offset_nanos: i64,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -232,10 +234,18 @@ impl LogDir {
                 let (f, which) = CsvFile::open(&p, sets)?;
                 Ok(Some((f, kinds[which])))
             };
+        let offsets = robot.time_offsets.unwrap_or_default();
         let add = |f: Option<(CsvFile, Kind)>, sources: &mut Vec<Source>| {
             if let Some((file, kind)) = f {
                 let rank = sources.len();
-                sources.push(Source { file, kind, next: None, rank });
+                let name = match kind {
+                    Kind::OdometryM | Kind::OdometryTicks => "odometry.csv",
+                    Kind::Imu => "imu.csv",
+                    Kind::Mag => "magnetometer.csv",
+                    Kind::Landmarks | Kind::Markers => "landmarks.csv",
+                };
+                let offset_nanos = offsets.nanos_for(name);
+                sources.push(Source { file, kind, next: None, rank, offset_nanos });
             }
         };
         let has = |k| wanted.contains(k);
@@ -333,17 +343,20 @@ impl LogDir {
         let s = &mut self.sources[i];
         s.next = None;
         while let Some(row) = s.file.next_row()? {
-            let t = row.t_nanos;
+            // Calibrations of robot.toml (docs/log-format.md): `[time_offsets]`, per-wheel
+            // radii and `[odometry] right_scale`, `[magnetometer]` hard and soft iron.
+            let t = row.t_nanos.saturating_add(s.offset_nanos);
             let v = row.values;
+            let right_scale = self.robot.odometry.and_then(|o| o.right_scale).unwrap_or(1.0);
             let m = match s.kind {
-                Kind::OdometryM => Measurement::Odometry { left_m: v[0], right_m: v[1] },
+                Kind::OdometryM => Measurement::Odometry { left_m: v[0], right_m: v[1] * right_scale },
                 Kind::OdometryTicks => {
                     let r = self
                         .robot
                         .robot
                         .ok_or_else(|| s.file.row_error("[robot] is needed for encoder counts".into()))?;
-                    let k = 2.0 * std::f64::consts::PI * r.wheel_radius_m / r.ticks_per_turn;
-                    Measurement::Odometry { left_m: v[0] * k, right_m: v[1] * k }
+                    let (kl, kr) = r.metres_per_tick();
+                    Measurement::Odometry { left_m: v[0] * kl, right_m: v[1] * kr * right_scale }
                 }
                 Kind::Imu => {
                     for (j, lim) in [
@@ -373,7 +386,9 @@ impl LogDir {
                             return Err(s.file.field_error(j + 1, reason));
                         }
                     }
-                    Measurement::Mag { field_ut: Vector3::new(v[0], v[1], v[2]) }
+                    let raw = Vector3::new(v[0], v[1], v[2]);
+                    let field_ut = self.robot.magnetometer.map_or(raw, |c| c.calibrate(raw));
+                    Measurement::Mag { field_ut }
                 }
                 Kind::Landmarks => {
                     let l = self

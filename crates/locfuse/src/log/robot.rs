@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::LogError;
+use super::{LogError, limits};
 
 /// `[robot]`: odometer geometry.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -17,6 +17,25 @@ pub struct RobotSection {
     pub axle_width_m: f64,
     /// Encoder counts per wheel turn, N_odo of Eq. (69), > 0.
     pub ticks_per_turn: f64,
+    /// Radius of the left wheel (m), > 0, for encoder counts: overrides `wheel_radius_m`.
+    /// Optional, default `wheel_radius_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wheel_radius_left_m: Option<f64>,
+    /// Radius of the right wheel (m), > 0, for encoder counts: overrides `wheel_radius_m`.
+    /// Optional, default `wheel_radius_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wheel_radius_right_m: Option<f64>,
+}
+
+impl RobotSection {
+    /// Metres per encoder count of the (left, right) wheel, Eq. (69).
+    pub fn metres_per_tick(&self) -> (f64, f64) {
+        let k = 2.0 * std::f64::consts::PI / self.ticks_per_turn;
+        (
+            k * self.wheel_radius_left_m.unwrap_or(self.wheel_radius_m),
+            k * self.wheel_radius_right_m.unwrap_or(self.wheel_radius_m),
+        )
+    }
 }
 
 /// `[odometry]`.
@@ -28,6 +47,11 @@ pub struct OdometrySection {
     /// Averaging window N of Eqs. (61)–(63) (odometry samples, 1–32). Optional, default 3.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_window: Option<u32>,
+    /// Factor on the right wheel's distance (-), > 0: the right wheel's effective radius over
+    /// the left's, applied to either column form (after the tick conversion). Optional,
+    /// default 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub right_scale: Option<f64>,
 }
 
 /// `[gyro]`.
@@ -88,6 +112,64 @@ pub struct MagSection {
     pub inclination_rad: f64,
     /// Declination: magnetic north east of the map's north (rad).
     pub declination_rad: f64,
+    /// Total intensity of the Earth field at the site (µT), > 0; `locfuse check` compares the
+    /// measured norm with it. Optional (no default: the check then asks for 20–70 µT).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field_ut: Option<f64>,
+    /// Hard-iron offset in the sensor frame (µT), subtracted from every sample. Optional,
+    /// default `[0, 0, 0]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hard_iron_ut: Option<[f64; 3]>,
+    /// Soft-iron matrix in the sensor frame (-), rows; multiplied after the hard-iron offset is
+    /// subtracted: `b = S·(m − h)`. Optional, default the identity.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soft_iron: Option<[[f64; 3]; 3]>,
+}
+
+impl MagSection {
+    /// The calibrated field (µT, sensor frame): `S·(m − h)` with `hard_iron_ut` and
+    /// `soft_iron`.
+    pub fn calibrate(&self, m_ut: nalgebra::Vector3<f64>) -> nalgebra::Vector3<f64> {
+        let h = self.hard_iron_ut.map_or_else(nalgebra::Vector3::zeros, nalgebra::Vector3::from);
+        let d = m_ut - h;
+        match self.soft_iron {
+            Some(s) => nalgebra::Matrix3::from_fn(|i, j| s[i][j]) * d,
+            None => d,
+        }
+    }
+}
+
+/// `[time_offsets]`: seconds added to every stamp of a file, to put it on the common clock
+/// (`locfuse check` estimates them). Each optional, default 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeOffsets {
+    /// Added to `odometry.csv`'s stamps (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odometry_s: Option<f64>,
+    /// Added to `imu.csv`'s stamps (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imu_s: Option<f64>,
+    /// Added to `magnetometer.csv`'s stamps (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub magnetometer_s: Option<f64>,
+    /// Added to `landmarks.csv`'s and `markers.csv`'s stamps (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub landmarks_s: Option<f64>,
+}
+
+impl TimeOffsets {
+    /// The offset of the sensor file `name` (`odometry.csv`, …) in integer nanoseconds.
+    pub fn nanos_for(&self, name: &str) -> i64 {
+        let s = match name {
+            "odometry.csv" => self.odometry_s,
+            "imu.csv" => self.imu_s,
+            "magnetometer.csv" => self.magnetometer_s,
+            "landmarks.csv" | "markers.csv" => self.landmarks_s,
+            _ => None,
+        };
+        s.and_then(super::csvfile::nanos_from_secs).unwrap_or(0)
+    }
 }
 
 /// `[landmarks]`: noise of the pose fixes in `landmarks.csv`.
@@ -186,6 +268,9 @@ pub struct RobotConfig {
     pub marks: Vec<MarkEntry>,
     /// `[initial]`.
     pub initial: InitialSection,
+    /// `[time_offsets]`. Optional.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_offsets: Option<TimeOffsets>,
 }
 
 /// A checked value: finite and within its range.
@@ -288,16 +373,24 @@ impl RobotConfig {
         Ok(cfg)
     }
 
+    #[expect(clippy::too_many_lines, reason = "one range check per key, in the format's order")]
     fn validate(&self, c: &Check<'_>) -> Result<(), LogError> {
         if let Some(r) = &self.robot {
             c.positive("robot", "wheel_radius_m", r.wheel_radius_m)?;
             c.positive("robot", "axle_width_m", r.axle_width_m)?;
             c.positive("robot", "ticks_per_turn", r.ticks_per_turn)?;
+            if let Some(v) = r.wheel_radius_left_m {
+                c.positive("robot", "wheel_radius_left_m", v)?;
+            }
+            if let Some(v) = r.wheel_radius_right_m {
+                c.positive("robot", "wheel_radius_right_m", v)?;
+            }
         }
         if let Some(o) = &self.odometry {
             c.range("odometry", "relative_error", o.relative_error, 0.0, 1.0, false)?;
             let max = f64::from(u32::try_from(locfuse_core::odometry::MAX_SPEED_WINDOW).unwrap_or(32));
             c.range("odometry", "speed_window", f64::from(o.speed_window.unwrap_or(3)), 1.0, max, false)?;
+            c.range("odometry", "right_scale", o.right_scale.unwrap_or(1.0), 0.5, 2.0, false)?;
         }
         if let Some(g) = &self.gyro {
             c.positive("gyro", "rms_rad_per_s", g.rms_rad_per_s)?;
@@ -329,6 +422,25 @@ impl RobotConfig {
             let half = std::f64::consts::FRAC_PI_2;
             c.range("magnetometer", "inclination_rad", m.inclination_rad, -half, half, false)?;
             c.finite("magnetometer", "declination_rad", m.declination_rad)?;
+            if let Some(f) = m.field_ut {
+                c.range("magnetometer", "field_ut", f, 0.0, limits::MAG_UT, true)?;
+            }
+            for h in m.hard_iron_ut.unwrap_or_default() {
+                c.range("magnetometer", "hard_iron_ut", h, -limits::MAG_UT, limits::MAG_UT, false)?;
+            }
+            if let Some(s) = m.soft_iron {
+                for v in s.iter().flatten() {
+                    c.range("magnetometer", "soft_iron", *v, -100.0, 100.0, false)?;
+                }
+                let det = nalgebra::Matrix3::from_fn(|i, j| s[i][j]).determinant();
+                if det.abs() < 1e-6 {
+                    return Err(c.err(
+                        "magnetometer",
+                        "soft_iron",
+                        format!("the matrix is singular (determinant {det:e})"),
+                    ));
+                }
+            }
         }
         if let Some(l) = &self.landmarks {
             c.positive("landmarks", "position_rms_m", l.position_rms_m)?;
@@ -345,6 +457,16 @@ impl RobotConfig {
             c.finite("marks", "x_m", m.x_m)?;
             c.finite("marks", "y_m", m.y_m)?;
             c.finite("marks", "yaw_rad", m.yaw_rad)?;
+        }
+        if let Some(o) = &self.time_offsets {
+            for (k, v) in [
+                ("odometry_s", o.odometry_s),
+                ("imu_s", o.imu_s),
+                ("magnetometer_s", o.magnetometer_s),
+                ("landmarks_s", o.landmarks_s),
+            ] {
+                c.range("time_offsets", k, v.unwrap_or(0.0), -1e6, 1e6, false)?;
+            }
         }
         let i = &self.initial;
         for (k, v) in [
