@@ -1,9 +1,10 @@
 //! # locfuse
 //!
 //! The library behind the `locfuse` command line: the log directory format ([`log`]), the
-//! simulator's output ([`simulate`]), fusing logs with either estimator, evaluation and the
+//! simulator's output ([`simulate`]), checking logs for convention mistakes ([`check`]), fusing logs with either estimator, evaluation and the
 //! reproduction of the paper's tables. The estimators themselves live in `locfuse-core`.
 
+pub mod check;
 pub mod eval;
 pub mod fuse;
 pub mod log;

@@ -105,6 +105,31 @@ enum Command {
         /// Read the robot description from this file instead of DIR/robot.toml.
         #[arg(long)]
         robot: Option<PathBuf>,
+        /// Skip the quick checks of the log's first 60 s (`locfuse check`) run before fusing.
+        #[arg(long)]
+        no_check: bool,
+    },
+    /// Check a log for convention, unit, timing and calibration mistakes (docs/check.md).
+    ///
+    /// Compares what must agree in a correct log: the accelerometer's mean with gravity in FRD,
+    /// the gyro's yaw rate with the odometry's turn rate, the magnetic and gravity vectors'
+    /// rotation in the body with the gyro's, the field's norm and dip with [magnetometer].
+    /// Reports each finding with its file, evidence, likely cause and fix; estimates axle
+    /// width, wheel ratio, gyro bias at rest, hard and soft iron and clock offsets, each with
+    /// its standard error. Exit status: 0 when nothing is wrong, 2 when a finding of severity
+    /// warning or error is raised, 1 when the log cannot be read.
+    Check {
+        /// The log directory.
+        dir: PathBuf,
+        /// Print one JSON object: {"findings": [...], "estimates": {...}} (docs/check.md).
+        #[arg(long)]
+        json: bool,
+        /// Also print a corrected robot.toml fragment.
+        #[arg(long)]
+        suggest: bool,
+        /// Read the robot description from this file instead of DIR/robot.toml.
+        #[arg(long)]
+        robot: Option<PathBuf>,
     },
     /// Compare an estimate with the truth: RMSE of position (Eq. (82)) and angles, orientation
     /// errors, maximum and final errors.
@@ -216,7 +241,7 @@ enum BenchMethod {
 
 fn main() -> ExitCode {
     match run() {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             let broken_pipe = |c: &(dyn std::error::Error + 'static)| {
                 let kind = c.downcast_ref::<std::io::Error>().map(std::io::Error::kind);
@@ -294,8 +319,11 @@ fn print_params(cfg: &locfuse_sim::SimConfig) -> Result<()> {
     Ok(())
 }
 
-fn run() -> Result<()> {
+fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
+    if let Command::Check { dir, json, suggest, robot } = &cli.command {
+        return check(dir, *json, *suggest, robot.clone());
+    }
     match cli.command {
         Command::Simulate { scenario, duration, seed, out, force, landmarks, set, print_params } => {
             simulate(scenario, duration, seed, out, force, landmarks, set, print_params)
@@ -306,12 +334,60 @@ fn run() -> Result<()> {
         Command::Bench { duration, method, repeat, seed, json } => {
             bench(duration, method, repeat, seed, json)
         }
-        Command::Fuse { dir, method, sensors, out, format, gap_limit, robot } => {
-            fuse(&dir, method, sensors.as_deref(), out.as_deref(), format, gap_limit, robot)
+        Command::Fuse { dir, method, sensors, out, format, gap_limit, robot, no_check } => {
+            fuse(&dir, method, sensors.as_deref(), out.as_deref(), format, gap_limit, robot, no_check)
         }
         Command::Eval { truth, estimate, json } => eval(&truth, &estimate, json),
         Command::ToTum { input, out } => to_tum(&input, &out),
+        Command::Check { .. } => unreachable!("handled above"),
     }
+    .map(|()| ExitCode::SUCCESS)
+}
+
+/// Exit status of `check` when a finding of severity warning or error is raised.
+const EXIT_FINDINGS: u8 = 2;
+
+fn check(dir: &Path, json: bool, suggest: bool, robot: Option<PathBuf>) -> Result<ExitCode> {
+    use locfuse::check::Severity;
+    let opts = locfuse::check::Options { robot, max_seconds: None, quick: false };
+    let report = locfuse::check::check(dir, &opts)?;
+    let mut out = std::io::stdout().lock();
+    if json {
+        serde_json::to_writer_pretty(&mut out, &report)?;
+        writeln!(out)?;
+    } else {
+        let problems = report.findings.iter().filter(|f| f.severity >= Severity::Warning).count();
+        writeln!(out, "checked {}: {problems} finding(s) of severity warning or error", dir.display())?;
+        for f in &report.findings {
+            let sev = match f.severity {
+                Severity::Error => "error",
+                Severity::Warning => "warning",
+                Severity::Info => "info",
+            };
+            writeln!(
+                out,
+                "\n{sev} [{}] {}\n  {}\n  evidence: {}\n  fix: {}",
+                f.check, f.file, f.message, f.evidence, f.suggestion
+            )?;
+        }
+        writeln!(out, "\nestimates:")?;
+        for (k, v) in &report.estimates {
+            writeln!(out, "  {k}: {v}")?;
+        }
+    }
+    if suggest {
+        let frag = report.suggested_toml();
+        if frag.is_empty() {
+            writeln!(out, "\n# --suggest: nothing to change in robot.toml")?;
+        } else {
+            writeln!(
+                out,
+                "\n# --suggest: corrected robot.toml keys (merge into {})\n{frag}",
+                dir.join("robot.toml").display()
+            )?;
+        }
+    }
+    Ok(if report.has_problems() { ExitCode::from(EXIT_FINDINGS) } else { ExitCode::SUCCESS })
 }
 
 #[expect(clippy::too_many_arguments, clippy::needless_pass_by_value, reason = "the command's options")]
@@ -439,6 +515,7 @@ fn bench(duration: f64, method: BenchMethod, repeat: usize, seed: u64, json: boo
     Ok(())
 }
 
+#[expect(clippy::too_many_arguments, reason = "the command's options")]
 fn fuse(
     dir: &Path,
     method: MethodArg,
@@ -447,10 +524,19 @@ fn fuse(
     format: FormatArg,
     gap_limit: f64,
     robot: Option<PathBuf>,
+    no_check: bool,
 ) -> Result<()> {
     use locfuse::fuse::{Format, Options, parse_sensors};
     if !(gap_limit.is_finite() && gap_limit > 0.0) {
         bail!("--gap-limit must be a positive number of seconds");
+    }
+    if !no_check {
+        // The quick checks: the first 60 s of every file (docs/check.md).
+        let opts = locfuse::check::Options { robot: robot.clone(), max_seconds: Some(60.0), quick: true };
+        let report = locfuse::check::check(dir, &opts)?;
+        for f in report.findings.iter().filter(|f| f.severity >= locfuse::check::Severity::Warning) {
+            eprintln!("warning: check [{}] {}: {} (fix: {})", f.check, f.file, f.message, f.suggestion);
+        }
     }
     let sensors = sensors.map(parse_sensors).transpose().map_err(|e| anyhow::anyhow!("--sensors: {e}"))?;
     let method = match method {

@@ -1,0 +1,1695 @@
+//! `locfuse check`: a log directory's convention, unit, timing and calibration mistakes, found
+//! from the data before they cost a day (docs/check.md lists every check, its statistic, its
+//! threshold and why).
+//!
+//! Every check compares two things that must agree in a correct log of a wheeled robot in FRD:
+//! the accelerometer's mean with gravity (`az ≈ −g`), the gyro's yaw rate with the odometry's
+//! turn rate `(Δs_L − Δs_R)/(b·Δt)` (Eq. (13)), the change of the magnetic and of the gravity
+//! vector in the body with the gyro's rotation (`ḃ = b × ω`), the magnetometer's norm and dip
+//! with `[magnetometer]`. Each estimate carries a standard error (Newey–West for series); a
+//! finding of severity warning or error is raised only when the evidence is many standard
+//! errors away from a correct log and the deviation matters.
+
+pub mod stats;
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix2, Vector2, Vector3};
+use serde::Serialize;
+use serde_json::{Value, json};
+
+use crate::log::csvfile::CsvFile;
+use crate::log::robot::RobotConfig;
+use crate::log::{LogError, columns, input};
+use stats::{Cumulative, HAC_LAG, median, ols, vector_slope};
+
+/// How bad a finding is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Severity {
+    /// An estimate worth knowing; nothing wrong.
+    Info,
+    /// Something is probably wrong and degrades the estimate.
+    Warning,
+    /// A convention or unit mistake: the estimate will be garbage.
+    Error,
+}
+
+/// One finding.
+#[derive(Clone, Debug, Serialize)]
+pub struct Finding {
+    /// The check's name (docs/check.md).
+    pub check: String,
+    /// How bad.
+    pub severity: Severity,
+    /// The file the evidence comes from.
+    pub file: String,
+    /// What was found and its likely cause.
+    pub message: String,
+    /// The numbers (finite, or null).
+    pub evidence: Value,
+    /// The fix: the `robot.toml` key or the column to change.
+    pub suggestion: String,
+}
+
+/// What `check` found.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Report {
+    /// The findings, most severe first.
+    pub findings: Vec<Finding>,
+    /// Every estimate, with its standard error and unit (null with a reason when it could
+    /// not be made).
+    pub estimates: BTreeMap<String, Value>,
+    /// `robot.toml` keys to change: `section` → `key` → TOML value text.
+    #[serde(skip)]
+    pub suggest: BTreeMap<String, BTreeMap<String, String>>,
+}
+
+impl Report {
+    /// Whether a finding of severity warning or error was raised.
+    pub fn has_problems(&self) -> bool {
+        self.findings.iter().any(|f| f.severity >= Severity::Warning)
+    }
+
+    /// The corrected `robot.toml` fragment of `--suggest` (empty when nothing to change).
+    pub fn suggested_toml(&self) -> String {
+        let mut s = String::new();
+        for (section, keys) in &self.suggest {
+            let _ = writeln!(s, "[{section}]");
+            for (k, v) in keys {
+                let _ = writeln!(s, "{k} = {v}");
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    fn add(
+        &mut self,
+        check: &str,
+        severity: Severity,
+        file: &Path,
+        message: String,
+        evidence: Value,
+        suggestion: String,
+    ) {
+        self.findings.push(Finding {
+            check: check.into(),
+            severity,
+            file: file.display().to_string(),
+            message,
+            evidence: finite(evidence),
+            suggestion,
+        });
+    }
+
+    fn estimate(&mut self, name: &str, v: Value) {
+        self.estimates.insert(name.into(), finite(v));
+    }
+
+    fn key(&mut self, section: &str, key: &str, value: String) {
+        self.suggest.entry(section.into()).or_default().insert(key.into(), value);
+    }
+}
+
+/// Replace every non-finite number in `v` by null (JSON has no NaN).
+fn finite(v: Value) -> Value {
+    match v {
+        Value::Number(n) if n.as_f64().is_some_and(|x| !x.is_finite()) => Value::Null,
+        Value::Array(a) => Value::Array(a.into_iter().map(finite).collect()),
+        Value::Object(o) => Value::Object(o.into_iter().map(|(k, v)| (k, finite(v))).collect()),
+        other => other,
+    }
+}
+
+/// A value with its standard error and unit.
+fn est(value: f64, se: f64, unit: &str) -> Value {
+    json!({"value": num(value), "se": num(se), "unit": unit})
+}
+
+/// A number, or null if not finite.
+fn num(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// An estimate that could not be made.
+fn none(reason: &str) -> Value {
+    json!({"value": null, "reason": reason})
+}
+
+/// Options of a check.
+#[derive(Clone, Debug, Default)]
+pub struct Options {
+    /// `robot.toml` if not `DIR/robot.toml`.
+    pub robot: Option<PathBuf>,
+    /// Read only this many seconds from each file's start (`fuse`'s cheap pre-check).
+    pub max_seconds: Option<f64>,
+    /// Skip the costlier estimates (clock offsets, hard and soft iron): `fuse`'s pre-check.
+    pub quick: bool,
+}
+
+/// Standard errors an estimate must be away from a correct log's value to raise a finding.
+pub const SIGNIFICANCE: f64 = 5.0;
+
+/// One sensor file's samples: stamps (s, on the common clock, `[time_offsets]` applied) and
+/// values.
+struct Series<const N: usize> {
+    path: PathBuf,
+    /// Stamps as read (ns), for duplicates and the line numbers.
+    t_nanos: Vec<i64>,
+    t_s: Vec<f64>,
+    v: Vec<[f64; N]>,
+}
+
+/// The log, read whole (or its first `max_seconds`).
+struct Data {
+    robot: RobotConfig,
+    robot_path: PathBuf,
+    /// Cumulative wheel distances (m) after the tick conversion and `right_scale`.
+    odo: Option<Series<2>>,
+    /// Whether the odometry file has the tick header; the raw values.
+    odo_ticks: bool,
+    odo_raw: Vec<[f64; 2]>,
+    imu: Option<Series<6>>,
+    mag: Option<Series<3>>,
+    landmarks: Option<Series<1>>,
+}
+
+fn read_series<const N: usize>(
+    dir: &Path,
+    name: &str,
+    sets: &[&[&str]],
+    offset_nanos: i64,
+    max_seconds: Option<f64>,
+) -> Result<Option<(Series<N>, usize)>, LogError> {
+    let Some(path) = input::find_in(dir, name)? else { return Ok(None) };
+    let (mut f, which) = CsvFile::open(&path, sets)?;
+    let mut s = Series { path, t_nanos: Vec::new(), t_s: Vec::new(), v: Vec::new() };
+    let limit = max_seconds.and_then(crate::log::csvfile::nanos_from_secs);
+    while let Some(row) = f.next_row()? {
+        if let (Some(l), Some(&t0)) = (limit, s.t_nanos.first())
+            && row.t_nanos - t0 > l
+        {
+            break;
+        }
+        s.t_nanos.push(row.t_nanos.saturating_add(offset_nanos));
+        let mut v = [0.0; N];
+        v.copy_from_slice(&row.values[..N]);
+        s.v.push(v);
+    }
+    Ok(Some((s, which)))
+}
+
+impl Data {
+    fn load(dir: &Path, opts: &Options) -> Result<Self, LogError> {
+        if !dir.is_dir() {
+            let reason = if dir.exists() { "is not a directory" } else { "the log directory does not exist" };
+            return Err(LogError::Path { path: dir.to_path_buf(), reason: reason.into() });
+        }
+        let robot_path = opts.robot.clone().unwrap_or_else(|| dir.join("robot.toml"));
+        if !robot_path.exists() {
+            return Err(LogError::Config {
+                path: robot_path,
+                line: None,
+                key: String::new(),
+                reason: "missing: every log directory needs a robot.toml".into(),
+            });
+        }
+        let robot = RobotConfig::load(&robot_path)?;
+        let off = robot.time_offsets.unwrap_or_default();
+        let max = opts.max_seconds;
+        let odo = read_series::<2>(
+            dir,
+            "odometry.csv",
+            &[columns::ODOMETRY_M, columns::ODOMETRY_TICKS],
+            off.nanos_for("odometry.csv"),
+            max,
+        )?;
+        let (mut odo, odo_ticks) = match odo {
+            Some((s, w)) => (Some(s), w == 1),
+            None => (None, false),
+        };
+        let mut odo_raw = Vec::new();
+        if let Some(o) = odo.as_mut() {
+            odo_raw.clone_from(&o.v);
+            let (kl, kr) = match (odo_ticks, robot.robot) {
+                (true, Some(r)) => r.metres_per_tick(),
+                _ => (1.0, 1.0),
+            };
+            let rs = robot.odometry.and_then(|o| o.right_scale).unwrap_or(1.0);
+            for v in &mut o.v {
+                *v = [v[0] * kl, v[1] * kr * rs];
+            }
+        }
+        let mut imu =
+            read_series::<6>(dir, "imu.csv", &[columns::IMU], off.nanos_for("imu.csv"), max)?.map(|s| s.0);
+        if let (Some(i), Some(b)) = (imu.as_mut(), robot.gyro.and_then(|g| g.bias_rad_per_s)) {
+            for v in &mut i.v {
+                for j in 0..3 {
+                    v[j] -= b[j];
+                }
+            }
+        }
+        let mut mag = read_series::<3>(
+            dir,
+            "magnetometer.csv",
+            &[columns::MAG],
+            off.nanos_for("magnetometer.csv"),
+            max,
+        )?
+        .map(|s| s.0);
+        if let (Some(m), Some(c)) = (mag.as_mut(), robot.magnetometer) {
+            for v in &mut m.v {
+                let b = c.calibrate(Vector3::from(*v));
+                *v = [b.x, b.y, b.z];
+            }
+        }
+        let lm_off = off.nanos_for("landmarks.csv");
+        let landmarks = match read_series::<1>(dir, "landmarks.csv", &[columns::LANDMARKS], lm_off, max)? {
+            Some(s) => Some(s.0),
+            None => read_series::<1>(dir, "markers.csv", &[columns::MARKERS], lm_off, max)?.map(|s| s.0),
+        };
+        let mut d = Self { robot, robot_path, odo, odo_ticks, odo_raw, imu, mag, landmarks };
+        // One time origin for all files, so seconds stay precise.
+        let t0 = [
+            d.odo.as_ref().and_then(|s| s.t_nanos.first()),
+            d.imu.as_ref().and_then(|s| s.t_nanos.first()),
+            d.mag.as_ref().and_then(|s| s.t_nanos.first()),
+            d.landmarks.as_ref().and_then(|s| s.t_nanos.first()),
+        ]
+        .into_iter()
+        .flatten()
+        .min()
+        .copied()
+        .unwrap_or(0);
+        let secs = |t: &[i64]| t.iter().map(|&x| (x - t0) as f64 * 1e-9).collect::<Vec<f64>>();
+        if let Some(s) = d.odo.as_mut() {
+            s.t_s = secs(&s.t_nanos);
+        }
+        if let Some(s) = d.imu.as_mut() {
+            s.t_s = secs(&s.t_nanos);
+        }
+        if let Some(s) = d.mag.as_mut() {
+            s.t_s = secs(&s.t_nanos);
+        }
+        if let Some(s) = d.landmarks.as_mut() {
+            s.t_s = secs(&s.t_nanos);
+        }
+        Ok(d)
+    }
+}
+
+/// Check the log in `dir`.
+///
+/// # Errors
+/// A log that cannot be read (as `fuse` would report it).
+pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
+    let d = Data::load(dir, opts)?;
+    let mut r = Report::default();
+    let mut timing_ok = true;
+    for (name, t, path) in [
+        ("odometry", d.odo.as_ref().map(|s| (&s.t_nanos, &s.path))),
+        ("imu", d.imu.as_ref().map(|s| (&s.t_nanos, &s.path))),
+        ("magnetometer", d.mag.as_ref().map(|s| (&s.t_nanos, &s.path))),
+        ("landmarks", d.landmarks.as_ref().map(|s| (&s.t_nanos, &s.path))),
+    ]
+    .into_iter()
+    .filter_map(|(n, x)| x.map(|(t, p)| (n, t, p)))
+    {
+        timing_ok &= timing(&mut r, name, t, path);
+    }
+    timing_ok &= spans(&mut r, &d);
+    if !timing_ok {
+        // Rates and units of time are wrong: the checks below would compare nonsense.
+        sort(&mut r);
+        return Ok(r);
+    }
+    let imu = d.imu.as_ref().map(Imu::new);
+    let odo = d.odo.as_ref().and_then(|s| Odo::new(s, d.robot.robot.map_or(1.0, |r| r.axle_width_m)));
+    if let Some(o) = &odo {
+        odometry_units(&mut r, &d, o);
+    }
+    let gravity = imu.as_ref().and_then(|i| gravity(&mut r, &d, i));
+    let mut turn = None;
+    if let (Some(i), Some(o)) = (&imu, &odo) {
+        turn = turn_rate(&mut r, &d, i, o);
+        gyro_bias_at_rest(&mut r, &d, i, o);
+        let tau = if opts.quick { None } else { clock_offset_odometry(&mut r, &d, i, o, turn.as_ref()) };
+        if turn.as_ref().is_some_and(|t| t.column == 2 && (0.5..2.0).contains(&t.k.abs())) {
+            geometry(&mut r, &d, i, o, tau.unwrap_or(0.0));
+        }
+    }
+    let mut mag_rot = None;
+    let mut acc_rot = None;
+    let mut centripetal = None;
+    if let Some(i) = &imu {
+        if gravity.as_ref().is_some_and(|g| g.ok) {
+            acc_rot = accel_rotation(&mut r, &d, i, odo.as_ref());
+            if let Some(o) = &odo {
+                centripetal = accel_vs_odometry(&mut r, &d, i, o);
+            }
+        }
+        if let Some(m) = &d.mag {
+            mag_rot = mag_rotation(&mut r, &d, i, m);
+            if !opts.quick {
+                clock_offset_mag(&mut r, &d, i, m);
+            }
+        }
+    }
+    if let Some(m) = &d.mag {
+        mag_field(&mut r, &d, m, imu.as_ref(), gravity.as_ref());
+        if !opts.quick {
+            mag_iron(&mut r, &d, m, imu.as_ref());
+        }
+    }
+    handedness(&mut r, &d, turn.as_ref(), mag_rot, acc_rot, centripetal.as_ref());
+    sort(&mut r);
+    Ok(r)
+}
+
+fn sort(r: &mut Report) {
+    r.findings.sort_by_key(|f| std::cmp::Reverse(f.severity));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Timing
+
+/// Rates, gaps, jitter and duplicate stamps of one file; `false` when the stamps look like the
+/// wrong unit (the later checks are then skipped).
+fn timing(r: &mut Report, name: &str, t: &[i64], path: &Path) -> bool {
+    let dts: Vec<f64> = t.windows(2).map(|w| (w[1] - w[0]) as f64 * 1e-9).collect();
+    let dup: Vec<usize> = dts.iter().enumerate().filter(|(_, d)| **d == 0.0).map(|(i, _)| i).collect();
+    let pos: Vec<f64> = dts.iter().copied().filter(|d| *d > 0.0).collect();
+    let Some(med) = median(&pos) else {
+        r.estimate(&format!("{name}.rate_hz"), none("fewer than two distinct stamps"));
+        return true;
+    };
+    let gap_limit = (5.0 * med).max(if name == "landmarks" { 10.0 } else { 0.0 });
+    let gaps: Vec<(usize, f64)> = dts.iter().copied().enumerate().filter(|(_, d)| *d > gap_limit).collect();
+    let normal: Vec<f64> = pos.iter().copied().filter(|d| *d <= gap_limit).collect();
+    let jitter = (normal.iter().map(|d| (d - med).powi(2)).sum::<f64>() / normal.len().max(1) as f64).sqrt();
+    let span = (t[t.len() - 1] - t[0]) as f64 * 1e-9;
+    r.estimate(
+        &format!("{name}.timing"),
+        json!({"rate_hz": num(1.0 / med), "median_interval_s": num(med), "jitter_s": num(jitter),
+               "span_s": num(span), "samples": t.len(), "gaps": gaps.len(), "duplicates": dup.len()}),
+    );
+    // Stamps in ms, µs or ns read as seconds make a sensor absurdly slow: 200 Hz in ms is
+    // "0.2 Hz". A sensor of a moving robot samples at ≥ 1 Hz (landmarks may be rarer).
+    let slow = if name == "landmarks" { 1e-3 } else { 0.5 };
+    if 1.0 / med < slow && t.len() >= 20 {
+        let (factor, unit) = [(1e3, "ms"), (1e6, "µs"), (1e9, "ns")]
+            .into_iter()
+            .min_by(|a, b| ((a.0 / med).log10() - 2.0).abs().total_cmp(&((b.0 / med).log10() - 2.0).abs()))
+            .unwrap_or((1e3, "ms"));
+        r.add(
+            "stamp_units",
+            Severity::Error,
+            path,
+            format!(
+                "{name}: samples {med} s apart ({:.3e} Hz over {span:.0} s): the column t looks like {unit}, not seconds",
+                1.0 / med
+            ),
+            json!({"median_interval_s": med, "rate_hz": 1.0 / med, "span_s": span}),
+            format!("write t in seconds: divide the column t by {factor:e}"),
+        );
+        return false;
+    }
+    if let Some(&i) = dup.first() {
+        r.add(
+            "duplicate_stamps",
+            Severity::Warning,
+            path,
+            format!(
+                "{name}: {} samples share the stamp of the sample before (first at line {}); the later one wins in fuse",
+                dup.len(),
+                i + 3
+            ),
+            json!({"duplicates": dup.len(), "first_line": i + 3}),
+            "stamp every sample with its own time (check the logger's clock resolution)".into(),
+        );
+    }
+    if let Some(&(i, g)) = gaps.first() {
+        let sev = if name == "landmarks" { Severity::Info } else { Severity::Warning };
+        let worst = gaps.iter().map(|x| x.1).fold(0.0, f64::max);
+        r.add(
+            "gaps",
+            sev,
+            path,
+            format!(
+                "{name}: {} gaps longer than {gap_limit:.3} s (5 usual intervals); the first of {g:.3} s before line {}, the longest {worst:.3} s",
+                gaps.len(),
+                i + 3
+            ),
+            json!({"gaps": gaps.len(), "longest_s": worst, "limit_s": gap_limit, "median_interval_s": med}),
+            "find why the logger dropped samples; fuse treats the odometry and IMU as failed in gaps".into(),
+        );
+    }
+    if jitter > 0.25 * med && normal.len() > 20 {
+        r.add(
+            "jitter",
+            Severity::Warning,
+            path,
+            format!("{name}: the sample interval varies by {jitter:.4} s RMS around its median {med:.4} s"),
+            json!({"jitter_s": jitter, "median_interval_s": med}),
+            "stamp samples when they are measured, not when they are logged".into(),
+        );
+    }
+    true
+}
+
+/// Files of one log cover the same time: a span a thousand times another's is a unit mistake
+/// in one file's stamps.
+fn spans(r: &mut Report, d: &Data) -> bool {
+    let files: Vec<(&Path, f64, f64)> = [
+        d.odo.as_ref().map(|s| (s.path.as_path(), &s.t_nanos)),
+        d.imu.as_ref().map(|s| (s.path.as_path(), &s.t_nanos)),
+        d.mag.as_ref().map(|s| (s.path.as_path(), &s.t_nanos)),
+    ]
+    .into_iter()
+    .flatten()
+    .filter(|(_, t)| t.len() >= 20)
+    .map(|(p, t)| (p, t[0] as f64 * 1e-9, t[t.len() - 1] as f64 * 1e-9))
+    .collect();
+    let Some(&(ref_path, a0, a1)) =
+        files.iter().max_by_key(|f| f.0 == d.imu.as_ref().map_or(f.0, |s| &s.path))
+    else {
+        return true;
+    };
+    let mut ok = true;
+    for &(p, b0, b1) in &files {
+        if p == ref_path {
+            continue;
+        }
+        let ratio = (b1 - b0) / (a1 - a0);
+        if !(ratio > 1.0 / 30.0 && ratio < 30.0) {
+            r.add(
+                "stamp_units",
+                Severity::Error,
+                p,
+                format!(
+                    "the stamps span {:.3} s here but {:.3} s in {}: one of them is not in seconds (ms, µs or ns?)",
+                    b1 - b0,
+                    a1 - a0,
+                    ref_path.display()
+                ),
+                json!({"span_s": b1 - b0, "reference_span_s": a1 - a0, "ratio": ratio}),
+                "write t in seconds in every file".into(),
+            );
+            ok = false;
+        } else if b0 > a1 || b1 < a0 {
+            r.add(
+                "stamp_epoch",
+                Severity::Error,
+                p,
+                format!(
+                    "no common time with {}: [{b0:.3}, {b1:.3}] s against [{a0:.3}, {a1:.3}] s",
+                    ref_path.display()
+                ),
+                json!({"start_s": b0, "end_s": b1, "reference_start_s": a0, "reference_end_s": a1}),
+                "use one clock (one epoch) for every file, or set [time_offsets]".into(),
+            );
+            ok = false;
+        }
+    }
+    ok
+}
+
+// ---------------------------------------------------------------------------------------------
+// Derived series
+
+/// The IMU: gyro and accelerometer with their cumulative integrals.
+struct Imu<'a> {
+    s: &'a Series<6>,
+    gyro: Vec<Vector3<f64>>,
+    accel: Vec<Vector3<f64>>,
+    gyro_cum: Cumulative,
+    accel_cum: Cumulative,
+    /// Cumulative `|a|²` (x component): with `accel_cum`, the variance over a window.
+    accel_sq_cum: Cumulative,
+}
+
+/// Gravity: the specific force's norm at rest (m/s²).
+const G: f64 = 9.806_65;
+
+impl Imu<'_> {
+    /// The mean specific force over `[a, b]` if the IMU was quasi-static there: its norm within
+    /// 0.5 m/s² of g and its variance below 0.25 (m/s²)² (no shaking, no fast turns).
+    fn quasi_static(&self, a: f64, b: f64) -> Option<Vector3<f64>> {
+        let m = self.accel_cum.delta(a, b)? / (b - a);
+        let sq = self.accel_sq_cum.delta(a, b)?.x / (b - a);
+        ((m.norm() - G).abs() < 0.5 && sq - m.norm_squared() < 0.25).then_some(m)
+    }
+}
+
+impl<'a> Imu<'a> {
+    fn new(s: &'a Series<6>) -> Self {
+        let gyro: Vec<Vector3<f64>> = s.v.iter().map(|v| Vector3::new(v[0], v[1], v[2])).collect();
+        let accel: Vec<Vector3<f64>> = s.v.iter().map(|v| Vector3::new(v[3], v[4], v[5])).collect();
+        let dts: Vec<f64> = s.t_s.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).collect();
+        let dt_s = median(&dts).unwrap_or(0.005);
+        let gap = 5.0 * dt_s;
+        Self {
+            gyro_cum: Cumulative::new(&s.t_s, &gyro, gap),
+            accel_cum: Cumulative::new(&s.t_s, &accel, gap),
+            accel_sq_cum: Cumulative::new(
+                &s.t_s,
+                &accel.iter().map(|a| Vector3::new(a.norm_squared(), 0.0, 0.0)).collect::<Vec<_>>(),
+                gap,
+            ),
+            s,
+            gyro,
+            accel,
+        }
+    }
+}
+
+/// Odometry intervals: time, duration, wheel increments (m).
+struct Odo<'a> {
+    s: &'a Series<2>,
+    /// `(t_start, t_end, dL, dR)` of each interval without a gap.
+    iv: Vec<(f64, f64, f64, f64)>,
+    axle_m: f64,
+}
+
+impl<'a> Odo<'a> {
+    fn new(s: &'a Series<2>, axle_m: f64) -> Option<Self> {
+        let dts: Vec<f64> = s.t_s.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).collect();
+        let med = median(&dts)?;
+        let iv: Vec<(f64, f64, f64, f64)> = (1..s.t_s.len())
+            .filter(|&k| {
+                let dt = s.t_s[k] - s.t_s[k - 1];
+                dt > 0.0 && dt <= 3.0 * med
+            })
+            .map(|k| (s.t_s[k - 1], s.t_s[k], s.v[k][0] - s.v[k - 1][0], s.v[k][1] - s.v[k - 1][1]))
+            .collect();
+        Some(Self { s, iv, axle_m })
+    }
+
+    /// RMS of the turn rate (rad/s).
+    fn turn_rms(&self) -> f64 {
+        let n = self.iv.len().max(1) as f64;
+        (self.iv.iter().map(|(a, b, l, r)| ((l - r) / self.axle_m / (b - a)).powi(2)).sum::<f64>() / n).sqrt()
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Accelerometer: gravity
+
+struct Gravity {
+    /// The mean specific force is near −z with a plausible norm.
+    ok: bool,
+}
+
+const AXES: [&str; 3] = ["x", "y", "z"];
+
+fn gravity(r: &mut Report, d: &Data, imu: &Imu<'_>) -> Option<Gravity> {
+    let n = imu.accel.len();
+    if n < 20 {
+        r.estimate("accel.gravity", none("fewer than 20 IMU samples"));
+        return None;
+    }
+    let path = &imu.s.path;
+    let mean = imu.accel.iter().sum::<Vector3<f64>>() / n as f64;
+    let norms: Vec<f64> = imu.accel.iter().map(Vector3::norm).collect();
+    let norm = median(&norms).unwrap_or(0.0);
+    r.estimate(
+        "accel.mean_m_per_s2",
+        json!({"value": [num(mean.x), num(mean.y), num(mean.z)], "median_norm": num(norm), "unit": "m/s^2"}),
+    );
+    let g = 9.806_65;
+    // Units: the median norm of the specific force of a ground robot is g within a few %.
+    for (lo, hi, unit, factor) in [(0.8, 1.25, "g", g), (800.0, 1250.0, "mg", g * 1e-3)] {
+        if (lo..hi).contains(&norm) {
+            r.add(
+                "accel_units",
+                Severity::Error,
+                path,
+                format!("the accelerometer's median norm is {norm:.4}: it reads in {unit}, not m/s²"),
+                json!({"median_norm": norm}),
+                format!("multiply the columns ax, ay, az by {factor}"),
+            );
+            return Some(Gravity { ok: false });
+        }
+    }
+    if !(0.85 * g..1.15 * g).contains(&norm) {
+        r.add(
+            "accel_scale",
+            Severity::Warning,
+            path,
+            format!("the accelerometer's median norm is {norm:.3} m/s², not g = 9.81 m/s² (±15 %): a unit or scale mistake"),
+            json!({"median_norm_m_per_s2": norm}),
+            format!("scale the columns ax, ay, az by {:.5}", g / norm),
+        );
+        return Some(Gravity { ok: false });
+    }
+    // Direction: at rest the specific force is −Rᵀ·[0, 0, g]; on any drivable slope (< 60°) the
+    // mean points along −z of FRD.
+    let (j, big) = (0..3).map(|j| (j, mean[j])).max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
+    let tilt = (-mean.z / mean.norm()).clamp(-1.0, 1.0).acos();
+    r.estimate("accel.mean_tilt_rad", est(tilt, f64::NAN, "rad"));
+    if j == 2 && big < 0.0 && tilt < 60f64.to_radians() {
+        return Some(Gravity { ok: true });
+    }
+    let sign = if big > 0.0 { "+" } else { "−" };
+    let col = ["ax", "ay", "az"][j];
+    let cause = if j == 2 {
+        "the accelerometer's z axis points up (an ENU/FLU frame), or the log holds acceleration = gravity instead of specific force (negate all three)"
+            .to_owned()
+    } else {
+        format!("the IMU's axes are permuted: the body's down axis is the sensor's {sign}{} axis", AXES[j])
+    };
+    let _ = d;
+    r.add(
+        "gravity_direction",
+        Severity::Error,
+        path,
+        format!(
+            "the mean specific force is [{:.2}, {:.2}, {:.2}] m/s²: gravity reads along {sign}{} ({col} ≈ {big:.2}); FRD at rest reads az ≈ −9.81. Likely: {cause}",
+            mean.x,
+            mean.y,
+            mean.z,
+            AXES[j]
+        ),
+        json!({"mean_m_per_s2": [mean.x, mean.y, mean.z], "tilt_from_down_rad": tilt}),
+        if j == 2 {
+            "negate the column az (and ay, gy, gz if the IMU is FLU: see gyro_yaw_sign)".into()
+        } else {
+            format!("reorder the IMU columns so that az = {sign}{col} of the sensor, negated to read −9.81 at rest")
+        },
+    );
+    Some(Gravity { ok: false })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Gyro against odometry
+
+/// The gyro's yaw agreement with the odometry.
+struct Turn {
+    /// Best gyro column and its slope against the odometry's turn rate, with its error.
+    column: usize,
+    k: f64,
+    k_se: f64,
+}
+
+fn turn_rate(r: &mut Report, _d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) -> Option<Turn> {
+    if odo.turn_rms() < 0.05 || odo.iv.len() < 40 {
+        r.estimate("gyro.turn_slope", none("the odometry does not turn enough (RMS turn rate < 0.05 rad/s)"));
+        return None;
+    }
+    let path = &imu.s.path;
+    let mut fits = Vec::new();
+    for j in 0..3 {
+        let rows: Vec<(Vec<f64>, f64)> = odo
+            .iv
+            .iter()
+            .filter_map(|&(a, b, l, rr)| {
+                let dg = imu.gyro_cum.delta(a, b)?[j] / (b - a);
+                Some((vec![1.0, (l - rr) / odo.axle_m / (b - a)], dg))
+            })
+            .collect();
+        fits.push(ols(&rows, HAC_LAG));
+    }
+    let (column, fit) = fits
+        .iter()
+        .enumerate()
+        .filter_map(|(j, f)| f.as_ref().map(|f| (j, f)))
+        .max_by(|a, b| a.1.t(1).abs().total_cmp(&b.1.t(1).abs()))?;
+    let (k, k_se) = (fit.beta[1], fit.se(1));
+    r.estimate("gyro.turn_slope", json!({"value": num(k), "se": num(k_se), "column": (["gx", "gy", "gz"][column]), "unit": "-", "r2": num(fit.r2)}));
+    if fit.t(1).abs() < SIGNIFICANCE {
+        return None;
+    }
+    let col = ["gx", "gy", "gz"][column];
+    if column != 2 {
+        r.add(
+            "gyro_axes",
+            Severity::Error,
+            path,
+            format!(
+                "the odometry's turn rate shows in the column {col} (slope {k:.3} ± {k_se:.3}), not in gz: the gyro's axes are permuted"
+            ),
+            json!({"column": col, "slope": k, "se": k_se}),
+            format!("put the sensor's {col} (negated if the slope is negative) into the column gz, and reorder the others to FRD"),
+        );
+    }
+    let a = k.abs();
+    let deg = 180.0 / std::f64::consts::PI;
+    if (a / deg - 1.0).abs() < 0.2 {
+        r.add(
+            "gyro_units",
+            Severity::Error,
+            path,
+            format!(
+                "the gyro reads {a:.2} ± {k_se:.2} times the odometry's turn rate: it is in °/s, not rad/s"
+            ),
+            json!({"ratio": a, "se": k_se}),
+            format!("multiply the columns gx, gy, gz by {:.9}", 1.0 / deg),
+        );
+        return Some(Turn { column, k, k_se });
+    }
+    if column == 2 && (0.5..2.0).contains(&a) {
+        // The geometry is fitted once the clock offset is known (see `check`).
+    } else if column == 2 && !(0.5..2.0).contains(&a) {
+        r.add(
+            "turn_scale",
+            Severity::Error,
+            path,
+            format!(
+                "the gyro reads {a:.4} ± {k_se:.4} times the odometry's turn rate: a unit mistake in the gyro or the wheel distances (see odometry_units)"
+            ),
+            json!({"ratio": a, "se": k_se}),
+            "check the gyro's unit (rad/s) and the odometry's (metres, or ticks with [robot] ticks_per_turn and wheel_radius_m)".into(),
+        );
+    }
+    Some(Turn { column, k, k_se })
+}
+
+/// Effective axle width and right/left wheel scale: `∫gz = α·Δs_L − β·Δs_R + c·Δt` over the
+/// odometry intervals, `b_eff = 1/α`, `right_scale = β/α` (Eq. (13) with a scale per wheel).
+fn geometry(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>, tau: f64) {
+    let path = &odo.s.path;
+    let rows: Vec<(Vec<f64>, f64)> = odo
+        .iv
+        .iter()
+        .filter_map(|&(a, b, l, rr)| {
+            let dg = imu.gyro_cum.delta(a + tau, b + tau)?.z;
+            Some((vec![l, -rr, b - a], dg))
+        })
+        .collect();
+    let Some(f) = ols(&rows, HAC_LAG) else { return };
+    let (al, be) = (f.beta[0], f.beta[1]);
+    if al * be <= 0.0 {
+        return; // signs disagree: the handedness checks report it
+    }
+    let (al, be) = (al.abs(), be.abs());
+    let b_eff = 1.0 / al;
+    let b_se = f.se(0) / (al * al);
+    let ratio = be / al;
+    let v = f.cov[(1, 1)] / (al * al) + be * be * f.cov[(0, 0)] / al.powi(4)
+        - 2.0 * be * f.cov[(0, 1)] / al.powi(3);
+    let ratio_se = v.max(0.0).sqrt();
+    r.estimate("geometry.axle_width_m", est(b_eff, b_se, "m"));
+    r.estimate("geometry.right_scale", est(ratio, ratio_se, "-"));
+    r.estimate("gyro.bias_z_from_turns_rad_per_s", est(f.beta[2], f.se(2), "rad/s"));
+    let rms = d.robot.gyro.map_or(0.01, |g| g.rms_rad_per_s);
+    let (c, c_se) = (f.beta[2], f.se(2));
+    if c.abs() > SIGNIFICANCE * c_se && c.abs() > 0.5 * rms {
+        let old = d.robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default();
+        r.add(
+            "gyro_bias",
+            Severity::Warning,
+            &imu.s.path,
+            format!(
+                "gz reads {c:.5} ± {c_se:.5} rad/s more than the odometry's turn rate explains (the intercept of the fit), more than half its configured RMS {rms} rad/s: a gyro bias"
+            ),
+            json!({"bias_z_rad_per_s": c, "se": c_se}),
+            format!("[gyro] bias_rad_per_s = [{:.6}, {:.6}, {:.6}] (or rest_calibration_s)", old[0], old[1], old[2] + c),
+        );
+        r.key("gyro", "bias_rad_per_s", format!("[{:.6}, {:.6}, {:.6}]", old[0], old[1], old[2] + c));
+    }
+    let b = odo.axle_m;
+    if ((b_eff - b) / b).abs() > 0.03 && ((b_eff - b) / b_se).abs() > SIGNIFICANCE {
+        r.add(
+            "axle_width",
+            Severity::Warning,
+            &d.robot_path,
+            format!(
+                "the gyro's turn rate implies an effective axle width of {b_eff:.5} ± {b_se:.5} m, [robot] axle_width_m is {b} m ({:+.1} %); skid-steer robots often differ from their geometric track",
+                100.0 * (b_eff / b - 1.0)
+            ),
+            json!({"axle_width_m": b_eff, "se": b_se, "configured_m": b}),
+            format!("[robot] axle_width_m = {b_eff:.5}"),
+        );
+        r.key("robot", "axle_width_m", format!("{b_eff:.5}"));
+    }
+    let old = d.robot.odometry.and_then(|o| o.right_scale).unwrap_or(1.0);
+    if (ratio - 1.0).abs() > 0.01 && ((ratio - 1.0) / ratio_se).abs() > SIGNIFICANCE {
+        let new = old * ratio;
+        let radius = if d.odo_ticks { " (or wheel_radius_right_m for the tick counts)" } else { "" };
+        r.add(
+            "wheel_ratio",
+            Severity::Warning,
+            path,
+            format!(
+                "the right wheel's distance needs a factor {ratio:.4} ± {ratio_se:.4} to match the gyro (from {} intervals): the wheels' effective radii differ",
+                f.n
+            ),
+            json!({"right_scale": ratio, "se": ratio_se, "configured": old}),
+            format!("[odometry] right_scale = {new:.5}{radius}"),
+        );
+        r.key("odometry", "right_scale", format!("{new:.5}"));
+    }
+}
+
+/// Gyro bias from the stretches where both wheels stand still for at least 1 s.
+fn gyro_bias_at_rest(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) {
+    let s = odo.s;
+    let mut rest: Vec<(f64, f64)> = Vec::new();
+    let mut start: Option<usize> = None;
+    for k in 1..=s.t_s.len() {
+        // Standing still: the reading did not change at all (bit for bit).
+        let still = k < s.t_s.len() && s.v[k].map(f64::to_bits) == s.v[k - 1].map(f64::to_bits);
+        match (still, start) {
+            (true, None) => start = Some(k - 1),
+            (false, Some(i)) => {
+                // Leave out 0.2 s at each end: the robot may be stopping or starting.
+                let (a, b) = (s.t_s[i] + 0.2, s.t_s[k - 1] - 0.2);
+                if b - a >= 0.6 {
+                    rest.push((a, b));
+                }
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    let samples: Vec<&Vector3<f64>> = imu
+        .s
+        .t_s
+        .iter()
+        .zip(&imu.gyro)
+        .filter(|(t, _)| rest.iter().any(|(a, b)| (*a..=*b).contains(*t)))
+        .map(|(_, g)| g)
+        .collect();
+    if samples.len() < 100 {
+        r.estimate("gyro.bias_at_rest_rad_per_s", none("less than 100 IMU samples with the wheels at rest"));
+        return;
+    }
+    let n = samples.len() as f64;
+    let mean = samples.iter().copied().sum::<Vector3<f64>>() / n;
+    let var =
+        samples.iter().map(|g| (*g - mean).component_mul(&(*g - mean))).sum::<Vector3<f64>>() / (n - 1.0);
+    let se = var.map(|v| (v / n).sqrt());
+    let rest_s: f64 = rest.iter().map(|(a, b)| b - a).sum();
+    r.estimate(
+        "gyro.bias_at_rest_rad_per_s",
+        json!({"value": [num(mean.x), num(mean.y), num(mean.z)], "se": [num(se.x), num(se.y), num(se.z)],
+               "unit": "rad/s", "rest_s": num(rest_s), "samples": samples.len()}),
+    );
+    let rms = d.robot.gyro.map_or(0.01, |g| g.rms_rad_per_s);
+    let big = (0..3).any(|i| mean[i].abs() > SIGNIFICANCE * se[i] && mean[i].abs() > 0.5 * rms);
+    if big {
+        let old = d.robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default();
+        let new = [old[0] + mean.x, old[1] + mean.y, old[2] + mean.z];
+        r.add(
+            "gyro_bias",
+            Severity::Warning,
+            &imu.s.path,
+            format!(
+                "at rest ({rest_s:.1} s) the gyro reads [{:.5}, {:.5}, {:.5}] ± [{:.5}, {:.5}, {:.5}] rad/s, more than half its configured RMS {rms} rad/s",
+                mean.x, mean.y, mean.z, se.x, se.y, se.z
+            ),
+            json!({"bias_rad_per_s": [mean.x, mean.y, mean.z], "se": [se.x, se.y, se.z], "rest_s": rest_s}),
+            format!("[gyro] bias_rad_per_s = [{:.6}, {:.6}, {:.6}] (or rest_calibration_s)", new[0], new[1], new[2]),
+        );
+        r.key("gyro", "bias_rad_per_s", format!("[{:.6}, {:.6}, {:.6}]", new[0], new[1], new[2]));
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Clock offsets
+
+/// The lag `τ` (s) that best aligns `resid(τ)` (a sum of squares), scanned over ±2 s, refined
+/// by a parabola; the standard error from the spread over five segments of the log.
+fn best_lag(
+    t_range: (f64, f64),
+    resid: &dyn Fn(f64, (f64, f64)) -> Option<f64>,
+) -> Option<(f64, f64, usize)> {
+    // A coarse scan over ±2 s in 20 ms, then a fine one in 2 ms around its best, then a
+    // parabola through the best three.
+    let scan = |seg: (f64, f64)| -> Option<f64> {
+        let argmin = |taus: &mut dyn Iterator<Item = f64>| -> Option<Vec<(f64, f64)>> {
+            let mut vals = Vec::new();
+            for tau in taus {
+                vals.push((tau, resid(tau, seg)?));
+            }
+            Some(vals)
+        };
+        let coarse = argmin(&mut (-100..=100).map(|i| f64::from(i) * 0.02))?;
+        let c = coarse.iter().min_by(|a, b| a.1.total_cmp(&b.1))?.0;
+        let step = 0.002;
+        let fine = argmin(&mut (-15..=15).map(|i| c + f64::from(i) * step))?;
+        let i = fine.iter().enumerate().min_by(|a, b| a.1.1.total_cmp(&b.1.1))?.0;
+        let tau = fine[i].0;
+        if i == 0 || i + 1 == fine.len() {
+            return Some(tau);
+        }
+        let (a, b, c) = (fine[i - 1].1, fine[i].1, fine[i + 1].1);
+        let den = a - 2.0 * b + c;
+        Some(if den > 0.0 { tau + 0.5 * step * (a - c) / den } else { tau })
+    };
+    let all = scan(t_range)?;
+    let k = 8;
+    let w = (t_range.1 - t_range.0) / f64::from(k);
+    let seg: Vec<f64> = (0..k)
+        .filter_map(|i| scan((t_range.0 + f64::from(i) * w, t_range.0 + f64::from(i + 1) * w)))
+        .collect();
+    let (_, se) = stats::mean_se(&seg)?;
+    Some((all, se, seg.len()))
+}
+
+/// The odometry's clock offset (s) to apply before the geometry fit: the estimate when it is
+/// significant, else 0; `None` when it cannot be estimated.
+fn clock_offset_odometry(
+    r: &mut Report,
+    d: &Data,
+    imu: &Imu<'_>,
+    odo: &Odo<'_>,
+    turn: Option<&Turn>,
+) -> Option<f64> {
+    let Some(turn) = turn.filter(|t| t.column == 2 && (0.5..2.0).contains(&t.k.abs())) else {
+        r.estimate("time_offsets.odometry_s", none("no usable gyro/odometry turn agreement"));
+        return None;
+    };
+    let k = turn.k;
+    let resid = |tau: f64, seg: (f64, f64)| -> Option<f64> {
+        let mut s = 0.0;
+        let mut n = 0;
+        for &(a, b, l, rr) in odo.iv.iter().filter(|iv| iv.0 >= seg.0 && iv.1 <= seg.1) {
+            if let Some(g) = imu.gyro_cum.delta(a + tau, b + tau) {
+                s += (g.z - k * (l - rr) / odo.axle_m).powi(2);
+                n += 1;
+            }
+        }
+        (n >= 20).then_some(s / f64::from(n))
+    };
+    let span = (odo.s.t_s[0] + 2.0, odo.s.t_s[odo.s.t_s.len() - 1] - 2.0);
+    if span.1 - span.0 < 10.0 {
+        r.estimate("time_offsets.odometry_s", none("the log is too short (< 14 s)"));
+        return None;
+    }
+    let Some((tau, se, _)) = best_lag(span, &resid) else {
+        r.estimate("time_offsets.odometry_s", none("not enough overlapping samples"));
+        return None;
+    };
+    r.estimate("time_offsets.odometry_s", est(tau, se, "s"));
+    let old = d.robot.time_offsets.and_then(|o| o.odometry_s).unwrap_or(0.0);
+    if tau.abs() > 0.02 && tau.abs() > SIGNIFICANCE * se {
+        r.add(
+            "clock_offset",
+            Severity::Warning,
+            &odo.s.path,
+            format!(
+                "the odometry's turns match the gyro's {:.3} ± {:.3} s {}: its stamps are offset from the IMU's",
+                tau.abs(),
+                se,
+                if tau > 0.0 { "later" } else { "earlier" }
+            ),
+            json!({"offset_s": tau, "se": se}),
+            format!("[time_offsets] odometry_s = {:.4}", old + tau),
+        );
+        r.key("time_offsets", "odometry_s", format!("{:.4}", old + tau));
+        return Some(tau);
+    }
+    Some(0.0)
+}
+
+/// Intervals between consecutive magnetometer samples: `(t0, t1, Δm, m̄)`.
+fn mag_steps(m: &Series<3>) -> Vec<(f64, f64, Vector3<f64>, Vector3<f64>)> {
+    let dts: Vec<f64> = m.t_s.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).collect();
+    let med = median(&dts).unwrap_or(0.1);
+    (1..m.t_s.len())
+        .filter(|&j| {
+            let dt = m.t_s[j] - m.t_s[j - 1];
+            dt > 0.0 && dt <= 3.0 * med
+        })
+        .map(|j| {
+            let (a, b) = (Vector3::from(m.v[j - 1]), Vector3::from(m.v[j]));
+            (m.t_s[j - 1], m.t_s[j], b - a, 0.5 * (a + b))
+        })
+        .collect()
+}
+
+fn clock_offset_mag(r: &mut Report, d: &Data, imu: &Imu<'_>, m: &Series<3>) {
+    let steps = mag_steps(m);
+    let resid = |tau: f64, seg: (f64, f64)| -> Option<f64> {
+        let mut s = 0.0;
+        let mut n = 0;
+        for (a, b, dm, mm) in steps.iter().filter(|x| x.0 >= seg.0 && x.1 <= seg.1) {
+            if let Some(th) = imu.gyro_cum.delta(a + tau, b + tau) {
+                s += (dm - mm.cross(&th)).norm_squared();
+                n += 1;
+            }
+        }
+        (n >= 20).then_some(s / f64::from(n))
+    };
+    if m.t_s.len() < 50 || m.t_s[m.t_s.len() - 1] - m.t_s[0] < 14.0 {
+        r.estimate("time_offsets.magnetometer_s", none("the log is too short (< 14 s)"));
+        return;
+    }
+    let span = (m.t_s[0] + 2.0, m.t_s[m.t_s.len() - 1] - 2.0);
+    let Some((tau, se, _)) = best_lag(span, &resid) else {
+        r.estimate("time_offsets.magnetometer_s", none("not enough overlapping samples"));
+        return;
+    };
+    let (Some(r0), Some(rt)) = (resid(0.0, span), resid(tau, span)) else { return };
+    if se > 0.1 {
+        r.estimate(
+            "time_offsets.magnetometer_s",
+            json!({"value": null, "se": num(se), "reason": "not identifiable: the field turns too little in the body (a small horizontal part)"}),
+        );
+        return;
+    }
+    r.estimate("time_offsets.magnetometer_s", est(tau, se, "s"));
+    let old = d.robot.time_offsets.and_then(|o| o.magnetometer_s).unwrap_or(0.0);
+    if tau.abs() > 0.05 && tau.abs() > SIGNIFICANCE * se {
+        r.add(
+            "clock_offset",
+            Severity::Warning,
+            &m.path,
+            format!(
+                "the magnetometer's rotation matches the gyro's {:.3} ± {:.3} s {}: its stamps are offset from the IMU's",
+                tau.abs(),
+                se,
+                if tau > 0.0 { "later" } else { "earlier" }
+            ),
+            json!({"offset_s": tau, "se": se, "residual_at_0": r0, "residual_at_offset": rt}),
+            format!("[time_offsets] magnetometer_s = {:.4}", old + tau),
+        );
+        r.key("time_offsets", "magnetometer_s", format!("{:.4}", old + tau));
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Rotation consistency between sensors: a vector fixed in the world changes in the body as
+// `ḃ = b × ω`. Slope +1: the sensor's axes agree with the gyro's; −1: mirrored (an odd number of
+// axes negated, or two swapped); near 0: permuted.
+
+fn mag_rotation(r: &mut Report, _d: &Data, imu: &Imu<'_>, m: &Series<3>) -> Option<(f64, f64)> {
+    let obs: Vec<(Vector3<f64>, Vector3<f64>)> = mag_steps(m)
+        .into_iter()
+        .filter_map(|(a, b, dm, mm)| Some((dm, mm.cross(&imu.gyro_cum.delta(a, b)?))))
+        .collect();
+    let res = vector_slope(&obs, HAC_LAG);
+    r.estimate(
+        "magnetometer.rotation_slope",
+        res.map_or_else(|| none("no rotation"), |(s, se)| est(s, se, "-")),
+    );
+    res
+}
+
+fn accel_rotation(r: &mut Report, _d: &Data, imu: &Imu<'_>, odo: Option<&Odo<'_>>) -> Option<(f64, f64)> {
+    // Means over 0.1 s blocks smooth the noise; the gravity part rotates like any fixed vector.
+    // The own acceleration `[v̇, v·ω, 0]` of the odometry is taken out first where there is one.
+    let t = &imu.s.t_s;
+    let (t0, t1) = (*t.first()?, *t.last()?);
+    let w = 0.1;
+    let wheels = odo.map(|o| {
+        let cum =
+            o.s.v.iter().map(|v| Vector3::new(0.5 * (v[0] + v[1]), (v[0] - v[1]) / o.axle_m, 0.0)).collect();
+        Cumulative::from_cumulative(&o.s.t_s, cum)
+    });
+    let own = |a: f64| -> Option<Vector3<f64>> {
+        let Some(c) = &wheels else { return Some(Vector3::zeros()) };
+        let (p, m, n) = (c.delta(a - w, a)? / w, c.delta(a, a + w)? / w, c.delta(a + w, a + 2.0 * w)? / w);
+        Some(Vector3::new((n.x - p.x) / (2.0 * w), m.x * m.y, 0.0))
+    };
+    let gravity = |a: f64| -> Option<Vector3<f64>> { Some(imu.quasi_static(a, a + w)? - own(a)?) };
+    // Only where gravity has a horizontal part: on level ground what remains of the own
+    // acceleration, which is not fixed in the world, would dominate.
+    let min_xy = if wheels.is_some() { 0.5 } else { 1.5 };
+    let mut obs = Vec::new();
+    let mut a = t0 + w;
+    while a + 3.0 * w <= t1 {
+        if let (Some(f0), Some(f1), Some(th)) =
+            (gravity(a), gravity(a + w), imu.gyro_cum.delta(a + 0.5 * w, a + 1.5 * w))
+        {
+            let f = 0.5 * (f0 + f1);
+            if f.xy().norm() > min_xy {
+                obs.push((f1 - f0, f.cross(&th)));
+            }
+        }
+        a += w;
+    }
+    let res = vector_slope(&obs, HAC_LAG);
+    r.estimate(
+        "accel.rotation_slope",
+        res.map_or_else(|| none("no rotation of gravity in the body"), |(s, se)| est(s, se, "-")),
+    );
+    res
+}
+
+/// The accelerometer's forward and lateral axes against the odometry: `ax ≈ v̇`, `ay ≈ v·ω`
+/// (the centripetal term of the simulator's and any rigid body's specific force).
+struct Centripetal {
+    /// Slope and error of `ay` on `v·ω_odo`.
+    lat_odo: (f64, f64),
+    /// Slope and error of `ay` on `v·gz`.
+    lat_gyro: (f64, f64),
+}
+
+fn accel_vs_odometry(r: &mut Report, _d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) -> Option<Centripetal> {
+    let mut fwd = Vec::new();
+    let mut lat_o = Vec::new();
+    let mut lat_g = Vec::new();
+    let mut cols: [Vec<(Vec<f64>, f64)>; 3] = Default::default();
+    for w in odo.iv.windows(2) {
+        let ((a0, b0, l0, r0), (a1, b1, l1, r1)) = (w[0], w[1]);
+        if (a1 - b0).abs() > 1e-9 {
+            continue;
+        }
+        let v0 = 0.5 * (l0 + r0) / (b0 - a0);
+        let v1 = 0.5 * (l1 + r1) / (b1 - a1);
+        let (m0, m1) = (0.5 * (a0 + b0), 0.5 * (a1 + b1));
+        let vdot = (v1 - v0) / (m1 - m0);
+        let Some(acc) = imu.accel_cum.delta(m0, m1).map(|x| x / (m1 - m0)) else { continue };
+        let Some(gz) = imu.gyro_cum.delta(a1, b1).map(|x| x.z / (b1 - a1)) else { continue };
+        let v = v1;
+        let w_odo = (l1 - r1) / odo.axle_m / (b1 - a1);
+        let Some(acc1) = imu.accel_cum.delta(a1, b1).map(|x| x / (b1 - a1)) else { continue };
+        fwd.push((vec![1.0, vdot], acc.x));
+        lat_o.push((vec![1.0, v * w_odo], acc1.y));
+        lat_g.push((vec![1.0, v * gz], acc1.y));
+        for (j, c) in cols.iter_mut().enumerate() {
+            c.push((vec![1.0, vdot], acc[j]));
+        }
+    }
+    let f = ols(&fwd, HAC_LAG)?;
+    let lo = ols(&lat_o, HAC_LAG)?;
+    let lg = ols(&lat_g, HAC_LAG)?;
+    r.estimate("accel.forward_slope", est(f.beta[1], f.se(1), "-"));
+    r.estimate("accel.lateral_slope_odometry", est(lo.beta[1], lo.se(1), "-"));
+    r.estimate("accel.lateral_slope_gyro", est(lg.beta[1], lg.se(1), "-"));
+    // Which accelerometer column carries the forward acceleration?
+    let best = cols
+        .iter()
+        .enumerate()
+        .filter_map(|(j, c)| ols(c, HAC_LAG).map(|f| (j, f)))
+        .max_by(|a, b| a.1.t(1).abs().total_cmp(&b.1.t(1).abs()));
+    if let Some((j, bf)) = best
+        && bf.t(1).abs() > SIGNIFICANCE
+        && (j != 0 || bf.beta[1] < 0.0)
+        && bf.beta[1].abs() > 0.5
+    {
+        let col = ["ax", "ay", "az"][j];
+        r.add(
+            "accel_axes",
+            Severity::Error,
+            &imu.s.path,
+            format!(
+                "the odometry's forward acceleration shows in {col} with slope {:.2} ± {:.2} (FRD: ax with slope +1): the accelerometer's x axis is {}",
+                bf.beta[1],
+                bf.se(1),
+                if j == 0 { "negated" } else { "elsewhere (axes permuted)" }
+            ),
+            json!({"column": col, "slope": bf.beta[1], "se": bf.se(1)}),
+            format!("put the sensor's {}{col} into the column ax", if bf.beta[1] < 0.0 { "−" } else { "" }),
+        );
+    }
+    Some(Centripetal { lat_odo: (lo.beta[1], lo.se(1)), lat_gyro: (lg.beta[1], lg.se(1)) })
+}
+
+/// The sign of a slope with its error: +1, −1, or 0 when not significant.
+fn vote(s: Option<(f64, f64)>) -> i32 {
+    match s {
+        Some((v, se)) if v.abs() > SIGNIFICANCE * se && v.abs() > 0.3 => {
+            if v > 0.0 {
+                1
+            } else {
+                -1
+            }
+        }
+        _ => 0,
+    }
+}
+
+/// Who is mirrored: the gyro's yaw, the odometry's turn, the magnetometer, the accelerometer's
+/// lateral axis; decided by the pairwise signs.
+fn handedness(
+    r: &mut Report,
+    d: &Data,
+    turn: Option<&Turn>,
+    mag_rot: Option<(f64, f64)>,
+    acc_rot: Option<(f64, f64)>,
+    cen: Option<&Centripetal>,
+) {
+    let imu_path = d.imu.as_ref().map(|s| s.path.clone()).unwrap_or_default();
+    let odo_path = d.odo.as_ref().map(|s| s.path.clone()).unwrap_or_default();
+    let mag_path = d.mag.as_ref().map(|s| s.path.clone()).unwrap_or_default();
+    let go = turn.filter(|t| t.column == 2).map_or(0, |t| vote(Some((t.k, t.k_se))));
+    let gm = vote(mag_rot);
+    let ga = vote(acc_rot);
+    let ao = cen.map_or(0, |c| vote(Some(c.lat_odo)));
+    let ag = cen.map_or(0, |c| vote(Some(c.lat_gyro)));
+    let evidence = json!({
+        "gyro_vs_odometry": turn.map(|t| vec![num(t.k), num(t.k_se)]),
+        "magnetometer_vs_gyro": mag_rot.map(|(a, b)| vec![num(a), num(b)]),
+        "accel_vs_gyro": acc_rot.map(|(a, b)| vec![num(a), num(b)]),
+        "accel_lateral_vs_odometry": cen.map(|c| vec![num(c.lat_odo.0), num(c.lat_odo.1)]),
+        "accel_lateral_vs_gyro": cen.map(|c| vec![num(c.lat_gyro.0), num(c.lat_gyro.1)]),
+    });
+    if go < 0 {
+        // The gyro and the odometry turn opposite ways: which one is wrong?
+        let gyro_wrong = gm < 0 || ga < 0 || (ao > 0 && ag < 0);
+        let odo_wrong = gm > 0 || (ag > 0 && ao < 0);
+        let (msg, fix, path) = if gyro_wrong && !odo_wrong {
+            (
+                "the gyro's yaw rate runs against the odometry's turn rate and against the magnetometer's or accelerometer's rotation: gz is negated (an IMU with z up, e.g. FLU/ENU, negates gy and gz)",
+                "negate the column gz (for an FLU IMU: negate gy, gz, ay and az)".to_owned(),
+                &imu_path,
+            )
+        } else if odo_wrong && !gyro_wrong {
+            (
+                "the odometry's turn rate runs against the gyro, which agrees with the magnetometer's or accelerometer's rotation: the left and right wheels are swapped",
+                "swap the columns left and right of odometry.csv (ticks_left and ticks_right)".to_owned(),
+                &odo_path,
+            )
+        } else {
+            (
+                "the gyro's yaw rate runs against the odometry's turn rate, and no third sensor decides which is wrong: gz is negated, or the left and right wheels are swapped",
+                "turn the robot right in place: gz must be positive and the left wheel's distance grow; negate gz or swap the columns left and right accordingly".to_owned(),
+                &imu_path,
+            )
+        };
+        r.add("yaw_sign", Severity::Error, path, msg.into(), evidence, fix);
+        return;
+    }
+    if gm < 0 && (go > 0 || ga > 0) {
+        r.add(
+            "magnetometer_handedness",
+            Severity::Error,
+            &mag_path,
+            "the magnetic field turns in the body against the gyro's rotation (ḃ = −b × ω) while the gyro agrees with the odometry: the magnetometer's axes are mirrored (one axis negated, or x and y swapped)".into(),
+            evidence,
+            "negate the mirrored column of magnetometer.csv (often my or mz of a sensor mounted upside down), or swap mx and my".into(),
+        );
+        return;
+    }
+    if (ga < 0 && (go > 0 || gm > 0)) || (ao < 0 && ag < 0 && go >= 0) {
+        r.add(
+            "accel_handedness",
+            Severity::Error,
+            &imu_path,
+            "the accelerometer's axes are mirrored against the gyro's: gravity turns the wrong way in the body, or the centripetal acceleration has the wrong sign (ay negated, or ax and ay swapped)".into(),
+            evidence,
+            "negate the column ay (or swap ax and ay) so that a right turn at speed gives a positive ay".into(),
+        );
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Magnetometer: units, norm, dip, hard and soft iron
+
+#[expect(clippy::too_many_lines, reason = "units, norm and dip of one sensor read best together")]
+fn mag_field(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>, gravity: Option<&Gravity>) {
+    let norms: Vec<f64> = m.v.iter().map(|v| Vector3::from(*v).norm()).collect();
+    let Some(norm) = median(&norms) else { return };
+    let (mean_n, se_n) = stats::mean_hac(&norms, 30).unwrap_or((norm, f64::NAN));
+    r.estimate(
+        "magnetometer.norm_ut",
+        json!({"value": num(mean_n), "se": num(se_n), "median": num(norm), "unit": "uT"}),
+    );
+    let cfg = d.robot.magnetometer;
+    let expected = cfg.and_then(|c| c.field_ut);
+    // The Earth field is 22–67 µT everywhere (IGRF); a unit mistake is a factor of 100 (gauss),
+    // 1000 (nT), 10⁶ (T) or 10 (mG).
+    let lo_hi = expected.map_or((20.0, 70.0), |e| (0.5 * e, 1.5 * e));
+    if !(lo_hi.0..lo_hi.1).contains(&norm) {
+        let cands = [(100.0, "gauss"), (1e-3, "nT"), (1e6, "T"), (0.1, "mG"), (1.0, "µT")];
+        let unit = cands.iter().find(|(f, _)| (lo_hi.0..lo_hi.1).contains(&(norm * f)));
+        let (sev, msg, fix) = match unit {
+            Some((f, u)) if *u != "µT" => (
+                Severity::Error,
+                format!("the magnetometer's median norm is {norm:.4e}: it reads in {u}, not µT"),
+                format!("multiply the columns mx, my, mz by {f:e}"),
+            ),
+            _ => (
+                Severity::Warning,
+                format!(
+                    "the magnetometer's median norm is {norm:.2} µT, outside {:.0}–{:.0} µT{}: a unit or calibration mistake, or a disturbed field",
+                    lo_hi.0,
+                    lo_hi.1,
+                    if expected.is_some() { " ([magnetometer] field_ut ± 50 %)" } else { " (the Earth field)" }
+                ),
+                "check the unit (µT) and the hard-iron offset; set [magnetometer] field_ut to the site's field".into(),
+            ),
+        };
+        r.add(
+            "magnetometer_units",
+            sev,
+            &m.path,
+            msg,
+            json!({"median_norm": norm, "expected_ut": expected}),
+            fix,
+        );
+        return;
+    }
+    if let Some(e) = expected
+        && ((mean_n - e) / e).abs() > 0.1
+        && ((mean_n - e) / se_n).abs() > SIGNIFICANCE
+    {
+        r.add(
+            "magnetometer_norm",
+            Severity::Warning,
+            &m.path,
+            format!("the field's mean norm is {mean_n:.2} ± {se_n:.2} µT, [magnetometer] field_ut is {e} µT (more than 10 % off)"),
+            json!({"norm_ut": mean_n, "se": se_n, "field_ut": e}),
+            format!("[magnetometer] field_ut = {mean_n:.1}, or calibrate hard and soft iron"),
+        );
+    }
+    // Dip: the angle of the field below the horizontal, with "down" from the accelerometer
+    // averaged over ±0.25 s.
+    let (Some(imu), Some(g)) = (imu, gravity) else { return };
+    if !g.ok {
+        return;
+    }
+    let dips: Vec<f64> = m
+        .t_s
+        .iter()
+        .zip(&m.v)
+        .filter_map(|(t, v)| {
+            let f = imu.quasi_static(t - 0.25, t + 0.25)?;
+            let down = -f / f.norm();
+            let b = Vector3::from(*v);
+            let n = b.norm();
+            (n > 0.0).then(|| (b.dot(&down) / n).clamp(-1.0, 1.0).asin())
+        })
+        .collect();
+    // Neighbouring samples share the accelerometer's 0.5 s window and the robot's tilt: a
+    // Newey–West lag of 2 s of samples.
+    let lag = (2.0 * m.t_s.len() as f64 / (m.t_s[m.t_s.len() - 1] - m.t_s[0]).max(1e-9)).ceil();
+    #[expect(clippy::cast_possible_truncation, clippy::cast_sign_loss, reason = "a small positive count")]
+    let lag = lag.clamp(1.0, 200.0) as usize;
+    let Some((dip, dip_se)) = stats::mean_hac(&dips, lag) else { return };
+    r.estimate("magnetometer.dip_rad", est(dip, dip_se, "rad"));
+    if let Some(c) = cfg {
+        let diff = dip - c.inclination_rad;
+        if diff.abs() > 5f64.to_radians() && diff.abs() > SIGNIFICANCE * dip_se {
+            let flipped = (dip + c.inclination_rad).abs() < 5f64.to_radians();
+            let cause = if flipped {
+                "the opposite sign: the magnetometer's z axis is negated (or the inclination's sign: positive is down, the northern hemisphere)"
+            } else {
+                "a wrong [magnetometer] inclination_rad, a magnetometer axis permuted, or an uncalibrated hard iron"
+            };
+            r.add(
+                "magnetometer_dip",
+                Severity::Warning,
+                &m.path,
+                format!(
+                    "the field dips {:.1}° ± {:.1}° below the horizontal, [magnetometer] inclination_rad says {:.1}°: {cause}",
+                    dip.to_degrees(),
+                    dip_se.to_degrees(),
+                    c.inclination_rad.to_degrees()
+                ),
+                json!({"dip_rad": dip, "se": dip_se, "inclination_rad": c.inclination_rad}),
+                if flipped {
+                    "negate the column mz".into()
+                } else {
+                    format!("[magnetometer] inclination_rad = {dip:.4} if the sensor is right")
+                },
+            );
+        }
+    }
+}
+
+/// A fit of the horizontal field: centre (µT), soft iron, radius (µT).
+type IronFit = (Vector2<f64>, Matrix2<f64>, f64);
+/// Centre and soft iron of one subset.
+type IronSub = (Vector2<f64>, Matrix2<f64>);
+
+/// A conic `A x² + B xy + C y² + D x + E y = 1` through the horizontal field: its centre is the
+/// hard-iron offset (x, y), its shape the soft iron. Returns `(centre, S)` with `S` symmetric,
+/// determinant 1, mapping the ellipse to a circle.
+fn ellipse_fit(pts: &[Vector2<f64>]) -> Option<IronFit> {
+    let rows: Vec<(Vec<f64>, f64)> =
+        pts.iter().map(|p| (vec![p.x * p.x, p.x * p.y, p.y * p.y, p.x, p.y], 1.0)).collect();
+    let f = ols(&rows, 0)?;
+    let b = &f.beta;
+    let m = Matrix2::new(b[0], 0.5 * b[1], 0.5 * b[1], b[2]);
+    let c: Vector2<f64> = -0.5 * (m.try_inverse()? * Vector2::new(b[3], b[4]));
+    let s = 1.0 + c.dot(&(m * c));
+    let q = m / s;
+    let eig = q.symmetric_eigen();
+    if eig.eigenvalues.iter().any(|l| *l <= 0.0) {
+        return None;
+    }
+    let det = eig.eigenvalues.product();
+    let r0 = det.powf(-0.25);
+    let sq = eig.eigenvectors
+        * Matrix2::from_diagonal(&eig.eigenvalues.map(f64::sqrt))
+        * eig.eigenvectors.transpose();
+    Some((c, sq * r0, r0))
+}
+
+/// A circle `x² + y² = 2a·x + 2b·y + c` (the hard iron only, for data too noisy for an
+/// ellipse): `(centre, I, radius)`.
+fn circle_fit(pts: &[Vector2<f64>]) -> Option<IronFit> {
+    let rows: Vec<(Vec<f64>, f64)> =
+        pts.iter().map(|p| (vec![2.0 * p.x, 2.0 * p.y, 1.0], p.norm_squared())).collect();
+    let f = ols(&rows, 0)?;
+    let c = Vector2::new(f.beta[0], f.beta[1]);
+    let r2 = f.beta[2] + c.norm_squared();
+    (r2 > 0.0).then(|| (c, Matrix2::identity(), r2.sqrt()))
+}
+
+#[expect(clippy::too_many_lines, reason = "coverage, both fits, their errors and the suggestion")]
+fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
+    let pts: Vec<Vector2<f64>> = m.v.iter().map(|v| Vector2::new(v[0], v[1])).collect();
+    if pts.len() < 60 {
+        r.estimate("magnetometer.hard_iron_ut", none("fewer than 60 samples"));
+        return;
+    }
+    // Coverage: how much of the circle the heading swept, in 30° bins: of the gyro's
+    // integrated yaw where there is an IMU, else of the points around their centroid (which
+    // noise alone fills when the robot stands still: then the radius must exceed the noise).
+    let centre0 = pts.iter().sum::<Vector2<f64>>() / pts.len() as f64;
+    let spread = (pts.iter().map(|p| (p - centre0).norm_squared()).sum::<f64>() / pts.len() as f64).sqrt();
+    let rms = d.robot.magnetometer.map_or(2.0, |c| c.rms_ut);
+    let mut bins = [0usize; 12];
+    for (j, p) in pts.iter().enumerate() {
+        let a = match imu {
+            Some(i) => match i.gyro_cum.at(m.t_s[j]) {
+                Some(th) => th.z.rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
+                None => continue,
+            },
+            None if spread > 3.0 * rms => (p - centre0).y.atan2((p - centre0).x),
+            None => continue,
+        };
+        let i = ((a + std::f64::consts::PI) / (std::f64::consts::PI / 6.0)).floor();
+        #[expect(clippy::cast_possible_truncation, clippy::cast_sign_loss, reason = "0..12 by construction")]
+        let i = (i.max(0.0) as usize).min(11);
+        bins[i] += 1;
+    }
+    let covered = bins.iter().filter(|&&n| n >= 3).count();
+    let coverage = covered as f64 / 12.0;
+    if covered < 10 {
+        r.estimate(
+            "magnetometer.hard_iron_ut",
+            json!({"value": null, "reason": "the log did not turn through at least 300° of heading", "coverage": coverage}),
+        );
+        return;
+    }
+    // Standard errors from eight interleaved subsets (each with the same coverage). The
+    // ellipse when it fits the whole and every subset, else the circle (hard iron only).
+    let k = 8;
+    let fit_all = |f: &dyn Fn(&[Vector2<f64>]) -> Option<IronFit>| {
+        let whole = f(&pts)?;
+        let subs: Option<Vec<IronSub>> = (0..k)
+            .map(|i| {
+                let sub: Vec<Vector2<f64>> = pts.iter().skip(i).step_by(k).copied().collect();
+                f(&sub).map(|(c, s, _)| (c, s))
+            })
+            .collect();
+        // Four consecutive quarters too: they see different tilts, so their spread holds the
+        // model's error (the field's vertical part leaking into x and y on slopes) as well.
+        let q = pts.len() / 4;
+        let quarters: Vec<IronSub> =
+            (0..4).filter_map(|i| f(&pts[i * q..(i + 1) * q]).map(|(c, s, _)| (c, s))).collect();
+        Some((whole, subs?, quarters))
+    };
+    let fitted =
+        fit_all(&ellipse_fit).map(|x| (true, x)).or_else(|| fit_all(&circle_fit).map(|x| (false, x)));
+    let Some((ellipse, ((c, s, radius), subs, quarters))) = fitted else {
+        r.estimate(
+            "magnetometer.hard_iron_ut",
+            json!({"value": null, "reason": "the fit failed", "coverage": coverage}),
+        );
+        return;
+    };
+    let sd_of = |set: &[IronSub], f: &dyn Fn(&IronSub) -> f64| {
+        let ns = set.len() as f64;
+        if set.len() < 2 {
+            return 0.0;
+        }
+        let mean = set.iter().map(f).sum::<f64>() / ns;
+        (set.iter().map(|x| (f(x) - mean).powi(2)).sum::<f64>() / (ns - 1.0)).sqrt() / ns.sqrt()
+    };
+    // The larger of the two standard errors.
+    let sd = |f: &dyn Fn(&IronSub) -> f64| sd_of(&subs, f).max(sd_of(&quarters, f));
+    let se = Vector2::new(sd(&|x| x.0.x), sd(&|x| x.0.y));
+    let s_se = [sd(&|x| x.1[(0, 0)]), sd(&|x| x.1[(0, 1)]), sd(&|x| x.1[(1, 1)])];
+    r.estimate(
+        "magnetometer.hard_iron_ut",
+        json!({"value": [num(c.x), num(c.y), null], "se": [num(se.x), num(se.y), null], "unit": "uT",
+               "coverage": coverage, "horizontal_radius_ut": num(radius),
+               "note": "z is not observable from rotations about the body's z axis"}),
+    );
+    if !ellipse {
+        r.estimate(
+            "magnetometer.soft_iron_xy",
+            none("the field's horizontal part is too small against the noise for an ellipse"),
+        );
+    }
+    if ellipse {
+        r.estimate(
+        "magnetometer.soft_iron_xy",
+        json!({"value": [[num(s[(0,0)]), num(s[(0,1)])], [num(s[(1,0)]), num(s[(1,1)])]],
+               "se": [[num(s_se[0]), num(s_se[1])], [num(s_se[1]), num(s_se[2])]], "unit": "-", "coverage": coverage}),
+    );
+    }
+    let cfg = d.robot.magnetometer;
+    let rms = cfg.map_or(2.0, |c| c.rms_ut);
+    let old_h = cfg.and_then(|c| c.hard_iron_ut).unwrap_or_default();
+    let old_s = cfg
+        .and_then(|c| c.soft_iron)
+        .map_or_else(nalgebra::Matrix3::identity, |s| nalgebra::Matrix3::from_fn(|i, j| s[i][j]));
+    let hard =
+        c.norm() > rms.max(2.0) && (c.x.abs() > SIGNIFICANCE * se.x || c.y.abs() > SIGNIFICANCE * se.y);
+    let soft_dev = (s - Matrix2::identity()).abs().max();
+    let soft = ellipse
+        && soft_dev > 0.05
+        && (0..3).any(|i| {
+            let (v, e) = [(s[(0, 0)] - 1.0, s_se[0]), (s[(0, 1)], s_se[1]), (s[(1, 1)] - 1.0, s_se[2])][i];
+            v.abs() > SIGNIFICANCE * e && v.abs() > 0.05
+        });
+    if hard || soft {
+        // In the sensor frame: b = S0·(m − h0); the fit says b − c is the clean field.
+        let inv = old_s.try_inverse().unwrap_or_else(nalgebra::Matrix3::identity);
+        let h = Vector3::from(old_h) + inv * Vector3::new(c.x, c.y, 0.0);
+        let mut s3 = nalgebra::Matrix3::identity();
+        s3.fixed_view_mut::<2, 2>(0, 0).copy_from(&s);
+        let s_new = s3 * old_s;
+        let fmt_s = |m: &nalgebra::Matrix3<f64>| {
+            format!(
+                "[[{:.4}, {:.4}, {:.4}], [{:.4}, {:.4}, {:.4}], [{:.4}, {:.4}, {:.4}]]",
+                m[(0, 0)],
+                m[(0, 1)],
+                m[(0, 2)],
+                m[(1, 0)],
+                m[(1, 1)],
+                m[(1, 2)],
+                m[(2, 0)],
+                m[(2, 1)],
+                m[(2, 2)]
+            )
+        };
+        let mut fix = format!("[magnetometer] hard_iron_ut = [{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z);
+        r.key("magnetometer", "hard_iron_ut", format!("[{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z));
+        if soft {
+            let _ = write!(fix, ", soft_iron = {}", fmt_s(&s_new));
+            r.key("magnetometer", "soft_iron", fmt_s(&s_new));
+        }
+        r.add(
+            "magnetometer_iron",
+            Severity::Warning,
+            &m.path,
+            format!(
+                "the horizontal field traces an ellipse centred at [{:.2} ± {:.2}, {:.2} ± {:.2}] µT with axis ratio {:.3} (coverage {:.0} % of the heading circle): uncalibrated hard{} iron",
+                c.x,
+                se.x,
+                c.y,
+                se.y,
+                {
+                    let e = s.symmetric_eigen().eigenvalues;
+                    e.max() / e.min()
+                },
+                100.0 * coverage,
+                if soft { " and soft" } else { "" }
+            ),
+            json!({"centre_ut": [c.x, c.y], "se": [se.x, se.y], "soft_iron_xy": [[s[(0,0)], s[(0,1)]], [s[(1,0)], s[(1,1)]]], "coverage": coverage}),
+            fix + " (z offset not observable on level ground: turn the robot over by hand for a 3-D calibration)",
+        );
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Odometry units
+
+fn odometry_units(r: &mut Report, d: &Data, odo: &Odo<'_>) {
+    let path = &odo.s.path;
+    let n = d.odo_raw.len();
+    if n < 20 {
+        return;
+    }
+    let whole = d.odo_raw.iter().flatten().filter(|x| (*x - x.round()).abs() < 1e-9).count();
+    let frac_whole = whole as f64 / (2 * n) as f64;
+    let max_abs = d.odo_raw.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+    let speeds: Vec<f64> = odo.iv.iter().map(|(a, b, l, rr)| (0.5 * (l + rr) / (b - a)).abs()).collect();
+    let vmax = speeds.iter().copied().fold(0.0, f64::max);
+    let v95 = {
+        let mut s = speeds.clone();
+        s.sort_by(f64::total_cmp);
+        s.get(s.len() * 95 / 100).copied().unwrap_or(0.0)
+    };
+    r.estimate(
+        "odometry.speed_m_per_s",
+        json!({"p95": num(v95), "max": num(vmax), "whole_number_fraction": num(frac_whole), "unit": "m/s"}),
+    );
+    if d.odo_ticks {
+        if frac_whole < 0.5 {
+            r.add(
+                "odometry_units",
+                Severity::Error,
+                path,
+                format!(
+                    "the columns ticks_left, ticks_right hold fractions in {:.0} % of the values: these are distances, not encoder counts",
+                    100.0 * (1.0 - frac_whole)
+                ),
+                json!({"whole_number_fraction": frac_whole}),
+                "name the columns t,left,right (metres)".into(),
+            );
+        }
+    } else if frac_whole > 0.99 && max_abs > 50.0 {
+        r.add(
+            "odometry_units",
+            Severity::Error,
+            path,
+            format!(
+                "the columns left, right hold whole numbers up to {max_abs:.0} (speed up to {vmax:.1} \"m/s\"): these are encoder counts, not metres"
+            ),
+            json!({"whole_number_fraction": frac_whole, "max_abs": max_abs, "max_speed": vmax}),
+            "name the columns t,ticks_left,ticks_right and set [robot] ticks_per_turn and wheel_radius_m".into(),
+        );
+    } else if v95 > 10.0 {
+        r.add(
+            "odometry_units",
+            Severity::Warning,
+            path,
+            format!("the wheels move at {v95:.1} m/s (95th percentile): too fast for a wheeled robot; a unit mistake (mm? counts?)"),
+            json!({"p95_speed_m_per_s": v95}),
+            "write the cumulative distances in metres".into(),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ellipse_fit_recovers_centre_and_shape() {
+        let s_true = Matrix2::new(1.1, 0.05, 0.05, 0.92);
+        let inv = s_true.try_inverse().unwrap();
+        let c_true = Vector2::new(5.0, -3.0);
+        let pts: Vec<Vector2<f64>> = (0..200)
+            .map(|i| {
+                let a = f64::from(i) * 0.0314;
+                c_true + inv * Vector2::new(20.0 * a.cos(), 20.0 * a.sin())
+            })
+            .collect();
+        let (c, s, _) = ellipse_fit(&pts).unwrap();
+        assert!((c - c_true).norm() < 1e-6, "{c}");
+        // S is the true one up to a scale (determinant 1).
+        let k = s[(0, 0)] / s_true[(0, 0)];
+        assert!((s - s_true * k).abs().max() < 1e-6, "{s}");
+        assert!((s.determinant() - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn non_finite_evidence_becomes_null() {
+        let v = finite(json!({"a": [1.0, f64::NAN], "b": f64::INFINITY}));
+        assert_eq!(v.to_string(), r#"{"a":[1.0,null],"b":null}"#);
+    }
+}

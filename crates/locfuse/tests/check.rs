@@ -1,0 +1,547 @@
+//! `locfuse check` (issue 14): every check against simulated logs of each scenario with its
+//! mistake injected, the clean logs without warnings, the estimates against the simulator's
+//! true values, and the calibration keys of robot.toml applied by `fuse`.
+#![expect(
+    clippy::unwrap_used,
+    clippy::too_many_lines,
+    reason = "test helpers: a failed step is a failed test"
+)]
+
+use std::path::Path;
+
+use locfuse::check::{Options, Report, Severity, check};
+use locfuse_sim::{Scenario, SimConfig, Simulator};
+
+use crate::util::locfuse;
+
+const SCENARIOS: [Scenario; 3] = [Scenario::Flat, Scenario::Slope30, Scenario::Hills];
+
+/// A simulated log in a temporary directory.
+fn sim(
+    scenario: Scenario,
+    duration: f64,
+    seed: u64,
+    tweak: impl FnOnce(&mut SimConfig),
+) -> tempfile::TempDir {
+    let mut cfg = SimConfig::new(scenario, duration);
+    tweak(&mut cfg);
+    let dir = tempfile::tempdir().unwrap();
+    locfuse::simulate::write_log(&cfg, seed, dir.path(), |_| ()).unwrap();
+    dir
+}
+
+/// A copy of the log in `src`.
+fn copy(src: &Path) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for e in std::fs::read_dir(src).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, dir.path().join(p.file_name().unwrap())).unwrap();
+    }
+    dir
+}
+
+/// Rewrite `file` of `dir`: `f(column names, values)` changes each row; `header` renames.
+fn rewrite(dir: &Path, file: &str, header: Option<&str>, f: impl Fn(&[&str], &mut Vec<f64>)) {
+    let p = dir.join(file);
+    let text = std::fs::read_to_string(&p).unwrap();
+    let mut lines = text.lines();
+    let head = lines.next().unwrap().to_owned();
+    let names: Vec<&str> = head.split(',').collect();
+    let mut out = format!("{}\n", header.unwrap_or(&head));
+    for l in lines {
+        let mut v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+        f(&names, &mut v);
+        let s: Vec<String> = v.iter().map(|x| format!("{x}")).collect();
+        out.push_str(&s.join(","));
+        out.push('\n');
+    }
+    std::fs::write(&p, out).unwrap();
+}
+
+/// Apply `f` to the named columns.
+fn cols(dir: &Path, file: &str, names: &[&str], f: impl Fn(f64) -> f64) {
+    rewrite(dir, file, None, |h, v| {
+        for (i, n) in h.iter().enumerate() {
+            if names.contains(n) {
+                v[i] = f(v[i]);
+            }
+        }
+    });
+}
+
+fn edit_robot(dir: &Path, f: impl Fn(String) -> String) {
+    let p = dir.join("robot.toml");
+    let s = std::fs::read_to_string(&p).unwrap();
+    std::fs::write(&p, f(s)).unwrap();
+}
+
+fn run(dir: &Path, quick: bool) -> Report {
+    check(dir, &Options { robot: None, max_seconds: None, quick }).unwrap()
+}
+
+fn problems(r: &Report) -> Vec<String> {
+    r.findings
+        .iter()
+        .filter(|f| f.severity >= Severity::Warning)
+        .map(|f| format!("{}: {}", f.check, f.message))
+        .collect()
+}
+
+/// `(value, se)` of a scalar estimate.
+fn scalar(r: &Report, name: &str) -> (f64, f64) {
+    let v = &r.estimates[name];
+    (v["value"].as_f64().unwrap_or_else(|| panic!("{name}: {v}")), v["se"].as_f64().unwrap())
+}
+
+#[test]
+fn clean_logs_raise_no_warning_in_any_scenario_seed_or_duration() {
+    for (i, sc) in SCENARIOS.into_iter().enumerate() {
+        for (seed, duration) in [(21, 30.0), (22, 45.0), (23, 60.0)] {
+            let dir = sim(sc, duration, seed + 10 * i as u64, |_| ());
+            let r = run(dir.path(), false);
+            assert!(problems(&r).is_empty(), "{sc:?} seed {seed} {duration} s: {:#?}", problems(&r));
+        }
+    }
+}
+
+/// A mistake: its name, what it does to a log, the check that must find it, and whether the
+/// check is one of the costlier ones (`quick` skips them).
+type Mistake = (&'static str, fn(&Path), &'static str, bool);
+
+fn mistakes() -> Vec<Mistake> {
+    vec![
+        ("gz negated", |d| cols(d, "imu.csv", &["gz"], |x| -x), "yaw_sign", false),
+        ("az = +9.81 at rest", |d| cols(d, "imu.csv", &["az"], |x| -x), "gravity_direction", false),
+        ("IMU in FLU", |d| cols(d, "imu.csv", &["gy", "gz", "ay", "az"], |x| -x), "gravity_direction", false),
+        ("wheels swapped", |d| rewrite(d, "odometry.csv", None, |_, v| v.swap(1, 2)), "yaw_sign", false),
+        ("gyro in °/s", |d| cols(d, "imu.csv", &["gx", "gy", "gz"], f64::to_degrees), "gyro_units", false),
+        (
+            "accelerometer in g",
+            |d| cols(d, "imu.csv", &["ax", "ay", "az"], |x| x / 9.806_65),
+            "accel_units",
+            false,
+        ),
+        (
+            "magnetometer in gauss",
+            |d| cols(d, "magnetometer.csv", &["mx", "my", "mz"], |x| x / 100.0),
+            "magnetometer_units",
+            false,
+        ),
+        (
+            "magnetometer in nT",
+            |d| cols(d, "magnetometer.csv", &["mx", "my", "mz"], |x| x * 1000.0),
+            "magnetometer_units",
+            false,
+        ),
+        (
+            "magnetometer in T",
+            |d| cols(d, "magnetometer.csv", &["mx", "my", "mz"], |x| x * 1e-6),
+            "magnetometer_units",
+            false,
+        ),
+        (
+            "magnetometer y mirrored",
+            |d| cols(d, "magnetometer.csv", &["my"], |x| -x),
+            "magnetometer_handedness",
+            false,
+        ),
+        (
+            "magnetometer x and y swapped",
+            |d| rewrite(d, "magnetometer.csv", None, |_, v| v.swap(1, 2)),
+            "magnetometer_handedness",
+            false,
+        ),
+        (
+            "magnetometer z mirrored",
+            |d| cols(d, "magnetometer.csv", &["mz"], |x| -x),
+            "magnetometer_dip",
+            false,
+        ),
+        ("ay negated", |d| cols(d, "imu.csv", &["ay"], |x| -x), "accel_handedness", false),
+        ("gyro x and z swapped", |d| rewrite(d, "imu.csv", None, |_, v| v.swap(1, 3)), "gyro_axes", false),
+        (
+            "IMU yawed by 90° (x→y)",
+            |d| {
+                rewrite(d, "imu.csv", None, |_, v| {
+                    let (gx, gy, ax, ay) = (v[1], v[2], v[4], v[5]);
+                    (v[1], v[2], v[4], v[5]) = (gy, -gx, ay, -ax);
+                });
+            },
+            "accel_axes_or_handedness",
+            false,
+        ),
+        (
+            "stamps in ms",
+            |d| {
+                for f in ["imu.csv", "odometry.csv", "magnetometer.csv", "landmarks.csv"] {
+                    cols(d, f, &["t"], |x| x * 1000.0);
+                }
+            },
+            "stamp_units",
+            false,
+        ),
+        ("IMU stamps in µs", |d| cols(d, "imu.csv", &["t"], |x| x * 1e6), "stamp_units", false),
+        (
+            "tick counts under a distance header",
+            |d| {
+                cols(d, "odometry.csv", &["left", "right"], |x| {
+                    (x / (std::f64::consts::TAU * 0.0205 / 1000.0)).round()
+                });
+            },
+            "odometry_units",
+            false,
+        ),
+        (
+            "distances under a tick header",
+            |d| rewrite(d, "odometry.csv", Some("t,ticks_left,ticks_right"), |_, _| ()),
+            "odometry_units",
+            false,
+        ),
+        (
+            "odometry stamps 0.3 s late",
+            |d| cols(d, "odometry.csv", &["t"], |x| x + 0.3),
+            "clock_offset",
+            true,
+        ),
+        (
+            "right wheel 5 % larger",
+            |d| cols(d, "odometry.csv", &["right"], |x| x * 1.05),
+            "wheel_ratio",
+            false,
+        ),
+        (
+            "axle width 0.07 m instead of 0.053",
+            |d| edit_robot(d, |s| s.replace("axle_width_m = 0.053", "axle_width_m = 0.07")),
+            "axle_width",
+            false,
+        ),
+        (
+            "inclination 0.5 rad instead of 1.13",
+            |d| edit_robot(d, |s| s.replace("inclination_rad = 1.1344640137963142", "inclination_rad = 0.5")),
+            "magnetometer_dip",
+            false,
+        ),
+        (
+            "field_ut 60 instead of 49",
+            |d| edit_robot(d, |s| s.replace("field_ut = 49.0", "field_ut = 60.0")),
+            "magnetometer_norm",
+            false,
+        ),
+        (
+            "hard iron [8, −5, 3] µT",
+            |d| {
+                rewrite(d, "magnetometer.csv", None, |_, v| {
+                    v[1] += 8.0;
+                    v[2] -= 5.0;
+                    v[3] += 3.0;
+                });
+            },
+            "magnetometer_iron",
+            true,
+        ),
+        (
+            "soft iron",
+            |d| {
+                rewrite(d, "magnetometer.csv", None, |_, v| {
+                    let (x, y) = (v[1], v[2]);
+                    v[1] = 1.15 * x + 0.05 * y;
+                    v[2] = 0.05 * x + 0.9 * y;
+                });
+            },
+            "magnetometer_iron",
+            true,
+        ),
+        ("gyro bias 0.05 rad/s on z", |d| cols(d, "imu.csv", &["gz"], |x| x + 0.05), "gyro_bias", false),
+        (
+            "duplicate IMU stamps",
+            |d| {
+                let p = d.join("imu.csv");
+                let mut l: Vec<String> =
+                    std::fs::read_to_string(&p).unwrap().lines().map(str::to_owned).collect();
+                let dup = l[100].clone();
+                l.insert(100, dup);
+                std::fs::write(&p, l.join("\n") + "\n").unwrap();
+            },
+            "duplicate_stamps",
+            false,
+        ),
+        (
+            "an IMU gap of 1 s",
+            |d| {
+                let p = d.join("imu.csv");
+                let mut l: Vec<String> =
+                    std::fs::read_to_string(&p).unwrap().lines().map(str::to_owned).collect();
+                l.drain(1000..1200);
+                std::fs::write(&p, l.join("\n") + "\n").unwrap();
+            },
+            "gaps",
+            false,
+        ),
+    ]
+}
+
+#[test]
+fn every_injected_mistake_is_found_in_every_scenario() {
+    let mut missed = Vec::new();
+    for (i, sc) in SCENARIOS.into_iter().enumerate() {
+        let clean = sim(sc, 40.0, 41 + i as u64, |_| ());
+        for (name, inject, expect, full) in mistakes() {
+            let dir = copy(clean.path());
+            inject(dir.path());
+            let r = run(dir.path(), !full);
+            if name.starts_with("IMU yawed") && sc != Scenario::Flat {
+                // A proper yaw rotation of the whole IMU keeps gravity, the yaw rate and the
+                // accelerometer/gyro agreement; only the odometry's forward acceleration shows
+                // it, and on slopes gravity's variation hides that (docs/check.md).
+                continue;
+            }
+            let hit = r.findings.iter().any(|f| {
+                f.severity >= Severity::Warning
+                    && (f.check == expect
+                        || (expect == "accel_axes_or_handedness"
+                            && ["accel_axes", "accel_handedness", "gyro_axes"].contains(&f.check.as_str())))
+            });
+            if !hit {
+                missed.push(format!("{sc:?} / {name}: expected {expect}, got {:?}", problems(&r)));
+            }
+        }
+    }
+    assert!(missed.is_empty(), "{missed:#?}");
+}
+
+#[test]
+fn a_late_magnetometer_clock_is_found_where_the_field_has_a_horizontal_part() {
+    // On the 30° plane (uphill to the north, 65° dip) only ~6 µT of the field lies in the
+    // body's plane: the offset's standard error is 0.1–0.2 s there, so no finding is due; on
+    // flat ground and hills it is ~0.02 s (docs/check.md).
+    for (i, sc) in SCENARIOS.into_iter().enumerate() {
+        let dir = sim(sc, 40.0, 51 + i as u64, |_| ());
+        cols(dir.path(), "magnetometer.csv", &["t"], |x| x - 0.3);
+        let r = run(dir.path(), false);
+        let e = &r.estimates["time_offsets.magnetometer_s"];
+        let found = r.findings.iter().any(|f| f.check == "clock_offset");
+        if sc == Scenario::Slope30 {
+            // Not identifiable there: no value, a standard error above 0.1 s, no finding.
+            assert!(e["value"].is_null() && e["se"].as_f64().unwrap() > 0.1 && !found, "{e}");
+        } else {
+            let (tau, se) = scalar(&r, "time_offsets.magnetometer_s");
+            assert!((tau - 0.3).abs() < 4.0 * se, "{sc:?}: {tau} ± {se} vs 0.3");
+            assert!(found, "{sc:?}: {tau} ± {se}: {:#?}", problems(&r));
+        }
+    }
+}
+
+#[test]
+fn estimates_match_the_simulators_truth_within_their_uncertainty() {
+    for (i, sc) in SCENARIOS.into_iter().enumerate() {
+        let seed = 61 + i as u64;
+        let cfg = SimConfig::new(sc, 40.0);
+        let truth = Simulator::new(&cfg, seed).sensor_errors();
+        let gyro_scale_z = truth[0].1.z;
+        let dir = sim(sc, 40.0, seed, |_| ());
+        // Axle width as the gyro sees it: b/(1 + its scale error), configured wrong.
+        edit_robot(dir.path(), |s| s.replace("axle_width_m = 0.053", "axle_width_m = 0.07"));
+        cols(dir.path(), "odometry.csv", &["right"], |x| x * 1.05);
+        cols(dir.path(), "odometry.csv", &["t"], |x| x + 0.3);
+        rewrite(dir.path(), "magnetometer.csv", None, |_, v| {
+            v[1] += 8.0;
+            v[2] -= 5.0;
+        });
+        let r = run(dir.path(), false);
+        let (b, b_se) = scalar(&r, "geometry.axle_width_m");
+        let b_true = 0.053 / (1.0 + gyro_scale_z);
+        assert!((b - b_true).abs() < 4.0 * b_se, "{sc:?} axle {b} ± {b_se} vs {b_true}");
+        let (k, k_se) = scalar(&r, "geometry.right_scale");
+        assert!((k - 1.0 / 1.05).abs() < 4.0 * k_se, "{sc:?} right_scale {k} ± {k_se}");
+        let (tau, tau_se) = scalar(&r, "time_offsets.odometry_s");
+        assert!((tau + 0.3).abs() < 4.0 * tau_se + 0.002, "{sc:?} odometry offset {tau} ± {tau_se}");
+        let h = &r.estimates["magnetometer.hard_iron_ut"];
+        for (j, want) in [(0, 8.0), (1, -5.0)] {
+            let (v, se) = (h["value"][j].as_f64().unwrap(), h["se"][j].as_f64().unwrap());
+            // The simulator's scale error (±0.1 %) shifts nothing at the centre.
+            assert!((v - want).abs() < 4.0 * se, "{sc:?} hard iron {j}: {v} ± {se} vs {want}");
+        }
+        let (dip, dip_se) = scalar(&r, "magnetometer.dip_rad");
+        assert!((dip - 65f64.to_radians()).abs() < 4.0 * dip_se + 0.005, "{sc:?} dip {dip} ± {dip_se}");
+    }
+}
+
+#[test]
+fn the_gyro_bias_at_rest_matches_the_simulators() {
+    for (i, sc) in SCENARIOS.into_iter().enumerate() {
+        let seed = 71 + i as u64;
+        let rest = |c: &mut SimConfig| c.wheel_speed_rms_m_per_s = 0.0;
+        let mut cfg = SimConfig::new(sc, 30.0);
+        rest(&mut cfg);
+        let simulator = Simulator::new(&cfg, seed);
+        let bias = simulator.sensor_errors()[0].0;
+        // At rest the field in the body is constant: its norm as the magnetometer, with its
+        // per-axis scale errors, reads it.
+        let field =
+            simulator.initial_truth().field_ut.component_mul(&simulator.sensor_errors()[2].1.add_scalar(1.0));
+        let dir = sim(sc, 30.0, seed, rest);
+        let r = run(dir.path(), false);
+        assert!(problems(&r).is_empty(), "{:#?}", problems(&r));
+        let e = &r.estimates["gyro.bias_at_rest_rad_per_s"];
+        for j in 0..3 {
+            let (v, se) = (e["value"][j].as_f64().unwrap(), e["se"][j].as_f64().unwrap());
+            assert!((v - bias[j]).abs() < 4.0 * se, "{sc:?} axis {j}: {v} ± {se} vs {}", bias[j]);
+        }
+        let (n, n_se) = scalar(&r, "magnetometer.norm_ut");
+        assert!((n - field.norm()).abs() < 4.0 * n_se, "{sc:?} norm {n} ± {n_se} vs {}", field.norm());
+        // A bias well above the configured RMS is a finding, and its suggestion fixes it.
+        cols(dir.path(), "imu.csv", &["gx"], |x| x + 0.02);
+        let r = run(dir.path(), false);
+        assert!(r.findings.iter().any(|f| f.check == "gyro_bias"), "{:#?}", problems(&r));
+        apply_suggestion(dir.path(), &r);
+        let r = run(dir.path(), false);
+        assert!(problems(&r).is_empty(), "after the suggestion: {:#?}", problems(&r));
+    }
+}
+
+/// Merge the `--suggest` keys into the log's robot.toml.
+fn apply_suggestion(dir: &Path, r: &Report) {
+    let p = dir.join("robot.toml");
+    let mut doc: toml::Table = std::fs::read_to_string(&p).unwrap().parse().unwrap();
+    let frag: toml::Table = r.suggested_toml().parse().unwrap();
+    for (section, keys) in frag {
+        let t = doc.entry(section).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        for (k, v) in keys.as_table().unwrap() {
+            t.as_table_mut().unwrap().insert(k.clone(), v.clone());
+        }
+    }
+    std::fs::write(&p, toml::to_string(&doc).unwrap()).unwrap();
+}
+
+#[test]
+fn the_suggested_robot_toml_fixes_the_calibration_findings() {
+    for (i, sc) in SCENARIOS.into_iter().enumerate() {
+        let dir = sim(sc, 40.0, 81 + i as u64, |_| ());
+        edit_robot(dir.path(), |s| s.replace("axle_width_m = 0.053", "axle_width_m = 0.07"));
+        cols(dir.path(), "odometry.csv", &["right"], |x| x * 1.05);
+        cols(dir.path(), "odometry.csv", &["t"], |x| x + 0.3);
+        rewrite(dir.path(), "magnetometer.csv", None, |_, v| {
+            v[1] += 8.0;
+            v[2] -= 5.0;
+        });
+        let r = run(dir.path(), false);
+        let found: Vec<&str> = r.findings.iter().map(|f| f.check.as_str()).collect();
+        for c in ["axle_width", "wheel_ratio", "clock_offset", "magnetometer_iron"] {
+            assert!(found.contains(&c), "{sc:?}: {c} missing from {found:?}");
+        }
+        apply_suggestion(dir.path(), &r);
+        let r = run(dir.path(), false);
+        assert!(problems(&r).is_empty(), "{sc:?} after the suggestion: {:#?}", problems(&r));
+    }
+}
+
+#[test]
+fn fuse_applies_the_calibration_keys() {
+    let clean = sim(Scenario::Hills, 10.0, 91, |_| ());
+    let fused = |dir: &Path| -> Vec<Vec<f64>> {
+        let o = locfuse(&["fuse", dir.to_str().unwrap(), "--no-check"], None);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+            .collect()
+    };
+    let want = fused(clean.path());
+    let close = |got: &[Vec<f64>], what: &str| {
+        assert_eq!(got.len(), want.len(), "{what}");
+        let worst = got
+            .iter()
+            .zip(&want)
+            .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-6, "{what}: differs by {worst}");
+    };
+    // A late odometry clock, undone by [time_offsets].
+    let d = copy(clean.path());
+    cols(d.path(), "odometry.csv", &["t"], |x| x + 0.25);
+    edit_robot(d.path(), |s| s + "\n[time_offsets]\nodometry_s = -0.25\n");
+    close(&fused(d.path()), "time_offsets");
+    // Hard and soft iron, undone by [magnetometer].
+    let d = copy(clean.path());
+    rewrite(d.path(), "magnetometer.csv", None, |_, v| {
+        for x in &mut v[1..4] {
+            *x = 2.0 * *x + 3.0;
+        }
+    });
+    edit_robot(d.path(), |s| {
+        s.replace(
+            "field_ut = 49.0",
+            "field_ut = 49.0\nhard_iron_ut = [3.0, 3.0, 3.0]\nsoft_iron = [[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.5]]",
+        )
+    });
+    close(&fused(d.path()), "hard and soft iron");
+    // A larger right wheel, undone by right_scale.
+    let d = copy(clean.path());
+    cols(d.path(), "odometry.csv", &["right"], |x| x * 1.25);
+    edit_robot(d.path(), |s| s.replace("relative_error =", "right_scale = 0.8\nrelative_error ="));
+    close(&fused(d.path()), "right_scale");
+    // Encoder counts with a radius per wheel.
+    let d = copy(clean.path());
+    let step = std::f64::consts::TAU * 0.0205 / 1000.0;
+    rewrite(d.path(), "odometry.csv", Some("t,ticks_left,ticks_right"), |_, v| {
+        v[1] /= step;
+        v[2] /= step * 0.5;
+    });
+    edit_robot(d.path(), |s| {
+        s.replace("ticks_per_turn =", "wheel_radius_right_m = 0.01025\nticks_per_turn =")
+    });
+    close(&fused(d.path()), "wheel radii");
+}
+
+#[test]
+fn the_command_exits_0_2_or_1_and_prints_valid_json() {
+    let dir = sim(Scenario::Flat, 30.0, 101, |_| ());
+    let d = dir.path().to_str().unwrap();
+    let o = locfuse(&["check", d, "--json"], None);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["findings"].is_array() && v["estimates"].is_object());
+    cols(dir.path(), "imu.csv", &["gz"], |x| -x);
+    let o = locfuse(&["check", d, "--json", "--suggest"], None);
+    assert_eq!(o.status.code(), Some(2));
+    let text = String::from_utf8(o.stdout).unwrap();
+    let json_part = text.split("\n# --suggest").next().unwrap();
+    let v: serde_json::Value = serde_json::from_str(json_part).unwrap();
+    let f = &v["findings"][0];
+    for k in ["check", "severity", "file", "message", "evidence", "suggestion"] {
+        assert!(!f[k].is_null(), "{k}: {f}");
+    }
+    assert!(f["file"].as_str().unwrap().ends_with("imu.csv"), "{f}");
+    // fuse warns, --no-check silences.
+    let o = locfuse(&["fuse", d, "--out", &format!("{d}/est.csv")], None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && err.contains("check [yaw_sign]"), "{err}");
+    let o = locfuse(&["fuse", d, "--no-check", "--out", &format!("{d}/est2.csv")], None);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("check ["));
+    // Unreadable input: exit 1 with the file and line.
+    std::fs::write(dir.path().join("imu.csv"), "t,gx,gy,gz,ax,ay,az\n0,1,2\n").unwrap();
+    let o = locfuse(&["check", d], None);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("imu.csv:2") && !err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn the_shipped_broad_recordings_check_without_convention_errors() {
+    // Real IMU data (no odometry): gravity and units must pass; the board rests and rotates by
+    // hand, so only the checks that need no odometry run.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/broad");
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if !p.is_dir() {
+            continue;
+        }
+        let r = check(&p, &Options { robot: Some(dir.join("robot.toml")), max_seconds: None, quick: false })
+            .unwrap();
+        let errors: Vec<String> =
+            r.findings.iter().filter(|f| f.severity == Severity::Error).map(|f| f.message.clone()).collect();
+        assert!(errors.is_empty(), "{}: {errors:#?}", p.display());
+    }
+}
