@@ -114,6 +114,13 @@ fn mistakes() -> Vec<Mistake> {
         ("az = +9.81 at rest", |d| cols(d, "imu.csv", &["az"], |x| -x), "gravity_direction", false),
         ("IMU in FLU", |d| cols(d, "imu.csv", &["gy", "gz", "ay", "az"], |x| -x), "gravity_direction", false),
         ("wheels swapped", |d| rewrite(d, "odometry.csv", None, |_, v| v.swap(1, 2)), "yaw_sign", false),
+        (
+            "wheel distances negated",
+            |d| cols(d, "odometry.csv", &["left", "right"], |x| -x),
+            "odometry_sign_or_yaw_sign",
+            false,
+        ),
+        ("ax negated", |d| cols(d, "imu.csv", &["ax"], |x| -x), "accel_axes_or_handedness", false),
         ("gyro in °/s", |d| cols(d, "imu.csv", &["gx", "gy", "gz"], f64::to_degrees), "gyro_units", false),
         (
             "accelerometer in g",
@@ -299,7 +306,11 @@ fn every_injected_mistake_is_found_in_every_scenario() {
                 f.severity >= Severity::Warning
                     && (f.check == expect
                         || (expect == "accel_axes_or_handedness"
-                            && ["accel_axes", "accel_handedness", "gyro_axes"].contains(&f.check.as_str())))
+                            && ["accel_axes", "accel_handedness", "gyro_axes"].contains(&f.check.as_str()))
+                    // On slopes the forward acceleration is hidden: the odometry is still blamed.
+                    || (expect == "odometry_sign_or_yaw_sign"
+                        && (f.check == "odometry_sign"
+                            || (sc != Scenario::Flat && f.check == "yaw_sign" && f.file.ends_with("odometry.csv")))))
             });
             if !hit {
                 missed.push(format!("{sc:?} / {name}: expected {expect}, got {:?}", problems(&r)));

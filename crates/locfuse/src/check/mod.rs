@@ -348,7 +348,7 @@ pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
         if gravity.as_ref().is_some_and(|g| g.ok) {
             acc_rot = accel_rotation(&mut r, &d, i, odo.as_ref());
             if let Some(o) = &odo {
-                centripetal = accel_vs_odometry(&mut r, &d, i, o);
+                centripetal = accel_vs_odometry(&mut r, i, o);
             }
         }
         if let Some(m) = &d.mag {
@@ -1138,9 +1138,12 @@ struct Centripetal {
     lat_odo: (f64, f64),
     /// Slope and error of `ay` on `v·gz`.
     lat_gyro: (f64, f64),
+    /// The accelerometer column with the strongest fit to the odometry's `v̇`: index, slope,
+    /// standard error.
+    forward: Option<(usize, f64, f64)>,
 }
 
-fn accel_vs_odometry(r: &mut Report, _d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) -> Option<Centripetal> {
+fn accel_vs_odometry(r: &mut Report, imu: &Imu<'_>, odo: &Odo<'_>) -> Option<Centripetal> {
     let mut fwd = Vec::new();
     let mut lat_o = Vec::new();
     let mut lat_g = Vec::new();
@@ -1178,27 +1181,8 @@ fn accel_vs_odometry(r: &mut Report, _d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) ->
         .enumerate()
         .filter_map(|(j, c)| ols(c, HAC_LAG).map(|f| (j, f)))
         .max_by(|a, b| a.1.t(1).abs().total_cmp(&b.1.t(1).abs()));
-    if let Some((j, bf)) = best
-        && bf.t(1).abs() > SIGNIFICANCE
-        && (j != 0 || bf.beta[1] < 0.0)
-        && bf.beta[1].abs() > 0.5
-    {
-        let col = ["ax", "ay", "az"][j];
-        r.add(
-            "accel_axes",
-            Severity::Error,
-            &imu.s.path,
-            format!(
-                "the odometry's forward acceleration shows in {col} with slope {:.2} ± {:.2} (FRD: ax with slope +1): the accelerometer's x axis is {}",
-                bf.beta[1],
-                bf.se(1),
-                if j == 0 { "negated" } else { "elsewhere (axes permuted)" }
-            ),
-            json!({"column": col, "slope": bf.beta[1], "se": bf.se(1)}),
-            format!("put the sensor's {}{col} into the column ax", if bf.beta[1] < 0.0 { "−" } else { "" }),
-        );
-    }
-    Some(Centripetal { lat_odo: (lo.beta[1], lo.se(1)), lat_gyro: (lg.beta[1], lg.se(1)) })
+    let forward = best.filter(|(_, f)| f.t(1).abs() > SIGNIFICANCE).map(|(j, f)| (j, f.beta[1], f.se(1)));
+    Some(Centripetal { lat_odo: (lo.beta[1], lo.se(1)), lat_gyro: (lg.beta[1], lg.se(1)), forward })
 }
 
 /// The sign of a slope with its error: +1, −1, or 0 when not significant.
@@ -1240,10 +1224,51 @@ fn handedness(
         "accel_lateral_vs_odometry": cen.map(|c| vec![num(c.lat_odo.0), num(c.lat_odo.1)]),
         "accel_lateral_vs_gyro": cen.map(|c| vec![num(c.lat_gyro.0), num(c.lat_gyro.1)]),
     });
+    // The forward axis: `ax ≈ v̇` with slope +1.
+    let fwd = cen.and_then(|c| c.forward);
+    let fo = fwd.filter(|f| f.0 == 0).map_or(0, |f| vote(Some((f.1, f.2))));
+    // The gyro and the odometry turn opposite ways: which one is wrong? A single mistake leaves
+    // the gyro agreeing with the magnetometer or the accelerometer, or not.
+    let (gyro_ok, gyro_bad) = (gm > 0 || ga > 0, gm < 0 || ga < 0);
+    // `Some(true)`: the gyro agrees with another rotation sensor; `Some(false)`: it disagrees;
+    // `None`: no (or contradicting) evidence, and the centripetal term decides.
+    let gyro_agrees = match (gyro_ok, gyro_bad) {
+        (true, false) => Some(true),
+        (false, true) => Some(false),
+        _ => None,
+    };
+    let backwards = go < 0 && fo < 0 && gyro_agrees.unwrap_or(ao > 0 && ag < 0);
+    if backwards {
+        r.add(
+            "odometry_sign",
+            Severity::Error,
+            &odo_path,
+            "the odometry runs backwards: its turn rate is against the gyro's (which agrees with the other sensors) and its speed changes against the accelerometer's ax: both wheel distances are negated".into(),
+            evidence,
+            "negate the columns left and right of odometry.csv (forward travel must make them grow)".into(),
+        );
+        return;
+    }
+    if let Some((j, k, se)) = fwd
+        && (j != 0 || k < 0.0)
+        && k.abs() > 0.5
+    {
+        let col = ["ax", "ay", "az"][j];
+        r.add(
+            "accel_axes",
+            Severity::Error,
+            &imu_path,
+            format!(
+                "the odometry's forward acceleration shows in {col} with slope {k:.2} ± {se:.2} (FRD: ax with slope +1): the accelerometer's x axis is {}",
+                if j == 0 { "negated" } else { "elsewhere (axes permuted)" }
+            ),
+            json!({"column": col, "slope": k, "se": se}),
+            format!("put the sensor's {}{col} into the column ax", if k < 0.0 { "−" } else { "" }),
+        );
+    }
     if go < 0 {
-        // The gyro and the odometry turn opposite ways: which one is wrong?
-        let gyro_wrong = gm < 0 || ga < 0 || (ao > 0 && ag < 0);
-        let odo_wrong = gm > 0 || (ag > 0 && ao < 0);
+        let gyro_wrong = gyro_agrees.map_or(ao > 0 && ag < 0, |a| !a);
+        let odo_wrong = gyro_agrees.unwrap_or(ag > 0 && ao < 0);
         let (msg, fix, path) = if gyro_wrong && !odo_wrong {
             (
                 "the gyro's yaw rate runs against the odometry's turn rate and against the magnetometer's or accelerometer's rotation: gz is negated (an IMU with z up, e.g. FLU/ENU, negates gy and gz)",
@@ -1252,8 +1277,8 @@ fn handedness(
             )
         } else if odo_wrong && !gyro_wrong {
             (
-                "the odometry's turn rate runs against the gyro, which agrees with the magnetometer's or accelerometer's rotation: the left and right wheels are swapped",
-                "swap the columns left and right of odometry.csv (ticks_left and ticks_right)".to_owned(),
+                "the odometry's turn rate runs against the gyro, which agrees with the magnetometer's or accelerometer's rotation: the left and right wheels are swapped (or both distances negated, if forward travel makes them shrink)",
+                "swap the columns left and right of odometry.csv (ticks_left and ticks_right); if forward travel makes them shrink, negate both instead".to_owned(),
                 &odo_path,
             )
         } else {
