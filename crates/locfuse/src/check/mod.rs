@@ -641,7 +641,11 @@ fn gravity(r: &mut Report, d: &Data, imu: &Imu<'_>) -> Option<Gravity> {
             path,
             format!("the accelerometer's median norm is {norm:.3} m/s², not g = 9.81 m/s² (±15 %): a unit or scale mistake"),
             json!({"median_norm_m_per_s2": norm}),
-            format!("scale the columns ax, ay, az by {:.5}", g / norm),
+            if norm > 0.01 {
+                format!("scale the columns ax, ay, az by {:.5}", g / norm)
+            } else {
+                "the accelerometer reads (almost) nothing: check that it is logged into ax, ay, az".into()
+            },
         );
         return Some(Gravity { ok: false });
     }
@@ -1710,6 +1714,38 @@ mod tests {
         let k = s[(0, 0)] / s_true[(0, 0)];
         assert!((s - s_true * k).abs().max() < 1e-6, "{s}");
         assert!((s.determinant() - 1.0).abs() < 1e-9);
+    }
+
+    const ROBOT: &str = "[robot]\nwheel_radius_m = 0.02\naxle_width_m = 0.05\nticks_per_turn = 1000\n[odometry]\nrelative_error = 0.03\n[gyro]\nrms_rad_per_s = 0.01\n[accelerometer]\nrms_m_per_s2 = 0.1\n[magnetometer]\nrms_ut = 2.0\ninclination_rad = 1.1\ndeclination_rad = 0.0\n[initial]\nx_m = 0.0\ny_m = 0.0\nz_m = 0.0\nroll_rad = 0.0\npitch_rad = 0.0\nyaw_rad = 0.0\n";
+
+    /// Degenerate logs (one row, constant or zero values, a robot that never moves, equal
+    /// stamps) give a report, never a panic, and its JSON has only finite numbers.
+    #[test]
+    fn degenerate_logs_give_a_report_with_finite_json() {
+        let cases: [(usize, f64, f64); 5] =
+            [(1, 0.0, 0.0), (2, 0.0, 0.0), (300, 0.0, 0.0), (300, 0.005, 0.0), (300, 0.005, 1.0)];
+        for (n, dt, motion) in cases {
+            let dir = tempfile::tempdir().unwrap();
+            std::fs::write(dir.path().join("robot.toml"), ROBOT).unwrap();
+            let mut imu = String::from("t,gx,gy,gz,ax,ay,az\n");
+            let mut odo = String::from("t,left,right\n");
+            let mut mag = String::from("t,mx,my,mz\n");
+            for i in 0..n {
+                let t = i as f64 * dt;
+                let _ = writeln!(imu, "{t},0,0,{motion},0,0,0");
+                let _ = writeln!(odo, "{t},{},{}", t * motion, -t * motion);
+                let _ = writeln!(mag, "{t},0,0,0");
+            }
+            std::fs::write(dir.path().join("imu.csv"), imu).unwrap();
+            std::fs::write(dir.path().join("odometry.csv"), odo).unwrap();
+            std::fs::write(dir.path().join("magnetometer.csv"), mag).unwrap();
+            let r = check(dir.path(), &Options::default()).unwrap();
+            let text = serde_json::to_string(&r).unwrap();
+            let v: Value = serde_json::from_str(&text).unwrap();
+            assert!(v["findings"].is_array(), "{text}");
+            let inf = text.match_indices("inf").any(|(i, _)| !text[i..].starts_with("info"));
+            assert!(!text.contains("NaN") && !inf, "{text}");
+        }
     }
 
     #[test]
