@@ -1219,8 +1219,12 @@ fn handedness(
     let go = turn.filter(|t| t.column == 2).map_or(0, |t| vote(Some((t.k, t.k_se))));
     let gm = vote(mag_rot);
     let ga = vote(acc_rot);
-    let ao = cen.map_or(0, |c| vote(Some(c.lat_odo)));
-    let ag = cen.map_or(0, |c| vote(Some(c.lat_gyro)));
+    // The centripetal votes count only where gravity does not rotate in the body (the rotation
+    // test is silent: level ground) and the model fits (a slope far from ±1 is gravity leaking
+    // in, not a mirror).
+    let centripetal = |s: (f64, f64)| if ga == 0 && s.0.abs() < 3.0 { vote(Some(s)) } else { 0 };
+    let ao = cen.map_or(0, |c| centripetal(c.lat_odo));
+    let ag = cen.map_or(0, |c| centripetal(c.lat_gyro));
     let evidence = json!({
         "gyro_vs_odometry": turn.map(|t| vec![num(t.k), num(t.k_se)]),
         "magnetometer_vs_gyro": mag_rot.map(|(a, b)| vec![num(a), num(b)]),
@@ -1229,7 +1233,7 @@ fn handedness(
         "accel_lateral_vs_gyro": cen.map(|c| vec![num(c.lat_gyro.0), num(c.lat_gyro.1)]),
     });
     // The forward axis: `ax ≈ v̇` with slope +1.
-    let fwd = cen.and_then(|c| c.forward);
+    let fwd = cen.and_then(|c| c.forward).filter(|f| ga == 0 && f.1.abs() < 3.0);
     let fo = fwd.filter(|f| f.0 == 0).map_or(0, |f| vote(Some((f.1, f.2))));
     // The gyro and the odometry turn opposite ways: which one is wrong? A single mistake leaves
     // the gyro agreeing with the magnetometer or the accelerometer, or not.
@@ -1487,6 +1491,7 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
     let spread = (pts.iter().map(|p| (p - centre0).norm_squared()).sum::<f64>() / pts.len() as f64).sqrt();
     let rms = d.robot.magnetometer.map_or(2.0, |c| c.rms_ut);
     let mut bins = [0usize; 12];
+    let mut bin_of: Vec<Option<usize>> = vec![None; pts.len()];
     for (j, p) in pts.iter().enumerate() {
         let a = match imu {
             Some(i) => match i.gyro_cum.at(m.t_s[j]) {
@@ -1500,7 +1505,15 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
         #[expect(clippy::cast_possible_truncation, clippy::cast_sign_loss, reason = "0..12 by construction")]
         let i = (i.max(0.0) as usize).min(11);
         bins[i] += 1;
+        bin_of[j] = Some(i);
     }
+    let covers = |range: std::ops::Range<usize>| {
+        let mut b = [0usize; 12];
+        for i in bin_of[range].iter().flatten() {
+            b[*i] += 1;
+        }
+        b.iter().filter(|&&n| n >= 3).count() >= 10
+    };
     let covered = bins.iter().filter(|&&n| n >= 3).count();
     let coverage = covered as f64 / 12.0;
     if covered < 10 {
@@ -1523,9 +1536,12 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
             .collect();
         // Four consecutive quarters too: they see different tilts, so their spread holds the
         // model's error (the field's vertical part leaking into x and y on slopes) as well.
+        // (Only quarters that turned through ≥ 300° themselves: a partial arc fits wildly.)
         let q = pts.len() / 4;
-        let quarters: Vec<IronSub> =
-            (0..4).filter_map(|i| f(&pts[i * q..(i + 1) * q]).map(|(c, s, _)| (c, s))).collect();
+        let quarters: Vec<IronSub> = (0..4)
+            .filter(|i| covers(i * q..(i + 1) * q))
+            .filter_map(|i| f(&pts[i * q..(i + 1) * q]).map(|(c, s, _)| (c, s)))
+            .collect();
         Some((whole, subs?, quarters))
     };
     let fitted =
