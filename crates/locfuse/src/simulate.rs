@@ -33,8 +33,10 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             ticks_per_turn: f64::from(c.ticks_per_turn),
             counter_bits: None,
             max_wheel_speed_m_per_s: None,
+            wheel_radius_left_m: None,
+            wheel_radius_right_m: None,
         }),
-        odometry: Some(OdometrySection { relative_error: c.slip_rms, speed_window: None }),
+        odometry: Some(OdometrySection { relative_error: c.slip_rms, speed_window: None, right_scale: None }),
         gyro: Some(GyroSection {
             rms_rad_per_s: c.gyro.rms_error(),
             bias_rad_per_s: None,
@@ -52,6 +54,8 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             inclination_rad: c.field_inclination_rad,
             declination_rad: c.field_declination_rad,
             field_ut: Some(c.field_total_ut),
+            hard_iron_ut: None,
+            soft_iron: None,
         }),
         landmarks: Some(LandmarkSection {
             position_rms_m: c.landmark_position_rms_m,
@@ -86,6 +90,7 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
         },
         imu_mount: None,
         magnetometer_mount: None,
+        time_offsets: None,
     }
 }
 

@@ -22,6 +22,14 @@ pub struct Row {
     pub values: [f64; MAX_COLUMNS],
 }
 
+/// A duration given as `f64` seconds (a `robot.toml` value, not a stamp) in integer
+/// nanoseconds; `None` out of the i64 range.
+pub fn nanos_from_secs(t: f64) -> Option<i64> {
+    let n = (t * 1e9).round();
+    #[expect(clippy::cast_possible_truncation, reason = "range checked just before")]
+    (n.abs() < 9.0e18).then_some(n as i64)
+}
+
 /// A decimal number of seconds (`12`, `-0.5`, `1700000000.005`, `1.5e-3`) as integer
 /// nanoseconds, exactly: the text is read digit by digit, never through `f64` (which would turn
 /// `1700000000.005` into `1700000000.005000192`). Digits below the nanosecond are rounded to the

@@ -133,16 +133,17 @@ pub mod limits {
     pub const MAG_UT: f64 = 5000.0;
 }
 
-/// Cumulative wheel distances (m) from the encoder counts of a row, `k` metres per count:
+/// Cumulative wheel distances (m) from the encoder counts of a row, `(k_left, k_right)` metres
+/// per count:
 /// whole numbers that f64 holds exactly (|n| ≤ 2^53), unwrapped by the counters.
 fn tick_distances(
     v: &[f64],
-    k: f64,
+    (k_left, k_right): (f64, f64),
     counters: &mut (TickCounter, TickCounter),
     file: &CsvFile,
     warnings: &mut Vec<String>,
 ) -> Result<(f64, f64), LogError> {
-    let count = |j: usize, c: &mut TickCounter| -> Result<f64, LogError> {
+    let count = |j: usize, c: &mut TickCounter, k: f64| -> Result<f64, LogError> {
         let x = v[j];
         if x.fract() != 0.0 || x.abs() > 9_007_199_254_740_992.0 {
             return Err(file.field_error(j + 1, format!("{x} is not a whole encoder count")));
@@ -152,7 +153,7 @@ fn tick_distances(
         Ok(n as f64 * k)
     };
     let wraps = counters.0.wraps() + counters.1.wraps();
-    let d = (count(0, &mut counters.0)?, count(1, &mut counters.1)?);
+    let d = (count(0, &mut counters.0, k_left)?, count(1, &mut counters.1, k_right)?);
     // The first wrap of each counter is told; 16-bit counters wrap all the time.
     if counters.0.wraps() + counters.1.wraps() > wraps && wraps < 2 {
         warnings.push(format!(
@@ -172,6 +173,8 @@ struct Source {
     next: Option<(i64, Measurement, u64)>,
     /// Order among sources for equal stamps.
     rank: usize,
+    /// `[time_offsets]` of this file (ns), added to every stamp.
+    offset_nanos: i64,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -274,10 +277,18 @@ impl LogDir {
                 let (f, which) = CsvFile::open(&p, sets)?;
                 Ok(Some((f, kinds[which])))
             };
+        let offsets = robot.time_offsets.unwrap_or_default();
         let add = |f: Option<(CsvFile, Kind)>, sources: &mut Vec<Source>| {
             if let Some((file, kind)) = f {
                 let rank = sources.len();
-                sources.push(Source { file, kind, next: None, rank });
+                let name = match kind {
+                    Kind::OdometryM | Kind::OdometryTicks => "odometry.csv",
+                    Kind::Imu => "imu.csv",
+                    Kind::Mag => "magnetometer.csv",
+                    Kind::Landmarks | Kind::Markers => "landmarks.csv",
+                };
+                let offset_nanos = offsets.nanos_for(name);
+                sources.push(Source { file, kind, next: None, rank, offset_nanos });
             }
         };
         let has = |k| wanted.contains(k);
@@ -400,22 +411,31 @@ impl LogDir {
         body_from_mag * field_mag_ut
     }
 
+    #[expect(clippy::too_many_lines, reason = "one conversion per file kind, with its checks")]
     fn fill(&mut self, i: usize) -> Result<(), LogError> {
         let s = &mut self.sources[i];
         s.next = None;
         while let Some(row) = s.file.next_row()? {
-            let t = row.t_nanos;
+            // Calibrations of robot.toml (docs/log-format.md): `[time_offsets]`, per-wheel
+            // radii and `[odometry] right_scale`, `[magnetometer]` hard and soft iron.
+            let t = row.t_nanos.saturating_add(s.offset_nanos);
             let v = row.values;
+            let right_scale = self.robot.odometry.and_then(|o| o.right_scale).unwrap_or(1.0);
             let m = match s.kind {
-                Kind::OdometryM => Measurement::Odometry { left_m: v[0], right_m: v[1] },
+                Kind::OdometryM => Measurement::Odometry { left_m: v[0], right_m: v[1] * right_scale },
                 Kind::OdometryTicks => {
                     let r = self
                         .robot
                         .robot
                         .ok_or_else(|| s.file.row_error("[robot] is needed for encoder counts".into()))?;
-                    let k = 2.0 * std::f64::consts::PI * r.wheel_radius_m / r.ticks_per_turn;
-                    let (l, r) =
-                        tick_distances(&v, k, &mut self.counters, &s.file, &mut self.marker_warnings)?;
+                    let (kl, kr) = r.metres_per_tick();
+                    let (l, r) = tick_distances(
+                        &v,
+                        (kl, kr * right_scale),
+                        &mut self.counters,
+                        &s.file,
+                        &mut self.marker_warnings,
+                    )?;
                     Measurement::Odometry { left_m: l, right_m: r }
                 }
                 Kind::Imu => {
@@ -445,9 +465,11 @@ impl LogDir {
                             return Err(s.file.field_error(j + 1, reason));
                         }
                     }
-                    Measurement::Mag {
-                        field_ut: Self::mag_to_body(&self.body_from_mag, Vector3::new(v[0], v[1], v[2])),
-                    }
+                    // Calibrated in the sensor frame ([magnetometer] hard/soft iron), then turned
+                    // into the body ([magnetometer_mount]).
+                    let raw = Vector3::new(v[0], v[1], v[2]);
+                    let field_ut = self.robot.magnetometer.map_or(raw, |c| c.calibrate(raw));
+                    Measurement::Mag { field_ut: Self::mag_to_body(&self.body_from_mag, field_ut) }
                 }
                 Kind::Landmarks => {
                     let l = self

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::LogError;
+use super::{LogError, limits};
 
 /// `[robot]`: odometer geometry.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -25,6 +25,25 @@ pub struct RobotSection {
     /// Optional, default 20.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_wheel_speed_m_per_s: Option<f64>,
+    /// Radius of the left wheel (m), > 0, for encoder counts: overrides `wheel_radius_m`.
+    /// Optional, default `wheel_radius_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wheel_radius_left_m: Option<f64>,
+    /// Radius of the right wheel (m), > 0, for encoder counts: overrides `wheel_radius_m`.
+    /// Optional, default `wheel_radius_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wheel_radius_right_m: Option<f64>,
+}
+
+impl RobotSection {
+    /// Metres per encoder count of the (left, right) wheel, Eq. (69).
+    pub fn metres_per_tick(&self) -> (f64, f64) {
+        let k = 2.0 * std::f64::consts::PI / self.ticks_per_turn;
+        (
+            k * self.wheel_radius_left_m.unwrap_or(self.wheel_radius_m),
+            k * self.wheel_radius_right_m.unwrap_or(self.wheel_radius_m),
+        )
+    }
 }
 
 /// `[odometry]`.
@@ -36,6 +55,11 @@ pub struct OdometrySection {
     /// Averaging window N of Eqs. (61)–(63) (odometry samples, 1–32). Optional, default 3.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_window: Option<u32>,
+    /// Factor on the right wheel's distance (-), > 0: the right wheel's effective radius over
+    /// the left's, applied to either column form (after the tick conversion). Optional,
+    /// default 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub right_scale: Option<f64>,
 }
 
 /// `[gyro]`.
@@ -100,10 +124,66 @@ pub struct MagSection {
     pub inclination_rad: f64,
     /// Declination: magnetic north east of the map's north (rad).
     pub declination_rad: f64,
-    /// Magnitude of the undisturbed Earth field (µT): samples far from it are a disturbed
-    /// field and not used. Optional, default: learned from the first 20 samples.
+    /// Total intensity of the undisturbed Earth field at the site (µT): `fuse` does not use a
+    /// sample far from it (a disturbed field), `locfuse check` compares the measured norm with
+    /// it. Optional, default: `fuse` learns it from the first 20 samples, `check` asks for
+    /// 20–70 µT.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub field_ut: Option<f64>,
+    /// Hard-iron offset in the sensor frame (µT), subtracted from every sample. Optional,
+    /// default `[0, 0, 0]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hard_iron_ut: Option<[f64; 3]>,
+    /// Soft-iron matrix in the sensor frame (-), rows; multiplied after the hard-iron offset is
+    /// subtracted: `b = S·(m − h)`. Optional, default the identity.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soft_iron: Option<[[f64; 3]; 3]>,
+}
+
+impl MagSection {
+    /// The calibrated field (µT, sensor frame): `S·(m − h)` with `hard_iron_ut` and
+    /// `soft_iron`.
+    pub fn calibrate(&self, m_ut: nalgebra::Vector3<f64>) -> nalgebra::Vector3<f64> {
+        let h = self.hard_iron_ut.map_or_else(nalgebra::Vector3::zeros, nalgebra::Vector3::from);
+        let d = m_ut - h;
+        match self.soft_iron {
+            Some(s) => nalgebra::Matrix3::from_fn(|i, j| s[i][j]) * d,
+            None => d,
+        }
+    }
+}
+
+/// `[time_offsets]`: seconds added to every stamp of a file, to put it on the common clock
+/// (`locfuse check` estimates them). Each optional, default 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeOffsets {
+    /// Added to `odometry.csv`'s stamps (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odometry_s: Option<f64>,
+    /// Added to `imu.csv`'s stamps (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imu_s: Option<f64>,
+    /// Added to `magnetometer.csv`'s stamps (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub magnetometer_s: Option<f64>,
+    /// Added to `landmarks.csv`'s and `markers.csv`'s stamps (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub landmarks_s: Option<f64>,
+}
+
+impl TimeOffsets {
+    /// The offset of the sensor file `name` (`odometry.csv`, …) in integer nanoseconds.
+    pub fn nanos_for(&self, name: &str) -> i64 {
+        let s = match name {
+            "odometry.csv" => self.odometry_s,
+            "imu.csv" => self.imu_s,
+            "magnetometer.csv" => self.magnetometer_s,
+            "landmarks.csv" | "markers.csv" => self.landmarks_s,
+            _ => None,
+        };
+        s.and_then(super::csvfile::nanos_from_secs).unwrap_or(0)
+    }
 }
 
 /// `[landmarks]`: noise of the pose fixes in `landmarks.csv`.
@@ -239,6 +319,9 @@ pub struct RobotConfig {
     /// magnetometer of a 9-axis IMU shares its axes).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub magnetometer_mount: Option<MountSection>,
+    /// `[time_offsets]`. Optional.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_offsets: Option<TimeOffsets>,
 }
 
 impl RobotConfig {
@@ -394,9 +477,7 @@ impl RobotConfig {
         Ok(cfg)
     }
 
-    /// Every numeric key against its physical range (`docs/log-format.md` lists them): values
-    /// that pass "finite and > 0" but no sensor or robot has (an accelerometer noise of 1e308,
-    /// an axle of 1e-300 m) are errors too, since they drive the estimators to overflow.
+    /// The mounts' angles against their range.
     fn validate_mounts(&self, c: &Check<'_>) -> Result<(), LogError> {
         for (section, m) in [("imu_mount", self.imu_mount), ("magnetometer_mount", self.magnetometer_mount)] {
             if let Some(m) = m {
@@ -408,6 +489,10 @@ impl RobotConfig {
         Ok(())
     }
 
+    /// Every numeric key against its physical range (`docs/log-format.md` lists them): values
+    /// that pass "finite and > 0" but no sensor or robot has (an accelerometer noise of 1e308,
+    /// an axle of 1e-300 m) are errors too, since they drive the estimators to overflow.
+    #[expect(clippy::too_many_lines, reason = "one range check per key, in the format's order")]
     fn validate(&self, c: &Check<'_>) -> Result<(), LogError> {
         use ranges as r;
         if let Some(x) = &self.robot {
@@ -422,6 +507,12 @@ impl RobotConfig {
             if let Some(v) = x.max_wheel_speed_m_per_s {
                 c.within("robot", "max_wheel_speed_m_per_s", v, r::WHEEL_SPEED_M_PER_S)?;
             }
+            if let Some(v) = x.wheel_radius_left_m {
+                c.within("robot", "wheel_radius_left_m", v, r::WHEEL_RADIUS_M)?;
+            }
+            if let Some(v) = x.wheel_radius_right_m {
+                c.within("robot", "wheel_radius_right_m", v, r::WHEEL_RADIUS_M)?;
+            }
         }
         if let Some(o) = &self.odometry {
             if !(0.0..1.0).contains(&o.relative_error) {
@@ -433,6 +524,7 @@ impl RobotConfig {
             }
             let max = f64::from(u32::try_from(locfuse_core::odometry::MAX_SPEED_WINDOW).unwrap_or(32));
             c.within("odometry", "speed_window", f64::from(o.speed_window.unwrap_or(3)), (1.0, max))?;
+            c.within("odometry", "right_scale", o.right_scale.unwrap_or(1.0), (0.5, 2.0))?;
         }
         if let Some(g) = &self.gyro {
             c.within("gyro", "rms_rad_per_s", g.rms_rad_per_s, r::GYRO_RMS_RAD_PER_S)?;
@@ -460,6 +552,22 @@ impl RobotConfig {
             c.within("magnetometer", "declination_rad", m.declination_rad, r::ANGLE_RAD)?;
             if let Some(v) = m.field_ut {
                 c.within("magnetometer", "field_ut", v, r::FIELD_UT)?;
+            }
+            for h in m.hard_iron_ut.unwrap_or_default() {
+                c.within("magnetometer", "hard_iron_ut", h, (-limits::MAG_UT, limits::MAG_UT))?;
+            }
+            if let Some(s) = m.soft_iron {
+                for v in s.iter().flatten() {
+                    c.within("magnetometer", "soft_iron", *v, (-100.0, 100.0))?;
+                }
+                let det = nalgebra::Matrix3::from_fn(|i, j| s[i][j]).determinant();
+                if det.abs() < 1e-6 {
+                    return Err(c.err(
+                        "magnetometer",
+                        "soft_iron",
+                        format!("the matrix is singular (determinant {det:e})"),
+                    ));
+                }
             }
         }
         if let Some(l) = &self.landmarks {
@@ -493,6 +601,16 @@ impl RobotConfig {
             }
         }
         self.validate_mounts(c)?;
+        if let Some(o) = &self.time_offsets {
+            for (k, v) in [
+                ("odometry_s", o.odometry_s),
+                ("imu_s", o.imu_s),
+                ("magnetometer_s", o.magnetometer_s),
+                ("landmarks_s", o.landmarks_s),
+            ] {
+                c.within("time_offsets", k, v.unwrap_or(0.0), (-1e6, 1e6))?;
+            }
+        }
         let i = &self.initial;
         for (k, v) in [("x_m", i.x_m), ("y_m", i.y_m), ("z_m", i.z_m)] {
             c.within("initial", k, v, r::WORLD_M)?;
