@@ -123,16 +123,7 @@ fn trajectory(dir: &Path, opts: &Options) -> Result<PathBuf> {
         let (top, body) = root.split_vertically(HEAD_PX);
         let items: Vec<(&str, RGBColor)> = series.iter().map(|(_, n, c)| (*n, *c)).collect();
         head(&top, &title, &items, Key::Line)?;
-        // Equal scale on both axes: the plotting area's size in pixels (measured on a scratch
-        // chart of the same layout) sets the metres per pixel of the wider span for both.
-        let (px_w, px_h) = {
-            let mut scratch = String::new();
-            let area = SVGBackend::with_string(&mut scratch, body.dim_in_pixel()).into_drawing_area();
-            let c = trajectory_chart(&area, (0.0, 1.0), (0.0, 1.0))?;
-            c.plotting_area().dim_in_pixel()
-        };
-        let (x, y) = equal_scale(lo, hi, (px_w, px_h));
-        let mut c = trajectory_chart(&body, x, y)?;
+        let mut c = equal_scale_chart(&body, lo, hi)?;
         c.configure_mesh()
             .x_desc("east y (m)")
             .y_desc("north x (m)")
@@ -158,6 +149,24 @@ fn equal_scale(lo: (f64, f64), hi: (f64, f64), px: (u32, u32)) -> ((f64, f64), (
     let (half_x, half_y) = (0.5 * per_px * w, 0.5 * per_px * h);
     let mid = (0.5 * (lo.0 + hi.0), 0.5 * (lo.1 + hi.1));
     ((mid.0 - half_x, mid.0 + half_x), (mid.1 - half_y, mid.1 + half_y))
+}
+
+/// A trajectory chart on `body` holding the box `lo`–`hi` (east, north) at one scale on both
+/// axes: the plotting area's size in pixels, measured on a scratch chart of the same layout,
+/// sets the metres per pixel of the wider span for both.
+fn equal_scale_chart<DB: DrawingBackend>(
+    body: &DrawingArea<DB, Shift>,
+    lo: (f64, f64),
+    hi: (f64, f64),
+) -> Result<ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>> {
+    let (px_w, px_h) = {
+        let mut scratch = String::new();
+        let area = SVGBackend::with_string(&mut scratch, body.dim_in_pixel()).into_drawing_area();
+        let c = trajectory_chart(&area, (0.0, 1.0), (0.0, 1.0))?;
+        c.plotting_area().dim_in_pixel()
+    };
+    let (x, y) = equal_scale(lo, hi, (px_w, px_h));
+    trajectory_chart(body, x, y)
 }
 
 /// The trajectory's chart on `area` with east `x` and north `y` ranges (m).
@@ -329,14 +338,7 @@ pub fn tracks_svg(
         root.fill(&WHITE).map_err(err)?;
         let (top, body) = root.split_vertically(HEAD_PX);
         head(&top, title, &items, Key::Line)?;
-        let (px_w, px_h) = {
-            let mut scratch = String::new();
-            let area = SVGBackend::with_string(&mut scratch, body.dim_in_pixel()).into_drawing_area();
-            let c = trajectory_chart(&area, (0.0, 1.0), (0.0, 1.0))?;
-            c.plotting_area().dim_in_pixel()
-        };
-        let (x, y) = equal_scale(lo, hi, (px_w, px_h));
-        let mut c = trajectory_chart(&body, x, y)?;
+        let mut c = equal_scale_chart(&body, lo, hi)?;
         c.configure_mesh()
             .x_desc("east (m)")
             .y_desc("north (m)")
