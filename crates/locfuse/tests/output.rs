@@ -4,7 +4,7 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use crate::util::{locfuse, ok, simulated_log};
 
@@ -103,9 +103,11 @@ fn interrupt(args: &[&str], watch: &Path, signal: &str) -> Option<i32> {
         .stderr(Stdio::null())
         .spawn()
         .expect("the binary runs");
-    let start = Instant::now();
+    // A bound on the wait (12 000 polls of 5 ms), not a timing assertion.
+    let mut polls = 0;
     while partials(watch).is_empty() {
-        assert!(start.elapsed() < Duration::from_secs(60), "no temporary file appeared");
+        polls += 1;
+        assert!(polls < 12_000, "no temporary file appeared");
         assert!(child.try_wait().expect("waitable").is_none(), "finished before it could be interrupted");
         std::thread::sleep(Duration::from_millis(5));
     }
