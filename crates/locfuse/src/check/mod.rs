@@ -204,20 +204,7 @@ fn read_series<const N: usize>(
 
 impl Data {
     fn load(dir: &Path, opts: &Options) -> Result<Self, LogError> {
-        if !dir.is_dir() {
-            let reason = if dir.exists() { "is not a directory" } else { "the log directory does not exist" };
-            return Err(LogError::Path { path: dir.to_path_buf(), reason: reason.into() });
-        }
-        let robot_path = opts.robot.clone().unwrap_or_else(|| dir.join("robot.toml"));
-        if !robot_path.exists() {
-            return Err(LogError::Config {
-                path: robot_path,
-                line: None,
-                key: String::new(),
-                reason: "missing: every log directory needs a robot.toml".into(),
-            });
-        }
-        let robot = RobotConfig::load(&robot_path)?;
+        let (robot_path, robot) = crate::log::load_robot(dir, opts.robot.as_deref())?;
         let off = robot.time_offsets.unwrap_or_default();
         let max = opts.max_seconds;
         let odo = read_series::<2>(

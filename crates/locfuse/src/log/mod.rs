@@ -166,6 +166,29 @@ fn tick_distances(
     Ok(d)
 }
 
+/// The log directory `dir` checked to be one, and its robot description (`robot`, or
+/// `dir/robot.toml`) read: the path and the configuration.
+///
+/// # Errors
+/// `dir` is not a directory, the robot description is missing or invalid.
+pub fn load_robot(dir: &Path, robot: Option<&Path>) -> Result<(PathBuf, RobotConfig), LogError> {
+    if !dir.is_dir() {
+        let reason = if dir.exists() { "is not a directory" } else { "the log directory does not exist" };
+        return Err(LogError::Path { path: dir.to_path_buf(), reason: reason.into() });
+    }
+    let robot_path = robot.map_or_else(|| dir.join("robot.toml"), Path::to_path_buf);
+    if !robot_path.exists() {
+        return Err(LogError::Config {
+            path: robot_path,
+            line: None,
+            key: String::new(),
+            reason: "missing: every log directory needs a robot.toml".into(),
+        });
+    }
+    let robot = RobotConfig::load(&robot_path)?;
+    Ok((robot_path, robot))
+}
+
 /// One source file and its next sample.
 struct Source {
     file: CsvFile,
@@ -243,20 +266,7 @@ impl LogDir {
     /// As [`Self::open`].
     #[expect(clippy::too_many_lines, reason = "one check per sensor file, in the format's order")]
     pub fn open_with(dir: &Path, robot: Option<&Path>, wanted: SensorSet) -> Result<Self, LogError> {
-        if !dir.is_dir() {
-            let reason = if dir.exists() { "is not a directory" } else { "the log directory does not exist" };
-            return Err(LogError::Path { path: dir.to_path_buf(), reason: reason.into() });
-        }
-        let robot_path = robot.map_or_else(|| dir.join("robot.toml"), Path::to_path_buf);
-        if !robot_path.exists() {
-            return Err(LogError::Config {
-                path: robot_path,
-                line: None,
-                key: String::new(),
-                reason: "missing: every log directory needs a robot.toml".into(),
-            });
-        }
-        let robot = RobotConfig::load(&robot_path)?;
+        let (robot_path, robot) = load_robot(dir, robot)?;
         let need = |section: &str, ok: bool, file: &str| -> Result<(), LogError> {
             if ok {
                 Ok(())
