@@ -42,7 +42,7 @@ fn inputs() -> Vec<StepInput> {
             StepInput {
                 t_nanos: i64::try_from(k).unwrap_or(0) * 5_000_000,
                 dt_secs: DT,
-                wheels: Some(WheelStep { ds_left_m: 0.00052, ds_right_m: 0.00048 }),
+                wheels: Some(WheelStep::new(0.00052, 0.00048)),
                 gyro_rad_per_s: Some(Vector3::new(0.01, -0.02, 0.15 + 0.01 * (t * 3.0).sin())),
                 accel_m_per_s2: Some(Vector3::new(0.5, -1.7, -9.6)),
                 own_accel: Some(OwnAcceleration {

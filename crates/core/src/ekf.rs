@@ -1,7 +1,13 @@
 //! The EKF baseline of the paper's evaluation, Eqs. (70)–(81).
 //!
-//! State `x = [x, y, z, φ, θ, ψ]` (70) (position in the world, Z-Y-X Euler angles); input
-//! `u = [ΔsL, ΔsR, ωx, ωy, ωz]` (71). The prediction (72) moves the position by the wheel
+//! State `x = [x, y, z, φ, θ, ψ]` (70) (position in the world, Z-Y-X Euler angles), extended
+//! beyond the paper by the gyro's bias `b_g` (three states, rad/s) and the relative scale error
+//! `s_z` of its body-z axis, the one a ground robot turns about: the paper's 6 states treat a
+//! constant bias and a constant scale error as white noise and become over-confident within
+//! seconds (on the default simulation, a bias of up to 0.1°/s leaves only 27 % of the yaw errors
+//! within the reported 3σ). The measured rate is `w = (1 + s_z·e_z e_zᵀ)·ω + b_g`. With
+//! [`EkfParams::gyro_bias_rms_rad_per_s`] and [`EkfParams::gyro_scale_rms`] 0 and no bias walk,
+//! these states stay zero and the filter is the paper's. Input `u = [ΔsL, ΔsR, ωx, ωy, ωz]` (71). The prediction (72) moves the position by the wheel
 //! increments along the body axes (the ε-branch of Eqs. (15)–(16)) and the angles by the Euler
 //! rates `E(φ, θ)·ω·Δt`; without a gyro, the body yaw rate is the odometric `Δγ/Δt` of Eq. (13),
 //! so the odometer-only rows of both methods are the same model. Covariance by (76), updates by
@@ -20,7 +26,7 @@
 //!
 //! A sample stamped before the step's end gets its noise aged by Eq. (51), as in the fusion method.
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{angle_diff, wrap_angle};
@@ -41,6 +47,12 @@ pub const IDX_ROLL: usize = 3;
 pub const IDX_PITCH: usize = 4;
 /// Index of yaw ψ.
 pub const IDX_YAW: usize = 5;
+/// Index of the gyro bias about body x (then y, z) (rad/s).
+pub const IDX_BIAS: usize = 6;
+/// Index of the relative scale error of the gyro's body-z axis (-).
+pub const IDX_SCALE_Z: usize = 9;
+/// The state's dimension: the paper's six of (70), the gyro bias and the z scale error.
+pub const STATE_DIM: usize = 10;
 
 /// `cos θ` is floored at this in `E(φ, θ)` (Eq. (72)), |θ| ≤ 89.99°.
 const COS_PITCH_FLOOR: f64 = 1.7e-4;
@@ -48,31 +60,51 @@ const COS_PITCH_FLOOR: f64 = 1.7e-4;
 const UNKNOWN_VARIANCE: f64 = 1e6;
 
 /// Parameters of the EKF: the same sensor figures as the fusion method, plus the Earth field's
-/// inclination that Eq. (74) needs.
+/// inclination that Eq. (74) needs and the gyro bias model.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EkfParams {
     /// Sensor noise and geometry, as for the fusion method (its `variant` is not used).
     pub sensors: MseFusionParams,
     /// Inclination δ of the Earth field, positive down (rad), Eq. (74). Default 65°.
     pub mag_inclination_rad: f64,
+    /// RMS of the gyro's residual bias per axis at the start (rad/s), the bias states' initial
+    /// standard deviation (the bias starts at 0). Default 0: with no walk either, the bias is
+    /// known and the filter is the paper's. A MEMS gyro's turn-on bias is about 0.0087 (0.5°/s).
+    pub gyro_bias_rms_rad_per_s: f64,
+    /// Random-walk density of the gyro bias (rad/s per √s): the bias variance grows by its
+    /// square times the step's length. Default 0; a MEMS gyro drifts by about 1e-5.
+    pub gyro_bias_walk_rad_per_s_per_sqrt_s: f64,
+    /// RMS of the relative scale error of the gyro's z axis (-), the scale state's initial
+    /// standard deviation. Default 0 (known); a MEMS gyro's datasheet gives about 0.01.
+    pub gyro_scale_rms: f64,
 }
 
 impl Default for EkfParams {
     fn default() -> Self {
-        Self { sensors: MseFusionParams::default(), mag_inclination_rad: 65f64.to_radians() }
+        Self {
+            sensors: MseFusionParams::default(),
+            mag_inclination_rad: 65f64.to_radians(),
+            gyro_bias_rms_rad_per_s: 0.0,
+            gyro_bias_walk_rad_per_s_per_sqrt_s: 0.0,
+            gyro_scale_rms: 0.0,
+        }
     }
 }
 
-type Mat6x5 = SMatrix<f64, 6, 5>;
-type Mat3x6 = SMatrix<f64, 3, 6>;
-type Mat6x3 = SMatrix<f64, 6, 3>;
+/// The state (70) and the gyro bias.
+pub type StateVector = SVector<f64, STATE_DIM>;
+/// The state's covariance P.
+pub type StateCovariance = SMatrix<f64, STATE_DIM, STATE_DIM>;
+type Mat9x5 = SMatrix<f64, STATE_DIM, 5>;
+type Mat3x9 = SMatrix<f64, 3, STATE_DIM>;
+type Mat9x3 = SMatrix<f64, STATE_DIM, 3>;
 
 /// The EKF of Eqs. (70)–(81).
 #[derive(Clone, Copy, Debug)]
 pub struct Ekf {
     p: EkfParams,
-    x: Vector6<f64>,
-    cov: Matrix6<f64>,
+    x: StateVector,
+    cov: StateCovariance,
     field_dir_world: Vector3<f64>,
     /// Gates of the magnetometer, of landmark fixes and of the accelerometer ([`crate::gate`]).
     gates: [Gate; 3],
@@ -116,30 +148,39 @@ impl Ekf {
         {
             return Err(ParamError::NonFinite("mag_inclination_rad"));
         }
+        for (v, name) in [
+            (p.gyro_bias_rms_rad_per_s, "gyro_bias_rms_rad_per_s"),
+            (p.gyro_bias_walk_rad_per_s_per_sqrt_s, "gyro_bias_walk_rad_per_s_per_sqrt_s"),
+            (p.gyro_scale_rms, "gyro_scale_rms"),
+        ] {
+            if !(v.is_finite() && (0.0..=0.5).contains(&v)) {
+                return Err(ParamError::NonFinite(name));
+            }
+        }
         let (si, ci) = sin_cos(p.mag_inclination_rad);
         let (sd, cd) = sin_cos(p.sensors.declination_rad);
         let mut s = Self {
             p,
-            x: Vector6::zeros(),
-            cov: Matrix6::zeros(),
+            x: StateVector::zeros(),
+            cov: StateCovariance::zeros(),
             field_dir_world: Vector3::new(ci * cd, ci * sd, si),
             gates: [Gate::default(); 3],
         };
         s.set_pose(initial);
+        for i in 0..3 {
+            s.cov[(IDX_BIAS + i, IDX_BIAS + i)] = sq(p.gyro_bias_rms_rad_per_s);
+        }
+        s.cov[(IDX_SCALE_Z, IDX_SCALE_Z)] = sq(p.gyro_scale_rms);
         Ok(s)
     }
 
-    /// Replace the state (tests, resets).
+    /// Replace the pose and its covariance (tests, resets); the gyro's bias and scale estimates
+    /// and their covariance stay, their correlations with the pose are dropped.
     pub fn set_pose(&mut self, pose: PoseMse) {
         let a = pose.attitude;
-        self.x = Vector6::new(
-            pose.position_m.x,
-            pose.position_m.y,
-            pose.position_m.z,
-            a.roll_rad,
-            a.pitch_rad,
-            a.yaw_rad,
-        );
+        let pose_state =
+            [pose.position_m.x, pose.position_m.y, pose.position_m.z, a.roll_rad, a.pitch_rad, a.yaw_rad];
+        self.x.fixed_rows_mut::<6>(0).copy_from_slice(&pose_state);
         let m = pose.mse_attitude_rad2;
         let v = [
             pose.mse_position_m2.x,
@@ -149,20 +190,32 @@ impl Ekf {
             m.pitch_rad,
             m.yaw_rad,
         ];
-        self.cov =
-            Matrix6::from_diagonal(&Vector6::from_fn(
-                |i, _| if v[i].is_finite() { v[i] } else { UNKNOWN_VARIANCE },
-            ));
+        let gyro = self.cov.fixed_view::<4, 4>(IDX_BIAS, IDX_BIAS).into_owned();
+        self.cov = StateCovariance::zeros();
+        for (i, v) in v.into_iter().enumerate() {
+            self.cov[(i, i)] = if v.is_finite() { v } else { UNKNOWN_VARIANCE };
+        }
+        self.cov.fixed_view_mut::<4, 4>(IDX_BIAS, IDX_BIAS).copy_from(&gyro);
     }
 
     /// The covariance P.
-    pub fn covariance(&self) -> &Matrix6<f64> {
+    pub fn covariance(&self) -> &StateCovariance {
         &self.cov
     }
 
-    /// The state vector (70).
-    pub fn state(&self) -> &Vector6<f64> {
+    /// The state vector: (70) and the gyro bias.
+    pub fn state(&self) -> &StateVector {
         &self.x
+    }
+
+    /// The estimated gyro bias (rad/s), subtracted from every gyro sample.
+    pub fn gyro_bias_rad_per_s(&self) -> Vector3<f64> {
+        self.x.fixed_rows::<3>(IDX_BIAS).into_owned()
+    }
+
+    /// The estimated relative scale error of the gyro's z axis (-).
+    pub fn gyro_scale_error_z(&self) -> f64 {
+        self.x[IDX_SCALE_Z]
     }
 
     fn angles(&self) -> Euler {
@@ -170,16 +223,26 @@ impl Ekf {
     }
 
     /// The prediction (72) and its Jacobians: returns `(f(x, u), F, G)` for the wheel increments
-    /// and body rate `ω` (already the odometric one when there is no gyro; `dyaw_from_wheels`
-    /// tells G that ω_z comes from the wheels).
+    /// and the measured body rate `w` (already the odometric one when there is no gyro;
+    /// `dyaw_from_wheels` tells G that ω_z comes from the wheels). A measured rate is corrected
+    /// by the state's bias and z scale, `ω = w − b_g` with `ω_z` divided by `1 + s_z`; both are
+    /// constant over the step.
     pub fn predict_model(
         &self,
-        x: &Vector6<f64>,
+        x: &StateVector,
         ds: (f64, f64),
         w: &Vector3<f64>,
         dt: f64,
         dyaw_from_wheels: bool,
-    ) -> (Vector6<f64>, Matrix6<f64>, Mat6x5) {
+    ) -> (StateVector, StateCovariance, Mat9x5) {
+        let scale = 1.0 + x[IDX_SCALE_Z];
+        let w = &if dyaw_from_wheels {
+            *w
+        } else {
+            let mut c = w - x.fixed_rows::<3>(IDX_BIAS);
+            c.z /= scale;
+            c
+        };
         let b = self.p.sensors.odometry.axle_width_m;
         let (l, r) = ds;
         let e = Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]);
@@ -195,7 +258,7 @@ impl Ekf {
             out[i] += dp[i];
             out[3 + i] += da[i];
         }
-        let mut f = Matrix6::identity();
+        let mut f = StateCovariance::identity();
         for i in 0..3 {
             for k in 0..3 {
                 // ∂(R·d)_i/∂angle_k = Σ_j ∂R_ij/∂angle_k · d_j
@@ -208,7 +271,17 @@ impl Ekf {
             f[(3 + i, IDX_ROLL)] += dar[i];
             f[(3 + i, IDX_PITCH)] += dap[i];
         }
-        let mut g = Mat6x5::zeros();
+        if !dyaw_from_wheels {
+            // ∂(E·ω·Δt)/∂b = −E·Δt, with ∂ω_z/∂b_z = −1/(1 + s_z); ∂ω_z/∂s_z = −ω_z/(1 + s_z).
+            for i in 0..3 {
+                for k in 0..3 {
+                    f[(3 + i, IDX_BIAS + k)] = -em[(i, k)] * dt;
+                }
+                f[(3 + i, IDX_BIAS + 2)] /= scale;
+                f[(3 + i, IDX_SCALE_Z)] = -em[(i, 2)] * w.z / scale * dt;
+            }
+        }
+        let mut g = Mat9x5::zeros();
         let dl = rot * Vector3::new(0.5, l / (2.0 * b), 0.0);
         let drr = rot * Vector3::new(0.5, -r / (2.0 * b), 0.0);
         for i in 0..3 {
@@ -220,6 +293,7 @@ impl Ekf {
             for k in 0..3 {
                 g[(3 + i, 2 + k)] = edt[(i, k)];
             }
+            g[(3 + i, 4)] /= scale;
         }
         if dyaw_from_wheels {
             // ω_z = (ΔsL − ΔsR)/(b·Δt): the angles depend on the wheels through E·e_z/b.
@@ -236,11 +310,11 @@ impl Ekf {
     }
 
     /// A direction measurement `h(x) = Rᵀ·v_world` (Eqs. (73)–(74)) and its Jacobian H.
-    pub fn direction_model(x: &Vector6<f64>, v_world: &Vector3<f64>) -> (Vector3<f64>, Mat3x6) {
+    pub fn direction_model(x: &StateVector, v_world: &Vector3<f64>) -> (Vector3<f64>, Mat3x9) {
         let sc = SinCos::of(Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]));
         let rot = rotation_sc(&sc);
         let dr = rotation_partials_sc(&sc);
-        let mut h = Mat3x6::zeros();
+        let mut h = Mat3x9::zeros();
         for k in 0..3 {
             // ∂(Rᵀv)_i/∂angle_k = Σ_j ∂R_ji/∂angle_k · v_j
             for i in 0..3 {
@@ -252,7 +326,7 @@ impl Ekf {
 
     /// One update (77)–(81) in Joseph form; `wrap_last` wraps the third innovation component
     /// (a heading) by (58). Skipped (false) when S is not invertible.
-    fn update(&mut self, innovation: &Vector3<f64>, h: &Mat3x6, r: &Matrix3<f64>) -> bool {
+    fn update(&mut self, innovation: &Vector3<f64>, h: &Mat3x9, r: &Matrix3<f64>) -> bool {
         let s = h * self.cov * h.transpose() + r; // (78)
         let Some(s_inv) = s.try_inverse() else { return false };
         self.update_with(innovation, h, r, &s_inv);
@@ -260,10 +334,10 @@ impl Ekf {
     }
 
     /// [`Self::update`] with `S⁻¹` already computed.
-    fn update_with(&mut self, innovation: &Vector3<f64>, h: &Mat3x6, r: &Matrix3<f64>, s_inv: &Matrix3<f64>) {
-        let k: Mat6x3 = self.cov * h.transpose() * s_inv; // (79)
+    fn update_with(&mut self, innovation: &Vector3<f64>, h: &Mat3x9, r: &Matrix3<f64>, s_inv: &Matrix3<f64>) {
+        let k: Mat9x3 = self.cov * h.transpose() * s_inv; // (79)
         self.x += k * innovation; // (80)
-        let ikh = Matrix6::identity() - k * h;
+        let ikh = StateCovariance::identity() - k * h;
         // (81) in Joseph form, then symmetrised: P stays symmetric positive semi-definite.
         let p = ikh * self.cov * ikh.transpose() + k * r * k.transpose();
         self.cov = (p + p.transpose()) * 0.5;
@@ -282,7 +356,7 @@ impl Ekf {
         g: usize,
         t_nanos: i64,
         e: &Vector3<f64>,
-        h: &Mat3x6,
+        h: &Mat3x9,
         r: &Matrix3<f64>,
         threshold: f64,
     ) -> bool {
@@ -367,7 +441,8 @@ impl Estimator for Ekf {
                 (w, dt)
             };
             let (x_new, f, g) = self.predict_model(&self.x, ds, &w, dt_model, from_wheels);
-            let d2 = sp.odometry.rel_error * sp.odometry.rel_error;
+            let d2 =
+                sp.odometry.rel_error * sp.odometry.rel_error * input.wheels.map_or(1.0, |w| w.mse_scale);
             let q = sp.gyro_rms_rad_per_s * sp.gyro_rms_rad_per_s;
             let u = SMatrix::<f64, 5, 5>::from_diagonal(&nalgebra::Vector5::new(
                 d2 * ds.0 * ds.0,
@@ -376,7 +451,11 @@ impl Estimator for Ekf {
                 q,
                 q,
             ));
-            let pc = f * self.cov * f.transpose() + g * u * g.transpose(); // (76)
+            let mut pc = f * self.cov * f.transpose() + g * u * g.transpose(); // (76)
+            let walk = sq(self.p.gyro_bias_walk_rad_per_s_per_sqrt_s) * dt.max(0.0);
+            for i in IDX_BIAS..STATE_DIM {
+                pc[(i, i)] += walk;
+            }
             self.cov = (pc + pc.transpose()) * 0.5;
             self.x = x_new;
             self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
@@ -428,7 +507,7 @@ impl Estimator for Ekf {
             } else {
                 Vector3::zeros()
             };
-            let mut h = Mat3x6::zeros();
+            let mut h = Mat3x9::zeros();
             h[(0, IDX_X)] = 1.0;
             h[(1, IDX_Y)] = 1.0;
             h[(2, IDX_YAW)] = 1.0;
@@ -484,9 +563,12 @@ mod tests {
         }
     }
 
-    fn state() -> impl Strategy<Value = Vector6<f64>> {
-        (-1.0..1.0f64, -1.0..1.0f64, -0.5..0.5f64, -1.0..1.0f64, -1.2..1.2f64, -3.0..3.0f64)
-            .prop_map(|(a, b, c, d, e, f)| Vector6::new(a, b, c, d, e, f))
+    fn state() -> impl Strategy<Value = StateVector> {
+        (
+            (-1.0..1.0f64, -1.0..1.0f64, -0.5..0.5f64, -1.0..1.0f64, -1.2..1.2f64, -3.0..3.0f64),
+            (-0.05..0.05f64, -0.05..0.05f64, -0.05..0.05f64, -0.05..0.05f64),
+        )
+            .prop_map(|((a, b, c, d, e, f), (g, h, i, j))| StateVector::from([a, b, c, d, e, f, g, h, i, j]))
     }
 
     proptest! {
@@ -502,12 +584,12 @@ mod tests {
             let w = Vector3::new(wx, wy, wz);
             let (_, f, g) = ekf.predict_model(&x, (l, r), &w_of(l, r, w), dt, from_wheels);
             let h = 1e-6;
-            for k in 0..6 {
+            for k in 0..STATE_DIM {
                 let mut xp = x; xp[k] += h;
                 let mut xm = x; xm[k] -= h;
                 let d = (ekf.predict_model(&xp, (l, r), &w_of(l, r, w), dt, from_wheels).0
                     - ekf.predict_model(&xm, (l, r), &w_of(l, r, w), dt, from_wheels).0) / (2.0 * h);
-                for i in 0..6 { prop_assert!((d[i] - f[(i, k)]).abs() < 1e-6, "F[{},{}]: {} vs {}", i, k, d[i], f[(i, k)]); }
+                for i in 0..STATE_DIM { prop_assert!((d[i] - f[(i, k)]).abs() < 1e-6, "F[{},{}]: {} vs {}", i, k, d[i], f[(i, k)]); }
             }
             for k in 0..5 {
                 let mut u = [l, r, wx, wy, wz];
@@ -518,7 +600,7 @@ mod tests {
                     ekf.predict_model(&x, (u[0], u[1]), &w_of(u[0], u[1], w), dt, from_wheels).0
                 };
                 let d = (eval(u) - eval(um)) / (2.0 * h);
-                for i in 0..6 { prop_assert!((d[i] - g[(i, k)]).abs() < 1e-5, "G[{},{}]: {} vs {}", i, k, d[i], g[(i, k)]); }
+                for i in 0..STATE_DIM { prop_assert!((d[i] - g[(i, k)]).abs() < 1e-5, "G[{},{}]: {} vs {}", i, k, d[i], g[(i, k)]); }
             }
         }
 
@@ -528,7 +610,7 @@ mod tests {
             let v = Vector3::new(vx, 0.3, vz);
             let (_, hm) = Ekf::direction_model(&x, &v);
             let h = 1e-6;
-            for k in 0..6 {
+            for k in 0..STATE_DIM {
                 let mut xp = x; xp[k] += h;
                 let mut xm = x; xm[k] -= h;
                 let d = (Ekf::direction_model(&xp, &v).0 - Ekf::direction_model(&xm, &v).0) / (2.0 * h);
@@ -547,7 +629,7 @@ mod tests {
                 let input = StepInput {
                     t_nanos: i64::try_from(k).unwrap() * 5_000_000,
                     dt_secs: 0.005,
-                    wheels: (which & 1 == 0).then_some(WheelStep { ds_left_m: l, ds_right_m: r }),
+                    wheels: (which & 1 == 0).then_some(WheelStep::new(l, r)),
                     gyro_rad_per_s: (which & 2 == 0).then_some(Vector3::new(0.1 * w, -0.2 * w, w)),
                     accel_m_per_s2: (which & 4 == 0).then_some(Vector3::new(a * 0.1, 0.3, -G + 0.1 * a)),
                     mag: (which == 7).then_some((Vector3::new(20.0, 3.0 * w, 44.0), 0.01)),
@@ -570,7 +652,7 @@ mod tests {
     fn level_robot_at_rest_has_zero_accelerometer_innovation() {
         let a = Vector3::new(0.0, 0.0, -G);
         let y = -a / a.norm();
-        let (h, _) = Ekf::direction_model(&Vector6::zeros(), &Vector3::z());
+        let (h, _) = Ekf::direction_model(&StateVector::zeros(), &Vector3::z());
         assert!((y - h).norm() < 1e-15, "{y} vs {h}");
         // And through a whole step: the state does not move.
         let mut ekf = Ekf::new(params(), pose0(1e-2)).unwrap();
@@ -578,16 +660,17 @@ mod tests {
         assert!(ekf.state().norm() < 1e-15);
     }
 
-    #[test]
-    fn robot_at_rest_with_all_sensors_stays_put() {
-        let mut s = Stream::new(Ekf::new(params(), pose0(1e-4)).unwrap(), stream_params());
+    /// A robot at rest with every sensor, `gyro_bias_z` (rad/s) added to its gyro's z: the
+    /// final pose and the estimated gyro bias.
+    fn at_rest(p: EkfParams, gyro_bias_z: f64, steps: i64) -> (PoseMse, Vector3<f64>) {
+        let mut s = Stream::new(Ekf::new(p, pose0(1e-4)).unwrap(), stream_params());
         let field = crate::mag::earth_field_ned_ut(49.0, 65f64.to_radians());
-        for k in 0..2000i64 {
+        for k in 0..steps {
             let t = k * 5_000_000 + 1;
             let mut push = |m: Measurement| s.push(t, &m, |_| ()).unwrap();
             push(Measurement::Odometry { left_m: 0.0, right_m: 0.0 });
             push(Measurement::Imu {
-                gyro_rad_per_s: Some(Vector3::zeros()),
+                gyro_rad_per_s: Some(Vector3::new(0.0, 0.0, gyro_bias_z)),
                 accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
             });
             if k % 13 == 0 {
@@ -604,14 +687,92 @@ mod tests {
                 }));
             }
         }
-        let p = s.pose();
+        (s.pose(), s.estimator().gyro_bias_rad_per_s())
+    }
+
+    /// The paper's six states (no bias model): the default.
+    fn paper_states() -> EkfParams {
+        params()
+    }
+
+    /// With the gyro's bias and z scale estimated, a MEMS gyro's figures.
+    fn gyro_states() -> EkfParams {
+        EkfParams {
+            gyro_bias_rms_rad_per_s: 0.0087,
+            gyro_bias_walk_rad_per_s_per_sqrt_s: 1e-5,
+            gyro_scale_rms: 0.01,
+            ..params()
+        }
+    }
+
+    #[test]
+    fn robot_at_rest_with_all_sensors_stays_put() {
+        // The paper's model, and with the gyro's bias and scale estimated: exact data leave the
+        // pose and the bias at exactly zero; the heading's variance is bounded by the
+        // magnetometer (wider when the bias is unknown too: σ 10 mrad, 20 mrad).
+        for (p, bound) in [(paper_states(), 1e-4), (gyro_states(), 4e-4)] {
+            let (p, bias) = at_rest(p, 0.0, 2000);
+            assert!(
+                p.position_m.norm() < 1e-12
+                    && p.attitude.yaw_rad.abs() < 1e-12
+                    && p.attitude.roll_rad.abs() < 1e-12
+                    && bias.norm() < 1e-12,
+                "{p:?} {bias}"
+            );
+            assert!(
+                p.mse_attitude_rad2.yaw_rad < bound,
+                "the magnetometer must keep the heading known: {p:?}"
+            );
+        }
+    }
+
+    /// A constant gyro bias of 0.3°/s on z: the 6-state filter of the paper holds the heading
+    /// off by the bias times the magnetometer's time constant, beyond its reported 3σ; the bias
+    /// states learn it and the heading error falls within the reported uncertainty.
+    #[test]
+    fn a_constant_gyro_bias_is_learned() {
+        let b = 0.3f64.to_radians();
+        let (paper, _) = at_rest(paper_states(), b, 12_000);
+        let (p, bias) = at_rest(gyro_states(), b, 12_000);
+        let (e_paper, e) = (paper.attitude.yaw_rad, p.attitude.yaw_rad);
+        assert!(e_paper * e_paper > 9.0 * paper.mse_attitude_rad2.yaw_rad, "{paper:?}");
+        assert!((bias.z - b).abs() < 0.02 * b && bias.xy().norm() < 1e-6, "bias {bias} against {b}");
+        assert!(e * e <= 9.0 * p.mse_attitude_rad2.yaw_rad && e.abs() < 0.1 * e_paper.abs(), "{p:?}");
+    }
+
+    /// The z scale state against finite differences is in the Jacobian test; here its effect: a
+    /// gyro that reads 3 % high on z while the robot turns back and forth, ω = 1.5·sin(2πt/8)
+    /// rad/s, under a magnetometer.
+    #[test]
+    fn a_gyro_scale_error_is_learned() {
+        let mut p = gyro_states();
+        p.gyro_scale_rms = 0.05;
+        let mut s = Stream::new(Ekf::new(p, pose0(1e-4)).unwrap(), stream_params());
+        let (amp, w0, scale) = (1.5, core::f64::consts::TAU / 8.0, 0.03);
+        for k in 0..12_000i64 {
+            let t = k * 5_000_000 + 1;
+            let ts = t as f64 * 1e-9;
+            let (rate, yaw) = (amp * (w0 * ts).sin(), amp / w0 * (1.0 - (w0 * ts).cos()));
+            let field = crate::mag::earth_field_ned_ut(49.0, 65f64.to_radians());
+            let (sy, cy) = yaw.sin_cos();
+            let body = Vector3::new(cy * field.x + sy * field.y, -sy * field.x + cy * field.y, field.z);
+            let mut push = |m: Measurement| s.push(t, &m, |_| ()).unwrap();
+            push(Measurement::Imu {
+                gyro_rad_per_s: Some(Vector3::new(0.0, 0.0, rate * (1.0 + scale))),
+                accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+            });
+            if k % 13 == 0 {
+                push(Measurement::Mag { field_ut: body });
+            }
+        }
+        let est = s.estimator();
+        let var = est.covariance()[(IDX_SCALE_Z, IDX_SCALE_Z)];
         assert!(
-            p.position_m.norm() < 1e-12
-                && p.attitude.yaw_rad.abs() < 1e-12
-                && p.attitude.roll_rad.abs() < 1e-12,
-            "{p:?}"
+            (est.gyro_scale_error_z() - scale).abs() < 3e-3,
+            "scale {} (σ {})",
+            est.gyro_scale_error_z(),
+            var.sqrt()
         );
-        assert!(p.mse_attitude_rad2.yaw_rad < 1e-4, "the magnetometer must keep the heading known");
     }
 
     #[test]

@@ -178,12 +178,26 @@ impl Measurement {
 }
 
 /// Wheel distances travelled during one step (m).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WheelStep {
     /// Left wheel (m).
     pub ds_left_m: f64,
     /// Right wheel (m).
     pub ds_right_m: f64,
+    /// The factor on the wheel distances' MSE `δ²·Δs²` of Eqs. (19)–(21) for this step (-):
+    /// 1 when the step is one whole odometry sample whose error is independent of the others.
+    /// A step that is a fraction of an odometry sample carries the same relative error as the
+    /// whole sample (its distances are interpolated from it), and errors correlated over
+    /// several samples add up faster than independent ones; [`Stream`] sets
+    /// `max(Δt_odo, 2·τ)/Δt_step` ([`StreamParams::odometry_error_correlation_secs`]).
+    pub mse_scale: f64,
+}
+
+impl WheelStep {
+    /// A whole odometry sample with independent errors (`mse_scale` 1).
+    pub const fn new(ds_left_m: f64, ds_right_m: f64) -> Self {
+        Self { ds_left_m, ds_right_m, mse_scale: 1.0 }
+    }
 }
 
 /// Everything an estimator fuses in one step; `None` means the sensor has no sample for it.
@@ -517,6 +531,10 @@ pub struct StreamParams {
     /// A sample stamped more than this ahead of the estimator's time is a clock jump (s).
     /// Default 3600.
     pub max_time_jump_secs: f64,
+    /// Correlation time τ of the wheels' relative error (slip) (s): over a long run the error
+    /// of the travelled distance grows as if each odometry sample of length Δt_odo had an
+    /// independent error `δ·√(max(Δt_odo, 2τ)/Δt_odo)`. Default 0 (independent samples).
+    pub odometry_error_correlation_secs: f64,
     /// The Earth field's magnitude (µT); 0: learned as the mean of the first
     /// [`MAG_LEARN_SAMPLES`] samples. Default 0.
     pub mag_field_ut: f64,
@@ -546,6 +564,7 @@ impl Default for StreamParams {
             max_wheel_speed_m_per_s: 20.0,
             max_abs_position_m: 1e7,
             max_time_jump_secs: 3600.0,
+            odometry_error_correlation_secs: 0.0,
             mag_field_ut: 0.0,
             mag_inclination_rad: None,
             mag_disturbance_tolerance: 0.2,
@@ -1038,7 +1057,12 @@ impl<E: Estimator> Stream<E> {
         if !self.odometry_alive_at(t_nanos) && t_nanos > last.t_nanos {
             return None;
         }
-        let step = WheelStep { ds_left_m: l - self.odo_used.0, ds_right_m: r - self.odo_used.1 };
+        // The odometry sample period Δt_odo around this step, and the step's length.
+        let period = self.odo_prev.map_or(0.0, |p| secs(last.t_nanos - p.t_nanos));
+        let dt = self.t_state.map_or(0.0, |t| secs(t_nanos - t));
+        let span = period.max(2.0 * self.params.odometry_error_correlation_secs);
+        let mse_scale = if dt > 0.0 && span > 0.0 { span / dt } else { 1.0 };
+        let step = WheelStep { ds_left_m: l - self.odo_used.0, ds_right_m: r - self.odo_used.1, mse_scale };
         self.odo_used = (l, r);
         Some(step)
     }

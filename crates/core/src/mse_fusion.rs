@@ -333,7 +333,15 @@ impl MseFusion {
         let mut mse_pos = prev.mse_position_m2;
         let mut pos = prev.position_m;
         let odo = input.wheels.map(|w| {
-            let inc = odometry::increment(w.ds_left_m, w.ds_right_m, &p.odometry);
+            let mut inc = odometry::increment(w.ds_left_m, w.ds_right_m, &p.odometry);
+            // The displacement's MSEs (19)–(20) as the step's share of its odometry sample
+            // (`WheelStep::mse_scale`); the paper takes every step as a whole sample with
+            // independent errors. The heading's (21) keeps the per-step form: it is weighed
+            // against the gyro's (34), whose constant bias this method does not model either.
+            if !paper {
+                inc.mse_dx_m2 *= w.mse_scale;
+                inc.mse_dy_m2 *= w.mse_scale;
+            }
             let (t_odo, m_odo) = (odometry::t_odo(&inc), odometry::m_odo(&inc));
             let o = Propagated::new(odometry::apply(&self.t, &inc), &self.t2, &self.m, &t_odo, &m_odo, paper);
             // x_o, y_o, z_o: column 4 of (17), its MSE column 4 of (24).

@@ -195,12 +195,12 @@ pub fn run_sim(
 mod tests {
     use super::*;
     use locfuse_core::SensorKind;
-    use locfuse_core::ekf::{Ekf, EkfParams, IDX_X, IDX_Y, IDX_YAW};
+    use locfuse_core::ekf::{Ekf, IDX_X, IDX_Y, IDX_YAW};
     use locfuse_core::mse_fusion::Variant;
     use locfuse_sim::Scenario;
     use nalgebra::{Matrix3, Vector3};
 
-    use crate::setup::{initial_pose, mse_params};
+    use crate::setup::{ekf_params, initial_pose};
 
     /// A simulation whose errors are exactly those the EKF assumes: white slip per odometry
     /// sample (RMS δ), white gyro and magnetometer noise, no bias, no scale error, no
@@ -225,12 +225,10 @@ mod tests {
         for seed in 0..runs {
             let mut sim = Simulator::new(cfg, seed);
             let robot = robot_config(&sim);
-            let p = EkfParams {
-                sensors: mse_params(&robot, Variant::Consistent),
-                mag_inclination_rad: cfg.field_inclination_rad,
-            };
-            let mut s =
-                Stream::new(Ekf::new(p, initial_pose(&robot)).unwrap(), stream_params(&robot, sensors));
+            let mut s = Stream::new(
+                Ekf::new(ekf_params(&robot), initial_pose(&robot)).unwrap(),
+                stream_params(&robot, sensors),
+            );
             let mut truth = None;
             while let Some(e) = sim.next_event() {
                 if let Event::Truth(t) = e {
@@ -272,15 +270,15 @@ mod tests {
         assert!((2.02..=4.16).contains(&nees), "NEES {nees}");
     }
 
-    /// On the default simulation (correlated slip, constant gyro bias, encoder quantisation,
-    /// none of which the paper's noise model describes) the EKF is over-confident: its NEES
-    /// lies far above the band of the matched case. Documented in docs/equations.md; this test
-    /// fails if the filter or the simulator changes that.
+    /// On the default simulation (slip correlated over 40 ms, a constant gyro bias and scale
+    /// error, encoder quantisation) the EKF with its bias and scale states and the odometry
+    /// error's correlation in its noise model (`WheelStep::mse_scale`) is consistent too: its
+    /// NEES lies in the same band. Without those models it was 46.7 here (docs/reliability.md).
     #[test]
-    fn ekf_is_over_confident_on_the_default_simulation() {
+    fn ekf_is_consistent_on_the_default_simulation() {
         let nees = ekf_nees(&SimConfig::new(Scenario::Flat, 40.0), 20, SensorSet::ALL);
-        eprintln!("EKF NEES (x, y, ψ), default simulation: {nees:.1}");
-        assert!(nees > 4.16, "NEES {nees}");
+        eprintln!("EKF NEES (x, y, ψ), default simulation: {nees:.3}");
+        assert!((2.02..=4.16).contains(&nees), "NEES {nees}");
     }
 
     #[test]

@@ -32,6 +32,7 @@ impl Method {
 
 /// Either estimator behind one type, so a [`locfuse_core::Stream`] can run both.
 #[derive(Clone, Debug)]
+#[expect(clippy::large_enum_variant, reason = "one per stream, held by value in it: no gain from a box")]
 pub enum AnyEstimator {
     /// The paper's method.
     Mse(MseFusion),
@@ -123,10 +124,26 @@ pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
             .robot
             .and_then(|r| r.max_wheel_speed_m_per_s)
             .unwrap_or(StreamParams::default().max_wheel_speed_m_per_s),
+        odometry_error_correlation_secs: robot.odometry.and_then(|o| o.slip_correlation_s).unwrap_or(0.0),
         mag_field_ut: robot.magnetometer.and_then(|m| m.field_ut).unwrap_or(0.0),
         mag_inclination_rad: robot.magnetometer.map(|m| m.inclination_rad),
         gyro_range_rad_per_s: robot.gyro.and_then(|g| g.range_rad_per_s).unwrap_or(f64::INFINITY),
         ..StreamParams::default()
+    }
+}
+
+/// The EKF's parameters for `robot.toml`.
+pub fn ekf_params(robot: &RobotConfig) -> EkfParams {
+    let d = EkfParams::default();
+    let gyro = robot.gyro;
+    EkfParams {
+        sensors: mse_params(robot, Variant::Consistent),
+        mag_inclination_rad: robot.magnetometer.map_or(d.mag_inclination_rad, |m| m.inclination_rad),
+        gyro_bias_rms_rad_per_s: gyro.and_then(|g| g.bias_rms_rad_per_s).unwrap_or(d.gyro_bias_rms_rad_per_s),
+        gyro_bias_walk_rad_per_s_per_sqrt_s: gyro
+            .and_then(|g| g.bias_walk_rad_per_s_per_sqrt_s)
+            .unwrap_or(d.gyro_bias_walk_rad_per_s_per_sqrt_s),
+        gyro_scale_rms: gyro.and_then(|g| g.scale_error_rms).unwrap_or(d.gyro_scale_rms),
     }
 }
 
@@ -138,14 +155,6 @@ pub fn estimator(robot: &RobotConfig, method: Method) -> Result<AnyEstimator, Pa
     let init = initial_pose(robot);
     Ok(match method {
         Method::Mse(v) => AnyEstimator::Mse(MseFusion::new(mse_params(robot, v), init)?),
-        Method::Ekf => AnyEstimator::Ekf(Ekf::new(
-            EkfParams {
-                sensors: mse_params(robot, Variant::Consistent),
-                mag_inclination_rad: robot
-                    .magnetometer
-                    .map_or(EkfParams::default().mag_inclination_rad, |m| m.inclination_rad),
-            },
-            init,
-        )?),
+        Method::Ekf => AnyEstimator::Ekf(Ekf::new(ekf_params(robot), init)?),
     })
 }

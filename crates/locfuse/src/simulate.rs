@@ -36,12 +36,21 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             wheel_radius_left_m: None,
             wheel_radius_right_m: None,
         }),
-        odometry: Some(OdometrySection { relative_error: c.slip_rms, speed_window: None, right_scale: None }),
+        odometry: Some(OdometrySection {
+            relative_error: c.slip_rms,
+            speed_window: None,
+            right_scale: None,
+            slip_correlation_s: Some(c.slip_correlation_s),
+        }),
         gyro: Some(GyroSection {
             rms_rad_per_s: c.gyro.rms_error(),
             bias_rad_per_s: None,
             rest_calibration_s: None,
             range_rad_per_s: Some(c.gyro.range),
+            // Uniform in ±b has the RMS b/√3; the simulated bias is constant.
+            bias_rms_rad_per_s: Some(c.gyro.bias_max / 3f64.sqrt()),
+            bias_walk_rad_per_s_per_sqrt_s: Some(0.0),
+            scale_error_rms: Some(c.gyro.sensitivity_error_max / 3f64.sqrt()),
         }),
         accelerometer: Some(AccelSection {
             rms_m_per_s2: c.accel.rms_error(),

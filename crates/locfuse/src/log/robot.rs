@@ -60,6 +60,11 @@ pub struct OdometrySection {
     /// default 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub right_scale: Option<f64>,
+    /// Correlation time τ of the wheels' relative error (s), 0–60: slip that lasts longer than
+    /// an odometry sample makes the travelled distance's error grow faster than independent
+    /// errors per sample would. Optional, default 0 (independent samples).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slip_correlation_s: Option<f64>,
 }
 
 /// `[gyro]`.
@@ -79,6 +84,17 @@ pub struct GyroSection {
     /// default none (no check).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub range_rad_per_s: Option<f64>,
+    /// RMS of the residual bias per axis that the EKF estimates (rad/s), 0–1: its bias states'
+    /// initial standard deviation. Optional, default 0 (the paper's EKF).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bias_rms_rad_per_s: Option<f64>,
+    /// Random-walk density of the bias (rad/s per √s), 0–0.1. Optional, default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bias_walk_rad_per_s_per_sqrt_s: Option<f64>,
+    /// RMS of the z axis's relative scale error that the EKF estimates (-), 0–0.5. Optional,
+    /// default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale_error_rms: Option<f64>,
 }
 
 /// `[accelerometer]`.
@@ -381,6 +397,14 @@ pub mod ranges {
     pub const GYRO_BIAS_RAD_PER_S: (f64, f64) = (-10.0, 10.0);
     /// `[gyro] rest_calibration_s`.
     pub const DURATION_S: (f64, f64) = (0.0, 3600.0);
+    /// `[gyro] bias_rms_rad_per_s`.
+    pub const GYRO_BIAS_RMS_RAD_PER_S: (f64, f64) = (0.0, 1.0);
+    /// `[gyro] bias_walk_rad_per_s_per_sqrt_s`.
+    pub const GYRO_BIAS_WALK: (f64, f64) = (0.0, 0.1);
+    /// `[gyro] scale_error_rms`.
+    pub const GYRO_SCALE_RMS: (f64, f64) = (0.0, 0.5);
+    /// `[odometry] slip_correlation_s`.
+    pub const SLIP_CORRELATION_S: (f64, f64) = (0.0, 60.0);
     /// `[gyro] range_rad_per_s`.
     pub const GYRO_RANGE_RAD_PER_S: (f64, f64) = (0.1, 1000.0);
     /// `[magnetometer] field_ut`: the Earth field is 22–67 µT; a robot's steel may scale it.
@@ -525,6 +549,12 @@ impl RobotConfig {
             let max = f64::from(u32::try_from(locfuse_core::odometry::MAX_SPEED_WINDOW).unwrap_or(32));
             c.within("odometry", "speed_window", f64::from(o.speed_window.unwrap_or(3)), (1.0, max))?;
             c.within("odometry", "right_scale", o.right_scale.unwrap_or(1.0), (0.5, 2.0))?;
+            c.within(
+                "odometry",
+                "slip_correlation_s",
+                o.slip_correlation_s.unwrap_or(0.0),
+                r::SLIP_CORRELATION_S,
+            )?;
         }
         if let Some(g) = &self.gyro {
             c.within("gyro", "rms_rad_per_s", g.rms_rad_per_s, r::GYRO_RMS_RAD_PER_S)?;
@@ -534,6 +564,15 @@ impl RobotConfig {
             c.within("gyro", "rest_calibration_s", g.rest_calibration_s.unwrap_or(0.0), r::DURATION_S)?;
             if let Some(v) = g.range_rad_per_s {
                 c.within("gyro", "range_rad_per_s", v, r::GYRO_RANGE_RAD_PER_S)?;
+            }
+            if let Some(v) = g.bias_rms_rad_per_s {
+                c.within("gyro", "bias_rms_rad_per_s", v, r::GYRO_BIAS_RMS_RAD_PER_S)?;
+            }
+            if let Some(v) = g.bias_walk_rad_per_s_per_sqrt_s {
+                c.within("gyro", "bias_walk_rad_per_s_per_sqrt_s", v, r::GYRO_BIAS_WALK)?;
+            }
+            if let Some(v) = g.scale_error_rms {
+                c.within("gyro", "scale_error_rms", v, r::GYRO_SCALE_RMS)?;
             }
         }
         if let Some(a) = &self.accelerometer {
