@@ -10,6 +10,7 @@
 #   norm-only    ... plus the norm weighting, without the innovation weighting
 #   no-rest-cal  no gyro bias calibration at rest
 #   no-align     initial attitude 0 with a large RMS instead of aligned to the first samples
+#   gyro-states  the EKF also estimates the gyro's bias and z scale (docs/real-data.md)
 # Data: D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD - A Benchmark for Robust Inertial
 # Orientation Estimation", Data 6(7):72, 2021 (CC BY 4.0).
 #
@@ -32,6 +33,7 @@ case $variant in
   norm-only) printf '%s\n' '/^own_accel_bound/a weight_by_innovation = false' > "$work/sed" ;;
   no-rest-cal) printf '%s\n' '/^rest_calibration_s/d' > "$work/sed" ;;
   no-align) printf '%s\n' '/^align_from_sensors/d' 's/^roll_pitch_rms_rad = .*/roll_pitch_rms_rad = 1.0/' 's/^yaw_rms_rad = .*/yaw_rms_rad = 3.0/' > "$work/sed" ;;
+  gyro-states) printf '%s\n' '/^rest_calibration_s/a bias_rms_rad_per_s = 0.0087\nbias_walk_rad_per_s_per_sqrt_s = 1e-5\nscale_error_rms = 0.01' > "$work/sed" ;;
   *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 [ -f "$work/sed" ] && sed -i -f "$work/sed" "$robot"
