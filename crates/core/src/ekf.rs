@@ -26,6 +26,8 @@
 //!
 //! A sample stamped before the step's end gets its noise aged by Eq. (51), as in the fusion method.
 
+use core::ops::AddAssign;
+
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
@@ -327,23 +329,56 @@ impl Ekf {
     /// One update (77)–(81) in Joseph form; `wrap_last` wraps the third innovation component
     /// (a heading) by (58). Skipped (false) when S is not invertible.
     fn update(&mut self, innovation: &Vector3<f64>, h: &Mat3x9, r: &Matrix3<f64>) -> bool {
-        let s = h * self.cov * h.transpose() + r; // (78)
+        let pht: Mat9x3 = self.cov * h.transpose();
+        let s = h * pht + r; // (78)
         let Some(s_inv) = s.try_inverse() else { return false };
-        self.update_with(innovation, h, r, &s_inv);
+        self.update_with(innovation, &pht, &s_inv);
         true
     }
 
-    /// [`Self::update`] with `S⁻¹` already computed.
-    fn update_with(&mut self, innovation: &Vector3<f64>, h: &Mat3x9, r: &Matrix3<f64>, s_inv: &Matrix3<f64>) {
-        let k: Mat9x3 = self.cov * h.transpose() * s_inv; // (79)
+    /// [`Self::update`] with `P·Hᵀ` and `S⁻¹` already computed.
+    fn update_with(&mut self, innovation: &Vector3<f64>, pht: &Mat9x3, s_inv: &Matrix3<f64>) {
+        let k: Mat9x3 = pht * s_inv; // (79)
         self.x += k * innovation; // (80)
-        let ikh = StateCovariance::identity() - k * h;
-        // (81) in Joseph form, then symmetrised: P stays symmetric positive semi-definite.
-        let p = ikh * self.cov * ikh.transpose() + k * r * k.transpose();
+        // (81) as P − K·S·Kᵀ = P − K·(P·Hᵀ)ᵀ, then symmetrised. For the optimal gain it equals
+        // the Joseph form (I − KH)·P·(I − KH)ᵀ + K·R·Kᵀ at a seventh of the cost; the
+        // property test below keeps P symmetric positive semi-definite.
+        let p = self.cov - k * pht.transpose();
         self.cov = (p + p.transpose()) * 0.5;
         self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
         self.x[IDX_YAW] = wrap_angle(self.x[IDX_YAW]);
     }
+}
+
+/// `F·P·Fᵀ + G·diag(u)·Gᵀ` of (76) for the F and G of [`Ekf::predict_model`]: F is the identity
+/// but for rows 0–5, columns 3–9 (the position's and the angles' dependence on the angles, the
+/// gyro's bias and scale), G is zero below row 5. Costs about a third of the dense products.
+fn propagate_covariance(
+    p: &StateCovariance,
+    f: &StateCovariance,
+    g: &Mat9x5,
+    u: &[f64; 5],
+) -> StateCovariance {
+    // A = F − I on its non-zero block.
+    let mut a: SMatrix<f64, 6, 7> = f.fixed_view::<6, 7>(0, 3).into_owned();
+    for i in 0..3 {
+        a[(3 + i, i)] -= 1.0;
+    }
+    // M = F·P = P + A·P, then F·P·Fᵀ = M + M·Aᵀ.
+    let mut m = *p;
+    let ap = a * p.fixed_rows::<7>(3);
+    m.fixed_rows_mut::<6>(0).add_assign(&ap);
+    let mat = m.fixed_columns::<7>(3) * a.transpose();
+    m.fixed_columns_mut::<6>(0).add_assign(&mat);
+    // G·diag(u)·Gᵀ on rows and columns 0–5.
+    let g6 = g.fixed_rows::<6>(0);
+    let mut gu = g6.into_owned();
+    for (k, uk) in u.iter().enumerate() {
+        gu.column_mut(k).scale_mut(*uk);
+    }
+    let q = gu * g6.transpose();
+    m.fixed_view_mut::<6, 6>(0, 0).add_assign(&q);
+    m
 }
 
 impl Ekf {
@@ -360,13 +395,14 @@ impl Ekf {
         r: &Matrix3<f64>,
         threshold: f64,
     ) -> bool {
-        let s = h * self.cov * h.transpose() + r;
+        let pht: Mat9x3 = self.cov * h.transpose();
+        let s = h * pht + r;
         let Some(s_inv) = s.try_inverse() else { return false };
         let d2 = (e.transpose() * s_inv * e)[0];
         match self.gates[g].check(t_nanos, d2, threshold) {
             Verdict::Gated => false,
             Verdict::Use => {
-                self.update_with(e, h, r, &s_inv);
+                self.update_with(e, &pht, &s_inv);
                 true
             }
             Verdict::Reaccept => {
@@ -444,14 +480,8 @@ impl Estimator for Ekf {
             let d2 =
                 sp.odometry.rel_error * sp.odometry.rel_error * input.wheels.map_or(1.0, |w| w.mse_scale);
             let q = sp.gyro_rms_rad_per_s * sp.gyro_rms_rad_per_s;
-            let u = SMatrix::<f64, 5, 5>::from_diagonal(&nalgebra::Vector5::new(
-                d2 * ds.0 * ds.0,
-                d2 * ds.1 * ds.1,
-                q,
-                q,
-                q,
-            ));
-            let mut pc = f * self.cov * f.transpose() + g * u * g.transpose(); // (76)
+            let u = [d2 * ds.0 * ds.0, d2 * ds.1 * ds.1, q, q, q];
+            let mut pc = propagate_covariance(&self.cov, &f, &g, &u); // (76)
             let walk = sq(self.p.gyro_bias_walk_rad_per_s_per_sqrt_s) * dt.max(0.0);
             for i in IDX_BIAS..STATE_DIM {
                 pc[(i, i)] += walk;
@@ -572,6 +602,26 @@ mod tests {
     }
 
     proptest! {
+        /// The structured covariance propagation equals the dense `F·P·Fᵀ + G·U·Gᵀ`.
+        #[test]
+        fn structured_propagation_equals_the_dense_product(
+            x in state(), l in -0.002..0.002f64, r in -0.002..0.002f64,
+            wx in -1.0..1.0f64, wz in -3.0..3.0f64, seed in 0u64..1000, from_wheels in any::<bool>(),
+        ) {
+            let ekf = Ekf::new(params(), pose0(1e-4)).unwrap();
+            let (_, f, g) = ekf.predict_model(&x, (l, r), &Vector3::new(wx, 0.2, wz), 0.005, from_wheels);
+            // A random symmetric positive definite P.
+            let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+            let normal = rand_distr::Normal::new(0.0, 1.0).unwrap();
+            let b = StateCovariance::from_fn(|_, _| rand_distr::Distribution::sample(&normal, &mut rng));
+            let p = b * b.transpose() + StateCovariance::identity() * 1e-3;
+            let u = [1e-8, 2e-8, 1e-4, 2e-4, 3e-4];
+            let dense = f * p * f.transpose()
+                + g * SMatrix::<f64, 5, 5>::from_diagonal(&nalgebra::Vector5::from(u)) * g.transpose();
+            let fast = propagate_covariance(&p, &f, &g, &u);
+            prop_assert!((fast - dense).norm() <= 1e-12 * dense.norm(), "{}", (fast - dense).norm());
+        }
+
         /// F and G of (76) against central differences of the prediction (72).
         #[test]
         fn prediction_jacobians_match_finite_differences(
