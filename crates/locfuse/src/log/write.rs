@@ -7,6 +7,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
+use rayon::prelude::*;
 use tempfile::NamedTempFile;
 
 use super::LogError;
@@ -203,6 +204,42 @@ impl AtomicFile {
         self.write_row_sep(t_nanos, values, ',')
     }
 
+    /// Write `n` rows, `row(i)` giving row i's stamp and values: the same bytes as
+    /// [`Self::write_row`] row after row, formatted in blocks on every thread (in a long import
+    /// the text formatting costs as much as the decoding). Memory: at most 256 Ki rows of text
+    /// at a time.
+    ///
+    /// # Errors
+    /// A write error.
+    pub fn write_rows<const N: usize>(
+        &mut self,
+        n: usize,
+        row: impl Fn(usize) -> (i64, [f64; N]) + Sync,
+    ) -> Result<(), LogError> {
+        const BLOCK: usize = 4096;
+        const BLOCKS_AT_ONCE: usize = 64;
+        let blocks = n.div_ceil(BLOCK);
+        for first in (0..blocks).step_by(BLOCKS_AT_ONCE) {
+            let texts: Vec<String> = (first..blocks.min(first + BLOCKS_AT_ONCE))
+                .into_par_iter()
+                .map(|b| {
+                    let (mut text, mut line) = (String::new(), String::new());
+                    for i in b * BLOCK..n.min((b + 1) * BLOCK) {
+                        let (t, v) = row(i);
+                        format_row(&mut line, t, &v, ',');
+                        text.push_str(&line);
+                        text.push('\n');
+                    }
+                    text
+                })
+                .collect();
+            for t in texts {
+                self.write_all(t.as_bytes()).map_err(|e| self.io(e))?;
+            }
+        }
+        Ok(())
+    }
+
     /// [`Self::write_row`] with another separator.
     ///
     /// # Errors
@@ -334,4 +371,33 @@ pub fn create_dir(dir: &Path) -> Result<(), LogError> {
 /// It cannot be opened.
 pub fn open(path: &Path) -> Result<File, LogError> {
     File::open(path).map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The block-parallel writer gives the same bytes as the row-by-row one, across blocks.
+    #[test]
+    fn write_rows_equals_row_by_row() {
+        let dir = tempfile::tempdir().unwrap();
+        let row = |i: usize| {
+            let x = i as f64;
+            (i64::try_from(i).unwrap() * 5_000_123 - 7, [x.sin(), -x * 1e-7, 1.0 / (x + 0.5)])
+        };
+        let n = 3 * 4096 + 17;
+        let (a, b) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+        let mut f = AtomicFile::create(&a, "t,u,v,w").unwrap();
+        for i in 0..n {
+            let (t, v) = row(i);
+            f.write_row(t, &v).unwrap();
+        }
+        f.finish().unwrap();
+        let mut f = AtomicFile::create(&b, "t,u,v,w").unwrap();
+        f.write_rows(n, row).unwrap();
+        f.finish().unwrap();
+        let (a, b) = (std::fs::read(a).unwrap(), std::fs::read(b).unwrap());
+        assert_eq!(String::from_utf8_lossy(&a).lines().count(), n + 1);
+        assert!(a == b);
+    }
 }

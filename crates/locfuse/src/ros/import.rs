@@ -147,26 +147,32 @@ impl Topic {
 }
 
 fn stamp(h: &msg::Header, log_time: u64) -> i64 {
-    let t = h.stamp.nanos();
+    stamp_of(h.stamp, log_time)
+}
+
+/// The header's stamp, or the bag's log time when the stamp is 0 (not set by the publisher).
+fn stamp_of(t: msg::Time, log_time: u64) -> i64 {
+    let t = t.nanos();
     if t == 0 { i64::try_from(log_time).unwrap_or(i64::MAX) } else { t }
 }
 
 /// Decode one message into its topic's rows.
 fn decode_into(topic: &mut Topic, data: &[u8], log_time: u64) -> Result<(), String> {
-    let mut frame = |h: &msg::Header| {
-        if topic.frame_id.is_empty() && !h.frame_id.is_empty() {
-            topic.frame_id.clone_from(&h.frame_id);
+    let mut frame_of = |frame_id: &str| {
+        if topic.frame_id.is_empty() && !frame_id.is_empty() {
+            frame_id.clone_into(&mut topic.frame_id);
         }
     };
+    let mut frame = |h: &msg::Header| frame_of(&h.frame_id);
     match &mut topic.data {
         Data::Imu(rows) => {
             let m = msg::fast::imu(data)?;
-            frame(&m.header);
+            frame_of(m.header.frame_id);
             let o = m.orientation;
             let has_orientation = (m.orientation_covariance0 + 1.0).abs() > 1e-12
                 && (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w) > 1e-6;
             rows.push(ImuRow {
-                t: stamp(&m.header, log_time),
+                t: stamp_of(m.header.stamp, log_time),
                 gyro: [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z],
                 accel: [m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z],
                 orientation: has_orientation.then_some(o),
@@ -185,12 +191,12 @@ fn decode_into(topic: &mut Topic, data: &[u8], log_time: u64) -> Result<(), Stri
         }
         Data::Odom(rows) => {
             let m = msg::fast::odometry(data)?;
-            frame(&m.header);
+            frame_of(m.header.frame_id);
             if topic.child_frame_id.is_empty() {
-                topic.child_frame_id.clone_from(&m.child_frame_id);
+                m.child_frame_id.clone_into(&mut topic.child_frame_id);
             }
             rows.push(OdomRow {
-                t: stamp(&m.header, log_time),
+                t: stamp_of(m.header.stamp, log_time),
                 v_m_per_s: m.twist.linear.x,
                 omega_flu_rad_per_s: m.twist.angular.z,
                 pose: m.pose,
@@ -591,9 +597,10 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
         }
         let (mount, how) = mount_for(&t.frame_id, "IMU", &mut report.warnings);
         let mut f = AtomicFile::create(&dir.join("imu.csv"), &crate::log::columns::IMU.join(","))?;
-        for r in &rows {
-            f.write_row(r.t, &[r.gyro[0], r.gyro[1], r.gyro[2], r.accel[0], r.accel[1], r.accel[2]])?;
-        }
+        f.write_rows(rows.len(), |i| {
+            let r = &rows[i];
+            (r.t, [r.gyro[0], r.gyro[1], r.gyro[2], r.accel[0], r.accel[1], r.accel[2]])
+        })?;
         f.finish()?;
         let dt = median_dt_s(rows.iter().map(|r| r.t).collect());
         report.lines.push(format!(
@@ -659,9 +666,7 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
             ));
         }
         let mut f = AtomicFile::create(&dir.join("magnetometer.csv"), &crate::log::columns::MAG.join(","))?;
-        for (tt, b) in &rows {
-            f.write_row(*tt, b)?;
-        }
+        f.write_rows(rows.len(), |i| rows[i])?;
         f.finish()?;
         let same = imu.is_some_and(|i| i.frame_id == t.frame_id);
         let how = if same {

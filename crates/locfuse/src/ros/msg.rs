@@ -279,23 +279,32 @@ pub fn decode<T: DeserializeOwned>(data: &[u8]) -> Result<T, String> {
     r.map(|(v, _)| v).map_err(|e| format!("does not decode as CDR: {e}"))
 }
 
-/// The parts of `Imu` and `Odometry` the import needs, decoded without the covariance arrays
-/// it does not read (most of those messages' bytes): the leading header and strings by serde,
-/// then each needed part by serde from its offset. Every field after the strings is a
-/// `float64`, so each part starts 8-byte aligned and its offset follows from the message
-/// definition: `Imu`: orientation (4), its covariance (9; the first is read), angular
-/// velocity (3), covariance (9), linear acceleration (3), covariance (9); `Odometry`: pose
-/// (7), covariance (36), twist (6), covariance (36).
+/// The parts of `Imu` and `Odometry` the import needs, read in place without the covariance
+/// arrays it does not use (most of those messages' bytes) and without copying the strings.
+/// CDR aligns each primitive to its size from the start of the body: the header is the stamp
+/// (int32, uint32) and the frame id (uint32 length with its NUL, then the bytes); every field
+/// after the strings is a `float64`, so each part starts 8-byte aligned and its offset follows
+/// from the message definition: `Imu`: orientation (4), its covariance (9; the first is read),
+/// angular velocity (3), covariance (9), linear acceleration (3), covariance (9); `Odometry`:
+/// pose (7), covariance (36), twist (6), covariance (36). The tests check every part against
+/// the full serde decoding.
 pub mod fast {
-    use super::{
-        BigEndian, Deserialize, DeserializeOwned, Header, LittleEndian, Pose, Quaternion, Twist, Vector3,
-    };
+    use super::{Pose, Quaternion, Time, Twist, Vector3};
+
+    /// A header read in place.
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    pub struct HeaderRef<'a> {
+        /// Stamp.
+        pub stamp: Time,
+        /// Frame, borrowed from the message.
+        pub frame_id: &'a str,
+    }
 
     /// What the import reads of an `Imu`.
     #[derive(Clone, Debug, PartialEq)]
-    pub struct ImuPart {
+    pub struct ImuPart<'a> {
         /// Header.
-        pub header: Header,
+        pub header: HeaderRef<'a>,
         /// Orientation.
         pub orientation: Quaternion,
         /// `orientation_covariance[0]` (−1: no orientation).
@@ -308,11 +317,11 @@ pub mod fast {
 
     /// What the import reads of an `Odometry`.
     #[derive(Clone, Debug, PartialEq)]
-    pub struct OdometryPart {
+    pub struct OdometryPart<'a> {
         /// Header.
-        pub header: Header,
+        pub header: HeaderRef<'a>,
         /// Child frame.
-        pub child_frame_id: String,
+        pub child_frame_id: &'a str,
         /// Pose.
         pub pose: Pose,
         /// Twist.
@@ -323,6 +332,8 @@ pub mod fast {
         body: &'a [u8],
         little: bool,
     }
+
+    const SHORT: &str = "message too short";
 
     impl<'a> Cdr<'a> {
         fn new(data: &'a [u8]) -> Result<Self, String> {
@@ -338,15 +349,64 @@ pub mod fast {
                 )),
             }
         }
-        /// `T` at `offset` of the body (an offset that keeps `T`'s alignment); bytes consumed.
-        fn at<T: DeserializeOwned>(&self, offset: usize) -> Result<(T, usize), String> {
-            let b = self.body.get(offset..).ok_or_else(|| "message too short".to_owned())?;
-            let r = if self.little {
-                cdr_encoding::from_bytes::<T, LittleEndian>(b)
-            } else {
-                cdr_encoding::from_bytes::<T, BigEndian>(b)
+
+        fn bytes<const N: usize>(&self, offset: usize) -> Result<[u8; N], String> {
+            self.body
+                .get(offset..)
+                .and_then(|b| b.first_chunk::<N>())
+                .copied()
+                .ok_or_else(|| SHORT.to_owned())
+        }
+
+        fn u32_at(&self, offset: usize) -> Result<u32, String> {
+            let b = self.bytes::<4>(offset)?;
+            Ok(if self.little { u32::from_le_bytes(b) } else { u32::from_be_bytes(b) })
+        }
+
+        fn f64_at(&self, offset: usize) -> Result<f64, String> {
+            let b = self.bytes::<8>(offset)?;
+            Ok(if self.little { f64::from_le_bytes(b) } else { f64::from_be_bytes(b) })
+        }
+
+        fn f64s<const N: usize>(&self, offset: usize) -> Result<[f64; N], String> {
+            let mut v = [0.0; N];
+            for (i, x) in v.iter_mut().enumerate() {
+                *x = self.f64_at(offset + 8 * i)?;
+            }
+            Ok(v)
+        }
+
+        /// A string at `offset` (4-aligned): its text and the offset after it.
+        fn str_at(&self, offset: usize) -> Result<(&'a str, usize), String> {
+            let n = usize::try_from(self.u32_at(offset)?).map_err(|_| SHORT.to_owned())?;
+            let start = offset + 4;
+            let raw = self.body.get(start..start + n).ok_or_else(|| SHORT.to_owned())?;
+            // The length counts the terminating NUL.
+            let text = match raw.split_last() {
+                Some((0, text)) => text,
+                Some(_) => return Err("a string without its terminating NUL".to_owned()),
+                None => raw,
             };
-            r.map_err(|e| format!("does not decode as CDR: {e}"))
+            let text = core::str::from_utf8(text).map_err(|e| format!("a string that is not UTF-8: {e}"))?;
+            Ok((text, start + n))
+        }
+
+        /// A `std_msgs/Header` at the start of the body, and the offset after it.
+        fn header(&self) -> Result<(HeaderRef<'a>, usize), String> {
+            let sec = i32::from_ne_bytes(self.u32_at(0)?.to_ne_bytes());
+            let nanosec = self.u32_at(4)?;
+            let (frame_id, end) = self.str_at(8)?;
+            Ok((HeaderRef { stamp: Time { sec, nanosec }, frame_id }, end))
+        }
+
+        fn vector3(&self, offset: usize) -> Result<Vector3, String> {
+            let [x, y, z] = self.f64s::<3>(offset)?;
+            Ok(Vector3 { x, y, z })
+        }
+
+        fn quaternion(&self, offset: usize) -> Result<Quaternion, String> {
+            let [x, y, z, w] = self.f64s::<4>(offset)?;
+            Ok(Quaternion { x, y, z, w })
         }
     }
 
@@ -354,22 +414,23 @@ pub mod fast {
         n.div_ceil(8) * 8
     }
 
-    #[derive(Deserialize)]
-    struct F64(f64);
+    fn align4(n: usize) -> usize {
+        n.div_ceil(4) * 4
+    }
 
     /// Decode the parts of an `Imu`.
     ///
     /// # Errors
     /// As [`super::decode`].
-    pub fn imu(data: &[u8]) -> Result<ImuPart, String> {
+    pub fn imu(data: &[u8]) -> Result<ImuPart<'_>, String> {
         let c = Cdr::new(data)?;
-        let (header, n): (Header, usize) = c.at(0)?;
+        let (header, n) = c.header()?;
         let o = align8(n);
-        let (orientation, _): (Quaternion, _) = c.at(o)?;
-        let (F64(cov0), _) = c.at(o + 32)?;
-        let (angular_velocity, _): (Vector3, _) = c.at(o + 32 + 72)?;
-        let (linear_acceleration, _): (Vector3, _) = c.at(o + 32 + 72 + 24 + 72)?;
-        c.at::<[f64; 9]>(o + 32 + 72 + 24 + 72 + 24)?; // the message is complete
+        let orientation = c.quaternion(o)?;
+        let cov0 = c.f64_at(o + 32)?;
+        let angular_velocity = c.vector3(o + 32 + 72)?;
+        let linear_acceleration = c.vector3(o + 32 + 72 + 24 + 72)?;
+        c.f64_at(o + 32 + 72 + 24 + 72 + 24 + 64)?; // the message is complete
         Ok(ImuPart {
             header,
             orientation,
@@ -383,13 +444,15 @@ pub mod fast {
     ///
     /// # Errors
     /// As [`super::decode`].
-    pub fn odometry(data: &[u8]) -> Result<OdometryPart, String> {
+    pub fn odometry(data: &[u8]) -> Result<OdometryPart<'_>, String> {
         let c = Cdr::new(data)?;
-        let ((header, child_frame_id), n): ((Header, String), usize) = c.at(0)?;
+        let (header, n) = c.header()?;
+        let (child_frame_id, n) = c.str_at(align4(n))?;
         let o = align8(n);
-        let (pose, _): (Pose, _) = c.at(o)?;
-        let (twist, _): (Twist, _) = c.at(o + 56 + 288)?;
-        c.at::<F64>(o + 56 + 288 + 48 + 280)?; // the message is complete
+        let pose = Pose { position: c.vector3(o)?, orientation: c.quaternion(o + 24)? };
+        let t = o + 56 + 288;
+        let twist = Twist { linear: c.vector3(t)?, angular: c.vector3(t + 24)? };
+        c.f64_at(t + 48 + 280)?; // the message is complete
         Ok(OdometryPart { header, child_frame_id, pose, twist })
     }
 }
@@ -628,7 +691,10 @@ mod tests {
                 };
                 let f = fast::imu(&bi).unwrap();
                 let full: Imu = decode(&bi).unwrap();
-                assert_eq!(f.header, full.header);
+                assert_eq!(
+                    (f.header.stamp, f.header.frame_id),
+                    (full.header.stamp, full.header.frame_id.as_str())
+                );
                 assert_eq!(
                     (f.orientation, f.angular_velocity, f.linear_acceleration),
                     (full.orientation, full.angular_velocity, full.linear_acceleration)
@@ -637,8 +703,14 @@ mod tests {
                 let g = fast::odometry(&bo).unwrap();
                 let full: Odometry = decode(&bo).unwrap();
                 assert_eq!(
-                    (g.header, g.child_frame_id, g.pose, g.twist),
-                    (full.header, full.child_frame_id, full.pose.pose, full.twist.twist)
+                    (g.header.stamp, g.header.frame_id, g.child_frame_id, g.pose, g.twist),
+                    (
+                        full.header.stamp,
+                        full.header.frame_id.as_str(),
+                        full.child_frame_id.as_str(),
+                        full.pose.pose,
+                        full.twist.twist
+                    )
                 );
                 assert!(
                     fast::imu(&bi[..bi.len() - 1]).is_err() && fast::odometry(&bo[..bo.len() - 1]).is_err()
