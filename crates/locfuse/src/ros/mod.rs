@@ -14,6 +14,8 @@ pub mod msg;
 
 use std::fs::File;
 use std::io::BufReader;
+
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
 /// Anything wrong with a bag or with what was asked of it.
@@ -121,6 +123,23 @@ pub fn for_each_message(
         if len <= IN_MEMORY_BYTES {
             // Read whole: messages in uncompressed chunks are then borrowed, not copied.
             let buf = std::fs::read(path).map_err(io)?;
+            if let Some((summary, chunks)) = all_in_indexed_chunks(&buf) {
+                // Decompress and parse the chunks on every thread, a few at a time; the messages
+                // reach `f` in the file's order, as from the linear reader.
+                let group = 2 * rayon::current_num_threads();
+                for block in chunks.chunks(group) {
+                    let parsed: Vec<Result<Vec<mcap::Message<'_>>, mcap::McapError>> = block
+                        .par_iter()
+                        .map(|c| summary.stream_chunk(&buf, c).and_then(Iterator::collect))
+                        .collect();
+                    for messages in parsed {
+                        for m in messages.map_err(|e| corrupt(path, e))? {
+                            f(i, path, &m)?;
+                        }
+                    }
+                }
+                continue;
+            }
             for m in mcap::MessageStream::new(&buf).map_err(|e| corrupt(path, e))? {
                 f(i, path, &m.map_err(|e| corrupt(path, e))?)?;
             }
@@ -132,6 +151,26 @@ pub fn for_each_message(
         }
     }
     Ok(())
+}
+
+/// The summary and the chunk indexes in file order, when the file has a summary whose
+/// statistics count exactly the messages of its chunks' message indexes: then every message
+/// is in an indexed chunk and the chunks can be read independently. `None` otherwise (no
+/// summary, no statistics or indexes, or messages outside chunks): read linearly.
+fn all_in_indexed_chunks(buf: &[u8]) -> Option<(mcap::Summary, Vec<mcap::records::ChunkIndex>)> {
+    let summary = mcap::Summary::read(buf).ok()??;
+    let expected = summary.stats.as_ref()?.message_count;
+    let mut chunks = summary.chunk_indexes.clone();
+    if chunks.is_empty() {
+        return None;
+    }
+    chunks.sort_by_key(|c| c.chunk_start_offset);
+    let mut indexed = 0u64;
+    for c in &chunks {
+        let indexes = summary.read_message_indexes(buf, c).ok()?;
+        indexed += indexes.values().map(|v| v.len() as u64).sum::<u64>();
+    }
+    (indexed == expected).then_some((summary, chunks))
 }
 
 /// Bag files up to this size (256 MiB) are read into memory whole, so that messages in
@@ -260,4 +299,47 @@ pub fn synthetic_bag(
         }
     }
     w.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The chunk-parallel reader gives the messages of the linear reader, in the same order:
+    /// on bags of several zstd and uncompressed chunks, and on a bag cut short (no summary),
+    /// which is read linearly.
+    #[test]
+    fn chunked_reading_equals_linear_reading() {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, c) in [("z.mcap", Some(mcap::Compression::Zstd)), ("u.mcap", None)] {
+            let path = dir.path().join(name);
+            synthetic_bag(&path, 20_000, c).unwrap();
+            let buf = std::fs::read(&path).unwrap();
+            let (_, chunks) = all_in_indexed_chunks(&buf).expect("every message in an indexed chunk");
+            assert!(chunks.len() > 3, "{} chunks", chunks.len());
+            let linear: Vec<(u16, u64, Vec<u8>)> = mcap::MessageStream::new(&buf)
+                .unwrap()
+                .map(|m| m.map(|m| (m.channel.id, m.log_time, m.data.into_owned())))
+                .collect::<Result<_, _>>()
+                .unwrap();
+            let mut chunked = Vec::new();
+            for_each_message(std::slice::from_ref(&path), |_, _, m| {
+                chunked.push((m.channel.id, m.log_time, m.data.to_vec()));
+                Ok(())
+            })
+            .unwrap();
+            assert_eq!(linear.len(), 20_000);
+            assert!(linear == chunked);
+            // Without its summary the file is read linearly, up to the damage.
+            let cut = dir.path().join(format!("cut-{name}"));
+            std::fs::write(&cut, &buf[..buf.len() * 3 / 4]).unwrap();
+            assert!(all_in_indexed_chunks(&buf[..buf.len() * 3 / 4]).is_none());
+            let mut n = 0;
+            let r = for_each_message(std::slice::from_ref(&cut), |_, _, _| {
+                n += 1;
+                Ok(())
+            });
+            assert!(r.is_err() && n > 0 && n < 20_000, "{n} messages, {r:?}");
+        }
+    }
 }
