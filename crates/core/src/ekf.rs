@@ -6,8 +6,8 @@
 //! constant bias and a constant scale error as white noise and become over-confident within
 //! seconds (on the default simulation, a bias of up to 0.1°/s leaves only 27 % of the yaw errors
 //! within the reported 3σ). The measured rate is `w = (1 + s_z·e_z e_zᵀ)·ω + b_g`. With
-//! [`EkfParams::gyro_bias_rms_rad_per_s`] and [`EkfParams::gyro_scale_rms`] 0 and no bias walk,
-//! these states stay zero and the filter is the paper's. Input `u = [ΔsL, ΔsR, ωx, ωy, ωz]` (71). The prediction (72) moves the position by the wheel
+//! [`MseFusionParams::gyro_bias_rms_rad_per_s`] and [`MseFusionParams::gyro_scale_rms`] 0 and no
+//! bias walk (the defaults), these states stay zero and the filter is the paper's. Input `u = [ΔsL, ΔsR, ωx, ωy, ωz]` (71). The prediction (72) moves the position by the wheel
 //! increments along the body axes (the ε-branch of Eqs. (15)–(16)) and the angles by the Euler
 //! rates `E(φ, θ)·ω·Δt`; without a gyro, the body yaw rate is the odometric `Δγ/Δt` of Eq. (13),
 //! so the odometer-only rows of both methods are the same model. Covariance by (76), updates by
@@ -69,27 +69,11 @@ pub struct EkfParams {
     pub sensors: MseFusionParams,
     /// Inclination δ of the Earth field, positive down (rad), Eq. (74). Default 65°.
     pub mag_inclination_rad: f64,
-    /// RMS of the gyro's residual bias per axis at the start (rad/s), the bias states' initial
-    /// standard deviation (the bias starts at 0). Default 0: with no walk either, the bias is
-    /// known and the filter is the paper's. A MEMS gyro's turn-on bias is about 0.0087 (0.5°/s).
-    pub gyro_bias_rms_rad_per_s: f64,
-    /// Random-walk density of the gyro bias (rad/s per √s): the bias variance grows by its
-    /// square times the step's length. Default 0; a MEMS gyro drifts by about 1e-5.
-    pub gyro_bias_walk_rad_per_s_per_sqrt_s: f64,
-    /// RMS of the relative scale error of the gyro's z axis (-), the scale state's initial
-    /// standard deviation. Default 0 (known); a MEMS gyro's datasheet gives about 0.01.
-    pub gyro_scale_rms: f64,
 }
 
 impl Default for EkfParams {
     fn default() -> Self {
-        Self {
-            sensors: MseFusionParams::default(),
-            mag_inclination_rad: 65f64.to_radians(),
-            gyro_bias_rms_rad_per_s: 0.0,
-            gyro_bias_walk_rad_per_s_per_sqrt_s: 0.0,
-            gyro_scale_rms: 0.0,
-        }
+        Self { sensors: MseFusionParams::default(), mag_inclination_rad: 65f64.to_radians() }
     }
 }
 
@@ -150,15 +134,6 @@ impl Ekf {
         {
             return Err(ParamError::NonFinite("mag_inclination_rad"));
         }
-        for (v, name) in [
-            (p.gyro_bias_rms_rad_per_s, "gyro_bias_rms_rad_per_s"),
-            (p.gyro_bias_walk_rad_per_s_per_sqrt_s, "gyro_bias_walk_rad_per_s_per_sqrt_s"),
-            (p.gyro_scale_rms, "gyro_scale_rms"),
-        ] {
-            if !(v.is_finite() && (0.0..=0.5).contains(&v)) {
-                return Err(ParamError::NonFinite(name));
-            }
-        }
         let (si, ci) = sin_cos(p.mag_inclination_rad);
         let (sd, cd) = sin_cos(p.sensors.declination_rad);
         let mut s = Self {
@@ -170,9 +145,9 @@ impl Ekf {
         };
         s.set_pose(initial);
         for i in 0..3 {
-            s.cov[(IDX_BIAS + i, IDX_BIAS + i)] = sq(p.gyro_bias_rms_rad_per_s);
+            s.cov[(IDX_BIAS + i, IDX_BIAS + i)] = sq(p.sensors.gyro_bias_rms_rad_per_s);
         }
-        s.cov[(IDX_SCALE_Z, IDX_SCALE_Z)] = sq(p.gyro_scale_rms);
+        s.cov[(IDX_SCALE_Z, IDX_SCALE_Z)] = sq(p.sensors.gyro_scale_rms);
         Ok(s)
     }
 
@@ -482,7 +457,7 @@ impl Estimator for Ekf {
             let q = sp.gyro_rms_rad_per_s * sp.gyro_rms_rad_per_s;
             let u = [d2 * ds.0 * ds.0, d2 * ds.1 * ds.1, q, q, q];
             let mut pc = propagate_covariance(&self.cov, &f, &g, &u); // (76)
-            let walk = sq(self.p.gyro_bias_walk_rad_per_s_per_sqrt_s) * dt.max(0.0);
+            let walk = sq(sp.gyro_bias_walk_rad_per_s_per_sqrt_s) * dt.max(0.0);
             for i in IDX_BIAS..STATE_DIM {
                 pc[(i, i)] += walk;
             }
@@ -747,12 +722,11 @@ mod tests {
 
     /// With the gyro's bias and z scale estimated, a MEMS gyro's figures.
     fn gyro_states() -> EkfParams {
-        EkfParams {
-            gyro_bias_rms_rad_per_s: 0.0087,
-            gyro_bias_walk_rad_per_s_per_sqrt_s: 1e-5,
-            gyro_scale_rms: 0.01,
-            ..params()
-        }
+        let mut p = params();
+        p.sensors.gyro_bias_rms_rad_per_s = 0.0087;
+        p.sensors.gyro_bias_walk_rad_per_s_per_sqrt_s = 1e-5;
+        p.sensors.gyro_scale_rms = 0.01;
+        p
     }
 
     #[test]
@@ -796,7 +770,7 @@ mod tests {
     #[test]
     fn a_gyro_scale_error_is_learned() {
         let mut p = gyro_states();
-        p.gyro_scale_rms = 0.05;
+        p.sensors.gyro_scale_rms = 0.05;
         let mut s = Stream::new(Ekf::new(p, pose0(1e-4)).unwrap(), stream_params());
         let (amp, w0, scale) = (1.5, core::f64::consts::TAU / 8.0, 0.03);
         for k in 0..12_000i64 {

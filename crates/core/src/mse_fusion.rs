@@ -76,6 +76,17 @@ pub struct MseFusionParams {
     pub mag_rms_ut: f64,
     /// Magnetic declination added to the magnetic heading (rad). Default 0.
     pub declination_rad: f64,
+    /// RMS of the gyro's residual bias per axis at the start (rad/s): with it, the EKF carries
+    /// the bias as three states and the method (consistent reading) the body-z bias, learned
+    /// from the absolute headings (beyond the paper). Default 0 (known: the paper's model); a
+    /// MEMS gyro's turn-on bias is about 0.0087 (0.5°/s).
+    pub gyro_bias_rms_rad_per_s: f64,
+    /// Random-walk density of that bias (rad/s per √s): its variance grows by the square times
+    /// the time. Default 0; a MEMS gyro drifts by about 1e-5.
+    pub gyro_bias_walk_rad_per_s_per_sqrt_s: f64,
+    /// RMS of the relative scale error of the gyro's body-z axis (-), estimated like the bias.
+    /// Default 0 (known); a MEMS gyro's datasheet gives about 0.01.
+    pub gyro_scale_rms: f64,
     /// Which reading of Algorithm 1. Default [`Variant::Consistent`].
     pub variant: Variant,
 }
@@ -92,6 +103,9 @@ impl Default for MseFusionParams {
             gravity_m_per_s2: 9.81,
             mag_rms_ut: 2.0,
             declination_rad: 0.0,
+            gyro_bias_rms_rad_per_s: 0.0,
+            gyro_bias_walk_rad_per_s_per_sqrt_s: 0.0,
+            gyro_scale_rms: 0.0,
             variant: Variant::Consistent,
         }
     }
@@ -145,6 +159,9 @@ impl MseFusionParams {
         if !self.declination_rad.is_finite() {
             return Err(ParamError::NonFinite("declination_rad"));
         }
+        non_negative(self.gyro_bias_rms_rad_per_s, "gyro_bias_rms_rad_per_s")?;
+        non_negative(self.gyro_bias_walk_rad_per_s_per_sqrt_s, "gyro_bias_walk_rad_per_s_per_sqrt_s")?;
+        non_negative(self.gyro_scale_rms, "gyro_scale_rms")?;
         Ok(())
     }
 }
@@ -193,6 +210,70 @@ pub struct MseFusion {
     /// Position MSE from unobserved motion ([`StepInput::position_noise_m2`]) since the last
     /// landmark fix (m²).
     unobserved_m2: f64,
+    /// The gyro's body-z errors and their covariances with the heading ([`GyroZ`]).
+    gyro_z: GyroZ,
+    /// Distance travelled since the last landmark fix (m).
+    dist_since_fix_m: f64,
+}
+
+/// The gyro's body-z bias `b` (rad/s) and relative scale error `s`, `w_z = (1 + s)·ω_z + b`,
+/// estimated beside the heading by the consistent reading (beyond the paper): with the yaw
+/// MSE `P_ψψ` of the pose, a small Kalman filter on `[ψ, b, s]` whose heading part is the
+/// method's own propagation and fusion, so that an absolute heading (magnetometer, landmark)
+/// also corrects `b` and `s` by their covariance with ψ, and a constant bias no longer makes
+/// the reported yaw MSE too small. All zero when `MseFusionParams::gyro_bias_rms_rad_per_s`,
+/// its walk and `gyro_scale_rms` are 0: the paper's model.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct GyroZ {
+    /// `[b, s]`.
+    x: nalgebra::Vector2<f64>,
+    /// Covariance of ψ with `[b, s]`.
+    cov_yaw: nalgebra::Vector2<f64>,
+    /// Covariance of `[b, s]`.
+    cov: nalgebra::Matrix2<f64>,
+}
+
+impl GyroZ {
+    /// The body rate with the errors removed.
+    fn correct(&self, w: Vector3<f64>) -> Vector3<f64> {
+        Vector3::new(w.x, w.y, (w.z - self.x[0]) / (1.0 + self.x[1]))
+    }
+
+    /// Propagation by a heading step that took `share` of the gyro's increment (the rest from
+    /// odometry), with the corrected body rate `w` over `dt` at roll φ and pitch θ, and the bias
+    /// walk: returns what the yaw MSE gains beyond the method's own increment MSE.
+    fn predict(
+        &mut self,
+        share: f64,
+        w: &Vector3<f64>,
+        dt: f64,
+        sc_roll: (f64, f64),
+        cos_pitch: f64,
+        walk2: f64,
+    ) -> f64 {
+        // ψ̇ = (sin φ·ω_y + cos φ·ω_z)/cos θ; ∂ω_z/∂b = −1/(1 + s), ∂ω_z/∂s = −ω_z/(1 + s).
+        let k = share * sc_roll.1 / cos_pitch.max(1e-3) * dt / (1.0 + self.x[1]);
+        let j = nalgebra::Vector2::new(-k, -k * w.z);
+        let pj = self.cov * j;
+        let gain = 2.0 * j.dot(&self.cov_yaw) + j.dot(&pj);
+        self.cov_yaw += pj;
+        self.cov[(0, 0)] += walk2 * dt.max(0.0);
+        gain
+    }
+
+    /// An absolute heading of MSE `r` with the innovation `e` against the prior heading of MSE
+    /// `p_yy`, fused into the heading by the method: the errors' share of the correction.
+    fn update(&mut self, p_yy: f64, r: f64, e: f64) {
+        let s = p_yy + r;
+        if !(s.is_finite() && s > 0.0) {
+            return;
+        }
+        let c = self.cov_yaw;
+        self.x += c * (e / s);
+        self.cov -= c * c.transpose() / s;
+        self.cov = (self.cov + self.cov.transpose()) * 0.5;
+        self.cov_yaw = c * (r / s);
+    }
 }
 
 impl MseFusion {
@@ -211,6 +292,11 @@ impl MseFusion {
             m: Mat4::zeros(),
             gates: [Gate::default(); 3],
             unobserved_m2: 0.0,
+            gyro_z: GyroZ {
+                cov: nalgebra::Matrix2::new(sq(p.gyro_bias_rms_rad_per_s), 0.0, 0.0, sq(p.gyro_scale_rms)),
+                ..GyroZ::default()
+            },
+            dist_since_fix_m: 0.0,
         };
         s.set_pose(initial);
         Ok(s)
@@ -224,6 +310,11 @@ impl MseFusion {
     /// The parameters.
     pub fn params(&self) -> &MseFusionParams {
         &self.p
+    }
+
+    /// The gyro's estimated body-z bias (rad/s) and relative scale error (-) ([`GyroZ`]).
+    pub fn gyro_z_errors(&self) -> (f64, f64) {
+        (self.gyro_z.x[0], self.gyro_z.x[1])
     }
 
     /// Step 6: `T` by Eq. (1) and `MSE(T)` by Eq. (8) on Eq. (1), from the sines and cosines of
@@ -322,7 +413,8 @@ impl MseFusion {
     /// committed (the state stays as it was) and gives `None`.
     #[expect(clippy::too_many_lines, reason = "the steps of Algorithm 1 in their order, with their gates")]
     fn advance(&mut self, input: &StepInput, check: bool) -> Option<SensorSet> {
-        let (gates, unobserved) = (self.gates, self.unobserved_m2);
+        let (gates, unobserved, gyro_z, dist) =
+            (self.gates, self.unobserved_m2, self.gyro_z, self.dist_since_fix_m);
         let p = &self.p;
         let prev = self.pose;
         let dt = input.dt_secs;
@@ -350,10 +442,23 @@ impl MseFusion {
             mse_pos = Vector3::from_fn(|i, _| {
                 self.m.row(i).dot(&c4.transpose()) + self.t2.row(i).dot(&m4.transpose())
             });
+            if !paper {
+                // (24) adds the heading's share of each step's displacement as if the heading
+                // error were new at every step; it stays for the whole way since the last fix,
+                // so the lateral error grows with that distance D: the cross term
+                // 2·MSE(ψ)·D·|Δd|, across the direction of travel (beyond the paper).
+                let step = libm::hypot(inc.dx_m, inc.dy_m);
+                let cross = 2.0 * prev.mse_attitude_rad2.yaw_rad * self.dist_since_fix_m * step;
+                let (sy, cy) = sin_cos(prev.attitude.yaw_rad);
+                mse_pos.x += cross * sy * sy;
+                mse_pos.y += cross * cy * cy;
+                self.dist_since_fix_m += step;
+            }
             fused = fused.with(SensorKind::Odometry);
             o
         });
-        let gyr = input.gyro_rad_per_s.map(|w| {
+        let w_gyro = input.gyro_rad_per_s.map(|w| if paper { w } else { self.gyro_z.correct(w) });
+        let gyr = w_gyro.map(|w| {
             let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(p.gyro_rms_rad_per_s, dt));
             fused = fused.with(SensorKind::Gyro);
             Propagated::new(gyro::apply(&self.t, &w, dt), &self.t2, &self.m, &t_g, &m_g, paper)
@@ -398,6 +503,14 @@ impl MseFusion {
                 );
             }
         }
+        // The heading's uncertainty from the gyro's z bias and scale ([`GyroZ`]), for the share
+        // of the gyro in the heading step.
+        if let (false, Some(w), Some(g)) = (paper, w_gyro, &gyr) {
+            let share = odo.as_ref().map_or(1.0, |o| 1.0 - gain(g.increment.yaw_rad, o.increment.yaw_rad));
+            let walk2 = sq(p.gyro_bias_walk_rad_per_s_per_sqrt_s);
+            let cos_pitch = sin_cos(prev.attitude.pitch_rad).1;
+            yaw.mse += self.gyro_z.predict(share, &w, dt, sin_cos(prev.attitude.roll_rad), cos_pitch, walk2);
+        }
 
         // Steps 2–3 (tilt): α_ao, β_ao by (64)–(66), or by (38), (40)–(44) when no odometry
         // gives the own acceleration; then α_aog, β_aog by (67)–(68).
@@ -433,6 +546,9 @@ impl MseFusion {
                 v => {
                     if v == Verdict::Reaccept {
                         yaw.mse += e * e;
+                    }
+                    if !paper {
+                        self.gyro_z.update(yaw.mse, ym.mse, e);
                     }
                     yaw = fuse2_angle(yaw, ym);
                     fused = fused.with(SensorKind::Mag);
@@ -470,7 +586,11 @@ impl MseFusion {
                         pos.z -= share * (n[0] * (x.value - pos.x) + n[1] * (y.value - pos.y)) / n[2];
                     }
                     self.unobserved_m2 = 0.0;
+                    self.dist_since_fix_m = 0.0;
                     (pos.x, pos.y, mse_pos.x, mse_pos.y) = (x.value, y.value, x.mse, y.mse);
+                    if !paper {
+                        self.gyro_z.update(yaw.mse, fyaw.mse, angle_diff(fyaw.value, yaw.value));
+                    }
                     yaw = fuse2_angle(yaw, fyaw);
                     fused = fused.with(SensorKind::Landmarks);
                 }
@@ -487,7 +607,8 @@ impl MseFusion {
             mse_attitude_rad2: Euler::new(roll.mse, pitch.mse, yaw.mse),
         };
         if check && !pose.is_finite() {
-            (self.gates, self.unobserved_m2) = (gates, unobserved);
+            (self.gates, self.unobserved_m2, self.gyro_z, self.dist_since_fix_m) =
+                (gates, unobserved, gyro_z, dist);
             return None;
         }
         self.rebuild(pose, &sc);
@@ -540,6 +661,45 @@ mod tests {
 
     fn odo(t: i64, l: f64, r: f64, s: &mut Stream<MseFusion>) -> Result<(), Rejection> {
         s.push(t, &Measurement::Odometry { left_m: l, right_m: r }, |_| ())
+    }
+
+    /// A robot at rest with a gyro whose z reads 0.3°/s off, under a magnetometer, for 60 s
+    /// (no odometry):
+    /// without the bias model the heading settles off by about the bias times the fusion's time
+    /// constant, beyond the reported 3σ; with it ([`GyroZ`]) the bias is learned and the
+    /// heading error lies within its reported uncertainty.
+    #[test]
+    fn a_constant_gyro_bias_is_learned_from_the_magnetometer() {
+        let b = 0.3f64.to_radians();
+        let run = |bias_rms: f64| {
+            let mut p = params(Variant::Consistent);
+            p.gyro_bias_rms_rad_per_s = bias_rms;
+            // No odometry: at rest its zero heading increment with zero MSE would hold the heading.
+            let sensors = SensorSet::ALL.without(SensorKind::Odometry);
+            let mut s = Stream::new(
+                MseFusion::new(p, origin(1e-4)).unwrap(),
+                StreamParams { sensors, ..stream_params() },
+            );
+            let field = crate::mag::earth_field_ned_ut(49.0, 65f64.to_radians());
+            for k in 0..12_000i64 {
+                let t = k * 5_000_000 + 1;
+                let ms = [
+                    Measurement::Imu {
+                        gyro_rad_per_s: Some(Vector3::new(0.0, 0.0, b)),
+                        accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+                    },
+                    Measurement::Mag { field_ut: field },
+                ];
+                push_all(&mut s, t, &ms[..if k % 13 == 0 { 2 } else { 1 }]);
+            }
+            (s.pose(), s.estimator().gyro_z_errors().0)
+        };
+        let (plain, _) = run(0.0);
+        let (with, learned) = run(0.0087);
+        let (e0, e1) = (plain.attitude.yaw_rad, with.attitude.yaw_rad);
+        assert!(e0 * e0 > 9.0 * plain.mse_attitude_rad2.yaw_rad, "{plain:?}");
+        assert!((learned - b).abs() < 0.05 * b, "bias {learned} against {b}");
+        assert!(e1 * e1 <= 9.0 * with.mse_attitude_rad2.yaw_rad && e1.abs() < 0.1 * e0.abs(), "{with:?}");
     }
 
     #[test]

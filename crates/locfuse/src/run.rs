@@ -281,6 +281,30 @@ mod tests {
         assert!((2.02..=4.16).contains(&nees), "NEES {nees}");
     }
 
+    /// Both estimators' reported 3σ cover at least 95 % of the true errors in x, y and yaw on
+    /// the default simulation (flat and the 30° plane, 6 runs of 40 s each, every sensor); the
+    /// paper's method as printed does not (its Eq. (24) position MSE and its double-counted
+    /// heading prior), which keeps the test able to fail.
+    #[test]
+    fn reported_uncertainty_covers_the_error_on_the_default_simulation() {
+        let methods = [Method::Ekf, Method::Mse(Variant::Consistent), Method::Mse(Variant::Paper)];
+        let mut cons = [Consistency::default(); 3];
+        for scenario in [Scenario::Flat, Scenario::Slope30] {
+            for seed in 0..6 {
+                run_sim(&SimConfig::new(scenario, 40.0), 100 + seed, SensorSet::ALL, &methods, |i, o, t| {
+                    cons[i].add(o, t);
+                });
+            }
+        }
+        for (m, c) in methods.iter().zip(&cons) {
+            eprintln!("{}: within 3σ {:?}, NEES {:.2}", m.name(), c.coverage(), c.nees());
+        }
+        for c in &cons[..2] {
+            assert!(c.coverage().iter().all(|&f| f >= 0.95), "{:?}", c.coverage());
+        }
+        assert!(cons[2].coverage().iter().any(|&f| f < 0.5), "{:?}", cons[2].coverage());
+    }
+
     #[test]
     fn run_sim_gives_zero_tilt_error_on_flat_ground_without_inertial_sensors() {
         let cfg = SimConfig::new(Scenario::Flat, 20.0);

@@ -79,6 +79,9 @@ pub fn mse_params(robot: &RobotConfig, variant: Variant) -> MseFusionParams {
     }
     if let Some(g) = robot.gyro {
         p.gyro_rms_rad_per_s = g.rms_rad_per_s;
+        p.gyro_bias_rms_rad_per_s = g.bias_rms_rad_per_s.unwrap_or(0.0);
+        p.gyro_bias_walk_rad_per_s_per_sqrt_s = g.bias_walk_rad_per_s_per_sqrt_s.unwrap_or(0.0);
+        p.gyro_scale_rms = g.scale_error_rms.unwrap_or(0.0);
     }
     if let Some(a) = robot.accelerometer {
         p.accel_rms_m_per_s2 = a.rms_m_per_s2;
@@ -134,16 +137,11 @@ pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
 
 /// The EKF's parameters for `robot.toml`.
 pub fn ekf_params(robot: &RobotConfig) -> EkfParams {
-    let d = EkfParams::default();
-    let gyro = robot.gyro;
     EkfParams {
         sensors: mse_params(robot, Variant::Consistent),
-        mag_inclination_rad: robot.magnetometer.map_or(d.mag_inclination_rad, |m| m.inclination_rad),
-        gyro_bias_rms_rad_per_s: gyro.and_then(|g| g.bias_rms_rad_per_s).unwrap_or(d.gyro_bias_rms_rad_per_s),
-        gyro_bias_walk_rad_per_s_per_sqrt_s: gyro
-            .and_then(|g| g.bias_walk_rad_per_s_per_sqrt_s)
-            .unwrap_or(d.gyro_bias_walk_rad_per_s_per_sqrt_s),
-        gyro_scale_rms: gyro.and_then(|g| g.scale_error_rms).unwrap_or(d.gyro_scale_rms),
+        mag_inclination_rad: robot
+            .magnetometer
+            .map_or(EkfParams::default().mag_inclination_rad, |m| m.inclination_rad),
     }
 }
 

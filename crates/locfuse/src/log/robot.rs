@@ -84,14 +84,14 @@ pub struct GyroSection {
     /// default none (no check).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub range_rad_per_s: Option<f64>,
-    /// RMS of the residual bias per axis that the EKF estimates (rad/s), 0–1: its bias states'
-    /// initial standard deviation. Optional, default 0 (the paper's EKF).
+    /// RMS of the residual bias per axis that the estimators learn (rad/s), 0–1: the initial
+    /// standard deviation of their bias estimates. Optional, default 0 (the paper's EKF).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bias_rms_rad_per_s: Option<f64>,
     /// Random-walk density of the bias (rad/s per √s), 0–0.1. Optional, default 0.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bias_walk_rad_per_s_per_sqrt_s: Option<f64>,
-    /// RMS of the z axis's relative scale error that the EKF estimates (-), 0–0.5. Optional,
+    /// RMS of the z axis's relative scale error that the estimators learn (-), 0–0.5. Optional,
     /// default 0.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale_error_rms: Option<f64>,
