@@ -1038,8 +1038,8 @@ impl<E: Estimator> Stream<E> {
     }
 
     /// The wheel increments from the state's time to `t_nanos`: cumulative distances
-    /// interpolated linearly between the two latest odometry samples; `None` beyond the latest
-    /// (the odometer has failed or not reached `t_nanos` in time).
+    /// interpolated linearly between the two latest odometry samples; beyond the latest, the rest
+    /// up to it once, then `None` (the odometer has failed or not reached `t_nanos` in time).
     fn wheels_to(&mut self, t_nanos: i64) -> Option<WheelStep> {
         let last = self.odo_last?;
         if !self.params.sensors.contains(SensorKind::Odometry) {
@@ -1051,14 +1051,20 @@ impl<E: Estimator> Stream<E> {
                 (p.left_m + f * (last.left_m - p.left_m), p.right_m + f * (last.right_m - p.right_m))
             }
             Some(p) if t_nanos <= p.t_nanos => (p.left_m, p.right_m),
-            // Before the first sample, or beyond the latest (the odometer is later than the
-            // steps may wait, or failing): the wheels' motion is not known. Holding the latest
-            // distances would claim "not moved, not turned" with a zero MSE, which overrides
-            // the gyro's heading; the step goes on without wheels instead (and the position's
-            // uncertainty grows with the top speed).
-            _ if t_nanos != last.t_nanos => return None,
-            _ => (last.left_m, last.right_m),
+            _ if t_nanos < last.t_nanos => return None,
+            // Beyond the latest sample (the odometer is later than the steps may wait, or
+            // failing), the motion up to it is applied once; after that the wheels' motion is
+            // not known. Holding the latest distances would claim "not moved, not turned" with a
+            // zero MSE, which overrides the gyro's heading; such steps go on without wheels
+            // (and the position's uncertainty grows with the top speed).
+            _ if t_nanos == last.t_nanos || (last.left_m, last.right_m) != self.odo_used => {
+                (last.left_m, last.right_m)
+            }
+            _ => return None,
         };
+        if !self.odometry_alive_at(t_nanos) && t_nanos > last.t_nanos {
+            return None;
+        }
         // The odometry sample period Δt_odo around this step, and the step's length.
         let period = self.odo_prev.map_or(0.0, |p| secs(last.t_nanos - p.t_nanos));
         let dt = self.t_state.map_or(0.0, |t| secs(t_nanos - t));
