@@ -38,7 +38,8 @@
 
 use nalgebra::Vector3;
 
-use crate::landmark::LandmarkFix;
+use crate::camera::{ImageDetection, PinholeCamera, Tilt};
+use crate::landmark::{LandmarkError, LandmarkFix, Mark};
 use crate::odometry::{OwnAcceleration, OwnMotion};
 use crate::pose::PoseMse;
 
@@ -147,6 +148,15 @@ pub enum Measurement {
     },
     /// A landmark pose fix in world coordinates.
     Landmark(LandmarkFix),
+    /// A ceiling mark seen in a camera image: the stream turns it into a fix with the
+    /// camera of [`StreamParams::camera`] and the estimator's current roll, pitch and height
+    /// ([`PinholeCamera::fix`]).
+    Sighting {
+        /// The mark, from the map.
+        mark: Mark,
+        /// Where the camera saw it.
+        detection: ImageDetection,
+    },
 }
 
 impl Measurement {
@@ -157,7 +167,7 @@ impl Measurement {
             Self::Imu { gyro_rad_per_s: Some(_), .. } => SensorKind::Gyro,
             Self::Imu { .. } => SensorKind::Accel,
             Self::Mag { .. } => SensorKind::Mag,
-            Self::Landmark(_) => SensorKind::Landmarks,
+            Self::Landmark(_) | Self::Sighting { .. } => SensorKind::Landmarks,
         }
     }
 
@@ -173,6 +183,7 @@ impl Measurement {
                 [f.x_m, f.y_m, f.yaw_rad].iter().all(|c| c.is_finite())
                     && [f.mse_x_m2, f.mse_y_m2, f.mse_yaw_rad2].iter().all(|m| *m >= 0.0)
             }
+            Self::Sighting { detection: d, .. } => [d.u_px, d.v_px, d.psi_rad].iter().all(|c| c.is_finite()),
         }
     }
 }
@@ -303,6 +314,13 @@ pub enum Rejection {
         /// The estimator's time (ns).
         state_nanos: i64,
     },
+    /// A mark sighting that gives no fix: no camera configured, or its ray misses the ceiling.
+    NoFix {
+        /// The sighting's stamp (ns).
+        t_nanos: i64,
+        /// Why (`None`: no camera in [`StreamParams::camera`]).
+        reason: Option<LandmarkError>,
+    },
     /// A landmark fix outside the plausible world.
     FixOutOfBounds {
         /// The rejected stamp (ns).
@@ -360,6 +378,7 @@ impl Rejection {
             Self::WheelSpeed { .. } => "implausible wheel speed (encoder glitch)",
             Self::TimeJump { .. } => "time jump",
             Self::FixOutOfBounds { .. } => "landmark fix out of bounds",
+            Self::NoFix { .. } => "mark sighting without a fix",
             Self::NonFiniteResult { .. } => "step refused: non-finite result",
             Self::Overflow { .. } => "too many samples between two steps",
             Self::MagDisturbed { .. } => "magnetic field disturbed",
@@ -380,6 +399,7 @@ impl Rejection {
             | Self::WheelSpeed { t_nanos, .. }
             | Self::TimeJump { t_nanos, .. }
             | Self::FixOutOfBounds { t_nanos }
+            | Self::NoFix { t_nanos, .. }
             | Self::NonFiniteResult { t_nanos }
             | Self::Overflow { t_nanos, .. }
             | Self::MagDisturbed { t_nanos, .. }
@@ -426,6 +446,12 @@ impl core::fmt::Display for Rejection {
             ),
             Self::FixOutOfBounds { t_nanos } => {
                 write!(f, "landmark fix at {} s lies outside the plausible world", Secs(*t_nanos))
+            }
+            Self::NoFix { t_nanos, reason: Some(e) } => {
+                write!(f, "mark sighting at {} s gives no fix: {e}", Secs(*t_nanos))
+            }
+            Self::NoFix { t_nanos, reason: None } => {
+                write!(f, "mark sighting at {} s gives no fix: no camera model is configured", Secs(*t_nanos))
             }
             Self::NonFiniteResult { t_nanos } => write!(
                 f,
@@ -530,6 +556,12 @@ pub struct StreamParams {
     /// The gyro's full scale (rad/s): a sample with an axis at 99.5 % of it or beyond is
     /// saturated, and the step goes on without the gyro (heading from odometry). Default ∞.
     pub gyro_range_rad_per_s: f64,
+    /// The camera that turns [`Measurement::Sighting`]s into fixes. Default `None`: sightings
+    /// are rejected.
+    pub camera: Option<PinholeCamera>,
+    /// Turn sightings into fixes as if the robot were level (roll and pitch 0): the paper's
+    /// vertical-camera assumption, for comparison. Default false.
+    pub assume_level_camera: bool,
 }
 
 impl Default for StreamParams {
@@ -550,6 +582,8 @@ impl Default for StreamParams {
             mag_inclination_rad: None,
             mag_disturbance_tolerance: 0.2,
             gyro_range_rad_per_s: f64::INFINITY,
+            camera: None,
+            assume_level_camera: false,
         }
     }
 }
@@ -761,6 +795,12 @@ impl<E: Estimator> Stream<E> {
         mut on_step: impl FnMut(&StepOutput),
     ) -> Result<(), Rejection> {
         let m = self.filter(m)?;
+        let m = match m {
+            Measurement::Sighting { mark, detection } => {
+                Measurement::Landmark(self.sighting_fix(t_nanos, &mark, &detection)?)
+            }
+            m => m,
+        };
         let kind = m.kind();
         if !m.is_finite() {
             return Err(Rejection::NonFinite(kind));
@@ -815,6 +855,8 @@ impl<E: Estimator> Stream<E> {
                     return Err(Rejection::Overflow { sensor: kind, t_nanos: t });
                 }
             }
+            // Turned into a fix above.
+            Measurement::Sighting { .. } => return Err(Rejection::NoFix { t_nanos, reason: None }),
             Measurement::Landmark(fix) => {
                 let bound = self.params.max_abs_position_m;
                 if fix.x_m.abs() > bound || fix.y_m.abs() > bound {
@@ -899,6 +941,32 @@ impl<E: Estimator> Stream<E> {
     }
 
     /// Drop the parts of a measurement whose sensor is off.
+    /// The fix of a mark sighting with the estimator's current roll, pitch and height.
+    fn sighting_fix(
+        &self,
+        t_nanos: i64,
+        mark: &Mark,
+        det: &ImageDetection,
+    ) -> Result<LandmarkFix, Rejection> {
+        let cam = self.params.camera.ok_or(Rejection::NoFix { t_nanos, reason: None })?;
+        let pose = self.estimator.pose();
+        let tilt = if self.params.assume_level_camera {
+            Tilt { z_m: pose.position_m.z, ..Tilt::default() }
+        } else {
+            Tilt {
+                roll_rad: pose.attitude.roll_rad,
+                pitch_rad: pose.attitude.pitch_rad,
+                mse_roll_rad2: pose.mse_attitude_rad2.roll_rad,
+                mse_pitch_rad2: pose.mse_attitude_rad2.pitch_rad,
+                z_m: pose.position_m.z,
+            }
+        };
+        cam.fix(det, mark, &tilt).map_err(|e| match e {
+            LandmarkError::NonFinite => Rejection::NonFinite(SensorKind::Landmarks),
+            e => Rejection::NoFix { t_nanos, reason: Some(e) },
+        })
+    }
+
     fn filter(&self, m: &Measurement) -> Result<Measurement, Rejection> {
         let on = |k| self.params.sensors.contains(k);
         match *m {

@@ -86,6 +86,10 @@ pub enum LandmarkError {
     UnknownMark(u32),
     /// A coordinate or angle of the detection is not finite.
     NonFinite,
+    /// The ray through the detection's pixel does not rise to the ceiling (the camera looks
+    /// down or sideways, or is above the ceiling), or the pixel lies outside the range of the
+    /// camera's distortion model ([`crate::camera`]).
+    RayMissesCeiling,
 }
 
 impl core::fmt::Display for LandmarkError {
@@ -93,6 +97,9 @@ impl core::fmt::Display for LandmarkError {
         match self {
             Self::UnknownMark(id) => write!(f, "mark id {id} is not in the landmark map"),
             Self::NonFinite => f.write_str("the detection has a non-finite coordinate"),
+            Self::RayMissesCeiling => {
+                f.write_str("the ray through the detection does not meet the ceiling in front of the camera")
+            }
         }
     }
 }

@@ -41,6 +41,9 @@ pub struct Options {
     /// How long IMU steps wait for late odometry (s); odometry later than that is rejected as
     /// late ([`StreamParams::odometry_latency_secs`]).
     pub odometry_latency_s: f64,
+    /// Turn camera sightings into fixes as if the robot were level (the paper's assumption;
+    /// [`StreamParams::assume_level_camera`]).
+    pub level_camera: bool,
 }
 
 /// What a run did.
@@ -251,6 +254,7 @@ pub fn fuse(
         odometry_timeout_secs: opts.gap_limit_s,
         imu_timeout_secs: opts.gap_limit_s,
         odometry_latency_secs: opts.odometry_latency_s,
+        assume_level_camera: opts.level_camera,
         ..stream_params(&log.robot, sensors)
     };
     let mut stream = Stream::new(est, sp);
@@ -521,7 +525,7 @@ impl GapWatch {
             Measurement::Odometry { .. } => 0,
             Measurement::Imu { .. } => 1,
             Measurement::Mag { .. } => 2,
-            Measurement::Landmark(_) => 3,
+            Measurement::Landmark(_) | Measurement::Sighting { .. } => 3,
         };
         let prev = self.last[i].replace(t)?;
         let gap = (t - prev) as f64 * 1e-9;

@@ -4,6 +4,7 @@
 //! simulator's output ([`simulate`]), checking logs for convention mistakes ([`check`]), fusing logs with either estimator, evaluation and the
 //! reproduction of the paper's tables. The estimators themselves live in `locfuse-core`.
 
+pub mod camera;
 pub mod check;
 pub mod eval;
 pub mod fuse;

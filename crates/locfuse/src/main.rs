@@ -67,6 +67,12 @@ enum Command {
         /// How landmarks are observed.
         #[arg(long, value_enum, default_value = "fixes")]
         landmarks: LandmarkArg,
+        /// Ceiling marks seen by a pinhole camera: write camera/ (frames.csv and PNG frames at
+        /// the landmark rate, rendered from the true pose; camera/ideal_markers.csv, the exact
+        /// projections) instead of landmarks.csv, and the pinhole [camera] and [[marks]] in
+        /// robot.toml (docs/landmarks.md). Overrides --landmarks.
+        #[arg(long)]
+        camera: bool,
         /// Override a simulation parameter, NAME=VALUE in the unit that --print-params shows
         /// (repeatable), e.g. --set slip_correlation=2.
         #[arg(long = "set", value_name = "NAME=VALUE")]
@@ -115,6 +121,27 @@ enum Command {
         /// Skip the quick checks of the log's first 60 s (`locfuse check`) run before fusing.
         #[arg(long)]
         no_check: bool,
+        /// Turn camera detections into fixes as if the robot were level (the paper's
+        /// vertical-camera assumption), instead of with the estimated roll and pitch.
+        #[arg(long)]
+        level_camera: bool,
+    },
+    /// Detect AprilTag tag36h11 marks in camera frames and write markers.csv.
+    ///
+    /// Reads DIR/camera/frames.csv (t,file; file relative to camera/) and the images (8-bit
+    /// grey or RGB PNG), and writes the detections in the markers.csv format with the tags'
+    /// corners (docs/log-format.md, docs/landmarks.md): the tag's centre pixel u, v (OpenCV
+    /// convention: the top-left pixel's centre is 0,0), its direction psi in the image, and the
+    /// corners u0,v0 … u3,v3 from the printed tag's top-left, clockwise. A missing or unreadable
+    /// image, a frame listed twice, a tag not in robot.toml's [[marks]] (when DIR/robot.toml
+    /// exists) or with a low decision margin is reported with file and line and skipped; the
+    /// run goes on. `fuse` runs this itself when camera/ is present and markers.csv is not.
+    Detect {
+        /// The log directory.
+        dir: PathBuf,
+        /// Output file (default DIR/markers.csv), written through a temporary file.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Check a log for convention, unit, timing and calibration mistakes (docs/check.md).
     ///
@@ -424,8 +451,8 @@ fn run() -> Result<ExitCode> {
         return check(dir, *json, *suggest, robot.clone());
     }
     match cli.command {
-        Command::Simulate { scenario, duration, seed, out, force, landmarks, set, print_params } => {
-            simulate(scenario, duration, seed, out, force, landmarks, set, print_params)
+        Command::Simulate { scenario, duration, seed, out, force, landmarks, camera, set, print_params } => {
+            simulate(scenario, duration, seed, out, force, (landmarks, camera), set, print_params)
         }
         Command::Reproduce { trajectories, duration, seed, record, json, plots, set, threads } => {
             reproduce(trajectories, duration, seed, record, json, plots, set, threads)
@@ -434,18 +461,28 @@ fn run() -> Result<ExitCode> {
             Some(n) => bench_ros_import(n, repeat, json),
             None => bench(duration, method, repeat, seed, json),
         },
-        Command::Fuse { dir, method, sensors, out, format, gap_limit, odometry_latency, robot, no_check } => {
-            fuse(
-                &dir,
-                method,
-                sensors.as_deref(),
-                out.as_deref().filter(|p| p.as_os_str() != "-"),
-                format,
-                (gap_limit, odometry_latency),
-                robot,
-                no_check,
-            )
-        }
+        Command::Fuse {
+            dir,
+            method,
+            sensors,
+            out,
+            format,
+            gap_limit,
+            odometry_latency,
+            robot,
+            no_check,
+            level_camera,
+        } => fuse(
+            &dir,
+            method,
+            sensors.as_deref(),
+            out.as_deref().filter(|p| p.as_os_str() != "-"),
+            format,
+            (gap_limit, odometry_latency),
+            robot,
+            (no_check, level_camera),
+        ),
+        Command::Detect { dir, out } => detect(&dir, out.as_deref()),
 
         Command::Eval { truth, estimate, json, fit_2d } => {
             if fit_2d {
@@ -538,11 +575,14 @@ fn simulate(
     seed: u64,
     out: PathBuf,
     force: bool,
-    landmarks: LandmarkArg,
+    (landmarks, camera): (LandmarkArg, bool),
     set: Vec<String>,
     show: bool,
 ) -> Result<()> {
-    let cfg = sim_config(scenario, duration, landmarks, &set)?;
+    let mut cfg = sim_config(scenario, duration, landmarks, &set)?;
+    if camera {
+        cfg.landmark_mode = locfuse_sim::LandmarkMode::Camera;
+    }
     if show {
         print_params(&cfg)?;
     }
@@ -731,9 +771,13 @@ fn fuse(
     format: FormatArg,
     (gap_limit, latency): (f64, f64),
     robot: Option<PathBuf>,
-    no_check: bool,
+    (no_check, level_camera): (bool, bool),
 ) -> Result<()> {
     use locfuse::fuse::{Format, Options, parse_sensors};
+    if dir.join("camera").is_dir() && !dir.join("markers.csv").exists() {
+        eprintln!("{}: camera/ and no markers.csv: detecting the marks first", dir.display());
+        detect(dir, None)?;
+    }
     if !(gap_limit.is_finite() && gap_limit > 0.0) {
         bail!("--gap-limit must be a positive number of seconds");
     }
@@ -755,8 +799,15 @@ fn fuse(
         MethodArg::Ekf => locfuse::setup::Method::Ekf,
     };
     let format = if format == FormatArg::Csv { Format::Csv } else { Format::Tum };
-    let opts =
-        Options { method, sensors, format, gap_limit_s: gap_limit, odometry_latency_s: latency, robot };
+    let opts = Options {
+        method,
+        sensors,
+        format,
+        gap_limit_s: gap_limit,
+        odometry_latency_s: latency,
+        robot,
+        level_camera,
+    };
     let bar = progress_bar(0, "bytes");
     let summary = locfuse::fuse::fuse(dir, &opts, out, &mut |read, total| {
         bar.set_length(total);
@@ -792,6 +843,36 @@ fn fuse(
         summary.rows,
         out.map(|p| format!(" into {}", p.display())).unwrap_or_default(),
         if rejected.is_empty() { String::new() } else { format!("; reported: {}", rejected.join(", ")) }
+    );
+    Ok(())
+}
+
+fn detect(dir: &Path, out: Option<&Path>) -> Result<()> {
+    const SHOWN: usize = 20;
+    let robot_path = dir.join("robot.toml");
+    let known = if robot_path.exists() {
+        let robot = locfuse::log::RobotConfig::load(&robot_path)?;
+        Some(robot.marks.iter().map(|m| m.id).collect::<std::collections::BTreeSet<u32>>())
+    } else {
+        None
+    };
+    let default_out = dir.join("markers.csv");
+    let out = out.unwrap_or(&default_out);
+    let s = locfuse::camera::detect_dir(dir, out, known.as_ref())?;
+    for w in s.warnings.iter().take(SHOWN) {
+        eprintln!("warning: {w}");
+    }
+    if s.warnings.len() > SHOWN {
+        eprintln!("warning: … and {} more", s.warnings.len() - SHOWN);
+    }
+    eprintln!(
+        "detected {} marks in {} frames into {} ({} frames skipped, {} detections dropped; {:.1} ms per frame)",
+        s.detections,
+        s.frames,
+        out.display(),
+        s.skipped_frames,
+        s.dropped,
+        1e3 * s.detect_secs / s.frames.max(1) as f64
     );
     Ok(())
 }

@@ -134,6 +134,12 @@ pub fn measurement(sim: &Simulator, e: &Event) -> Option<(i64, Measurement)> {
         Event::Marker { t_nanos, detection } => fix_from_detection(&detection, sim.marks(), &sim.camera())
             .ok()
             .map(|f| (t_nanos, Measurement::Landmark(f))),
+        // The ideal detector: the exact projection of the mark nearest the image's centre.
+        Event::Frame { t_nanos, position_m, attitude } => {
+            let d = sim.config().pinhole().ideal_detection(attitude, &position_m, sim.marks())?;
+            let mark = *sim.marks().iter().find(|m| m.id == d.id)?;
+            Some((t_nanos, Measurement::Sighting { mark, detection: d }))
+        }
     }
 }
 

@@ -126,6 +126,7 @@ pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
         mag_field_ut: robot.magnetometer.and_then(|m| m.field_ut).unwrap_or(0.0),
         mag_inclination_rad: robot.magnetometer.map(|m| m.inclination_rad),
         gyro_range_rad_per_s: robot.gyro.and_then(|g| g.range_rad_per_s).unwrap_or(f64::INFINITY),
+        camera: robot.camera.and_then(|c| c.pinhole()),
         ..StreamParams::default()
     }
 }

@@ -12,6 +12,10 @@ use crate::log::robot::{
     OdometrySection, RobotConfig, RobotSection,
 };
 use crate::log::write::{AtomicFile, write_text};
+use locfuse_core::Euler;
+use locfuse_core::camera::PinholeCamera;
+use locfuse_sim::camera::{RenderParams, Renderer};
+use nalgebra::Vector3;
 
 /// The `robot.toml` an estimator should use for a simulation: the true geometry, the noise
 /// figures of the sensor models, and the initial pose as the paper's experiments imply it was
@@ -25,7 +29,7 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
         locfuse_sim::Scenario::Slope30 => c.plane_slope_rad,
         locfuse_sim::Scenario::Hills => c.hills_max_slope_rad,
     };
-    let marks = c.landmark_mode == LandmarkMode::Marks;
+    let marks = c.landmark_mode != LandmarkMode::Fixes;
     RobotConfig {
         robot: Some(RobotSection {
             wheel_radius_m: c.wheel_radius_m,
@@ -62,13 +66,17 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             heading_rms_rad: c.landmark_heading_rms_rad,
         }),
         camera: marks.then(|| {
+            if c.landmark_mode == LandmarkMode::Camera {
+                return pinhole_section(&c.pinhole());
+            }
             let cam = sim.camera();
             CameraSection {
-                m_per_px: cam.m_per_px,
+                m_per_px: Some(cam.m_per_px),
                 mark_size_m: cam.mark_size_m,
                 x_m: cam.x_m,
                 y_m: cam.y_m,
                 yaw_rad: cam.yaw_rad,
+                ..CameraSection::default()
             }
         }),
         marks: sim
@@ -94,6 +102,86 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
     }
 }
 
+/// `[camera]` of a pinhole camera.
+pub fn pinhole_section(p: &PinholeCamera) -> CameraSection {
+    CameraSection {
+        m_per_px: None,
+        mark_size_m: p.mark_size_m,
+        x_m: p.position_m.x,
+        y_m: p.position_m.y,
+        z_m: Some(p.position_m.z),
+        roll_rad: Some(p.mount.roll_rad),
+        pitch_rad: Some(p.mount.pitch_rad),
+        yaw_rad: p.mount.yaw_rad,
+        width_px: Some(p.width_px),
+        height_px: Some(p.height_px),
+        focal_px: Some(p.focal_px),
+        cx_px: Some(p.cx_px),
+        cy_px: Some(p.cy_px),
+        k1: Some(p.k1),
+        k2: Some(p.k2),
+        ceiling_height_m: Some(p.ceiling_height_m),
+    }
+}
+
+/// The frames of [`LandmarkMode::Camera`]: rendered PNGs in `camera/`, their list, and the
+/// ideal detections (`camera/ideal_markers.csv`: the exact projection of the mark nearest the
+/// image centre that is wholly in view, the detections a perfect detector would make).
+struct CameraOut {
+    renderer: Renderer,
+    cam: PinholeCamera,
+    marks: Vec<locfuse_core::landmark::Mark>,
+    dir: std::path::PathBuf,
+    frames: AtomicFile,
+    ideal: AtomicFile,
+    n: u64,
+}
+
+impl CameraOut {
+    fn new(cfg: &SimConfig, sim: &Simulator, seed: u64, out: &Path) -> Result<Self, LogError> {
+        let dir = out.join("camera");
+        crate::log::write::create_dir(&dir)?;
+        let cam = cfg.pinhole();
+        let tags = sim.marks().iter().filter_map(|m| Some((*m, crate::camera::tag_image(m.id)?))).collect();
+        let params = RenderParams {
+            noise_rms: cfg.image_noise_rms,
+            blur_px: cfg.image_blur_px,
+            ..RenderParams::default()
+        };
+        Ok(Self {
+            renderer: Renderer::new(cam, tags, params, seed),
+            cam,
+            marks: sim.marks().to_vec(),
+            frames: AtomicFile::create(&dir.join("frames.csv"), &crate::camera::FRAME_COLUMNS.join(","))?,
+            ideal: AtomicFile::create(&dir.join("ideal_markers.csv"), &columns::MARKERS.join(","))?,
+            dir,
+            n: 0,
+        })
+    }
+
+    fn frame(&mut self, t_nanos: i64, attitude: Euler, position_m: &Vector3<f64>) -> Result<(), LogError> {
+        let name = format!("{:06}.png", self.n);
+        self.n += 1;
+        let img = self.renderer.render(attitude, position_m);
+        crate::camera::write_png(&self.dir.join(&name), &img)?;
+        let mut line = String::new();
+        crate::log::write::push_secs(&mut line, t_nanos);
+        line.push(',');
+        line.push_str(&name);
+        self.frames.write_line(&line)?;
+        if let Some(d) = self.cam.ideal_detection(attitude, position_m, &self.marks) {
+            self.ideal.write_row(t_nanos, &[f64::from(d.id), d.u_px, d.v_px, d.psi_rad])?;
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> Result<(), LogError> {
+        self.frames.finish()?;
+        self.ideal.finish()?;
+        Ok(())
+    }
+}
+
 /// What a simulation wrote.
 #[derive(Clone, Debug, Default)]
 pub struct Written {
@@ -114,16 +202,27 @@ pub fn write_log(
 ) -> Result<Written, LogError> {
     let mut sim = Simulator::new(cfg, seed);
     let robot = robot_config(&sim);
-    let marks = cfg.landmark_mode == LandmarkMode::Marks;
+    let mut camera = if cfg.landmark_mode == LandmarkMode::Camera {
+        Some(CameraOut::new(cfg, &sim, seed, out)?)
+    } else {
+        None
+    };
     let mut odo = AtomicFile::create(&out.join("odometry.csv"), &columns::ODOMETRY_M.join(","))?;
     let mut imu = AtomicFile::create(&out.join("imu.csv"), &columns::IMU.join(","))?;
     let mut mag = AtomicFile::create(&out.join("magnetometer.csv"), &columns::MAG.join(","))?;
-    let mut lm = if marks {
-        AtomicFile::create(&out.join("markers.csv"), &columns::MARKERS.join(","))?
-    } else {
-        AtomicFile::create(&out.join("landmarks.csv"), &columns::LANDMARKS.join(","))?
+    let mut lm = match cfg.landmark_mode {
+        LandmarkMode::Marks => {
+            Some(AtomicFile::create(&out.join("markers.csv"), &columns::MARKERS.join(","))?)
+        }
+        LandmarkMode::Fixes => {
+            Some(AtomicFile::create(&out.join("landmarks.csv"), &columns::LANDMARKS.join(","))?)
+        }
+        // `camera/` instead.
+        LandmarkMode::Camera => None,
     };
     let mut truth = AtomicFile::create(&out.join("ground_truth.csv"), &columns::TRUTH.join(","))?;
+    let no_file =
+        || LogError::Path { path: out.to_path_buf(), reason: "a landmark event without its file".into() };
     let mut w = Written::default();
     let mut next_progress = 0i64;
     while let Some(e) = sim.next_event() {
@@ -141,12 +240,20 @@ pub fn write_log(
                 w.rows[2] += 1;
             }
             Event::Landmark { t_nanos, fix } => {
-                lm.write_row(t_nanos, &[fix.x_m, fix.y_m, fix.yaw_rad])?;
+                lm.as_mut().ok_or_else(no_file)?.write_row(t_nanos, &[fix.x_m, fix.y_m, fix.yaw_rad])?;
                 w.rows[3] += 1;
             }
             Event::Marker { t_nanos, detection: d } => {
-                lm.write_row(t_nanos, &[f64::from(d.id), d.u_px, d.v_px, d.psi_rad])?;
+                lm.as_mut()
+                    .ok_or_else(no_file)?
+                    .write_row(t_nanos, &[f64::from(d.id), d.u_px, d.v_px, d.psi_rad])?;
                 w.rows[3] += 1;
+            }
+            Event::Frame { t_nanos, position_m, attitude } => {
+                if let Some(c) = camera.as_mut() {
+                    c.frame(t_nanos, attitude, &position_m)?;
+                    w.rows[3] += 1;
+                }
             }
             Event::Truth(t) => {
                 let (p, e) = (t.position_m, t.attitude);
@@ -170,8 +277,11 @@ pub fn write_log(
         cfg.scenario.name(),
         cfg.duration_s
     );
-    for f in [odo, imu, mag, lm, truth] {
+    for f in [Some(odo), Some(imu), Some(mag), lm, Some(truth)].into_iter().flatten() {
         f.finish()?;
+    }
+    if let Some(c) = camera {
+        c.finish()?;
     }
     write_text(&out.join("robot.toml"), &(header + &toml))?;
     Ok(w)
@@ -204,7 +314,7 @@ mod tests {
             let mut n = 0;
             for e in sim {
                 let expected = match e {
-                    Event::Truth(_) => continue,
+                    Event::Truth(_) | Event::Frame { .. } => continue,
                     Event::Odometry { t_nanos, left_m, right_m } => {
                         (t_nanos, Measurement::Odometry { left_m, right_m })
                     }

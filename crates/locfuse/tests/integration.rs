@@ -6,6 +6,7 @@ mod cli;
 mod faults;
 mod fuse;
 mod fuzz;
+mod landmarks;
 mod output;
 mod reproduce;
 mod ros;

@@ -99,6 +99,9 @@ pub enum LandmarkMode {
     Fixes,
     /// Ceiling marks on a square grid, seen by an upward camera as pixel detections.
     Marks,
+    /// The same marks seen by a pinhole camera ([`SimConfig::pinhole`]): the simulator gives the
+    /// true pose of each frame ([`crate::Event::Frame`]) and [`crate::camera`] renders it.
+    Camera,
 }
 
 /// Everything a simulation uses.
@@ -189,6 +192,18 @@ pub struct SimConfig {
     pub camera_y_m: f64,
     /// Camera mounting yaw (rad). Default 0.
     pub camera_yaw_rad: f64,
+    /// Image width of [`LandmarkMode::Camera`] (px). Default 640.
+    pub camera_width_px: u32,
+    /// Image height (px). Default 480; the field of view `camera_fov_rad` spans it.
+    pub camera_height_px: u32,
+    /// Radial distortion `k1`. Default 0.
+    pub camera_k1: f64,
+    /// Radial distortion `k2`. Default 0.
+    pub camera_k2: f64,
+    /// RMS of the Gaussian noise added to each pixel (grey levels of 255). Default 2.
+    pub image_noise_rms: f64,
+    /// Standard deviation of the Gaussian blur of the image (px); 0: none. Default 0.
+    pub image_blur_px: f64,
 }
 
 /// One named simulation parameter.
@@ -245,6 +260,12 @@ impl SimConfig {
             camera_x_m: 0.0,
             camera_y_m: 0.0,
             camera_yaw_rad: 0.0,
+            camera_width_px: 640,
+            camera_height_px: 480,
+            camera_k1: 0.0,
+            camera_k2: 0.0,
+            image_noise_rms: 2.0,
+            image_blur_px: 0.0,
         }
     }
 
@@ -256,6 +277,27 @@ impl SimConfig {
     /// Spacing of the ceiling marks: the footprint L_cam of Eq. (25) (m).
     pub fn mark_spacing_m(&self) -> f64 {
         locfuse_core::landmark::footprint_m(self.camera_height_m, self.camera_fov_rad)
+    }
+
+    /// The pinhole camera of [`LandmarkMode::Camera`]: looking up (roll π), image x forward
+    /// turned by `camera_yaw_rad`, the field of view `camera_fov_rad` over the image height, the
+    /// principal point at the image centre, the ceiling `camera_height_m` above the camera
+    /// (mounted at the body origin's height).
+    pub fn pinhole(&self) -> locfuse_core::camera::PinholeCamera {
+        let (w, h) = (f64::from(self.camera_width_px), f64::from(self.camera_height_px));
+        locfuse_core::camera::PinholeCamera {
+            width_px: self.camera_width_px,
+            height_px: self.camera_height_px,
+            focal_px: 0.5 * h / libm::tan(0.5 * self.camera_fov_rad),
+            cx_px: 0.5 * (w - 1.0),
+            cy_px: 0.5 * (h - 1.0),
+            k1: self.camera_k1,
+            k2: self.camera_k2,
+            position_m: nalgebra::Vector3::new(self.camera_x_m, self.camera_y_m, 0.0),
+            mount: locfuse_core::Euler::new(core::f64::consts::PI, 0.0, self.camera_yaw_rad),
+            ceiling_height_m: self.camera_height_m,
+            mark_size_m: self.mark_size_m,
+        }
     }
 
     /// Every parameter as `(name, value, unit, source)`, source being `paper` (Tables 1–3 and
@@ -325,6 +367,20 @@ impl SimConfig {
                 p("pixel_rms", self.pixel_rms_px, "px", "paper"),
             ]);
         }
+        if self.landmark_mode == LandmarkMode::Camera {
+            v.extend([
+                p("camera_height", self.camera_height_m, "m", "chosen"),
+                p("camera_fov", self.camera_fov_rad, "rad", "chosen"),
+                p("camera_width", f64::from(self.camera_width_px), "px", "chosen"),
+                p("camera_height_px", f64::from(self.camera_height_px), "px", "chosen"),
+                p("camera_k1", self.camera_k1, "-", "chosen"),
+                p("camera_k2", self.camera_k2, "-", "chosen"),
+                p("mark_size", self.mark_size_m, "m", "chosen"),
+                p("mark_spacing", self.mark_spacing_m(), "m", "chosen"),
+                p("image_noise", self.image_noise_rms, "-", "chosen"),
+                p("image_blur", self.image_blur_px, "px", "chosen"),
+            ]);
+        }
         v
     }
 }
@@ -378,6 +434,13 @@ impl SimConfig {
             "gyro_sensitivity_error_max" => self.gyro.sensitivity_error_max = non_negative(value)?,
             "accel_sensitivity_error_max" => self.accel.sensitivity_error_max = non_negative(value)?,
             "mag_sensitivity_error_max" => self.mag.sensitivity_error_max = non_negative(value)?,
+            "camera_height" => self.camera_height_m = positive(value)?,
+            "camera_fov" => self.camera_fov_rad = positive(value)?.min(3.0),
+            "camera_k1" => self.camera_k1 = value.clamp(-1.0, 1.0),
+            "camera_k2" => self.camera_k2 = value.clamp(-1.0, 1.0),
+            "mark_size" => self.mark_size_m = positive(value)?,
+            "image_noise" => self.image_noise_rms = non_negative(value)?,
+            "image_blur" => self.image_blur_px = non_negative(value)?.min(10.0),
             _ => return Err(format!("unknown or fixed parameter `{name}`")),
         }
         Ok(())

@@ -15,6 +15,7 @@
 //! draws from its own ChaCha8 stream of that seed, so switching one sensor off does not change
 //! the others' noise, and nothing depends on threads. All trigonometry goes through `libm`.
 
+pub mod camera;
 pub mod config;
 pub mod sensors;
 pub mod terrain;

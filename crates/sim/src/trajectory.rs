@@ -93,6 +93,15 @@ pub enum Event {
         /// The detection.
         detection: Detection,
     },
+    /// A camera frame of [`LandmarkMode::Camera`]: the true pose it is taken from, to render.
+    Frame {
+        /// Stamp (ns).
+        t_nanos: i64,
+        /// True position of the body origin (NED, m).
+        position_m: Vector3<f64>,
+        /// True attitude (rad).
+        attitude: Euler,
+    },
 }
 
 /// Every sample of a sensor at `rate_hz` lands on the tick nearest to `k/rate_hz`.
@@ -200,7 +209,7 @@ impl Simulator {
         };
         let mut traj_rng = rng(seed, stream::TRAJECTORY);
         let yaw = traj_rng.random_range(-core::f64::consts::PI..core::f64::consts::PI);
-        let marks = if cfg.landmark_mode == LandmarkMode::Marks { mark_grid(cfg) } else { Vec::new() };
+        let marks = if cfg.landmark_mode == LandmarkMode::Fixes { Vec::new() } else { mark_grid(cfg) };
         let mut s = Self {
             terrain,
             lm_rng: rng(seed, stream::LANDMARKS),
@@ -466,6 +475,9 @@ impl Simulator {
                 );
                 Some(Event::Marker { t_nanos, detection: d })
             }
+            LandmarkMode::Camera => {
+                Some(Event::Frame { t_nanos, position_m: tr.position_m, attitude: tr.attitude })
+            }
         }
     }
 
@@ -572,7 +584,9 @@ mod tests {
                     mag.push(t_nanos);
                     t_nanos
                 }
-                Event::Landmark { t_nanos, .. } | Event::Marker { t_nanos, .. } => {
+                Event::Landmark { t_nanos, .. }
+                | Event::Marker { t_nanos, .. }
+                | Event::Frame { t_nanos, .. } => {
                     lm += 1;
                     t_nanos
                 }

@@ -256,7 +256,14 @@ impl Data {
         let lm_off = off.nanos_for("landmarks.csv");
         let landmarks = match read_series::<1>(dir, "landmarks.csv", &[columns::LANDMARKS], lm_off, max)? {
             Some(s) => Some(s.0),
-            None => read_series::<1>(dir, "markers.csv", &[columns::MARKERS], lm_off, max)?.map(|s| s.0),
+            None => read_series::<1>(
+                dir,
+                "markers.csv",
+                &[columns::MARKERS, columns::MARKERS_CORNERS],
+                lm_off,
+                max,
+            )?
+            .map(|s| s.0),
         };
         let mut d = Self { robot, robot_path, odo, odo_ticks, odo_raw, imu, mag, landmarks };
         // One time origin for all files, so seconds stay precise.

@@ -13,6 +13,26 @@ use super::input::Input;
 /// Most columns of any file of the format.
 pub const MAX_COLUMNS: usize = 13;
 
+/// The header of a CSV file, each name trimmed.
+///
+/// # Errors
+/// An unreadable header line, naming `path` and line 1.
+pub fn read_header<R: std::io::Read>(
+    reader: &mut csv::Reader<R>,
+    path: &Path,
+) -> Result<Vec<String>, LogError> {
+    Ok(reader
+        .headers()
+        .map_err(|e| LogError::Row {
+            path: path.to_path_buf(),
+            line: 1,
+            reason: format!("unreadable header: {e}"),
+        })?
+        .iter()
+        .map(|h| h.trim().to_owned())
+        .collect())
+}
+
 /// One parsed row: the stamp and the other columns in order.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Row {
@@ -104,16 +124,7 @@ impl CsvFile {
             std::fs::metadata(path).map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })?.len();
         let mut reader =
             csv::ReaderBuilder::new().has_headers(true).buffer_capacity(1 << 16).from_reader(input);
-        let header: Vec<String> = reader
-            .headers()
-            .map_err(|e| LogError::Row {
-                path: path.to_path_buf(),
-                line: 1,
-                reason: format!("unreadable header: {e}"),
-            })?
-            .iter()
-            .map(|h| h.trim().to_owned())
-            .collect();
+        let header = read_header(&mut reader, path)?;
         if header.is_empty() {
             return Err(LogError::Row {
                 path: path.to_path_buf(),

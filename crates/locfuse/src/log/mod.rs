@@ -10,7 +10,8 @@ pub mod write;
 use std::collections::BinaryHeap;
 use std::path::{Path, PathBuf};
 
-use locfuse_core::landmark::{CameraParams, Detection, LandmarkFix, Mark, fix_from_detection};
+use locfuse_core::camera::ImageDetection;
+use locfuse_core::landmark::{CameraParams, Detection, LandmarkError, LandmarkFix, Mark, fix_from_detection};
 use locfuse_core::odometry::TickCounter;
 use locfuse_core::{Measurement, SensorKind, SensorSet};
 use nalgebra::Vector3;
@@ -99,6 +100,9 @@ pub mod columns {
     pub const LANDMARKS: &[&str] = &["t", "x", "y", "yaw"];
     /// `markers.csv`.
     pub const MARKERS: &[&str] = &["t", "id", "u", "v", "psi"];
+    /// `markers.csv` as `locfuse detect` writes it: with the black square's corners (px), from
+    /// the printed tag's top-left clockwise.
+    pub const MARKERS_CORNERS: &[&str] = &crate::camera::MARKER_COLUMNS;
     /// `ground_truth.csv`, full pose.
     pub const TRUTH: &[&str] = &["t", "x", "y", "z", "roll", "pitch", "yaw"];
     /// `ground_truth.csv`, position only (a GNSS reference; `locfuse eval --fit-2d`).
@@ -224,6 +228,15 @@ impl PartialOrd for Next {
     }
 }
 
+/// How `markers.csv` rows become measurements.
+#[derive(Clone, Copy, Debug)]
+enum MarkerModel {
+    /// The paper's Eqs. (26)–(31): a fix right away.
+    Abstract(CameraParams),
+    /// Image pixels of the pinhole camera: a sighting, which the stream turns into a fix.
+    Pinhole,
+}
+
 /// A log directory opened for streaming.
 pub struct LogDir {
     /// The directory.
@@ -235,7 +248,7 @@ pub struct LogDir {
     sources: Vec<Source>,
     heap: BinaryHeap<Next>,
     marks: Vec<Mark>,
-    camera: Option<CameraParams>,
+    camera: Option<MarkerModel>,
     /// The left and right encoder counters of `ticks_left`/`ticks_right`, unwrapped.
     counters: (TickCounter, TickCounter),
     /// Detections whose id is not in the map, and why (the first few).
@@ -345,17 +358,18 @@ impl LogDir {
                 present = present.with(SensorKind::Landmarks);
             }
             add(f, &mut sources);
-            let f = open("markers.csv", &[columns::MARKERS], &[Kind::Markers])?;
+            let f = open(
+                "markers.csv",
+                &[columns::MARKERS, columns::MARKERS_CORNERS],
+                &[Kind::Markers, Kind::Markers],
+            )?;
             if f.is_some() {
                 need("camera", robot.camera.is_some(), "markers.csv")?;
                 need("marks", !robot.marks.is_empty(), "markers.csv")?;
                 present = present.with(SensorKind::Landmarks);
-                camera = robot.camera.map(|c| CameraParams {
-                    m_per_px: c.m_per_px,
-                    mark_size_m: c.mark_size_m,
-                    x_m: c.x_m,
-                    y_m: c.y_m,
-                    yaw_rad: c.yaw_rad,
+                camera = robot.camera.map(|c| match c.abstract_model() {
+                    Some(a) => MarkerModel::Abstract(a),
+                    None => MarkerModel::Pinhole,
                 });
             }
             add(f, &mut sources);
@@ -511,8 +525,28 @@ impl LogDir {
                     )]
                     let det = Detection { id: id as u32, u_px: v[1], v_px: v[2], psi_rad: v[3] };
                     let cam = self.camera.ok_or_else(|| s.file.row_error("[camera] is needed".into()))?;
-                    match fix_from_detection(&det, &self.marks, &cam) {
-                        Ok(fix) => Measurement::Landmark(fix),
+                    let m = match cam {
+                        MarkerModel::Abstract(cam) => {
+                            fix_from_detection(&det, &self.marks, &cam).map(Measurement::Landmark)
+                        }
+                        // The stream turns it into a fix with the estimator's tilt.
+                        MarkerModel::Pinhole => self
+                            .marks
+                            .iter()
+                            .find(|m| m.id == det.id)
+                            .map(|&mark| Measurement::Sighting {
+                                mark,
+                                detection: ImageDetection {
+                                    id: det.id,
+                                    u_px: det.u_px,
+                                    v_px: det.v_px,
+                                    psi_rad: det.psi_rad,
+                                },
+                            })
+                            .ok_or(LandmarkError::UnknownMark(det.id)),
+                    };
+                    match m {
+                        Ok(m) => m,
                         Err(e) => {
                             self.rejected_markers += 1;
                             if self.rejected_markers <= 5 {

@@ -5,6 +5,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use locfuse_core::camera::PinholeCamera;
+use locfuse_core::landmark::CameraParams;
+use locfuse_core::pose::Euler;
+
 use super::{LogError, limits};
 
 /// `[robot]`: odometer geometry.
@@ -196,20 +200,87 @@ pub struct LandmarkSection {
     pub heading_rms_rad: f64,
 }
 
-/// `[camera]`: for `markers.csv`, Eqs. (26)–(31).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// `[camera]`: for `markers.csv` and `camera/`. Either the paper's abstract model of
+/// Eqs. (26)–(31) (`m_per_px`) or a pinhole camera (`focal_px` and the keys that go with it,
+/// `docs/landmarks.md`), not both.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraSection {
-    /// C_cam, metres per pixel at the ceiling, Eq. (29) (m/px), > 0.
-    pub m_per_px: f64,
-    /// Side of the square mark, a_mark of Eq. (31) (m), > 0.
+    /// C_cam, metres per pixel at the ceiling, Eq. (29) (m/px), > 0: the abstract model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub m_per_px: Option<f64>,
+    /// Side of the tag's black square, a_mark of Eq. (31) (m), > 0.
     pub mark_size_m: f64,
-    /// Camera position in the body frame, forward (m) (`robot_from_camera`).
+    /// Camera position in the body frame, forward (m) (`body_from_camera`).
     pub x_m: f64,
     /// Camera position in the body frame, right (m).
     pub y_m: f64,
+    /// Camera position in the body frame, down (m) (pinhole model; default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub z_m: Option<f64>,
+    /// Camera roll in the body, Z-Y-X (rad) (pinhole model; default 0; an upward camera whose
+    /// image x points forward has π).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub roll_rad: Option<f64>,
+    /// Camera pitch in the body (rad) (pinhole model; default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pitch_rad: Option<f64>,
     /// Camera yaw relative to the body (rad).
     pub yaw_rad: f64,
+    /// Image width (px) (pinhole model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub width_px: Option<u32>,
+    /// Image height (px) (pinhole model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_px: Option<u32>,
+    /// Focal length (px): its presence selects the pinhole model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub focal_px: Option<f64>,
+    /// Principal point along image x (px from the centre of the top-left pixel).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cx_px: Option<f64>,
+    /// Principal point along image y (px).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cy_px: Option<f64>,
+    /// Radial distortion of `r²` (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k1: Option<f64>,
+    /// Radial distortion of `r⁴` (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k2: Option<f64>,
+    /// The ceiling plane lies at world NED `z = −ceiling_height_m` (m) (pinhole model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ceiling_height_m: Option<f64>,
+}
+
+impl CameraSection {
+    /// The pinhole camera, when `focal_px` is given (validated: the other keys are there).
+    pub fn pinhole(&self) -> Option<PinholeCamera> {
+        Some(PinholeCamera {
+            width_px: self.width_px?,
+            height_px: self.height_px?,
+            focal_px: self.focal_px?,
+            cx_px: self.cx_px?,
+            cy_px: self.cy_px?,
+            k1: self.k1.unwrap_or(0.0),
+            k2: self.k2.unwrap_or(0.0),
+            position_m: nalgebra::Vector3::new(self.x_m, self.y_m, self.z_m.unwrap_or(0.0)),
+            mount: Euler::new(self.roll_rad.unwrap_or(0.0), self.pitch_rad.unwrap_or(0.0), self.yaw_rad),
+            ceiling_height_m: self.ceiling_height_m?,
+            mark_size_m: self.mark_size_m,
+        })
+    }
+
+    /// The paper's abstract camera, when `m_per_px` is given.
+    pub fn abstract_model(&self) -> Option<CameraParams> {
+        Some(CameraParams {
+            m_per_px: self.m_per_px?,
+            mark_size_m: self.mark_size_m,
+            x_m: self.x_m,
+            y_m: self.y_m,
+            yaw_rad: self.yaw_rad,
+        })
+    }
 }
 
 /// One `[[marks]]` entry: a ceiling mark of the map, Eq. (27).
@@ -399,7 +470,17 @@ pub mod ranges {
     pub const M_PER_PX: (f64, f64) = (1e-6, 1.0);
     /// `[camera] mark_size_m`.
     pub const MARK_SIZE_M: (f64, f64) = (1e-3, 10.0);
-    /// `[camera] x_m`, `y_m`: a mount on the robot.
+    /// `[camera] width_px`, `height_px`.
+    pub const IMAGE_SIDE_PX: (f64, f64) = (1.0, 100_000.0);
+    /// `[camera] focal_px`: from a fish-eye's few pixels to a telephoto's.
+    pub const FOCAL_PX: (f64, f64) = (1.0, 1e6);
+    /// `[camera] cx_px`, `cy_px`: the principal point may lie off the image of a cropped sensor.
+    pub const PRINCIPAL_POINT_PX: (f64, f64) = (-1e5, 1e5);
+    /// `[camera] k1`, `k2`.
+    pub const DISTORTION: (f64, f64) = (-10.0, 10.0);
+    /// `[camera] ceiling_height_m`.
+    pub const CEILING_HEIGHT_M: (f64, f64) = (0.05, 1000.0);
+    /// `[camera] x_m`, `y_m`, `z_m`: a mount on the robot.
     pub const MOUNT_M: (f64, f64) = (-100.0, 100.0);
     /// Positions in the world (`[[marks]]`, `[initial]`): 10 000 km, enough for projected
     /// coordinates (UTM northings reach 10⁷ m).
@@ -410,6 +491,72 @@ pub mod ranges {
     pub const INITIAL_RMS_M: (f64, f64) = (0.0, 1e6);
     /// `[initial] roll_pitch_rms_rad`, `yaw_rms_rad`.
     pub const INITIAL_RMS_RAD: (f64, f64) = (0.0, 2.0 * PI);
+}
+
+/// `[camera]`: one of the two models, complete, every key in range.
+fn validate_camera(cam: &CameraSection, c: &Check<'_>) -> Result<(), LogError> {
+    use ranges as r;
+    c.within("camera", "mark_size_m", cam.mark_size_m, r::MARK_SIZE_M)?;
+    c.within("camera", "x_m", cam.x_m, r::MOUNT_M)?;
+    c.within("camera", "y_m", cam.y_m, r::MOUNT_M)?;
+    c.within("camera", "yaw_rad", cam.yaw_rad, r::ANGLE_RAD)?;
+    let pinhole_keys: [(&str, Option<f64>, (f64, f64)); 11] = [
+        ("z_m", cam.z_m, r::MOUNT_M),
+        ("roll_rad", cam.roll_rad, r::ANGLE_RAD),
+        ("pitch_rad", cam.pitch_rad, r::ANGLE_RAD),
+        ("width_px", cam.width_px.map(f64::from), r::IMAGE_SIDE_PX),
+        ("height_px", cam.height_px.map(f64::from), r::IMAGE_SIDE_PX),
+        ("focal_px", cam.focal_px, r::FOCAL_PX),
+        ("cx_px", cam.cx_px, r::PRINCIPAL_POINT_PX),
+        ("cy_px", cam.cy_px, r::PRINCIPAL_POINT_PX),
+        ("k1", cam.k1, r::DISTORTION),
+        ("k2", cam.k2, r::DISTORTION),
+        ("ceiling_height_m", cam.ceiling_height_m, r::CEILING_HEIGHT_M),
+    ];
+    for (key, v, range) in pinhole_keys {
+        if let Some(v) = v {
+            c.within("camera", key, v, range)?;
+        }
+    }
+    match (cam.m_per_px, cam.focal_px) {
+        (Some(m), None) => {
+            c.within("camera", "m_per_px", m, r::M_PER_PX)?;
+            if let Some((key, _, _)) = pinhole_keys.iter().find(|k| k.1.is_some()) {
+                return Err(c.err(
+                    "camera",
+                    key,
+                    "a key of the pinhole model beside m_per_px (the abstract model): give focal_px and the pinhole keys, or m_per_px alone".into(),
+                ));
+            }
+        }
+        (None, Some(_)) => {
+            let required = [
+                ("width_px", cam.width_px.is_some()),
+                ("height_px", cam.height_px.is_some()),
+                ("cx_px", cam.cx_px.is_some()),
+                ("cy_px", cam.cy_px.is_some()),
+                ("ceiling_height_m", cam.ceiling_height_m.is_some()),
+            ];
+            if let Some((key, _)) = required.iter().find(|k| !k.1) {
+                return Err(c.err("camera", "focal_px", format!("the pinhole model needs `{key}` too")));
+            }
+        }
+        (Some(_), Some(_)) => {
+            return Err(c.err(
+                "camera",
+                "m_per_px",
+                "both m_per_px (the abstract model) and focal_px (the pinhole model): keep one".into(),
+            ));
+        }
+        (None, None) => {
+            return Err(c.err(
+                "camera",
+                "mark_size_m",
+                "neither m_per_px (the abstract model) nor focal_px (the pinhole model) is given".into(),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The 1-based line of the header of the `k`-th (0-based) `[[section]]` entry.
@@ -575,11 +722,7 @@ impl RobotConfig {
             c.within("landmarks", "heading_rms_rad", l.heading_rms_rad, r::FIX_RMS_RAD)?;
         }
         if let Some(cam) = &self.camera {
-            c.within("camera", "m_per_px", cam.m_per_px, r::M_PER_PX)?;
-            c.within("camera", "mark_size_m", cam.mark_size_m, r::MARK_SIZE_M)?;
-            c.within("camera", "x_m", cam.x_m, r::MOUNT_M)?;
-            c.within("camera", "y_m", cam.y_m, r::MOUNT_M)?;
-            c.within("camera", "yaw_rad", cam.yaw_rad, ranges::ANGLE_RAD)?;
+            validate_camera(cam, c)?;
         }
         let mut ids = std::collections::BTreeMap::new();
         for (k, m) in self.marks.iter().enumerate() {

@@ -1,0 +1,237 @@
+//! Ceiling landmarks from camera images (docs/landmarks.md): the detector on rendered frames,
+//! tilt-aware fixes against the vertical-camera model, `locfuse detect` on bad input.
+//! See: issue 16.
+
+use std::f64::consts::PI;
+
+use locfuse::camera::{Detector, tag_image};
+use locfuse::run::measurement;
+use locfuse::setup::{Method, estimator, stream_params};
+use locfuse::simulate::robot_config;
+use locfuse_core::camera::{PinholeCamera, Tilt, mark_point};
+use locfuse_core::fusion::angle_diff;
+use locfuse_core::landmark::Mark;
+use locfuse_core::mse_fusion::Variant;
+use locfuse_core::pose::{Euler, rotation_from_euler};
+use locfuse_core::{Measurement, SensorSet, Stream};
+use locfuse_sim::camera::{RenderParams, Renderer};
+use locfuse_sim::{Event, LandmarkMode, Scenario, SimConfig, Simulator};
+use nalgebra::Vector3;
+
+use crate::util::locfuse;
+
+fn camera(mark_size_m: f64) -> PinholeCamera {
+    PinholeCamera {
+        width_px: 640,
+        height_px: 480,
+        focal_px: 415.7,
+        cx_px: 319.5,
+        cy_px: 239.5,
+        k1: 0.0,
+        k2: 0.0,
+        position_m: Vector3::new(0.05, 0.0, -0.1),
+        mount: Euler::new(PI, 0.0, 0.0),
+        ceiling_height_m: 2.2,
+        mark_size_m,
+    }
+}
+
+/// A low-discrepancy sequence in [0, 1): frame `k`, coordinate `d`.
+fn spread(k: usize, d: usize) -> f64 {
+    let a = [0.754_877_666, 0.569_840_291, 0.618_033_988, 0.414_213_562, 0.732_050_808][d];
+    (0.5 + a * (k as f64 + 1.0)).fract()
+}
+
+/// The shortest side of the mark's black square in the image (px), if wholly in view.
+fn side_px(cam: &PinholeCamera, att: Euler, pos: &Vector3<f64>, mark: &Mark) -> Option<f64> {
+    let r = rotation_from_euler(att);
+    let h = 0.5 * cam.mark_size_m;
+    let c: Vec<(f64, f64)> = [(-h, -h), (h, -h), (h, h), (-h, h)]
+        .iter()
+        .map(|&(a, b)| cam.pixel_of_world_point(&r, pos, &mark_point(mark, a, b, cam.ceiling_height_m)))
+        .collect::<Option<_>>()?;
+    c.iter().all(|&(u, v)| cam.in_image(u, v)).then_some(())?;
+    (0..4).map(|i| (c[i].0 - c[(i + 1) % 4].0).hypot(c[i].1 - c[(i + 1) % 4].1)).reduce(f64::min)
+}
+
+/// Detection rate, centre RMS (px) and angle RMS (rad) of the detector on `frames` rendered
+/// frames of one tag from spread poses (tilts up to 10°), against the camera model's exact
+/// projection.
+fn detector_on_rendered_frames(params: RenderParams, frames: usize) -> (f64, f64, f64) {
+    let cam = camera(0.22);
+    let mark = Mark { id: 42, x_m: 1.0, y_m: -2.0, yaw_rad: 0.6 };
+    let mut renderer = Renderer::new(cam, vec![(mark, tag_image(42).expect("a tag36h11 id"))], params, 9);
+    let mut detector = Detector::new().expect("a detector");
+    let (mut n, mut found, mut e_centre, mut e_angle) = (0u32, 0u32, 0.0, 0.0);
+    for k in 0..frames {
+        let tilt = 10f64.to_radians();
+        let att = Euler::new(
+            tilt * (2.0 * spread(k, 0) - 1.0),
+            tilt * (2.0 * spread(k, 1) - 1.0),
+            PI * (2.0 * spread(k, 2) - 1.0),
+        );
+        let pos = Vector3::new(
+            mark.x_m + 0.5 * (2.0 * spread(k, 3) - 1.0),
+            mark.y_m + 0.5 * (2.0 * spread(k, 4) - 1.0),
+            0.0,
+        );
+        if side_px(&cam, att, &pos, &mark).is_none_or(|s| s < 40.0) {
+            continue;
+        }
+        n += 1;
+        let truth = cam.detection_of_mark(att, &pos, &mark).expect("in view");
+        let img = renderer.render(att, &pos);
+        if let Some(d) = detector.detect(&img).expect("a frame").iter().find(|d| d.id == 42) {
+            found += 1;
+            e_centre += (d.u_px - truth.u_px).powi(2) + (d.v_px - truth.v_px).powi(2);
+            e_angle += angle_diff(d.psi_rad, truth.psi_rad).powi(2);
+        }
+    }
+    assert!(
+        n as usize >= frames / 2,
+        "only {n} of {frames} frames have the tag wholly in view, with a side of 40 px"
+    );
+    let f = f64::from(found);
+    (f / f64::from(n), (e_centre / f).sqrt(), (e_angle / f).sqrt())
+}
+
+#[test]
+fn the_detector_meets_the_targets_on_noise_free_frames() {
+    let (rate, centre_px, angle_rad) =
+        detector_on_rendered_frames(RenderParams { noise_rms: 0.0, ..RenderParams::default() }, 24);
+    println!(
+        "noise-free: detected {:.1} %, centre RMS {centre_px:.3} px, angle RMS {:.3}°",
+        100.0 * rate,
+        angle_rad.to_degrees()
+    );
+    assert!(rate >= 0.99, "{rate}");
+    assert!(centre_px <= 0.3, "{centre_px}");
+    assert!(angle_rad.to_degrees() <= 0.5, "{}", angle_rad.to_degrees());
+}
+
+#[test]
+fn the_detector_finds_tags_in_noisy_blurred_frames() {
+    let (rate, centre_px, angle_rad) = detector_on_rendered_frames(
+        RenderParams { noise_rms: 4.0, blur_px: 0.8, ..RenderParams::default() },
+        24,
+    );
+    println!(
+        "noise 4, blur 0.8 px: detected {:.1} %, centre RMS {centre_px:.3} px, angle RMS {:.3}°",
+        100.0 * rate,
+        angle_rad.to_degrees()
+    );
+    assert!(rate >= 0.99, "{rate}");
+    assert!(centre_px <= 0.5 && angle_rad.to_degrees() <= 1.0);
+}
+
+#[test]
+fn every_rendered_tag_id_reads_back() {
+    // The code-word table against the C library's own: tags rendered from the table decode
+    // to their ids (a few across the family).
+    let cam = camera(0.3);
+    let mut detector = Detector::new().unwrap();
+    for id in [0u32, 1, 17, 100, 299, 586] {
+        let mark = Mark { id, x_m: 0.0, y_m: 0.0, yaw_rad: 0.0 };
+        let params = RenderParams { noise_rms: 0.0, supersample: 2, ..RenderParams::default() };
+        let mut r = Renderer::new(cam, vec![(mark, tag_image(id).unwrap())], params, 1);
+        let img = r.render(Euler::new(0.0, 0.0, 0.3), &Vector3::zeros());
+        let ids: Vec<u32> = detector.detect(&img).unwrap().iter().map(|d| d.id).collect();
+        assert_eq!(ids, [id]);
+    }
+    assert!(tag_image(587).is_none());
+}
+
+/// Horizontal RMS error (m) of the fixes from each sighting of a hills run, with the
+/// estimator's roll and pitch and with the vertical-camera assumption.
+fn fix_errors_on_hills() -> (f64, f64) {
+    let mut cfg = SimConfig::new(Scenario::Hills, 60.0);
+    cfg.landmark_mode = LandmarkMode::Camera;
+    cfg.mark_size_m = 0.25;
+    let mut sim = Simulator::new(&cfg, 4);
+    let robot = robot_config(&sim);
+    let cam = cfg.pinhole();
+    let est = estimator(&robot, Method::Mse(Variant::Consistent)).expect("valid parameters");
+    let mut stream = Stream::new(est, stream_params(&robot, SensorSet::ALL));
+    let (mut n, mut tilted, mut level) = (0.0, 0.0, 0.0);
+    while let Some(e) = sim.next_event() {
+        let m = match e {
+            Event::Frame { t_nanos, position_m, attitude } => {
+                let Some(d) = cam.ideal_detection(attitude, &position_m, sim.marks()) else { continue };
+                let mark = *sim.marks().iter().find(|m| m.id == d.id).expect("a mark of the map");
+                let p = stream.pose();
+                let z_m = p.position_m.z;
+                let t = Tilt {
+                    roll_rad: p.attitude.roll_rad,
+                    pitch_rad: p.attitude.pitch_rad,
+                    z_m,
+                    ..Tilt::default()
+                };
+                let err = |f: locfuse_core::landmark::LandmarkFix| {
+                    (f.x_m - position_m.x).powi(2) + (f.y_m - position_m.y).powi(2)
+                };
+                tilted += err(cam.fix(&d, &mark, &t).expect("a fix"));
+                level += err(cam.fix(&d, &mark, &Tilt { z_m, ..Tilt::default() }).expect("a fix"));
+                n += 1.0;
+                (t_nanos, Measurement::Sighting { mark, detection: d })
+            }
+            e => match measurement(&sim, &e) {
+                Some(m) => m,
+                None => continue,
+            },
+        };
+        let _ = stream.push(m.0, &m.1, |_| ());
+    }
+    assert!(n > 40.0, "{n} sightings");
+    ((tilted / n).sqrt(), (level / n).sqrt())
+}
+
+#[test]
+fn tilt_aware_fixes_beat_the_vertical_camera_on_hills() {
+    let (tilted_m, level_m) = fix_errors_on_hills();
+    println!(
+        "hills fixes: tilt-aware {:.1} mm RMS, vertical camera {:.1} mm RMS ({:.1}×)",
+        1e3 * tilted_m,
+        1e3 * level_m,
+        level_m / tilted_m
+    );
+    assert!(level_m >= 3.0 * tilted_m, "{tilted_m} {level_m}");
+}
+
+#[test]
+fn detect_reports_bad_frames_and_goes_on_and_fuse_detects_by_itself() {
+    let dir = crate::util::simulated_log("4", &["--camera", "--set", "mark_size=0.25"]);
+    let d = dir.path();
+    let cam = d.join("camera");
+    // A missing image, one listed twice, an unreadable one.
+    std::fs::write(cam.join("broken.png"), b"not a png").unwrap();
+    let mut list = std::fs::read_to_string(cam.join("frames.csv")).unwrap();
+    list.push_str("10.0,missing.png\n11.0,000001.png\n12.0,broken.png\nnot-a-time,000002.png\n");
+    std::fs::write(cam.join("frames.csv"), list).unwrap();
+    // A tag not in the map: drop every mark from robot.toml but one.
+    let robot = std::fs::read_to_string(d.join("robot.toml")).unwrap();
+    let first_mark = robot.find("[[marks]]").unwrap();
+    let kept = robot[..first_mark].to_owned() + "[[marks]]\nid = 1\nx_m = -2.0\ny_m = -2.0\nyaw_rad = 0.0\n";
+    let initial = &robot[robot.find("[initial]").unwrap()..];
+    std::fs::write(d.join("robot.toml"), kept + "\n" + initial).unwrap();
+    let o = locfuse(&["detect", d.to_str().unwrap()], None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(!err.contains("panicked"));
+    assert!(err.contains("frames.csv:7:") && err.contains("missing.png: cannot open the image"), "{err}");
+    assert!(err.contains("frames.csv:8: column `file`: 000001.png is listed twice"), "{err}");
+    assert!(err.contains("frames.csv:9:") && err.contains("broken.png: not a readable PNG"), "{err}");
+    assert!(err.contains("frames.csv:10: column `t`"), "{err}");
+    assert!(err.contains("is not in robot.toml's [[marks]]; detection dropped"), "{err}");
+    // Nothing is fused from a map that lacks the seen tags, but the run goes on; with the map
+    // back, `fuse` detects by itself when markers.csv is missing.
+    std::fs::write(d.join("robot.toml"), robot).unwrap();
+    std::fs::remove_file(d.join("markers.csv")).unwrap();
+    let out = d.join("est.csv");
+    let o = locfuse(&["fuse", d.to_str().unwrap(), "--out", out.to_str().unwrap()], None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("detecting the marks first"), "{err}");
+    let markers = std::fs::read_to_string(d.join("markers.csv")).unwrap();
+    assert!(markers.starts_with("t,id,u,v,psi,u0,v0") && markers.lines().count() >= 5, "{markers}");
+    assert!(err.contains("landmarks 5 used"), "{err}");
+}
