@@ -327,6 +327,11 @@ enum Command {
         /// directory (not timed): decoding alone and the whole import with its files.
         #[arg(long, value_name = "N")]
         ros_import: Option<u64>,
+        /// Instead: time `locfuse detect`'s AprilTag detector on N rendered 640×480 frames of a
+        /// tag36h11 tag 52 px wide (pixel noise 2, blur 0.8 px; rendering not timed), single
+        /// threaded: the median and the slowest frame.
+        #[arg(long, value_name = "N")]
+        detect: Option<usize>,
     },
 }
 
@@ -457,10 +462,13 @@ fn run() -> Result<ExitCode> {
         Command::Reproduce { trajectories, duration, seed, record, json, plots, set, threads } => {
             reproduce(trajectories, duration, seed, record, json, plots, set, threads)
         }
-        Command::Bench { duration, method, repeat, seed, json, ros_import } => match ros_import {
-            Some(n) => bench_ros_import(n, repeat, json),
-            None => bench(duration, method, repeat, seed, json),
-        },
+        Command::Bench { duration, method, repeat, seed, json, ros_import, detect } => {
+            match (ros_import, detect) {
+                (Some(n), _) => bench_ros_import(n, repeat, json),
+                (None, Some(n)) => bench_detect(n, seed, json),
+                (None, None) => bench(duration, method, repeat, seed, json),
+            }
+        }
         Command::Fuse {
             dir,
             method,
@@ -656,6 +664,32 @@ fn reproduce(
     if let Some(dir) = plots {
         let files = locfuse::plots::write_all(&dir, &report, &opts)?;
         eprintln!("wrote {} plots into {}", files.len(), dir.display());
+    }
+    Ok(())
+}
+
+fn bench_detect(n: usize, seed: u64, json: bool) -> Result<()> {
+    if n == 0 {
+        bail!("--detect must be at least 1");
+    }
+    eprintln!("rendering {n} frames (not timed)…");
+    let frames = locfuse::camera::bench_frames(n, seed);
+    let mut detector = locfuse::camera::Detector::new().map_err(|e| anyhow::anyhow!(e))?;
+    let (mut ms, mut found) = (Vec::with_capacity(n), 0usize);
+    for f in &frames {
+        let t0 = std::time::Instant::now();
+        let d = detector.detect(f).map_err(|e| anyhow::anyhow!(e))?;
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        found += usize::from(!d.is_empty());
+    }
+    ms.sort_by(f64::total_cmp);
+    let (median, max) = (ms[ms.len() / 2], ms[ms.len() - 1]);
+    if json {
+        println!("{{\"frames\":{n},\"with_a_tag\":{found},\"median_ms\":{median},\"max_ms\":{max}}}");
+    } else {
+        println!(
+            "detect: {n} frames of 640×480, a tag found in {found}; {median:.2} ms per frame (median), {max:.2} ms the slowest"
+        );
     }
     Ok(())
 }

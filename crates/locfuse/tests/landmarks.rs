@@ -20,19 +20,14 @@ use nalgebra::Vector3;
 
 use crate::util::locfuse;
 
+/// The simulator's camera (640×480, 60° across the height, looking up), mounted 10 cm above
+/// and 5 cm ahead of the body origin, 2.2 m under the ceiling.
 fn camera(mark_size_m: f64) -> PinholeCamera {
     PinholeCamera {
-        width_px: 640,
-        height_px: 480,
-        focal_px: 415.7,
-        cx_px: 319.5,
-        cy_px: 239.5,
-        k1: 0.0,
-        k2: 0.0,
         position_m: Vector3::new(0.05, 0.0, -0.1),
-        mount: Euler::new(PI, 0.0, 0.0),
         ceiling_height_m: 2.2,
         mark_size_m,
+        ..SimConfig::new(Scenario::Flat, 1.0).pinhole()
     }
 }
 
@@ -234,4 +229,38 @@ fn detect_reports_bad_frames_and_goes_on_and_fuse_detects_by_itself() {
     let markers = std::fs::read_to_string(d.join("markers.csv")).unwrap();
     assert!(markers.starts_with("t,id,u,v,psi,u0,v0") && markers.lines().count() >= 5, "{markers}");
     assert!(err.contains("landmarks 5 used"), "{err}");
+}
+
+#[test]
+fn a_bad_camera_section_is_an_error_naming_key_and_line() {
+    let dir = crate::util::simulated_log("2", &["--camera"]);
+    let d = dir.path();
+    let robot = std::fs::read_to_string(d.join("robot.toml")).unwrap();
+    let line_of = |key: &str| robot.lines().position(|l| l.starts_with(&format!("{key} ="))).unwrap() + 1;
+    for (edit, expected) in [
+        (
+            robot.replacen("focal_px = ", "focal_px = -", 1),
+            format!("robot.toml:{}: key `camera.focal_px`", line_of("focal_px")),
+        ),
+        (
+            robot.replacen("ceiling_height_m = 2.0", "ceiling_height_m = 1e9", 1),
+            "key `camera.ceiling_height_m`: 1000000000 is out of range".to_owned(),
+        ),
+        (robot.replacen("cx_px = 319.5\n", "", 1), "the pinhole model needs `cx_px` too".to_owned()),
+        (
+            robot.replacen("[camera]\n", "[camera]\nm_per_px = 0.003\n", 1),
+            "both m_per_px (the abstract model) and focal_px".to_owned(),
+        ),
+        (robot.replacen("k1 = 0.0", "k1 = 1e6", 1), "key `camera.k1`".to_owned()),
+    ] {
+        std::fs::write(d.join("robot.toml"), edit).unwrap();
+        let err = crate::util::fails(&[
+            "fuse",
+            d.to_str().unwrap(),
+            "--no-check",
+            "--out",
+            d.join("e.csv").to_str().unwrap(),
+        ]);
+        assert!(err.contains(&expected), "{expected}\n{err}");
+    }
 }

@@ -276,6 +276,37 @@ impl Detector {
     }
 }
 
+/// `n` frames for `locfuse bench --detect`: a 640×480 upward camera 2 m under the ceiling, one
+/// tag36h11 tag 0.25 m wide (52 px), poses spread over ±0.5 m, any heading and tilts up to 5°,
+/// pixel noise 2 and a 0.8 px blur, from `seed`.
+pub fn bench_frames(n: usize, seed: u64) -> Vec<GreyImage> {
+    use locfuse_core::Euler;
+    use locfuse_core::landmark::Mark;
+    use nalgebra::Vector3;
+    // The simulator's camera: 640×480, 60° across the height, looking up, 2 m under the ceiling.
+    let cam = locfuse_core::camera::PinholeCamera {
+        mark_size_m: 0.25,
+        ..locfuse_sim::SimConfig::new(locfuse_sim::Scenario::Flat, 1.0).pinhole()
+    };
+    let mark = Mark { id: 3, x_m: 0.0, y_m: 0.0, yaw_rad: 0.4 };
+    let Some(tag) = tag_image(mark.id) else { return Vec::new() };
+    let params = locfuse_sim::camera::RenderParams { noise_rms: 2.0, blur_px: 0.8, ..Default::default() };
+    let mut r = locfuse_sim::camera::Renderer::new(cam, vec![(mark, tag)], params, seed);
+    // An additive recurrence: evenly spread, deterministic poses.
+    let spread = |k: usize, a: f64| (0.5 + a * (k as f64 + 1.0)).fract() * 2.0 - 1.0;
+    (0..n)
+        .map(|k| {
+            let tilt = 5f64.to_radians();
+            let att = Euler::new(
+                tilt * spread(k, 0.7549),
+                tilt * spread(k, 0.5698),
+                std::f64::consts::PI * spread(k, 0.618),
+            );
+            r.render(att, &Vector3::new(0.5 * spread(k, 0.4142), 0.5 * spread(k, 0.7320), 0.0))
+        })
+        .collect()
+}
+
 /// A decision margin below this is not trusted: the detection is reported and dropped.
 pub const MIN_DECISION_MARGIN: f64 = 30.0;
 

@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Ceiling landmarks from camera frames, end to end (docs/landmarks.md): simulate with rendered
+# frames, detect, fuse, evaluate.
+#
+#   scripts/landmarks.sh [SEED] [DURATION_S]
+#
+# flat:  position RMSE with the marks detected in the frames, against the same run fused with
+#        the simulator's ideal detections (camera/ideal_markers.csv, the exact projections) at
+#        the same rate;
+# hills: position RMSE with tilt-aware fixes, against the vertical-camera model
+#        (fuse --level-camera), both from the detected marks.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seed=${1:-3}
+duration=${2:-100}
+cargo build --release --quiet --locked -p locfuse
+bin=target/release/locfuse
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+rmse() { "$bin" eval --truth "$1/ground_truth.csv" --estimate "$2" --json | python3 -c 'import json,sys; d=json.load(sys.stdin); print("%.2f" % (d["rmse_xyz_m"] * 1e3))'; }
+for scenario in flat hills; do
+  d=$work/$scenario
+  "$bin" simulate --scenario "$scenario" --duration "$duration" --seed "$seed" --camera --set mark_size=0.25 --out "$d" 2>/dev/null
+  "$bin" detect "$d" 2>&1 | tail -1
+  "$bin" fuse "$d" --out "$work/$scenario-detected.csv" 2>/dev/null
+  detected=$(rmse "$d" "$work/$scenario-detected.csv")
+  if [ "$scenario" = flat ]; then
+    ideal=$work/ideal
+    mkdir "$ideal"
+    cp "$d"/*.csv "$d/robot.toml" "$ideal/"
+    cp "$d/camera/ideal_markers.csv" "$ideal/markers.csv"
+    "$bin" fuse "$ideal" --out "$work/flat-ideal.csv" 2>/dev/null
+    ideal_rmse=$(rmse "$d" "$work/flat-ideal.csv")
+    echo "flat: position RMSE $detected mm with detected marks, $ideal_rmse mm with ideal detections (ratio $(python3 -c "print('%.2f' % ($detected / $ideal_rmse))"))"
+  else
+    "$bin" fuse "$d" --level-camera --out "$work/hills-level.csv" 2>/dev/null
+    level=$(rmse "$d" "$work/hills-level.csv")
+    echo "hills: position RMSE $detected mm with tilt-aware fixes, $level mm with the vertical-camera model (ratio $(python3 -c "print('%.2f' % ($level / $detected))"))"
+  fi
+done
