@@ -38,3 +38,26 @@ for scenario in flat hills; do
     echo "hills: position RMSE $detected mm with tilt-aware fixes, $level mm with the vertical-camera model (ratio $(python3 -c "print('%.2f' % ($level / $detected))"))"
   fi
 done
+# distortion: detected centres and angles against the camera model's exact projections
+# (camera/ideal_markers.csv) on frames of a barrel-distorted lens.
+d=$work/distorted
+"$bin" simulate --scenario flat --duration "$duration" --seed "$seed" --camera --set mark_size=0.25 \
+  --set camera_k1=-0.25 --set camera_k2=0.05 --out "$d" 2>/dev/null
+"$bin" detect "$d" 2>/dev/null
+python3 - "$d" <<'PY'
+import csv, math, sys
+d = sys.argv[1]
+det = {(r["t"], r["id"]): r for r in csv.DictReader(open(f"{d}/markers.csv"))}
+ideal = list(csv.DictReader(open(f"{d}/camera/ideal_markers.csv")))
+e2 = a2 = 0.0
+n = 0
+for r in ideal:
+    m = det.get((r["t"], r["id"]))
+    if m is None:
+        continue
+    n += 1
+    e2 += (float(m["u"]) - float(r["u"])) ** 2 + (float(m["v"]) - float(r["v"])) ** 2
+    a2 += ((float(m["psi"]) - float(r["psi"]) + math.pi) % (2 * math.pi) - math.pi) ** 2
+print(f"distorted (k1 = -0.25, k2 = 0.05): {n} of {len(ideal)} ideal detections found; "
+      f"centre RMS {math.sqrt(e2 / n):.3f} px, angle RMS {math.degrees(math.sqrt(a2 / n)):.3f} deg")
+PY

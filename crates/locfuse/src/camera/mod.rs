@@ -72,15 +72,16 @@ pub fn write_png(path: &Path, img: &GreyImage) -> Result<(), LogError> {
     result.map_err(io)
 }
 
-/// Read an 8-bit PNG, grey or colour (RGB, RGBA, grey with alpha: converted to grey by the
-/// Rec. 601 luma weights; alpha ignored).
+/// Read a PNG, grey or colour (RGB, RGBA, grey with alpha: converted to grey by the Rec. 601
+/// luma weights; alpha ignored); 16-bit samples keep their high byte, palettes and fewer bits
+/// are expanded.
 ///
 /// # Errors
 /// A missing or unreadable file, a PNG that is not 8-bit, or a palette image, in words.
 pub fn read_png(path: &Path) -> Result<GreyImage, String> {
     let file = std::fs::File::open(path).map_err(|e| format!("cannot open the image: {e}"))?;
     let mut dec = png::Decoder::new(std::io::BufReader::new(file));
-    dec.set_transformations(png::Transformations::EXPAND);
+    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
     let mut reader = dec.read_info().map_err(|e| format!("not a readable PNG: {e}"))?;
     let size = reader.output_buffer_size().ok_or("the PNG is too large")?;
     let mut buf = vec![0u8; size];
@@ -93,7 +94,7 @@ pub fn read_png(path: &Path) -> Result<GreyImage, String> {
         png::ColorType::GrayscaleAlpha => 2,
         png::ColorType::Rgb => 3,
         png::ColorType::Rgba => 4,
-        png::ColorType::Indexed => return Err("a palette PNG; 8-bit grey or RGB is needed".into()),
+        png::ColorType::Indexed => return Err("a palette PNG that could not be expanded".into()),
     };
     let data = buf[..info.buffer_size()]
         .chunks_exact(channels)
@@ -308,7 +309,7 @@ pub fn bench_frames(n: usize, seed: u64) -> Vec<GreyImage> {
 }
 
 /// A decision margin below this is not trusted: the detection is reported and dropped.
-pub const MIN_DECISION_MARGIN: f64 = 30.0;
+pub const MIN_DECISION_MARGIN: f64 = 20.0;
 
 /// What `detect` did.
 #[derive(Clone, Debug, Default)]
