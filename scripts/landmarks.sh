@@ -8,7 +8,8 @@
 #        the simulator's ideal detections (camera/ideal_markers.csv, the exact projections) at
 #        the same rate;
 # hills: position RMSE with tilt-aware fixes, against the vertical-camera model
-#        (fuse --level-camera), both from the detected marks.
+#        (fuse --level-camera), both from the detected marks, with frames at 1 Hz and at 5 Hz;
+# distorted: the detector on frames of a barrel-distorted lens.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seed=${1:-3}
@@ -18,12 +19,15 @@ bin=target/release/locfuse
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 rmse() { "$bin" eval --truth "$1/ground_truth.csv" --estimate "$2" --json | python3 -c 'import json,sys; d=json.load(sys.stdin); print("%.2f" % (d["rmse_xyz_m"] * 1e3))'; }
-for scenario in flat hills; do
-  d=$work/$scenario
-  "$bin" simulate --scenario "$scenario" --duration "$duration" --seed "$seed" --camera --set mark_size=0.25 --out "$d" 2>/dev/null
+for run in flat:1 hills:1 hills:5; do
+  scenario=${run%:*}
+  rate=${run#*:}
+  d=$work/$scenario-$rate
+  "$bin" simulate --scenario "$scenario" --duration "$duration" --seed "$seed" --camera --set mark_size=0.25 \
+    --set landmark_rate="$rate" --out "$d" 2>/dev/null
   "$bin" detect "$d" 2>&1 | tail -1
-  "$bin" fuse "$d" --out "$work/$scenario-detected.csv" 2>/dev/null
-  detected=$(rmse "$d" "$work/$scenario-detected.csv")
+  "$bin" fuse "$d" --out "$d-detected.csv" 2>/dev/null
+  detected=$(rmse "$d" "$d-detected.csv")
   if [ "$scenario" = flat ]; then
     ideal=$work/ideal
     mkdir "$ideal"
@@ -33,9 +37,9 @@ for scenario in flat hills; do
     ideal_rmse=$(rmse "$d" "$work/flat-ideal.csv")
     echo "flat: position RMSE $detected mm with detected marks, $ideal_rmse mm with ideal detections (ratio $(python3 -c "print('%.2f' % ($detected / $ideal_rmse))"))"
   else
-    "$bin" fuse "$d" --level-camera --out "$work/hills-level.csv" 2>/dev/null
-    level=$(rmse "$d" "$work/hills-level.csv")
-    echo "hills: position RMSE $detected mm with tilt-aware fixes, $level mm with the vertical-camera model (ratio $(python3 -c "print('%.2f' % ($level / $detected))"))"
+    "$bin" fuse "$d" --level-camera --out "$d-level.csv" 2>/dev/null
+    level=$(rmse "$d" "$d-level.csv")
+    echo "hills, frames at $rate Hz: position RMSE $detected mm with tilt-aware fixes, $level mm with the vertical-camera model (ratio $(python3 -c "print('%.2f' % ($level / $detected))"))"
   fi
 done
 # distortion: detected centres and angles against the camera model's exact projections
