@@ -938,6 +938,42 @@ mod tests {
     }
 
     #[test]
+    fn mark_sightings_need_a_camera_and_a_ray_that_meets_the_ceiling() {
+        use crate::camera::{ImageDetection, PinholeCamera};
+        use crate::landmark::{LandmarkError, Mark};
+        let mark = Mark { id: 1, x_m: 0.5, y_m: 0.0, yaw_rad: 0.0 };
+        let det = ImageDetection { id: 1, u_px: 300.0, v_px: 200.0, psi_rad: 0.1 };
+        let m = Measurement::Sighting { mark, detection: det };
+        let up = PinholeCamera {
+            width_px: 640,
+            height_px: 480,
+            focal_px: 400.0,
+            cx_px: 319.5,
+            cy_px: 239.5,
+            k1: 0.0,
+            k2: 0.0,
+            position_m: Vector3::zeros(),
+            mount: Euler::new(core::f64::consts::PI, 0.0, 0.0),
+            ceiling_height_m: 2.0,
+            mark_size_m: 0.2,
+        };
+        let sensors = SensorSet::ALL;
+        let mut s = stream(Variant::Consistent, sensors, origin(1e-4));
+        assert_eq!(s.push(1, &m, |_| ()), Err(Rejection::NoFix { t_nanos: 1, reason: None }));
+        // A camera looking down at the floor: no fix.
+        let down = PinholeCamera { mount: Euler::default(), ..up };
+        let sp = StreamParams { camera: Some(down), ..stream_params() };
+        let mut s = Stream::new(MseFusion::new(params(Variant::Consistent), origin(1e-4)).unwrap(), sp);
+        let r = s.push(2, &m, |_| ());
+        assert_eq!(r, Err(Rejection::NoFix { t_nanos: 2, reason: Some(LandmarkError::RayMissesCeiling) }));
+        assert!(std::string::ToString::to_string(&r.unwrap_err()).contains("does not meet the ceiling"));
+        let sp = StreamParams { camera: Some(up), ..stream_params() };
+        let mut s = Stream::new(MseFusion::new(params(Variant::Consistent), origin(1e-4)).unwrap(), sp);
+        assert_eq!(s.push(3, &m, |_| ()), Ok(()));
+        assert_eq!(s.counts()[SensorKind::Landmarks as usize].used, 1);
+    }
+
+    #[test]
     fn a_gyro_bias_is_learned_at_rest_and_removed() {
         let bias = Vector3::new(0.004, -0.002, 0.009);
         let sp = StreamParams {
