@@ -33,6 +33,7 @@
 extern crate std;
 
 pub mod accel;
+pub mod attitude;
 pub mod ekf;
 pub mod estimator;
 pub mod frames;

@@ -26,6 +26,7 @@
 use nalgebra::Vector3;
 
 use crate::accel::{tilt_ignoring_own_accel, tilt_weighted_by_norm, tilt_with_own_accel};
+use crate::attitude::{Attitude, AttitudeParams, MagUse};
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
@@ -78,6 +79,10 @@ pub struct MseFusionParams {
     pub declination_rad: f64,
     /// Which reading of Algorithm 1. Default [`Variant::Consistent`].
     pub variant: Variant,
+    /// [`Variant::Consistent`] only: on steps without odometry, take roll, pitch and heading
+    /// from the quaternion attitude stage ([`crate::attitude`]) instead of Eqs. (32)–(50).
+    /// Default `true`.
+    pub attitude_stage: bool,
 }
 
 impl Default for MseFusionParams {
@@ -93,6 +98,7 @@ impl Default for MseFusionParams {
             mag_rms_ut: 2.0,
             declination_rad: 0.0,
             variant: Variant::Consistent,
+            attitude_stage: true,
         }
     }
 }
@@ -147,6 +153,17 @@ impl MseFusionParams {
         }
         Ok(())
     }
+
+    /// The settings of the attitude stage: the sensors' noise from these parameters, the
+    /// stage's own time constants at their defaults.
+    pub fn attitude_params(&self) -> AttitudeParams {
+        AttitudeParams {
+            gyro_rms_rad_per_s: self.gyro_rms_rad_per_s,
+            mag_rms_ut: self.mag_rms_ut,
+            declination_rad: self.declination_rad,
+            ..AttitudeParams::default()
+        }
+    }
 }
 
 /// Check an initial pose: finite values, MSEs ≥ 0 (+∞ allowed: unknown).
@@ -193,6 +210,10 @@ pub struct MseFusion {
     /// Position MSE from unobserved motion ([`StepInput::position_noise_m2`]) since the last
     /// landmark fix (m²).
     unobserved_m2: f64,
+    /// The attitude stage of steps without odometry ([`MseFusionParams::attitude_stage`]), and
+    /// whether a step with odometry left it behind the fused attitude.
+    stage: Attitude,
+    stage_stale: bool,
 }
 
 impl MseFusion {
@@ -211,6 +232,8 @@ impl MseFusion {
             m: Mat4::zeros(),
             gates: [Gate::default(); 3],
             unobserved_m2: 0.0,
+            stage: Attitude::new(p.attitude_params())?,
+            stage_stale: true,
         };
         s.set_pose(initial);
         Ok(s)
@@ -240,6 +263,47 @@ impl MseFusion {
             Euler::new(cap(ma.roll_rad), cap(ma.pitch_rad), cap(ma.yaw_rad)),
             pose.mse_position_m2.map(cap),
         );
+    }
+}
+
+/// Steps 1–4 without odometry: the attitude stage's roll, pitch and heading with their MSEs.
+/// After steps with odometry (`stale`), the stage first takes the fused attitude `prev`.
+fn stage_step(
+    stage: &mut Attitude,
+    stale: &mut bool,
+    prev: &PoseMse,
+    input: &StepInput,
+    fused: &mut SensorSet,
+) -> (Estimate, Estimate, Estimate) {
+    {
+        if *stale {
+            stage.reseed(prev.attitude, prev.mse_attitude_rad2.yaw_rad);
+            *stale = false;
+        }
+        let gyro = input.gyro_rad_per_s.as_ref();
+        let accel = input.accel_m_per_s2.as_ref();
+        let mag = input.mag.as_ref().map(|(b, _)| b);
+        if !stage.started() && accel.is_none() {
+            // Nothing to align the tilt with yet: carry the prior.
+            let a = prev.attitude;
+            let m = prev.mse_attitude_rad2;
+            return (
+                Estimate::new(a.roll_rad, m.roll_rad),
+                Estimate::new(a.pitch_rad, m.pitch_rad),
+                Estimate::new(a.yaw_rad, m.yaw_rad),
+            );
+        }
+        let mag_use = stage.update(input.t_nanos, input.dt_secs, gyro, accel, mag);
+        if gyro.is_some() {
+            *fused = fused.with(SensorKind::Gyro);
+        }
+        if accel.is_some() {
+            *fused = fused.with(SensorKind::Accel);
+        }
+        if mag_use == MagUse::Fused {
+            *fused = fused.with(SensorKind::Mag);
+        }
+        stage.angles()
     }
 }
 
@@ -322,12 +386,13 @@ impl MseFusion {
     /// committed (the state stays as it was) and gives `None`.
     #[expect(clippy::too_many_lines, reason = "the steps of Algorithm 1 in their order, with their gates")]
     fn advance(&mut self, input: &StepInput, check: bool) -> Option<SensorSet> {
-        let (gates, unobserved) = (self.gates, self.unobserved_m2);
+        let (gates, unobserved, stage) = (self.gates, self.unobserved_m2, (self.stage, self.stage_stale));
         let p = &self.p;
         let prev = self.pose;
         let dt = input.dt_secs;
         let mut fused = SensorSet::NONE;
         let paper = p.variant == Variant::Paper;
+        let use_stage = !paper && p.attitude_stage && input.wheels.is_none() && input.own_accel.is_none();
 
         // Step 1: odometry (17), (24) and gyro (32), (34), both from the last fused T.
         let mut mse_pos = prev.mse_position_m2;
@@ -345,7 +410,7 @@ impl MseFusion {
             fused = fused.with(SensorKind::Odometry);
             o
         });
-        let gyr = input.gyro_rad_per_s.map(|w| {
+        let gyr = input.gyro_rad_per_s.filter(|_| !use_stage).map(|w| {
             let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(p.gyro_rms_rad_per_s, dt));
             fused = fused.with(SensorKind::Gyro);
             Propagated::new(gyro::apply(&self.t, &w, dt), &self.t2, &self.m, &t_g, &m_g, paper)
@@ -375,6 +440,11 @@ impl MseFusion {
         let mut roll = Estimate::new(att.roll_rad, mse_att.roll_rad);
         let mut pitch = Estimate::new(att.pitch_rad, mse_att.pitch_rad);
         let mut yaw = Estimate::new(att.yaw_rad, mse_att.yaw_rad);
+        if use_stage {
+            (roll, pitch, yaw) = stage_step(&mut self.stage, &mut self.stage_stale, &prev, input, &mut fused);
+        } else {
+            self.stage_stale = true;
+        }
 
         // Step 3 (heading): γ_og = fuse(γ_o, γ_g), Eq. (57).
         if let (Some(o), Some(g)) = (&odo, &gyr) {
@@ -393,7 +463,7 @@ impl MseFusion {
 
         // Steps 2–3 (tilt): α_ao, β_ao by (64)–(66), or by (38), (40)–(44) when no odometry
         // gives the own acceleration; then α_aog, β_aog by (67)–(68).
-        if let Some(a) = input.accel_m_per_s2 {
+        if let Some(a) = input.accel_m_per_s2.filter(|_| !use_stage) {
             let (ra, pa) = accel_tilt(p, &a, input.own_accel.as_ref(), roll, pitch);
             let (er, ep) = (angle_diff(ra.value, roll.value), angle_diff(pa.value, pitch.value));
             let d2 = if paper { 0.0 } else { er * er / (ra.mse + roll.mse) + ep * ep / (pa.mse + pitch.mse) };
@@ -414,7 +484,7 @@ impl MseFusion {
         let yaw_rate = if dt > 0.0 { angle_diff(yaw.value, prev.attitude.yaw_rad) / dt } else { 0.0 };
 
         // Step 4: the magnetometer, tilt-compensated with α_aog, β_aog; aged by (51).
-        if let Some((b, age)) = input.mag {
+        if let Some((b, age)) = input.mag.filter(|_| !use_stage) {
             let ym =
                 mag::heading_sc(&b, sc_roll, sc_pitch, roll.mse, pitch.mse, p.mag_rms_ut, p.declination_rad);
             let ym = aged(ym, yaw_rate, age);
@@ -464,6 +534,9 @@ impl MseFusion {
                     self.unobserved_m2 = 0.0;
                     (pos.x, pos.y, mse_pos.x, mse_pos.y) = (x.value, y.value, x.mse, y.mse);
                     yaw = fuse2_angle(yaw, fyaw);
+                    if use_stage {
+                        self.stage.set_heading(yaw);
+                    }
                     fused = fused.with(SensorKind::Landmarks);
                 }
             }
@@ -479,7 +552,7 @@ impl MseFusion {
             mse_attitude_rad2: Euler::new(roll.mse, pitch.mse, yaw.mse),
         };
         if check && !pose.is_finite() {
-            (self.gates, self.unobserved_m2) = (gates, unobserved);
+            (self.gates, self.unobserved_m2, (self.stage, self.stage_stale)) = (gates, unobserved, stage);
             return None;
         }
         self.rebuild(pose, &sc);

@@ -1,0 +1,500 @@
+//! An attitude stage for real IMUs, beyond the paper: a quaternion attitude (no Euler
+//! singularity) from gyro, accelerometer and magnetometer, with online gyro bias estimation and
+//! magnetic disturbance rejection. The default method ([`crate::mse_fusion::Variant::Consistent`])
+//! takes its roll, pitch and heading, with their MSEs, on steps without odometry.
+//!
+//! The ideas are those published for VQF (D. Laidig, T. Seel, "VQF: Highly accurate IMU
+//! orientation estimation with bias estimation and magnetic disturbance rejection", Information
+//! Fusion 91, 2023); the code is ours and simpler. The orientation is `q = q_c · q_g`:
+//!
+//! 1. **Strapdown**: `q_g` (body FRD → an almost-inertial frame I) integrates the bias-corrected
+//!    gyro exactly (`q_g ← q_g · exp(ω·Δt/2)`), the first-order step of Eq. (33) made exact.
+//! 2. **Tilt**: the specific force is rotated into I, where the body's own acceleration of a
+//!    bounded velocity averages out, and low-pass filtered there (second-order Butterworth, time
+//!    constant [`AttitudeParams::tau_accel_s`]). Each step, `q_c` (I → world NED) is turned by the
+//!    smallest rotation that makes the filtered vector point up (`[0, 0, −1]` in NED): a rotation
+//!    about a horizontal axis, which leaves the heading alone. Unlike Eqs. (38)–(44), no bound on
+//!    the own acceleration is needed: the filter removes it whatever its size, as long as the
+//!    velocity stays bounded.
+//! 3. **Heading**: the field rotated into the world by `q` should point north: its horizontal
+//!    direction is the heading error, of which a share `Δt/τ_mag` is removed each sample by a
+//!    rotation about the vertical only (so the magnetometer never touches the tilt).
+//! 4. **Gyro bias**: at rest (gyro below 2 °/s and the specific force within 0.5 m/s² of its
+//!    low-pass value for 1.5 s) the bias is the low-pass mean of the gyro; in motion, the
+//!    corrections of steps 2 and 3, expressed in the body frame and divided by
+//!    [`AttitudeParams::tau_bias_s`], are added to it (an integral term). No initial rest is
+//!    needed: tilt observes the horizontal axes, the magnetometer the vertical one.
+//! 5. **Magnetic disturbances**: a sample is not used when its magnitude differs from the
+//!    reference by more than 10 %, its dip by more than 10°, or its heading from the gyro's by
+//!    more than three standard deviations of the two and more than 10°. The references are
+//!    learned from the first samples and follow the field slowly while it is undisturbed. The
+//!    stage rides through on the gyro; its heading MSE grows meanwhile, so that the gyro test
+//!    lets a true field back in. A field that stays different for
+//!    [`AttitudeParams::mag_max_rejection_s`] becomes the new reference.
+//!
+//! **MSEs.** The heading MSE is propagated by the fixed-gain filter's own recursion
+//! `P ← (1 − k)²·(P + Q) + k²·R`, with `Q` from the gyro noise and the residual bias, `R` the
+//! magnetometer heading's MSE by Eqs. (48)–(50) plus any disagreement they do not explain. The
+//! tilt MSE is the gyro's share over the filter's memory plus half the recent mean square of the
+//! angle between the raw specific force and the vertical (own acceleration that the filter only
+//! partly removes): a deliberately conservative figure.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use crate::fusion::{Estimate, angle_diff, wrap_angle};
+use crate::math::{PI, atan2, sq, sqrt, tan};
+use crate::mse_fusion::{ParamError, non_negative, positive};
+
+/// Settings of the attitude stage; every value in SI units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AttitudeParams {
+    /// Gyro noise per axis and sample (rad/s), as in Eq. (34).
+    pub gyro_rms_rad_per_s: f64,
+    /// Magnetometer noise per axis (µT), Eqs. (48)–(49).
+    pub mag_rms_ut: f64,
+    /// Declination added to the magnetic heading (rad).
+    pub declination_rad: f64,
+    /// Time constant of the accelerometer's low-pass filter in the almost-inertial frame (s).
+    /// Default 3 (VQF's value).
+    pub tau_accel_s: f64,
+    /// Time constant of the heading correction (s). Default 9 (VQF's value).
+    pub tau_mag_s: f64,
+    /// Time constant of the in-motion bias integral (s). Default 30.
+    pub tau_bias_s: f64,
+    /// Largest gyro bias believed (rad/s); also the bias RMS before any estimate. Default 2 °/s.
+    pub bias_max_rad_per_s: f64,
+    /// Longest ride-through on the gyro before a different field is accepted (s). Default 60.
+    pub mag_max_rejection_s: f64,
+}
+
+impl Default for AttitudeParams {
+    fn default() -> Self {
+        Self {
+            gyro_rms_rad_per_s: 0.002,
+            mag_rms_ut: 1.0,
+            declination_rad: 0.0,
+            tau_accel_s: 3.0,
+            tau_mag_s: 9.0,
+            tau_bias_s: 30.0,
+            bias_max_rad_per_s: 2f64.to_radians(),
+            mag_max_rejection_s: 60.0,
+        }
+    }
+}
+
+impl AttitudeParams {
+    /// Check every value once.
+    ///
+    /// # Errors
+    /// The first parameter out of range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive(self.gyro_rms_rad_per_s, "attitude.gyro_rms_rad_per_s")?;
+        positive(self.mag_rms_ut, "attitude.mag_rms_ut")?;
+        positive(self.tau_accel_s, "attitude.tau_accel_s")?;
+        positive(self.tau_mag_s, "attitude.tau_mag_s")?;
+        positive(self.tau_bias_s, "attitude.tau_bias_s")?;
+        non_negative(self.bias_max_rad_per_s, "attitude.bias_max_rad_per_s")?;
+        positive(self.mag_max_rejection_s, "attitude.mag_max_rejection_s")?;
+        if !self.declination_rad.is_finite() {
+            return Err(ParamError::NonFinite("attitude.declination_rad"));
+        }
+        Ok(())
+    }
+}
+
+/// Rest: gyro below this (rad/s) …
+const REST_GYRO_RAD_PER_S: f64 = 2.0 * PI / 180.0;
+/// … and the specific force within this of its low-pass value (m/s²) …
+const REST_ACCEL_M_PER_S2: f64 = 0.5;
+/// … for this long (s).
+const REST_MIN_S: f64 = 1.5;
+/// Time constant of the rest detector's low-pass filters and of the bias average at rest (s).
+const TAU_REST_S: f64 = 1.0;
+/// Relative change of the field's magnitude taken as a disturbance.
+const MAG_NORM_TOL: f64 = 0.1;
+/// Change of the dip taken as a disturbance (rad).
+const MAG_DIP_TOL_RAD: f64 = 10.0 * PI / 180.0;
+/// Smallest heading disagreement with the gyro taken as a disturbance (rad).
+const MAG_GYRO_TOL_RAD: f64 = 10.0 * PI / 180.0;
+/// Time constant with which the references follow an undisturbed field (s).
+const TAU_MAG_REF_S: f64 = 20.0;
+/// Growth of the residual bias's variance in motion ((rad/s)²/s): a bias instability of
+/// 0.01 °/s per √s.
+const BIAS_WALK: f64 = (0.01 * PI / 180.0) * (0.01 * PI / 180.0);
+
+/// A second-order Butterworth low-pass filter of a 3-vector (bilinear transform, transposed
+/// direct form II), its coefficients kept for the last step length.
+#[derive(Clone, Copy, Debug, Default)]
+struct LowPass {
+    dt_s: f64,
+    b0: f64,
+    a1: f64,
+    a2: f64,
+    s1: Vector3<f64>,
+    s2: Vector3<f64>,
+    y: Vector3<f64>,
+}
+
+impl LowPass {
+    /// Coefficients for cut-off `√2/(2π·τ)` (the step response of a first-order filter of time
+    /// constant τ has about the same settling) at step `dt_s`.
+    fn set_step(&mut self, tau_s: f64, dt_s: f64) {
+        if (dt_s - self.dt_s).abs() <= 1e-12 * dt_s {
+            return;
+        }
+        let fc = core::f64::consts::SQRT_2 / (2.0 * PI * tau_s);
+        // Above a quarter of the sampling rate the filter would not be low-pass: clamp.
+        let k = tan(PI * (fc * dt_s).min(0.25));
+        let q = core::f64::consts::FRAC_1_SQRT_2;
+        let norm = 1.0 / (1.0 + k / q + k * k);
+        self.b0 = k * k * norm;
+        self.a1 = 2.0 * (k * k - 1.0) * norm;
+        self.a2 = (1.0 - k / q + k * k) * norm;
+        self.dt_s = dt_s;
+    }
+
+    /// Start at the steady state of `x`.
+    fn reset(&mut self, x: &Vector3<f64>) {
+        self.s1 = x * (1.0 - self.b0);
+        self.s2 = x * (self.b0 - self.a2);
+        self.y = *x;
+    }
+
+    fn filter(&mut self, x: &Vector3<f64>) -> Vector3<f64> {
+        let y = x * self.b0 + self.s1;
+        self.s1 = x * (2.0 * self.b0) - y * self.a1 + self.s2;
+        self.s2 = x * self.b0 - y * self.a2;
+        self.y = y;
+        y
+    }
+}
+
+/// What the magnetometer did in one step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MagUse {
+    /// No sample.
+    None,
+    /// Fused.
+    Fused,
+    /// Disturbed: not used.
+    Disturbed,
+}
+
+/// The attitude stage (module docs).
+#[derive(Clone, Copy, Debug)]
+pub struct Attitude {
+    p: AttitudeParams,
+    /// Body → almost-inertial, gyro only.
+    q_g: UnitQuaternion<f64>,
+    /// Almost-inertial → world NED.
+    q_c: UnitQuaternion<f64>,
+    acc_lp: LowPass,
+    tilt_started: bool,
+    /// The filter restarts at the next sample without aligning the tilt ([`Self::reseed`]).
+    lp_restart: bool,
+    heading_started: bool,
+    bias_rad_per_s: Vector3<f64>,
+    /// Variance of the residual bias per axis ((rad/s)²).
+    bias_var: f64,
+    /// Rest detector: low-pass gyro and specific force, time at rest so far (s).
+    rest_gyro: Vector3<f64>,
+    rest_acc: Vector3<f64>,
+    rest_s: f64,
+    /// Mean square of the raw tilt disagreement (rad²).
+    tilt_dis2: f64,
+    /// Heading MSE (rad²).
+    yaw_mse: f64,
+    /// Field references: magnitude (µT), dip (rad), samples learned.
+    mag_norm_ref: f64,
+    mag_dip_ref: f64,
+    mag_learned: u32,
+    /// Time of the last magnetometer sample (ns), time disturbed so far (s).
+    mag_t_nanos: Option<i64>,
+    mag_rejected_s: f64,
+}
+
+/// The MSE of an angle nothing has observed yet (rad²): that of a uniform heading, π²/3.
+const UNKNOWN_RAD2: f64 = PI * PI / 3.0;
+
+/// Magnetometer samples averaged before the references are used.
+const MAG_LEARN: u32 = 20;
+
+impl Attitude {
+    /// A stage that aligns itself from its first samples.
+    ///
+    /// # Errors
+    /// A parameter out of range.
+    pub fn new(p: AttitudeParams) -> Result<Self, ParamError> {
+        p.validate()?;
+        Ok(Self {
+            p,
+            q_g: UnitQuaternion::identity(),
+            q_c: UnitQuaternion::identity(),
+            acc_lp: LowPass::default(),
+            tilt_started: false,
+            lp_restart: false,
+            heading_started: false,
+            bias_rad_per_s: Vector3::zeros(),
+            bias_var: sq(p.bias_max_rad_per_s),
+            rest_gyro: Vector3::zeros(),
+            rest_acc: Vector3::zeros(),
+            rest_s: 0.0,
+            tilt_dis2: 0.0,
+            yaw_mse: UNKNOWN_RAD2,
+            mag_norm_ref: 0.0,
+            mag_dip_ref: 0.0,
+            mag_learned: 0,
+            mag_t_nanos: None,
+            mag_rejected_s: 0.0,
+        })
+    }
+
+    /// The orientation, body FRD → world NED.
+    pub fn orientation(&self) -> UnitQuaternion<f64> {
+        self.q_c * self.q_g
+    }
+
+    /// The gyro bias estimate (rad/s, body).
+    pub fn bias_rad_per_s(&self) -> Vector3<f64> {
+        self.bias_rad_per_s
+    }
+
+    /// Whether the rest detector currently sees rest.
+    pub fn at_rest(&self) -> bool {
+        self.rest_s >= REST_MIN_S
+    }
+
+    /// Roll, pitch and heading (Z-Y-X, rad) with their MSEs (rad²).
+    pub fn angles(&self) -> (Estimate, Estimate, Estimate) {
+        let (roll, pitch, yaw) = self.orientation().euler_angles();
+        let tilt = self.tilt_mse();
+        (Estimate::new(roll, tilt), Estimate::new(pitch, tilt), Estimate::new(yaw, self.yaw_mse))
+    }
+
+    /// The tilt MSE (module docs).
+    fn tilt_mse(&self) -> f64 {
+        if !self.tilt_started {
+            return UNKNOWN_RAD2;
+        }
+        let tau = self.p.tau_accel_s;
+        sq(self.p.gyro_rms_rad_per_s) * tau * self.acc_lp.dt_s
+            + self.bias_var * tau * tau
+            + 0.5 * self.tilt_dis2
+    }
+
+    /// Turn the heading to `yaw_rad` with MSE `mse_rad2` (a landmark fix fused by the caller),
+    /// keeping the tilt.
+    pub fn set_heading(&mut self, yaw: Estimate) {
+        let (_, _, now) = self.orientation().euler_angles();
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle_diff(yaw.value, now));
+        self.q_c = turn * self.q_c;
+        self.yaw_mse = yaw.mse;
+        self.heading_started = true;
+    }
+
+    /// Take `attitude` (heading MSE `yaw_mse_rad2`) as the orientation, keeping the bias; the
+    /// accelerometer's filter restarts at its next sample. An unknown heading (MSE above
+    /// 0.1 rad²) is aligned by the next magnetometer sample instead.
+    pub fn reseed(&mut self, attitude: crate::pose::Euler, yaw_mse_rad2: f64) {
+        let q = UnitQuaternion::from_euler_angles(attitude.roll_rad, attitude.pitch_rad, attitude.yaw_rad);
+        self.q_c = q * self.q_g.inverse();
+        self.heading_started = yaw_mse_rad2 < 0.1;
+        self.yaw_mse = if self.heading_started { yaw_mse_rad2 } else { UNKNOWN_RAD2 };
+        self.lp_restart = true;
+    }
+
+    /// Whether a first specific force has aligned the tilt.
+    pub fn started(&self) -> bool {
+        self.tilt_started
+    }
+
+    /// One step: the mean body rate over `dt_s` (rad/s), the specific force at its end (m/s²),
+    /// a magnetometer sample (µT) at `t_nanos`.
+    pub fn update(
+        &mut self,
+        t_nanos: i64,
+        dt_s: f64,
+        gyro_rad_per_s: Option<&Vector3<f64>>,
+        accel_m_per_s2: Option<&Vector3<f64>>,
+        mag_ut: Option<&Vector3<f64>>,
+    ) -> MagUse {
+        if let Some(w) = gyro_rad_per_s
+            && dt_s > 0.0
+        {
+            self.rest_update(dt_s, w, accel_m_per_s2);
+            let rate = w - self.bias_rad_per_s;
+            self.q_g *= UnitQuaternion::from_scaled_axis(rate * dt_s);
+            self.q_g.renormalize_fast();
+            let q_rate = sq(self.p.gyro_rms_rad_per_s) * dt_s * dt_s;
+            self.yaw_mse =
+                (self.yaw_mse + q_rate + 2.0 * self.bias_var * self.p.tau_mag_s * dt_s).min(UNKNOWN_RAD2);
+            if !self.at_rest() {
+                self.bias_var = (self.bias_var + BIAS_WALK * dt_s).min(sq(self.p.bias_max_rad_per_s));
+            }
+        }
+        if let Some(a) = accel_m_per_s2 {
+            self.tilt_update(dt_s, a);
+        }
+        match mag_ut {
+            Some(b) if self.tilt_started => self.mag_update(t_nanos, b),
+            _ => MagUse::None,
+        }
+    }
+
+    /// The rest detector and the bias at rest.
+    fn rest_update(&mut self, dt_s: f64, w: &Vector3<f64>, a: Option<&Vector3<f64>>) {
+        let k = dt_s / (TAU_REST_S + dt_s);
+        let Some(a) = a else {
+            self.rest_s = 0.0;
+            return;
+        };
+        if self.rest_s == 0.0 && self.rest_acc == Vector3::zeros() {
+            (self.rest_gyro, self.rest_acc) = (*w, *a);
+        }
+        self.rest_gyro += (w - self.rest_gyro) * k;
+        self.rest_acc += (a - self.rest_acc) * k;
+        let still = w.norm() < REST_GYRO_RAD_PER_S && (a - self.rest_acc).norm() < REST_ACCEL_M_PER_S2;
+        self.rest_s = if still { self.rest_s + dt_s } else { 0.0 };
+        if self.at_rest() {
+            self.bias_rad_per_s = self.rest_gyro;
+            // The variance of an exponential mean of white noise of variance σ²: σ²·Δt/(2τ).
+            self.bias_var = self.bias_var.min(sq(self.p.gyro_rms_rad_per_s) * dt_s / (2.0 * TAU_REST_S));
+        }
+    }
+
+    /// Add the in-motion share of a world-frame correction `c_world_rad` to the bias.
+    fn bias_from_correction(&mut self, c_world_rad: &Vector3<f64>) {
+        if self.at_rest() {
+            return;
+        }
+        let c_body = self.orientation().inverse_transform_vector(c_world_rad);
+        let m = self.p.bias_max_rad_per_s;
+        self.bias_rad_per_s = (self.bias_rad_per_s - c_body / self.p.tau_bias_s).map(|b| b.clamp(-m, m));
+    }
+
+    fn tilt_update(&mut self, dt_s: f64, a: &Vector3<f64>) {
+        let n = a.norm();
+        if n.is_nan() || n <= 1e-3 {
+            return;
+        }
+        let up = -Vector3::z();
+        if self.lp_restart && self.tilt_started {
+            self.acc_lp.set_step(self.p.tau_accel_s, dt_s.max(1e-3));
+            self.acc_lp.reset(&self.q_g.transform_vector(a));
+            self.lp_restart = false;
+            return;
+        }
+        if !self.tilt_started {
+            self.acc_lp.set_step(self.p.tau_accel_s, dt_s.max(1e-3));
+            // Align: the first sample points up, by a turn about a horizontal axis (the heading stays).
+            let a_i = self.q_g.transform_vector(a);
+            self.acc_lp.reset(&a_i);
+            let c = UnitQuaternion::rotation_between(&self.q_c.transform_vector(&a_i), &up);
+            self.q_c = c.unwrap_or_else(UnitQuaternion::identity) * self.q_c;
+            self.tilt_started = true;
+            return;
+        }
+        if dt_s <= 0.0 {
+            return;
+        }
+        self.acc_lp.set_step(self.p.tau_accel_s, dt_s);
+        let a_i = self.q_g.transform_vector(a);
+        let raw = self.q_c.transform_vector(&a_i) / n;
+        let dis2 = sq(libm::acos(raw.dot(&up).clamp(-1.0, 1.0)));
+        let k = dt_s / (self.p.tau_accel_s + dt_s);
+        self.tilt_dis2 += (dis2 - self.tilt_dis2) * k;
+        let lp = self.acc_lp.filter(&a_i);
+        let v = self.q_c.transform_vector(&lp);
+        if let Some(c) = UnitQuaternion::rotation_between(&v, &up) {
+            self.q_c = c * self.q_c;
+            self.q_c.renormalize_fast();
+            self.bias_from_correction(&c.scaled_axis());
+        }
+    }
+
+    fn mag_update(&mut self, t_nanos: i64, b: &Vector3<f64>) -> MagUse {
+        let dt_s = self.mag_t_nanos.map_or(0.0, |t| (t_nanos - t).max(0) as f64 * 1e-9);
+        self.mag_t_nanos = Some(t_nanos);
+        let q = self.orientation();
+        let m = q.transform_vector(b);
+        let norm = m.norm();
+        let h = sqrt(m.x * m.x + m.y * m.y);
+        if norm.is_nan() || norm <= 1e-6 || h.is_nan() || h <= 1e-6 {
+            return MagUse::Disturbed;
+        }
+        let dip = atan2(m.z, h);
+        if self.mag_learned < MAG_LEARN {
+            let n = f64::from(self.mag_learned);
+            self.mag_norm_ref = (self.mag_norm_ref * n + norm) / (n + 1.0);
+            self.mag_dip_ref = (self.mag_dip_ref * n + dip) / (n + 1.0);
+            self.mag_learned += 1;
+        }
+        let err = wrap_angle(atan2(m.y, m.x) - self.p.declination_rad);
+        let (roll, pitch, _) = q.euler_angles();
+        let tilt = self.tilt_mse();
+        let r = crate::mag::heading_sc(
+            b,
+            libm::sincos(roll),
+            libm::sincos(pitch),
+            tilt,
+            tilt,
+            self.p.mag_rms_ut,
+            0.0,
+        )
+        .mse;
+        if !r.is_finite() {
+            return MagUse::Disturbed;
+        }
+        if !self.heading_started {
+            self.set_heading(Estimate::new(wrap_angle(q.euler_angles().2 - err), r));
+            return MagUse::Fused;
+        }
+        let bad_field = (norm - self.mag_norm_ref).abs() > MAG_NORM_TOL * self.mag_norm_ref
+            || (dip - self.mag_dip_ref).abs() > MAG_DIP_TOL_RAD;
+        let bad_heading = err.abs() > MAG_GYRO_TOL_RAD && sq(err) > 9.0 * (self.yaw_mse + r);
+        let long = self.mag_rejected_s >= self.p.mag_max_rejection_s;
+        if (bad_field || bad_heading) && !long {
+            self.mag_rejected_s += dt_s;
+            return MagUse::Disturbed;
+        }
+        let k = if long {
+            // A lasting new field: take it as the reference and converge on it at once.
+            self.mag_norm_ref = norm;
+            self.mag_dip_ref = dip;
+            1.0
+        } else {
+            let km = dt_s / (TAU_MAG_REF_S + dt_s);
+            self.mag_norm_ref += (norm - self.mag_norm_ref) * km;
+            self.mag_dip_ref += (dip - self.mag_dip_ref) * km;
+            dt_s / (self.p.tau_mag_s + dt_s)
+        };
+        self.mag_rejected_s = 0.0;
+        // Disagreement beyond what the two MSEs explain counts as measurement error.
+        let r_eff = r + (sq(err) - (self.yaw_mse + r)).max(0.0);
+        self.yaw_mse = sq(1.0 - k) * self.yaw_mse + k * k * r_eff;
+        let turn = -k * err;
+        self.q_c = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), turn) * self.q_c;
+        self.q_c.renormalize_fast();
+        if k < 1.0 {
+            self.bias_from_correction(&Vector3::new(0.0, 0.0, turn));
+        }
+        MagUse::Fused
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn low_pass_has_unit_gain_and_starts_steady() {
+        let mut f = LowPass::default();
+        f.set_step(3.0, 0.005);
+        let x = Vector3::new(1.0, -2.0, 9.81);
+        f.reset(&x);
+        for _ in 0..100 {
+            let y = f.filter(&x);
+            assert!((y - x).norm() < 1e-12, "{y:?}");
+        }
+    }
+}
