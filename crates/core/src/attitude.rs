@@ -118,9 +118,11 @@ const MAG_DIP_TOL_RAD: f64 = 10.0 * PI / 180.0;
 const MAG_GYRO_TOL_RAD: f64 = 10.0 * PI / 180.0;
 /// Time constant with which the references follow an undisturbed field (s).
 const TAU_MAG_REF_S: f64 = 20.0;
-/// Growth of the residual bias's variance in motion ((rad/s)²/s): a bias instability of
-/// 0.01 °/s per √s.
-const BIAS_WALK: f64 = (0.01 * PI / 180.0) * (0.01 * PI / 180.0);
+/// Growth of the residual bias's variance in motion ((rad/s)²/s): a bias random walk of
+/// 0.002 °/s per √s (0.02 °/s after 100 s), typical of MEMS gyros.
+const BIAS_WALK: f64 = (0.002 * PI / 180.0) * (0.002 * PI / 180.0);
+/// The bias RMS (rad/s) at which the in-motion estimate runs at half its full gain.
+const BIAS_REF_RAD_PER_S: f64 = 0.1 * PI / 180.0;
 
 /// A second-order Butterworth low-pass filter of a 3-vector (bilinear transform, transposed
 /// direct form II), its coefficients kept for the last step length.
@@ -369,7 +371,11 @@ impl Attitude {
         }
         let c_body = self.orientation().inverse_transform_vector(c_world_rad);
         let m = self.p.bias_max_rad_per_s;
-        self.bias_rad_per_s = (self.bias_rad_per_s - c_body / self.p.tau_bias_s).map(|b| b.clamp(-m, m));
+        // A Kalman-like gain: full (1/τ) while the bias is unknown, small once it is known to
+        // better than BIAS_REF (after a rest), so that own acceleration does not move it.
+        let share = self.bias_var / (self.bias_var + sq(BIAS_REF_RAD_PER_S));
+        self.bias_rad_per_s =
+            (self.bias_rad_per_s - c_body * (share / self.p.tau_bias_s)).map(|b| b.clamp(-m, m));
     }
 
     fn tilt_update(&mut self, dt_s: f64, a: &Vector3<f64>) {
