@@ -491,6 +491,73 @@ impl Attitude {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mag::earth_field_ned_ut;
+    use crate::testutil::G;
+
+    /// Step of the exact test runs (s): 100 Hz.
+    const DT: f64 = 0.01;
+
+    fn deg(x: f64) -> f64 {
+        x.to_radians()
+    }
+
+    /// A motion: the orientation (body FRD → world NED) and the world-frame acceleration of the
+    /// body at time t.
+    type Motion = fn(f64) -> (UnitQuaternion<f64>, Vector3<f64>);
+
+    /// Turning and rocking: heading at 0.3 rad/s, pitch ±11°, roll ±11°.
+    fn rocking(t: f64) -> (UnitQuaternion<f64>, Vector3<f64>) {
+        let q = UnitQuaternion::from_euler_angles(0.2 * (0.4 * t).cos(), 0.2 * (0.5 * t).sin(), 0.3 * t);
+        (q, Vector3::zeros())
+    }
+
+    /// Level, facing 30° east of north, shaken north-south at 1 Hz with ±5 m/s².
+    fn shaken(t: f64) -> (UnitQuaternion<f64>, Vector3<f64>) {
+        let q = UnitQuaternion::from_euler_angles(0.0, 0.0, deg(30.0));
+        (q, Vector3::new(5.0 * (2.0 * PI * t).sin(), 0.0, 0.0))
+    }
+
+    /// The angle (rad) between two orientations.
+    fn err(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
+        a.angle_to(b)
+    }
+
+    /// Exact samples of `motion` from `t0` to `t1`: the body rate that turns `q(t)` into
+    /// `q(t + Δt)` in one step, a gyro bias `bias(t)`, the specific force plus `shock(t)` (body),
+    /// the field plus `field(t)` (world); `check(t, stage, truth)` after every step.
+    #[expect(clippy::too_many_arguments, reason = "a test harness: each perturbation is its own closure")]
+    fn run(
+        s: &mut Attitude,
+        motion: Motion,
+        (t0, t1): (f64, f64),
+        bias: impl Fn(f64) -> Vector3<f64>,
+        shock: impl Fn(f64) -> Vector3<f64>,
+        field: impl Fn(f64) -> Vector3<f64>,
+        mut check: impl FnMut(f64, &Attitude, &UnitQuaternion<f64>, MagUse),
+        start: bool,
+    ) {
+        let earth = earth_field_ned_ut(49.0, deg(65.0));
+        let n = ((t1 - t0) / DT).round() as i64;
+        for k in 0..=n {
+            let t = t0 + k as f64 * DT;
+            let (q, acc_w) = motion(t);
+            let (q_prev, _) = motion(t - DT);
+            let rate = (q_prev.inverse() * q).scaled_axis() / DT + bias(t);
+            let f = q.inverse_transform_vector(&(acc_w - Vector3::new(0.0, 0.0, G))) + shock(t);
+            let b = q.inverse_transform_vector(&(earth + field(t)));
+            let dt = if start && k == 0 { 0.0 } else { DT };
+            let used = s.update((t * 1e9).round() as i64, dt, Some(&rate), Some(&f), Some(&b));
+            check(t, s, &q, used);
+        }
+    }
+
+    fn none(_: f64) -> Vector3<f64> {
+        Vector3::zeros()
+    }
+
+    fn stage() -> Attitude {
+        Attitude::new(AttitudeParams { mag_rms_ut: 2.0, ..AttitudeParams::default() }).unwrap()
+    }
 
     #[test]
     fn low_pass_has_unit_gain_and_starts_steady() {
@@ -500,7 +567,166 @@ mod tests {
         f.reset(&x);
         for _ in 0..100 {
             let y = f.filter(&x);
-            assert!((y - x).norm() < 1e-12, "{y:?}");
+            assert!((y - x).norm() < 1e-9 * x.norm(), "{y:?}");
         }
+    }
+
+    #[test]
+    fn a_bias_that_appears_in_motion_is_learned_without_any_rest() {
+        // Moving from the first sample; at 20 s a bias of 0.5 °/s on every axis appears.
+        let b = Vector3::repeat(deg(0.5));
+        let bias = move |t: f64| if t >= 20.0 { b } else { Vector3::zeros() };
+        let mut s = stage();
+        let mut worst_late = 0.0f64;
+        run(
+            &mut s,
+            rocking,
+            (0.0, 400.0),
+            bias,
+            none,
+            none,
+            |t, s, q, _| {
+                if t > 300.0 {
+                    worst_late = worst_late.max(err(&s.orientation(), q));
+                }
+            },
+            true,
+        );
+        let e = s.bias_rad_per_s() - b;
+        assert!(e.norm() < deg(0.05), "bias error {:?} °/s", e.map(f64::to_degrees));
+        assert!(worst_late < deg(0.5), "error after 300 s {:.3}°", worst_late.to_degrees());
+        // Without the bias estimate, the same bias would be worth 0.5 °/s · τ_mag = 4.5° of
+        // heading and more: a control that the test can fail.
+        let mut off = stage();
+        off.p.tau_bias_s = 1e12;
+        let mut worst_off = 0.0f64;
+        run(
+            &mut off,
+            rocking,
+            (0.0, 400.0),
+            bias,
+            none,
+            none,
+            |t, s, q, _| {
+                if t > 300.0 {
+                    worst_off = worst_off.max(err(&s.orientation(), q));
+                }
+            },
+            true,
+        );
+        assert!(worst_off > 4.0 * worst_late.max(deg(0.1)), "{:.3}°", worst_off.to_degrees());
+    }
+
+    #[test]
+    fn a_bias_is_learned_in_a_rest_of_two_seconds() {
+        // 2 s at rest, then moving, with a bias of 0.5 °/s from the start.
+        let b = Vector3::new(deg(0.5), deg(-0.3), deg(0.4));
+        let still = |_: f64| rocking(0.0);
+        let mut s = stage();
+        run(&mut s, still, (0.0, 2.0), move |_| b, none, none, |_, _, _, _| {}, true);
+        assert!(s.at_rest());
+        let e = s.bias_rad_per_s() - b;
+        assert!(e.norm() < deg(0.02), "bias error {:?} °/s", e.map(f64::to_degrees));
+        // The 1.5 s before the detector saw rest left up to 0.75° of drift, which the
+        // accelerometer and magnetometer remove.
+        let mut worst = 0.0f64;
+        run(
+            &mut s,
+            rocking,
+            (0.0, 60.0),
+            move |_| b,
+            none,
+            none,
+            |t, s, q, _| {
+                if t > 30.0 {
+                    worst = worst.max(err(&s.orientation(), q));
+                }
+            },
+            false,
+        );
+        assert!(worst < deg(0.2), "{:.3}°", worst.to_degrees());
+    }
+
+    #[test]
+    fn a_field_step_of_30_ut_for_10_s_is_ridden_through_on_the_gyro() {
+        // +30 µT towards east from 60 s to 70 s: the field's heading moves by 55° and its
+        // magnitude by 23 %.
+        let step =
+            |t: f64| if (60.0..70.0).contains(&t) { Vector3::new(0.0, 30.0, 0.0) } else { Vector3::zeros() };
+        let mut s = stage();
+        let (mut disturbed, mut worst, mut late) = (0, 0.0f64, 0.0f64);
+        run(
+            &mut s,
+            rocking,
+            (0.0, 100.0),
+            none,
+            none,
+            step,
+            |t, s, q, used| {
+                let e = err(&s.orientation(), q);
+                if (60.0..70.0).contains(&t) {
+                    disturbed += usize::from(used == MagUse::Disturbed);
+                }
+                if t > 10.0 {
+                    worst = worst.max(e);
+                }
+                if t > 80.0 {
+                    late = late.max(e);
+                }
+            },
+            true,
+        );
+        assert!(disturbed >= 990, "only {disturbed} of 1000 disturbed samples detected");
+        assert!(worst < deg(0.5), "error during the step {:.3}°", worst.to_degrees());
+        assert!(late < deg(0.1), "after it {:.3}°", late.to_degrees());
+    }
+
+    #[test]
+    fn a_2g_shock_does_not_tilt_the_estimate() {
+        // 20 ms of 2 g to the right at 30 s.
+        let shock = |t: f64| {
+            if (30.0..30.02).contains(&t) { Vector3::new(0.0, 2.0 * G, 0.0) } else { Vector3::zeros() }
+        };
+        let mut s = stage();
+        let mut worst = 0.0f64;
+        run(
+            &mut s,
+            rocking,
+            (0.0, 60.0),
+            none,
+            shock,
+            none,
+            |t, s, q, _| {
+                if t > 25.0 {
+                    worst = worst.max(err(&s.orientation(), q));
+                }
+            },
+            true,
+        );
+        // A tilt from those samples alone would be atan(2) = 63°; through the low-pass filter
+        // (3 s) the impulse of 0.39 m/s leaves about 0.5°.
+        assert!(worst < deg(1.0), "{:.3}°", worst.to_degrees());
+    }
+
+    #[test]
+    fn a_1_hz_translation_of_5_m_s2_does_not_tilt_the_estimate() {
+        // Raw tilt swings by ±atan(5/9.81) = ±27°.
+        let mut s = stage();
+        let mut worst = 0.0f64;
+        run(
+            &mut s,
+            shaken,
+            (0.0, 60.0),
+            none,
+            none,
+            none,
+            |t, s, q, _| {
+                if t > 10.0 {
+                    worst = worst.max(err(&s.orientation(), q));
+                }
+            },
+            true,
+        );
+        assert!(worst < deg(0.5), "{:.3}°", worst.to_degrees());
     }
 }

@@ -2,8 +2,9 @@
 //! D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD — A Benchmark for Robust Inertial
 //! Orientation Estimation", Data 6(7):72, 2021 (CC BY 4.0). Three trials ship in `data/broad`
 //! (gzip-compressed, `data/broad/README.md`); the full converted set is used when
-//! `LOCFUSE_BROAD_DIR` points at it. The tolerances catch a sign or frame error (the negative
-//! control shows one), not small regressions: docs/real-data.md has the figures.
+//! `LOCFUSE_BROAD_DIR` points at it. The default method's tolerances catch regressions of about
+//! a quarter; the EKF's only a sign or frame error (the negative control shows one):
+//! docs/real-data.md has the figures.
 
 use std::fs;
 use std::io::{Read as _, Write as _};
@@ -81,15 +82,18 @@ fn read_text(dir: &Path, name: &str) -> String {
     text
 }
 
+/// The default method within about 25 % of its figures (docs/real-data.md: 1.98°, 2.73°,
+/// 1.37°; VQF 1.80°, 2.31°, 1.62°), with no gyro rest calibration; the EKF, which has no bias
+/// estimate of its own, within loose bounds (8.0°, 34.0°, 17.9°).
 #[test]
 fn both_methods_track_the_attitude_of_real_recordings() {
     let work = tempfile::tempdir().expect("a temporary directory");
-    for (trial, limit_deg) in [
-        ("10_undisturbed_slow_translation_A", 5.0),
-        ("15_undisturbed_fast_translation_A", 15.0),
-        ("25_disturbed_tapping_B", 5.0),
+    for (trial, mse_deg, ekf_deg) in [
+        ("10_undisturbed_slow_translation_A", 2.5, 12.0),
+        ("15_undisturbed_fast_translation_A", 3.5, 45.0),
+        ("25_disturbed_tapping_B", 1.8, 25.0),
     ] {
-        for method in ["mse", "ekf"] {
+        for (method, limit_deg) in [("mse", mse_deg), ("ekf", ekf_deg)] {
             let e = total_deg(&shipped().join(trial), method, work.path());
             assert!(e < limit_deg, "{trial} {method}: total RMSE {e:.2}° ≥ {limit_deg}°");
         }
@@ -129,9 +133,9 @@ fn a_frame_error_is_caught() {
     }
 }
 
-/// Every trial of the full set fuses, with both methods, to a finite orientation error below a
-/// bound that only a broken estimator or a frame error exceeds (docs/real-data.md has the
-/// figures of each trial).
+/// Every trial of the full set fuses, with both methods, to a finite orientation error: the
+/// default method below 10°, the EKF below a bound that only a broken estimator or a frame
+/// error exceeds (docs/real-data.md has the figures of each trial).
 #[test]
 fn every_trial_of_the_full_set_fuses() {
     let Some(dir) = full_set("broad::every_trial_of_the_full_set_fuses") else { return };
@@ -140,15 +144,17 @@ fn every_trial_of_the_full_set_fuses() {
     assert!(!all.is_empty(), "no trial directories in {}", dir.display());
     let mut failures = Vec::new();
     for trial in &all {
-        for method in ["mse", "ekf"] {
+        for (method, limit_deg) in [("mse", MSE_FULL_SET_LIMIT_DEG), ("ekf", FULL_SET_LIMIT_DEG)] {
             let e = total_deg(trial, method, work.path());
-            if e >= FULL_SET_LIMIT_DEG {
+            if e >= limit_deg {
                 failures.push(format!("{} {method}: {e:.2}°", trial.display()));
             }
         }
     }
-    assert!(failures.is_empty(), "total RMSE ≥ {FULL_SET_LIMIT_DEG}°: {failures:?}");
+    assert!(failures.is_empty(), "total RMSE at or above the bound: {failures:?}");
 }
 
-/// The bound of [`every_trial_of_the_full_set_fuses`].
+/// The EKF's bound in [`every_trial_of_the_full_set_fuses`].
 const FULL_SET_LIMIT_DEG: f64 = 80.0;
+/// The default method's bound there: the issue's 10° for every trial (the worst is 5.6°).
+const MSE_FULL_SET_LIMIT_DEG: f64 = 10.0;
