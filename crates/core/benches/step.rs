@@ -81,6 +81,20 @@ fn mse_fusion_step(bencher: Bencher<'_, '_>, variant: Variant) {
     });
 }
 
+/// The default method's attitude stage: gyro, accelerometer, magnetometer and a landmark fix
+/// in every step, no odometry (the steps it serves).
+#[divan::bench(name = "step/mse_fusion_attitude_stage", sample_size = 200, sample_count = 500)]
+fn mse_fusion_stage_step(bencher: Bencher<'_, '_>) {
+    let inputs: Vec<StepInput> =
+        inputs().into_iter().map(|i| StepInput { wheels: None, own_accel: None, ..i }).collect();
+    let mut f = MseFusion::new(MseFusionParams::default(), initial()).expect("default parameters are valid");
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % N;
+        black_box(f.step(black_box(&inputs[k])))
+    });
+}
+
 #[divan::bench(name = "step/ekf", sample_size = 200, sample_count = 500)]
 fn ekf_step(bencher: Bencher<'_, '_>) {
     let inputs = inputs();

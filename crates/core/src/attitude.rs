@@ -406,7 +406,8 @@ impl Attitude {
         self.acc_lp.set_step(self.p.tau_accel_s, dt_s);
         let a_i = self.q_g.transform_vector(a);
         let raw = self.q_c.transform_vector(&a_i) / n;
-        let dis2 = sq(libm::acos(raw.dot(&up).clamp(-1.0, 1.0)));
+        // The squared chord: the squared angle to within 1 % up to 20°.
+        let dis2 = (raw - up).norm_squared();
         let k = dt_s / (self.p.tau_accel_s + dt_s);
         self.tilt_dis2 += (dis2 - self.tilt_dis2) * k;
         let lp = self.acc_lp.filter(&a_i);
@@ -436,7 +437,7 @@ impl Attitude {
             self.mag_learned += 1;
         }
         let err = wrap_angle(atan2(m.y, m.x) - self.p.declination_rad);
-        let (roll, pitch, _) = q.euler_angles();
+        let (roll, pitch, yaw) = q.euler_angles();
         let tilt = self.tilt_mse();
         let r = crate::mag::heading_sc(
             b,
@@ -452,7 +453,7 @@ impl Attitude {
             return MagUse::Disturbed;
         }
         if !self.heading_started {
-            self.set_heading(Estimate::new(wrap_angle(q.euler_angles().2 - err), r));
+            self.set_heading(Estimate::new(wrap_angle(yaw - err), r));
             return MagUse::Fused;
         }
         let bad_field = (norm - self.mag_norm_ref).abs() > MAG_NORM_TOL * self.mag_norm_ref

@@ -321,8 +321,14 @@ pub fn fuse(
                         return Err(e.into());
                     }
                     if let Err(rej) = r {
-                        let episodic =
-                            matches!(rej, Rejection::MagDisturbed { .. } | Rejection::GyroSaturated { .. });
+                        // A disturbed field comes in intervals: the stream's screen or the
+                        // estimator's own detector (gated magnetometer samples).
+                        let episodic = matches!(
+                            rej,
+                            Rejection::MagDisturbed { .. }
+                                | Rejection::GyroSaturated { .. }
+                                | Rejection::Gated { sensor: SensorKind::Mag, .. }
+                        );
                         match rej.t_nanos() {
                             Some(t) if episodic => episodes.see(rej.reason(), t, &paths[src]),
                             _ => push_warning(
