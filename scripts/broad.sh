@@ -8,8 +8,10 @@
 #   default      the file as it is
 #   bound-only   accelerometer weighted by Eqs. (40)-(44) with the bound alone
 #   norm-only    ... plus the norm weighting, without the innovation weighting
-#   no-rest-cal  no gyro bias calibration at rest
+#   rest-cal     the gyro bias averaged over the first 25 s (the trials start at rest)
 #   no-align     initial attitude 0 with a large RMS instead of aligned to the first samples
+#   short-rest   each trial cut to start 2 s before its movement phase (the truth's first
+#                stamp): a rest of 2 s instead of 30-45 s
 # Data: D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD - A Benchmark for Robust Inertial
 # Orientation Estimation", Data 6(7):72, 2021 (CC BY 4.0).
 #
@@ -27,10 +29,10 @@ trap 'rm -rf "$work"' EXIT
 robot=$work/robot.toml
 cp data/broad/robot.toml "$robot"
 case $variant in
-  default) ;;
   bound-only) printf '%s\n' '/^own_accel_bound/a weight_by_norm = false\nweight_by_innovation = false' > "$work/sed" ;;
   norm-only) printf '%s\n' '/^own_accel_bound/a weight_by_innovation = false' > "$work/sed" ;;
-  no-rest-cal) printf '%s\n' '/^rest_calibration_s/d' > "$work/sed" ;;
+  rest-cal) printf '%s\n' '/^rms_rad_per_s/a rest_calibration_s = 25.0' > "$work/sed" ;;
+  default|short-rest) ;;
   no-align) printf '%s\n' '/^align_from_sensors/d' 's/^roll_pitch_rms_rad = .*/roll_pitch_rms_rad = 1.0/' 's/^yaw_rms_rad = .*/yaw_rms_rad = 3.0/' > "$work/sed" ;;
   *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
@@ -41,6 +43,17 @@ deg() { sed -n "s/.*\"$1\":\([^,}]*\).*/\1/p" "$work/eval.json" | awk '{ printf 
 for dir in "$data"/*/; do
   [ -e "$dir/imu.csv" ] || [ -e "$dir/imu.csv.gz" ] || continue
   trial=$(basename "$dir")
+  if [ "$variant" = short-rest ]; then
+    cut=$work/cut
+    rm -rf "$cut" && mkdir "$cut"
+    text() { if [ -e "$dir/$1" ]; then cat "$dir/$1"; else gzip -dc "$dir/$1.gz"; fi; }
+    text ground_truth.csv > "$cut/ground_truth.csv"
+    t0=$(awk -F, 'NR == 2 { print $1 - 2 }' "$cut/ground_truth.csv")
+    for f in imu.csv magnetometer.csv; do
+      text "$f" | awk -F, -v t0="$t0" 'NR == 1 || $1 >= t0' > "$cut/$f"
+    done
+    dir=$cut
+  fi
   for method in mse mse-paper ekf; do
     if ! "$bin" fuse "$dir" --robot "$robot" --method "$method" --out "$work/est.csv" 2>"$work/err" ||
        ! "$bin" eval --truth "$dir/ground_truth.csv" --estimate "$work/est.csv" --json >"$work/eval.json" 2>>"$work/err"; then

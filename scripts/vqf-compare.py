@@ -3,6 +3,7 @@
 
     python3 -m venv /tmp/vqfenv && /tmp/vqfenv/bin/pip install vqf==2.1.2
     /tmp/vqfenv/bin/python scripts/vqf-compare.py [DIR] [--method mse] [--robot data/broad/robot.toml]
+        [--short-rest]
 
 DIR defaults to LOCFUSE_BROAD_DIR, else data/broad. VQF (D. Laidig, T. Seel, Information Fusion
 91, 2023; PyPI `vqf`, a development tool here, never a dependency of the crates) runs online
@@ -10,7 +11,8 @@ DIR defaults to LOCFUSE_BROAD_DIR, else data/broad. VQF (D. Laidig, T. Seel, Inf
 FRD axes with y and z negated, the conversion undone); its 9D quaternion (sensor -> ENU) is turned
 into FRD -> NED Z-Y-X angles and written as an estimate file, so that both estimators are scored
 by the same `locfuse eval` (the BROAD metric: RMSE of the total, heading and inclination errors
-over the movement phase, in degrees).
+over the movement phase, in degrees). With --short-rest, both run on each trial cut to start 2 s
+before its movement phase (the truth's first stamp) instead of after a rest of 30-45 s.
 
 Data: D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD - A Benchmark for Robust Inertial
 Orientation Estimation", Data 6(7):72, 2021, doi:10.3390/data6070072 (CC BY 4.0).
@@ -90,11 +92,27 @@ def score(bin_: Path, d: Path, est: Path) -> tuple:
     return tuple(math.degrees(e[k]) for k in ("total_rmse_rad", "heading_rmse_rad", "inclination_rmse_rad"))
 
 
+def cut_trial(d: Path, dst: Path) -> Path:
+    """`d` with its IMU and magnetometer samples from 2 s before the truth's first stamp."""
+    dst.mkdir(exist_ok=True)
+    truth = read_csv(d, "ground_truth.csv")
+    t0 = truth[0, 0] - 2.0
+    heads = {"imu.csv": "t,gx,gy,gz,ax,ay,az", "magnetometer.csv": "t,mx,my,mz",
+             "ground_truth.csv": "t,roll,pitch,yaw"}
+    for name, head in heads.items():
+        a = read_csv(d, name)
+        if name != "ground_truth.csv":
+            a = a[a[:, 0] >= t0]
+        np.savetxt(dst / name, a, delimiter=",", header=head, comments="", fmt="%.10g")
+    return dst
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("dir", nargs="?", default=os.environ.get("LOCFUSE_BROAD_DIR", str(ROOT / "data/broad")))
     ap.add_argument("--method", default="mse")
     ap.add_argument("--robot", default=str(ROOT / "data/broad/robot.toml"))
+    ap.add_argument("--short-rest", action="store_true", help="cut each trial to 2 s of rest")
     a = ap.parse_args()
     subprocess.run(["cargo", "build", "--release", "--quiet", "--locked", "-p", "locfuse"], cwd=ROOT, check=True)
     bin_ = ROOT / "target/release/locfuse"
@@ -104,6 +122,8 @@ def main() -> None:
         for d in sorted(Path(a.dir).iterdir()):
             if not (d / "imu.csv").exists() and not (d / "imu.csv.gz").exists():
                 continue
+            if a.short_rest:
+                d = cut_trial(d, Path(tmp) / d.name)
             vqf_estimate(d, est)
             v = score(bin_, d, est)
             subprocess.run([bin_, "fuse", d, "--robot", a.robot, "--method", a.method, "--out", est],

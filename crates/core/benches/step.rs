@@ -64,6 +64,7 @@ fn inputs() -> Vec<StepInput> {
                     0.01,
                 )),
                 position_noise_m2: 0.0,
+                odometry_in_set: true,
             }
         })
         .collect()
@@ -85,8 +86,10 @@ fn mse_fusion_step(bencher: Bencher<'_, '_>, variant: Variant) {
 /// in every step, no odometry (the steps it serves).
 #[divan::bench(name = "step/mse_fusion_attitude_stage", sample_size = 200, sample_count = 500)]
 fn mse_fusion_stage_step(bencher: Bencher<'_, '_>) {
-    let inputs: Vec<StepInput> =
-        inputs().into_iter().map(|i| StepInput { wheels: None, own_accel: None, ..i }).collect();
+    let inputs: Vec<StepInput> = inputs()
+        .into_iter()
+        .map(|i| StepInput { wheels: None, own_accel: None, odometry_in_set: false, ..i })
+        .collect();
     let mut f = MseFusion::new(MseFusionParams::default(), initial()).expect("default parameters are valid");
     let mut k = 0;
     bencher.bench_local(|| {

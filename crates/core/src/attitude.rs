@@ -65,6 +65,12 @@ pub struct AttitudeParams {
     pub bias_max_rad_per_s: f64,
     /// Longest ride-through on the gyro before a different field is accepted (s). Default 60.
     pub mag_max_rejection_s: f64,
+    /// The Earth field's magnitude (µT) and inclination (rad), if known: the first references of
+    /// the disturbance test, so that a field disturbed from the start is not taken for the
+    /// Earth's. `None`: learned from the first samples. Default `None`.
+    pub field_ut: Option<f64>,
+    /// See [`Self::field_ut`].
+    pub inclination_rad: Option<f64>,
 }
 
 impl Default for AttitudeParams {
@@ -78,6 +84,8 @@ impl Default for AttitudeParams {
             tau_bias_s: 30.0,
             bias_max_rad_per_s: 2f64.to_radians(),
             mag_max_rejection_s: 60.0,
+            field_ut: None,
+            inclination_rad: None,
         }
     }
 }
@@ -97,6 +105,12 @@ impl AttitudeParams {
         positive(self.mag_max_rejection_s, "attitude.mag_max_rejection_s")?;
         if !self.declination_rad.is_finite() {
             return Err(ParamError::NonFinite("attitude.declination_rad"));
+        }
+        if let Some(f) = self.field_ut {
+            positive(f, "attitude.field_ut")?;
+        }
+        if self.inclination_rad.is_some_and(|i| i.is_nan() || i.abs() > 0.5 * PI) {
+            return Err(ParamError::NonFinite("attitude.inclination_rad"));
         }
         Ok(())
     }
@@ -243,8 +257,8 @@ impl Attitude {
             rest_s: 0.0,
             tilt_dis2: 0.0,
             yaw_mse: UNKNOWN_RAD2,
-            mag_norm_ref: 0.0,
-            mag_dip_ref: 0.0,
+            mag_norm_ref: p.field_ut.unwrap_or(0.0),
+            mag_dip_ref: p.inclination_rad.unwrap_or(0.0),
             mag_learned: 0,
             mag_t_nanos: None,
             mag_rejected_s: 0.0,
@@ -432,10 +446,16 @@ impl Attitude {
         let dip = atan2(m.z, h);
         if self.mag_learned < MAG_LEARN {
             let n = f64::from(self.mag_learned);
-            self.mag_norm_ref = (self.mag_norm_ref * n + norm) / (n + 1.0);
-            self.mag_dip_ref = (self.mag_dip_ref * n + dip) / (n + 1.0);
+            if self.p.field_ut.is_none() {
+                self.mag_norm_ref = (self.mag_norm_ref * n + norm) / (n + 1.0);
+            }
+            if self.p.inclination_rad.is_none() {
+                self.mag_dip_ref = (self.mag_dip_ref * n + dip) / (n + 1.0);
+            }
             self.mag_learned += 1;
         }
+        let bad_field = (norm - self.mag_norm_ref).abs() > MAG_NORM_TOL * self.mag_norm_ref
+            || (dip - self.mag_dip_ref).abs() > MAG_DIP_TOL_RAD;
         let err = wrap_angle(atan2(m.y, m.x) - self.p.declination_rad);
         let (roll, pitch, yaw) = q.euler_angles();
         let tilt = self.tilt_mse();
@@ -453,11 +473,16 @@ impl Attitude {
             return MagUse::Disturbed;
         }
         if !self.heading_started {
+            // Align to the first field that passes the configured references.
+            let known = self.p.field_ut.is_some() || self.p.inclination_rad.is_some();
+            if known && bad_field && self.mag_rejected_s < self.p.mag_max_rejection_s {
+                self.mag_rejected_s += dt_s;
+                return MagUse::Disturbed;
+            }
+            self.mag_rejected_s = 0.0;
             self.set_heading(Estimate::new(wrap_angle(yaw - err), r));
             return MagUse::Fused;
         }
-        let bad_field = (norm - self.mag_norm_ref).abs() > MAG_NORM_TOL * self.mag_norm_ref
-            || (dip - self.mag_dip_ref).abs() > MAG_DIP_TOL_RAD;
         let bad_heading = err.abs() > MAG_GYRO_TOL_RAD && sq(err) > 9.0 * (self.yaw_mse + r);
         let long = self.mag_rejected_s >= self.p.mag_max_rejection_s;
         if (bad_field || bad_heading) && !long {

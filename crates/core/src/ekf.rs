@@ -556,6 +556,7 @@ mod tests {
                     }, 0.0)),
                     own_accel: None,
                     position_noise_m2: 0.0,
+                    odometry_in_set: false,
                 };
                 ekf.step(&input);
                 let p = ekf.covariance();

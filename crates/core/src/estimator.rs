@@ -210,6 +210,10 @@ pub struct StepInput {
     /// component): while the odometer has failed, the robot may have moved at up to its top
     /// speed (beyond the paper, which has no such state).
     pub position_noise_m2: f64,
+    /// Whether odometry is among the stream's sensors (its samples may still be missing): the
+    /// default method uses its attitude stage only when it is not
+    /// ([`crate::mse_fusion::MseFusionParams::attitude_stage`]).
+    pub odometry_in_set: bool,
 }
 
 /// A fused pose at the end of a step.
@@ -1083,6 +1087,7 @@ impl<E: Estimator> Stream<E> {
             mag,
             landmark,
             position_noise_m2,
+            odometry_in_set: self.params.sensors.contains(SensorKind::Odometry),
         };
         self.guarded_step(&input, on_step);
         // More magnetometer samples or fixes of this step: each fused in a step of dt = 0 at the
@@ -1093,7 +1098,15 @@ impl<E: Estimator> Stream<E> {
             if mag.is_none() && landmark.is_none() {
                 break;
             }
-            let input = StepInput { t_nanos, dt_secs: 0.0, own_accel, mag, landmark, ..StepInput::default() };
+            let input = StepInput {
+                t_nanos,
+                dt_secs: 0.0,
+                own_accel,
+                mag,
+                landmark,
+                odometry_in_set: self.params.sensors.contains(SensorKind::Odometry),
+                ..StepInput::default()
+            };
             self.guarded_step(&input, on_step);
         }
     }

@@ -77,11 +77,17 @@ pub struct MseFusionParams {
     pub mag_rms_ut: f64,
     /// Magnetic declination added to the magnetic heading (rad). Default 0.
     pub declination_rad: f64,
+    /// The Earth field's magnitude (µT) and inclination (rad), if known: the attitude stage's
+    /// first references for its disturbance test ([`AttitudeParams::field_ut`]). Default `None`.
+    pub mag_field_ut: Option<f64>,
+    /// See [`Self::mag_field_ut`].
+    pub mag_inclination_rad: Option<f64>,
     /// Which reading of Algorithm 1. Default [`Variant::Consistent`].
     pub variant: Variant,
-    /// [`Variant::Consistent`] only: on steps without odometry, take roll, pitch and heading
-    /// from the quaternion attitude stage ([`crate::attitude`]) instead of Eqs. (32)–(50).
-    /// Default `true`.
+    /// [`Variant::Consistent`] only: without odometry among the stream's sensors
+    /// ([`StepInput::odometry_in_set`]) and once an accelerometer sample has arrived, take roll,
+    /// pitch and heading from the quaternion attitude stage ([`crate::attitude`]) instead of
+    /// Eqs. (32)–(50). Default `true`.
     pub attitude_stage: bool,
 }
 
@@ -97,6 +103,8 @@ impl Default for MseFusionParams {
             gravity_m_per_s2: 9.81,
             mag_rms_ut: 2.0,
             declination_rad: 0.0,
+            mag_field_ut: None,
+            mag_inclination_rad: None,
             variant: Variant::Consistent,
             attitude_stage: true,
         }
@@ -161,6 +169,8 @@ impl MseFusionParams {
             gyro_rms_rad_per_s: self.gyro_rms_rad_per_s,
             mag_rms_ut: self.mag_rms_ut,
             declination_rad: self.declination_rad,
+            field_ut: self.mag_field_ut,
+            inclination_rad: self.mag_inclination_rad,
             ..AttitudeParams::default()
         }
     }
@@ -392,7 +402,12 @@ impl MseFusion {
         let dt = input.dt_secs;
         let mut fused = SensorSet::NONE;
         let paper = p.variant == Variant::Paper;
-        let use_stage = !paper && p.attitude_stage && input.wheels.is_none() && input.own_accel.is_none();
+        // The stage serves logs without odometry, once an accelerometer sample has aligned it.
+        let use_stage = !paper
+            && p.attitude_stage
+            && !input.odometry_in_set
+            && input.wheels.is_none()
+            && (input.accel_m_per_s2.is_some() || self.stage.started());
 
         // Step 1: odometry (17), (24) and gyro (32), (34), both from the last fused T.
         let mut mse_pos = prev.mse_position_m2;

@@ -88,6 +88,8 @@ pub fn mse_params(robot: &RobotConfig, variant: Variant) -> MseFusionParams {
     if let Some(m) = robot.magnetometer {
         p.mag_rms_ut = m.rms_ut;
         p.declination_rad = m.declination_rad;
+        p.mag_field_ut = m.field_ut;
+        p.mag_inclination_rad = Some(m.inclination_rad);
     }
     p
 }
