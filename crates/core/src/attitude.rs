@@ -548,14 +548,14 @@ mod tests {
         a.angle_to(b)
     }
 
-    /// Exact samples of `motion` from `t0` to `t1`: the body rate that turns `q(t)` into
+    /// Exact samples of `motion` at steps `k0` to `k1` of [`DT`]: the body rate that turns `q(t)` into
     /// `q(t + Δt)` in one step, a gyro bias `bias(t)`, the specific force plus `shock(t)` (body),
     /// the field plus `field(t)` (world); `check(t, stage, truth)` after every step.
     #[expect(clippy::too_many_arguments, reason = "a test harness: each perturbation is its own closure")]
     fn run(
         s: &mut Attitude,
         motion: Motion,
-        (t0, t1): (f64, f64),
+        (k0, k1): (i64, i64),
         bias: impl Fn(f64) -> Vector3<f64>,
         shock: impl Fn(f64) -> Vector3<f64>,
         field: impl Fn(f64) -> Vector3<f64>,
@@ -563,16 +563,15 @@ mod tests {
         start: bool,
     ) {
         let earth = earth_field_ned_ut(49.0, deg(65.0));
-        let n = ((t1 - t0) / DT).round() as i64;
-        for k in 0..=n {
-            let t = t0 + k as f64 * DT;
+        for k in k0..=k1 {
+            let t = k as f64 * DT;
             let (q, acc_w) = motion(t);
             let (q_prev, _) = motion(t - DT);
             let rate = (q_prev.inverse() * q).scaled_axis() / DT + bias(t);
             let f = q.inverse_transform_vector(&(acc_w - Vector3::new(0.0, 0.0, G))) + shock(t);
             let b = q.inverse_transform_vector(&(earth + field(t)));
-            let dt = if start && k == 0 { 0.0 } else { DT };
-            let used = s.update((t * 1e9).round() as i64, dt, Some(&rate), Some(&f), Some(&b));
+            let dt = if start && k == k0 { 0.0 } else { DT };
+            let used = s.update(k * 10_000_000, dt, Some(&rate), Some(&f), Some(&b));
             check(t, s, &q, used);
         }
     }
@@ -607,7 +606,7 @@ mod tests {
         run(
             &mut s,
             rocking,
-            (0.0, 400.0),
+            (0, 40_000),
             bias,
             none,
             none,
@@ -629,7 +628,7 @@ mod tests {
         run(
             &mut off,
             rocking,
-            (0.0, 400.0),
+            (0, 40_000),
             bias,
             none,
             none,
@@ -649,7 +648,7 @@ mod tests {
         let b = Vector3::new(deg(0.5), deg(-0.3), deg(0.4));
         let still = |_: f64| rocking(0.0);
         let mut s = stage();
-        run(&mut s, still, (0.0, 2.0), move |_| b, none, none, |_, _, _, _| {}, true);
+        run(&mut s, still, (0, 200), move |_| b, none, none, |_, _, _, _| {}, true);
         assert!(s.at_rest());
         let e = s.bias_rad_per_s() - b;
         assert!(e.norm() < deg(0.02), "bias error {:?} °/s", e.map(f64::to_degrees));
@@ -659,7 +658,7 @@ mod tests {
         run(
             &mut s,
             rocking,
-            (0.0, 60.0),
+            (0, 6000),
             move |_| b,
             none,
             none,
@@ -684,7 +683,7 @@ mod tests {
         run(
             &mut s,
             rocking,
-            (0.0, 100.0),
+            (0, 10_000),
             none,
             none,
             step,
@@ -718,7 +717,7 @@ mod tests {
         run(
             &mut s,
             rocking,
-            (0.0, 60.0),
+            (0, 6000),
             none,
             shock,
             none,
@@ -742,7 +741,7 @@ mod tests {
         run(
             &mut s,
             shaken,
-            (0.0, 60.0),
+            (0, 6000),
             none,
             none,
             none,

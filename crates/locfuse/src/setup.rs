@@ -32,6 +32,10 @@ impl Method {
 
 /// Either estimator behind one type, so a [`locfuse_core::Stream`] can run both.
 #[derive(Clone, Debug)]
+#[expect(
+    clippy::large_enum_variant,
+    reason = "the Stream clones its estimator around a checked step: a box would allocate each time"
+)]
 pub enum AnyEstimator {
     /// The paper's method.
     Mse(MseFusion),
