@@ -205,6 +205,10 @@ pub struct Attitude {
     /// Almost-inertial → world NED.
     q_c: UnitQuaternion<f64>,
     acc_lp: LowPass,
+    /// Warm-up of the filter: the mean of the first samples (I frame), their count, their span.
+    acc_mean: Vector3<f64>,
+    acc_n: u32,
+    acc_warm_s: f64,
     tilt_started: bool,
     /// The filter restarts at the next sample without aligning the tilt ([`Self::reseed`]).
     lp_restart: bool,
@@ -247,6 +251,9 @@ impl Attitude {
             q_g: UnitQuaternion::identity(),
             q_c: UnitQuaternion::identity(),
             acc_lp: LowPass::default(),
+            acc_mean: Vector3::zeros(),
+            acc_n: 0,
+            acc_warm_s: 0.0,
             tilt_started: false,
             lp_restart: false,
             heading_started: false,
@@ -409,6 +416,7 @@ impl Attitude {
             // Align: the first sample points up, by a turn about a horizontal axis (the heading stays).
             let a_i = self.q_g.transform_vector(a);
             self.acc_lp.reset(&a_i);
+            (self.acc_mean, self.acc_n, self.acc_warm_s) = (a_i, 1, 0.0);
             let c = UnitQuaternion::rotation_between(&self.q_c.transform_vector(&a_i), &up);
             self.q_c = c.unwrap_or_else(UnitQuaternion::identity) * self.q_c;
             self.tilt_started = true;
@@ -419,6 +427,14 @@ impl Attitude {
         }
         self.acc_lp.set_step(self.p.tau_accel_s, dt_s);
         let a_i = self.q_g.transform_vector(a);
+        if self.acc_warm_s < self.p.tau_accel_s {
+            // Warm-up: for the filter's first time constant, its state is the plain mean of the
+            // samples so far (the first sample alone carries its full noise).
+            self.acc_n += 1;
+            self.acc_mean += (a_i - self.acc_mean) / f64::from(self.acc_n);
+            self.acc_warm_s += dt_s;
+            self.acc_lp.reset(&self.acc_mean);
+        }
         let raw = self.q_c.transform_vector(&a_i) / n;
         // The squared chord: the squared angle to within 1 % up to 20°.
         let dis2 = (raw - up).norm_squared();
@@ -489,6 +505,7 @@ impl Attitude {
             self.mag_rejected_s += dt_s;
             return MagUse::Disturbed;
         }
+        let k_tau = dt_s / (self.p.tau_mag_s + dt_s);
         let k = if long {
             // A lasting new field: take it as the reference and converge on it at once.
             self.mag_norm_ref = norm;
@@ -498,7 +515,7 @@ impl Attitude {
             let km = dt_s / (TAU_MAG_REF_S + dt_s);
             self.mag_norm_ref += (norm - self.mag_norm_ref) * km;
             self.mag_dip_ref += (dip - self.mag_dip_ref) * km;
-            dt_s / (self.p.tau_mag_s + dt_s)
+            k_tau
         };
         self.mag_rejected_s = 0.0;
         // Disagreement beyond what the two MSEs explain counts as measurement error.
@@ -507,7 +524,7 @@ impl Attitude {
         let turn = -k * err;
         self.q_c = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), turn) * self.q_c;
         self.q_c.renormalize_fast();
-        if k < 1.0 {
+        if k <= k_tau {
             self.bias_from_correction(&Vector3::new(0.0, 0.0, turn));
         }
         MagUse::Fused
