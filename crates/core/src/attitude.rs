@@ -231,6 +231,12 @@ pub struct Attitude {
     /// Time of the last magnetometer sample (ns), time disturbed so far (s).
     mag_t_nanos: Option<i64>,
     mag_rejected_s: f64,
+    /// The heading error's slow part (rad): its 1 s low-pass value, and that value's mean square
+    /// over [`AttitudeParams::tau_mag_s`] (rad²). A field that is not uniform (or not quite
+    /// calibrated) errs alike for many samples, which the white-noise recursion of the MSE cannot
+    /// know; this term adds it to the reported heading MSE.
+    mag_slow: f64,
+    mag_slow2: f64,
 }
 
 /// The MSE of an angle nothing has observed yet (rad²): that of a uniform heading, π²/3.
@@ -269,6 +275,8 @@ impl Attitude {
             mag_learned: 0,
             mag_t_nanos: None,
             mag_rejected_s: 0.0,
+            mag_slow: 0.0,
+            mag_slow2: 0.0,
         })
     }
 
@@ -291,7 +299,8 @@ impl Attitude {
     pub fn angles(&self) -> (Estimate, Estimate, Estimate) {
         let (roll, pitch, yaw) = self.orientation().euler_angles();
         let tilt = self.tilt_mse();
-        (Estimate::new(roll, tilt), Estimate::new(pitch, tilt), Estimate::new(yaw, self.yaw_mse))
+        let yaw_mse = (self.yaw_mse + self.mag_slow2).min(UNKNOWN_RAD2);
+        (Estimate::new(roll, tilt), Estimate::new(pitch, tilt), Estimate::new(yaw, yaw_mse))
     }
 
     /// The tilt MSE (module docs).
@@ -518,6 +527,8 @@ impl Attitude {
             k_tau
         };
         self.mag_rejected_s = 0.0;
+        self.mag_slow += (err - self.mag_slow) * (dt_s / (TAU_REST_S + dt_s));
+        self.mag_slow2 += (sq(self.mag_slow) - self.mag_slow2) * k_tau;
         // Disagreement beyond what the two MSEs explain counts as measurement error.
         let r_eff = r + (sq(err) - (self.yaw_mse + r)).max(0.0);
         self.yaw_mse = sq(1.0 - k) * self.yaw_mse + k * k * r_eff;
