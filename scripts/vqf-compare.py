@@ -11,7 +11,8 @@ DIR defaults to LOCFUSE_BROAD_DIR, else data/broad. VQF (D. Laidig, T. Seel, Inf
 FRD axes with y and z negated, the conversion undone); its 9D quaternion (sensor -> ENU) is turned
 into FRD -> NED Z-Y-X angles and written as an estimate file, so that both estimators are scored
 by the same `locfuse eval` (the BROAD metric: RMSE of the total, heading and inclination errors
-over the movement phase, in degrees). With --short-rest, both run on each trial cut to start 2 s
+over the movement phase, in degrees); for locfuse also the share of truth samples whose heading
+error lies within three of its reported standard deviations. With --short-rest, both run on each trial cut to start 2 s
 before its movement phase (the truth's first stamp) instead of after a rest of 30-45 s.
 
 Data: D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD - A Benchmark for Robust Inertial
@@ -107,6 +108,21 @@ def cut_trial(d: Path, dst: Path) -> Path:
     return dst
 
 
+def within_3_sigma(d: Path, est: Path) -> float:
+    """The share of truth samples whose heading error lies within three reported standard
+    deviations of the estimate (`mse_yaw`) at the same stamp (1e-4 s)."""
+    truth = read_csv(d, "ground_truth.csv")
+    e = np.genfromtxt(est, delimiter=",", names=True)
+    at = {round(t, 4): (y, m) for t, y, m in zip(e["t"], e["yaw"], e["mse_yaw"])}
+    n = ok = 0
+    for t, _, _, yaw in truth:
+        if (v := at.get(round(t, 4))) is None:
+            continue
+        n += 1
+        ok += abs((v[0] - yaw + math.pi) % (2 * math.pi) - math.pi) <= 3 * math.sqrt(v[1])
+    return ok / n if n else math.nan
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("dir", nargs="?", default=os.environ.get("LOCFUSE_BROAD_DIR", str(ROOT / "data/broad")))
@@ -128,12 +144,12 @@ def main() -> None:
             v = score(bin_, d, est)
             subprocess.run([bin_, "fuse", d, "--robot", a.robot, "--method", a.method, "--out", est],
                            check=True, capture_output=True)
-            ours = score(bin_, d, est)
+            ours = score(bin_, d, est) + (within_3_sigma(d, est),)
             rows.append((d.name, v, ours))
     print(f"{'trial':<43} {'VQF total':>9} {'heading':>8} {'inclin.':>8} | "
-          f"{a.method + ' total':>10} {'heading':>8} {'inclin.':>8}  (RMSE, degrees)")
+          f"{a.method + ' total':>10} {'heading':>8} {'inclin.':>8} {'yaw in 3σ':>9}  (RMSE, degrees)")
     for name, v, o in rows:
-        print(f"{name:<43} {v[0]:9.2f} {v[1]:8.2f} {v[2]:8.2f} | {o[0]:10.2f} {o[1]:8.2f} {o[2]:8.2f}")
+        print(f"{name:<43} {v[0]:9.2f} {v[1]:8.2f} {v[2]:8.2f} | {o[0]:10.2f} {o[1]:8.2f} {o[2]:8.2f} {o[3]:9.3f}")
 
     def group(label, ids, col, factor, cap):
         sel = [(v, o) for n, v, o in rows if int(n.split("_")[0]) in ids]
