@@ -39,10 +39,10 @@
 //! angle between the raw specific force and the vertical (own acceleration that the filter only
 //! partly removes): a deliberately conservative figure.
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use crate::fusion::{Estimate, angle_diff, wrap_angle};
-use crate::math::{PI, atan2, sq, sqrt, tan};
+use crate::math::{PI, asin_clamped, atan2, sin_cos, sq, sqrt, tan};
 use crate::mse_fusion::{ParamError, non_negative, positive};
 
 /// Settings of the attitude stage; every value in SI units.
@@ -297,7 +297,7 @@ impl Attitude {
 
     /// Roll, pitch and heading (Z-Y-X, rad) with their MSEs (rad²).
     pub fn angles(&self) -> (Estimate, Estimate, Estimate) {
-        let (roll, pitch, yaw) = self.orientation().euler_angles();
+        let (roll, pitch, yaw) = euler(&self.orientation());
         let tilt = self.tilt_mse();
         let yaw_mse = (self.yaw_mse + self.mag_slow2).min(UNKNOWN_RAD2);
         (Estimate::new(roll, tilt), Estimate::new(pitch, tilt), Estimate::new(yaw, yaw_mse))
@@ -317,8 +317,8 @@ impl Attitude {
     /// Turn the heading to `yaw_rad` with MSE `mse_rad2` (a landmark fix fused by the caller),
     /// keeping the tilt.
     pub fn set_heading(&mut self, yaw: Estimate) {
-        let (_, _, now) = self.orientation().euler_angles();
-        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle_diff(yaw.value, now));
+        let (_, _, now) = euler(&self.orientation());
+        let turn = about_z(angle_diff(yaw.value, now));
         self.q_c = turn * self.q_c;
         self.yaw_mse = yaw.mse;
         self.heading_started = true;
@@ -328,7 +328,7 @@ impl Attitude {
     /// accelerometer's filter restarts at its next sample. An unknown heading (MSE above
     /// 0.1 rad²) is aligned by the next magnetometer sample instead.
     pub fn reseed(&mut self, attitude: crate::pose::Euler, yaw_mse_rad2: f64) {
-        let q = UnitQuaternion::from_euler_angles(attitude.roll_rad, attitude.pitch_rad, attitude.yaw_rad);
+        let q = from_euler(attitude);
         self.q_c = q * self.q_g.inverse();
         self.heading_started = yaw_mse_rad2 < 0.1;
         self.yaw_mse = if self.heading_started { yaw_mse_rad2 } else { UNKNOWN_RAD2 };
@@ -355,7 +355,7 @@ impl Attitude {
         {
             self.rest_update(dt_s, w, accel_m_per_s2);
             let rate = w - self.bias_rad_per_s;
-            self.q_g *= UnitQuaternion::from_scaled_axis(rate * dt_s);
+            self.q_g *= exp(&(rate * dt_s));
             self.q_g.renormalize_fast();
             let q_rate = sq(self.p.gyro_rms_rad_per_s) * dt_s * dt_s;
             self.yaw_mse =
@@ -426,7 +426,7 @@ impl Attitude {
             let a_i = self.q_g.transform_vector(a);
             self.acc_lp.reset(&a_i);
             (self.acc_mean, self.acc_n, self.acc_warm_s) = (a_i, 1, 0.0);
-            let c = UnitQuaternion::rotation_between(&self.q_c.transform_vector(&a_i), &up);
+            let c = shortest_rotation(&self.q_c.transform_vector(&a_i), &up);
             self.q_c = c.unwrap_or_else(UnitQuaternion::identity) * self.q_c;
             self.tilt_started = true;
             return;
@@ -451,10 +451,10 @@ impl Attitude {
         self.tilt_dis2 += (dis2 - self.tilt_dis2) * k;
         let lp = self.acc_lp.filter(&a_i);
         let v = self.q_c.transform_vector(&lp);
-        if let Some(c) = UnitQuaternion::rotation_between(&v, &up) {
+        if let Some(c) = shortest_rotation(&v, &up) {
             self.q_c = c * self.q_c;
             self.q_c.renormalize_fast();
-            self.bias_from_correction(&c.scaled_axis());
+            self.bias_from_correction(&small_rotation_vector(&c));
         }
     }
 
@@ -482,7 +482,7 @@ impl Attitude {
         let bad_field = (norm - self.mag_norm_ref).abs() > MAG_NORM_TOL * self.mag_norm_ref
             || (dip - self.mag_dip_ref).abs() > MAG_DIP_TOL_RAD;
         let err = wrap_angle(atan2(m.y, m.x) - self.p.declination_rad);
-        let (roll, pitch, yaw) = q.euler_angles();
+        let (roll, pitch, yaw) = euler(&q);
         let tilt = self.tilt_mse();
         let r = crate::mag::heading_sc(
             b,
@@ -533,13 +533,76 @@ impl Attitude {
         let r_eff = r + (sq(err) - (self.yaw_mse + r)).max(0.0);
         self.yaw_mse = sq(1.0 - k) * self.yaw_mse + k * k * r_eff;
         let turn = -k * err;
-        self.q_c = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), turn) * self.q_c;
+        self.q_c = about_z(turn) * self.q_c;
         self.q_c.renormalize_fast();
         if k <= k_tau {
             self.bias_from_correction(&Vector3::new(0.0, 0.0, turn));
         }
         MagUse::Fused
     }
+}
+
+// Quaternion helpers on the crate's `libm` wrappers: nalgebra's own would take the platform's
+// maths library whenever `std` is linked, and the results must be the same bits everywhere.
+
+/// `exp` of a rotation vector (rad): the exact rotation by `|v|` about `v`.
+fn exp(v: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let th = v.norm();
+    if th < 1e-12 {
+        return UnitQuaternion::new_normalize(Quaternion::new(1.0, 0.5 * v.x, 0.5 * v.y, 0.5 * v.z));
+    }
+    let (s, c) = sin_cos(0.5 * th);
+    let a = v * (s / th);
+    UnitQuaternion::new_unchecked(Quaternion::new(c, a.x, a.y, a.z))
+}
+
+/// A rotation by `angle_rad` about world z (down: positive turns the heading to the right).
+fn about_z(angle_rad: f64) -> UnitQuaternion<f64> {
+    let (s, c) = sin_cos(0.5 * angle_rad);
+    UnitQuaternion::new_unchecked(Quaternion::new(c, 0.0, 0.0, s))
+}
+
+/// `R = Rz(γ)·Ry(β)·Rx(α)` as a quaternion.
+fn from_euler(e: crate::pose::Euler) -> UnitQuaternion<f64> {
+    let (sr, cr) = sin_cos(0.5 * e.roll_rad);
+    let (sp, cp) = sin_cos(0.5 * e.pitch_rad);
+    let qx = UnitQuaternion::new_unchecked(Quaternion::new(cr, sr, 0.0, 0.0));
+    let qy = UnitQuaternion::new_unchecked(Quaternion::new(cp, 0.0, sp, 0.0));
+    about_z(e.yaw_rad) * qy * qx
+}
+
+/// Roll, pitch and heading by Eqs. (5)–(7) from the entries of the rotation matrix.
+fn euler(q: &UnitQuaternion<f64>) -> (f64, f64, f64) {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    let r31 = 2.0 * (x * z - w * y);
+    let r32 = 2.0 * (y * z + w * x);
+    let r33 = 1.0 - 2.0 * (x * x + y * y);
+    let r21 = 2.0 * (x * y + w * z);
+    let r11 = 1.0 - 2.0 * (y * y + z * z);
+    (atan2(r32, r33), asin_clamped(-r31), atan2(r21, r11))
+}
+
+/// The smallest rotation that turns the direction of `v` into `to` (a unit vector); `None` when
+/// they are opposite (or `v` is zero).
+fn shortest_rotation(v: &Vector3<f64>, to: &Vector3<f64>) -> Option<UnitQuaternion<f64>> {
+    let n = v.norm();
+    if n.is_nan() || n <= 0.0 {
+        return None;
+    }
+    let u = v / n;
+    let w = 1.0 + u.dot(to);
+    if w <= 1e-9 {
+        return None;
+    }
+    let a = u.cross(to);
+    Some(UnitQuaternion::new_normalize(Quaternion::new(w, a.x, a.y, a.z)))
+}
+
+/// The rotation vector of a small rotation (rad): `2·(x, y, z)·sign(w)`, within `θ³/24` of the
+/// exact one (the corrections it serves are below a degree per step).
+fn small_rotation_vector(q: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let v = q.imag() * 2.0;
+    if q.w < 0.0 { -v } else { v }
 }
 
 #[cfg(test)]
@@ -610,6 +673,25 @@ mod tests {
 
     fn stage() -> Attitude {
         Attitude::new(AttitudeParams { mag_rms_ut: 2.0, ..AttitudeParams::default() }).unwrap()
+    }
+
+    #[test]
+    fn quaternion_helpers_agree_with_nalgebra() {
+        let e = crate::pose::Euler::new(0.3, -1.1, 2.5);
+        let q = from_euler(e);
+        let n = UnitQuaternion::from_euler_angles(0.3, -1.1, 2.5);
+        assert!(q.angle_to(&n) < 1e-12);
+        let (r, p, y) = euler(&q);
+        assert!((r - 0.3).abs() < 1e-12 && (p + 1.1).abs() < 1e-12 && (y - 2.5).abs() < 1e-12);
+        let v = Vector3::new(0.2, -0.4, 0.9);
+        assert!(exp(&v).angle_to(&UnitQuaternion::from_scaled_axis(v)) < 1e-12);
+        let to = -Vector3::z();
+        let c = shortest_rotation(&v, &to).unwrap();
+        assert!((c.transform_vector(&v.normalize()) - to).norm() < 1e-12);
+        assert!(c.angle_to(&UnitQuaternion::rotation_between(&v, &to).unwrap()) < 1e-9);
+        let small = exp(&Vector3::new(1e-3, -2e-3, 5e-4));
+        // θ = 2.3 mrad: θ³/24 = 5e-10.
+        assert!((small_rotation_vector(&small) - Vector3::new(1e-3, -2e-3, 5e-4)).norm() < 1e-9);
     }
 
     #[test]
