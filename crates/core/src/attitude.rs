@@ -39,7 +39,7 @@
 //! angle between the raw specific force and the vertical (own acceleration that the filter only
 //! partly removes): a deliberately conservative figure.
 
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
 
 use crate::fusion::{Estimate, angle_diff, wrap_angle};
 use crate::math::{PI, asin_clamped, atan2, sin_cos, sq, sqrt, tan};
@@ -317,7 +317,7 @@ impl Attitude {
     /// Turn the heading to `yaw_rad` with MSE `mse_rad2` (a landmark fix fused by the caller),
     /// keeping the tilt.
     pub fn set_heading(&mut self, yaw: Estimate) {
-        let (_, _, now) = euler(&self.orientation());
+        let now = yaw_of(&self.orientation());
         let turn = about_z(angle_diff(yaw.value, now));
         self.q_c = turn * self.q_c;
         self.yaw_mse = yaw.mse;
@@ -482,18 +482,9 @@ impl Attitude {
         let bad_field = (norm - self.mag_norm_ref).abs() > MAG_NORM_TOL * self.mag_norm_ref
             || (dip - self.mag_dip_ref).abs() > MAG_DIP_TOL_RAD;
         let err = wrap_angle(atan2(m.y, m.x) - self.p.declination_rad);
-        let (roll, pitch, yaw) = euler(&q);
+        let (sc_roll, sc_pitch) = tilt_sc(&q);
         let tilt = self.tilt_mse();
-        let r = crate::mag::heading_sc(
-            b,
-            libm::sincos(roll),
-            libm::sincos(pitch),
-            tilt,
-            tilt,
-            self.p.mag_rms_ut,
-            0.0,
-        )
-        .mse;
+        let r = crate::mag::heading_mse_sc(b, sc_roll, sc_pitch, tilt, tilt, self.p.mag_rms_ut);
         if !r.is_finite() {
             return MagUse::Disturbed;
         }
@@ -505,7 +496,7 @@ impl Attitude {
                 return MagUse::Disturbed;
             }
             self.mag_rejected_s = 0.0;
-            self.set_heading(Estimate::new(wrap_angle(yaw - err), r));
+            self.set_heading(Estimate::new(wrap_angle(yaw_of(&q) - err), r));
             return MagUse::Fused;
         }
         let bad_heading = err.abs() > MAG_GYRO_TOL_RAD && sq(err) > 9.0 * (self.yaw_mse + r);
@@ -549,7 +540,8 @@ impl Attitude {
 fn exp(v: &Vector3<f64>) -> UnitQuaternion<f64> {
     let th = v.norm();
     if th < 1e-12 {
-        return UnitQuaternion::new_normalize(Quaternion::new(1.0, 0.5 * v.x, 0.5 * v.y, 0.5 * v.z));
+        let q = Quaternion::new(1.0, 0.5 * v.x, 0.5 * v.y, 0.5 * v.z);
+        return Unit::try_new(q, 0.0).unwrap_or_else(UnitQuaternion::identity);
     }
     let (s, c) = sin_cos(0.5 * th);
     let a = v * (s / th);
@@ -582,6 +574,24 @@ fn euler(q: &UnitQuaternion<f64>) -> (f64, f64, f64) {
     (atan2(r32, r33), asin_clamped(-r31), atan2(r21, r11))
 }
 
+/// The heading alone, Eq. (7).
+fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+}
+
+/// `(sin, cos)` of roll and of pitch straight from the rotation matrix's third row, without the
+/// angles: `sin α = R32/cβ`, `cos α = R33/cβ`, `sin β = −R31`, `cos β = √(R32² + R33²)`.
+fn tilt_sc(q: &UnitQuaternion<f64>) -> ((f64, f64), (f64, f64)) {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    let r31 = 2.0 * (x * z - w * y);
+    let r32 = 2.0 * (y * z + w * x);
+    let r33 = 1.0 - 2.0 * (x * x + y * y);
+    let cp = sqrt(r32 * r32 + r33 * r33);
+    let roll = if cp > 0.0 { (r32 / cp, r33 / cp) } else { (0.0, 1.0) };
+    (roll, (-r31, cp))
+}
+
 /// The smallest rotation that turns the direction of `v` into `to` (a unit vector); `None` when
 /// they are opposite (or `v` is zero).
 fn shortest_rotation(v: &Vector3<f64>, to: &Vector3<f64>) -> Option<UnitQuaternion<f64>> {
@@ -595,7 +605,7 @@ fn shortest_rotation(v: &Vector3<f64>, to: &Vector3<f64>) -> Option<UnitQuaterni
         return None;
     }
     let a = u.cross(to);
-    Some(UnitQuaternion::new_normalize(Quaternion::new(w, a.x, a.y, a.z)))
+    Unit::try_new(Quaternion::new(w, a.x, a.y, a.z), 0.0)
 }
 
 /// The rotation vector of a small rotation (rad): `2·(x, y, z)·sign(w)`, within `θ³/24` of the
@@ -683,11 +693,15 @@ mod tests {
         assert!(q.angle_to(&n) < 1e-12);
         let (r, p, y) = euler(&q);
         assert!((r - 0.3).abs() < 1e-12 && (p + 1.1).abs() < 1e-12 && (y - 2.5).abs() < 1e-12);
+        assert!((yaw_of(&q) - 2.5).abs() < 1e-12);
+        let ((sr, cr), (sp, cp)) = tilt_sc(&q);
+        let close = |a: (f64, f64), x: f64| (a.0 - x.sin()).abs() < 1e-12 && (a.1 - x.cos()).abs() < 1e-12;
+        assert!(close((sr, cr), 0.3) && close((sp, cp), -1.1));
         let v = Vector3::new(0.2, -0.4, 0.9);
         assert!(exp(&v).angle_to(&UnitQuaternion::from_scaled_axis(v)) < 1e-12);
         let to = -Vector3::z();
         let c = shortest_rotation(&v, &to).unwrap();
-        assert!((c.transform_vector(&v.normalize()) - to).norm() < 1e-12);
+        assert!((c.transform_vector(&(v / v.norm())) - to).norm() < 1e-12);
         assert!(c.angle_to(&UnitQuaternion::rotation_between(&v, &to).unwrap()) < 1e-9);
         let small = exp(&Vector3::new(1e-3, -2e-3, 5e-4));
         // θ = 2.3 mrad: θ³/24 = 5e-10.

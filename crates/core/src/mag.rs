@@ -46,6 +46,22 @@ pub fn heading_sc(
     let bx = x * cb + y * sa * sb + z * ca * sb; // Eq. (46)
     let by = y * ca - z * sa; // Eq. (47)
     let gamma = atan2(-by, bx); // Eq. (45)
+    let mse = heading_mse_sc(b_body_ut, (sa, ca), (sb, cb), mse_roll_rad2, mse_pitch_rad2, b_rms_ut);
+    Estimate::new(wrap_angle(gamma + declination_rad), mse)
+}
+
+/// The MSE of [`heading_sc`]'s heading alone, Eqs. (46)–(50) (rad²).
+pub fn heading_mse_sc(
+    b_body_ut: &Vector3<f64>,
+    (sa, ca): (f64, f64),
+    (sb, cb): (f64, f64),
+    mse_roll_rad2: f64,
+    mse_pitch_rad2: f64,
+    b_rms_ut: f64,
+) -> f64 {
+    let (x, y, z) = (b_body_ut.x, b_body_ut.y, b_body_ut.z);
+    let bx = x * cb + y * sa * sb + z * ca * sb; // Eq. (46)
+    let by = y * ca - z * sa; // Eq. (47)
     let n2 = b_rms_ut * b_rms_ut;
     let d_bx_roll = (y * ca - z * sa) * sb;
     let d_bx_pitch = -x * sb + y * sa * cb + z * ca * cb;
@@ -53,12 +69,11 @@ pub fn heading_sc(
     let mse_bx = n2 + mse_roll_rad2 * d_bx_roll * d_bx_roll + mse_pitch_rad2 * d_bx_pitch * d_bx_pitch; // Eq. (48)
     let mse_by = n2 + mse_roll_rad2 * d_by_roll * d_by_roll; // Eq. (49)
     let h2 = bx * bx + by * by;
-    let mse = if h2 < MIN_H2 || !mse_bx.is_finite() || !mse_by.is_finite() {
+    if h2 < MIN_H2 || !mse_bx.is_finite() || !mse_by.is_finite() {
         f64::INFINITY
     } else {
         (by * by * mse_bx + bx * bx * mse_by) / (h2 * h2) // Eq. (50)
-    };
-    Estimate::new(wrap_angle(gamma + declination_rad), mse)
+    }
 }
 
 /// The Earth field in world NED (µT) for a total intensity and an inclination (dip, positive
