@@ -279,6 +279,11 @@ pub fn fuse(
     let mut gaps = GapWatch::new(opts.gap_limit_s);
     let mut episodes = Episodes::default();
     let paths: Vec<PathBuf> = (0..log.files().len()).map(|i| log.source_path(i).to_path_buf()).collect();
+    // The estimator's own magnetometer verdicts arrive with the sample that completed the step
+    // (an IMU sample); their episodes are reported under the magnetometer's file.
+    let mag_src = paths
+        .iter()
+        .position(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("magnetometer")));
     // Two threads: one parses the files, the other fuses and writes; batches through a bounded
     // channel keep the memory constant.
     let (rejected_markers, marker_warnings) =
@@ -330,7 +335,13 @@ pub fn fuse(
                                 | Rejection::Gated { sensor: SensorKind::Mag, .. }
                         );
                         match rej.t_nanos() {
-                            Some(t) if episodic => episodes.see(rej.reason(), t, &paths[src]),
+                            Some(t) if episodic => {
+                                let file = match rej {
+                                    Rejection::Gated { .. } => mag_src.unwrap_or(src),
+                                    _ => src,
+                                };
+                                episodes.see(rej.reason(), t, &paths[file]);
+                            }
                             _ => push_warning(
                                 &mut summary,
                                 rej.reason(),
