@@ -26,6 +26,7 @@
 use nalgebra::Vector3;
 
 use crate::accel::{tilt_ignoring_own_accel, tilt_weighted_by_norm, tilt_with_own_accel};
+use crate::attitude::{Attitude, AttitudeParams, MagUse};
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
@@ -87,8 +88,18 @@ pub struct MseFusionParams {
     /// RMS of the relative scale error of the gyro's body-z axis (-), estimated like the bias.
     /// Default 0 (known); a MEMS gyro's datasheet gives about 0.01.
     pub gyro_scale_rms: f64,
+    /// The Earth field's magnitude (µT) and inclination (rad), if known: the attitude stage's
+    /// first references for its disturbance test ([`AttitudeParams::field_ut`]). Default `None`.
+    pub mag_field_ut: Option<f64>,
+    /// See [`Self::mag_field_ut`].
+    pub mag_inclination_rad: Option<f64>,
     /// Which reading of Algorithm 1. Default [`Variant::Consistent`].
     pub variant: Variant,
+    /// [`Variant::Consistent`] only: without odometry among the stream's sensors
+    /// ([`StepInput::odometry_in_set`]) and once an accelerometer sample has arrived, take roll,
+    /// pitch and heading from the quaternion attitude stage ([`crate::attitude`]) instead of
+    /// Eqs. (32)–(50). Default `true`.
+    pub attitude_stage: bool,
 }
 
 impl Default for MseFusionParams {
@@ -106,7 +117,10 @@ impl Default for MseFusionParams {
             gyro_bias_rms_rad_per_s: 0.0,
             gyro_bias_walk_rad_per_s_per_sqrt_s: 0.0,
             gyro_scale_rms: 0.0,
+            mag_field_ut: None,
+            mag_inclination_rad: None,
             variant: Variant::Consistent,
+            attitude_stage: true,
         }
     }
 }
@@ -164,6 +178,19 @@ impl MseFusionParams {
         non_negative(self.gyro_scale_rms, "gyro_scale_rms")?;
         Ok(())
     }
+
+    /// The settings of the attitude stage: the sensors' noise from these parameters, the
+    /// stage's own time constants at their defaults.
+    pub fn attitude_params(&self) -> AttitudeParams {
+        AttitudeParams {
+            gyro_rms_rad_per_s: self.gyro_rms_rad_per_s,
+            mag_rms_ut: self.mag_rms_ut,
+            declination_rad: self.declination_rad,
+            field_ut: self.mag_field_ut,
+            inclination_rad: self.mag_inclination_rad,
+            ..AttitudeParams::default()
+        }
+    }
 }
 
 /// Check an initial pose: finite values, MSEs ≥ 0 (+∞ allowed: unknown).
@@ -214,6 +241,10 @@ pub struct MseFusion {
     gyro_z: GyroZ,
     /// Distance travelled since the last landmark fix (m).
     dist_since_fix_m: f64,
+    /// The attitude stage of steps without odometry ([`MseFusionParams::attitude_stage`]), and
+    /// whether a step with odometry left it behind the fused attitude.
+    stage: Attitude,
+    stage_stale: bool,
 }
 
 /// The gyro's body-z bias `b` (rad/s) and relative scale error `s`, `w_z = (1 + s)·ω_z + b`,
@@ -297,6 +328,8 @@ impl MseFusion {
                 ..GyroZ::default()
             },
             dist_since_fix_m: 0.0,
+            stage: Attitude::new(p.attitude_params())?,
+            stage_stale: true,
         };
         s.set_pose(initial);
         Ok(s)
@@ -331,6 +364,47 @@ impl MseFusion {
             Euler::new(cap(ma.roll_rad), cap(ma.pitch_rad), cap(ma.yaw_rad)),
             pose.mse_position_m2.map(cap),
         );
+    }
+}
+
+/// Steps 1–4 without odometry: the attitude stage's roll, pitch and heading with their MSEs.
+/// After steps with odometry (`stale`), the stage first takes the fused attitude `prev`.
+fn stage_step(
+    stage: &mut Attitude,
+    stale: &mut bool,
+    prev: &PoseMse,
+    input: &StepInput,
+    fused: &mut SensorSet,
+) -> (Estimate, Estimate, Estimate) {
+    {
+        if *stale {
+            stage.reseed(prev.attitude, prev.mse_attitude_rad2.yaw_rad);
+            *stale = false;
+        }
+        let gyro = input.gyro_rad_per_s.as_ref();
+        let accel = input.accel_m_per_s2.as_ref();
+        let mag = input.mag.as_ref().map(|(b, _)| b);
+        if !stage.started() && accel.is_none() {
+            // Nothing to align the tilt with yet: carry the prior.
+            let a = prev.attitude;
+            let m = prev.mse_attitude_rad2;
+            return (
+                Estimate::new(a.roll_rad, m.roll_rad),
+                Estimate::new(a.pitch_rad, m.pitch_rad),
+                Estimate::new(a.yaw_rad, m.yaw_rad),
+            );
+        }
+        let mag_use = stage.update(input.t_nanos, input.dt_secs, gyro, accel, mag);
+        if gyro.is_some() {
+            *fused = fused.with(SensorKind::Gyro);
+        }
+        if accel.is_some() {
+            *fused = fused.with(SensorKind::Accel);
+        }
+        if mag_use == MagUse::Fused {
+            *fused = fused.with(SensorKind::Mag);
+        }
+        stage.angles()
     }
 }
 
@@ -413,13 +487,24 @@ impl MseFusion {
     /// committed (the state stays as it was) and gives `None`.
     #[expect(clippy::too_many_lines, reason = "the steps of Algorithm 1 in their order, with their gates")]
     fn advance(&mut self, input: &StepInput, check: bool) -> Option<SensorSet> {
-        let (gates, unobserved, gyro_z, dist) =
-            (self.gates, self.unobserved_m2, self.gyro_z, self.dist_since_fix_m);
+        let (gates, unobserved, gyro_z, dist, stage) = (
+            self.gates,
+            self.unobserved_m2,
+            self.gyro_z,
+            self.dist_since_fix_m,
+            (self.stage, self.stage_stale),
+        );
         let p = &self.p;
         let prev = self.pose;
         let dt = input.dt_secs;
         let mut fused = SensorSet::NONE;
         let paper = p.variant == Variant::Paper;
+        // The stage serves logs without odometry, once an accelerometer sample has aligned it.
+        let use_stage = !paper
+            && p.attitude_stage
+            && !input.odometry_in_set
+            && input.wheels.is_none()
+            && (input.accel_m_per_s2.is_some() || self.stage.started());
 
         // Step 1: odometry (17), (24) and gyro (32), (34), both from the last fused T.
         let mut mse_pos = prev.mse_position_m2;
@@ -457,7 +542,10 @@ impl MseFusion {
             fused = fused.with(SensorKind::Odometry);
             o
         });
-        let w_gyro = input.gyro_rad_per_s.map(|w| if paper { w } else { self.gyro_z.correct(w) });
+        let w_gyro = input
+            .gyro_rad_per_s
+            .filter(|_| !use_stage)
+            .map(|w| if paper { w } else { self.gyro_z.correct(w) });
         let gyr = w_gyro.map(|w| {
             let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(p.gyro_rms_rad_per_s, dt));
             fused = fused.with(SensorKind::Gyro);
@@ -488,6 +576,11 @@ impl MseFusion {
         let mut roll = Estimate::new(att.roll_rad, mse_att.roll_rad);
         let mut pitch = Estimate::new(att.pitch_rad, mse_att.pitch_rad);
         let mut yaw = Estimate::new(att.yaw_rad, mse_att.yaw_rad);
+        if use_stage {
+            (roll, pitch, yaw) = stage_step(&mut self.stage, &mut self.stage_stale, &prev, input, &mut fused);
+        } else {
+            self.stage_stale = true;
+        }
 
         // Step 3 (heading): γ_og = fuse(γ_o, γ_g), Eq. (57).
         if let (Some(o), Some(g)) = (&odo, &gyr) {
@@ -514,7 +607,7 @@ impl MseFusion {
 
         // Steps 2–3 (tilt): α_ao, β_ao by (64)–(66), or by (38), (40)–(44) when no odometry
         // gives the own acceleration; then α_aog, β_aog by (67)–(68).
-        if let Some(a) = input.accel_m_per_s2 {
+        if let Some(a) = input.accel_m_per_s2.filter(|_| !use_stage) {
             let (ra, pa) = accel_tilt(p, &a, input.own_accel.as_ref(), roll, pitch);
             let (er, ep) = (angle_diff(ra.value, roll.value), angle_diff(pa.value, pitch.value));
             let d2 = if paper { 0.0 } else { er * er / (ra.mse + roll.mse) + ep * ep / (pa.mse + pitch.mse) };
@@ -535,7 +628,7 @@ impl MseFusion {
         let yaw_rate = if dt > 0.0 { angle_diff(yaw.value, prev.attitude.yaw_rad) / dt } else { 0.0 };
 
         // Step 4: the magnetometer, tilt-compensated with α_aog, β_aog; aged by (51).
-        if let Some((b, age)) = input.mag {
+        if let Some((b, age)) = input.mag.filter(|_| !use_stage) {
             let ym =
                 mag::heading_sc(&b, sc_roll, sc_pitch, roll.mse, pitch.mse, p.mag_rms_ut, p.declination_rad);
             let ym = aged(ym, yaw_rate, age);
@@ -592,6 +685,9 @@ impl MseFusion {
                         self.gyro_z.update(yaw.mse, fyaw.mse, angle_diff(fyaw.value, yaw.value));
                     }
                     yaw = fuse2_angle(yaw, fyaw);
+                    if use_stage {
+                        self.stage.set_heading(yaw);
+                    }
                     fused = fused.with(SensorKind::Landmarks);
                 }
             }
@@ -607,8 +703,13 @@ impl MseFusion {
             mse_attitude_rad2: Euler::new(roll.mse, pitch.mse, yaw.mse),
         };
         if check && !pose.is_finite() {
-            (self.gates, self.unobserved_m2, self.gyro_z, self.dist_since_fix_m) =
-                (gates, unobserved, gyro_z, dist);
+            (
+                self.gates,
+                self.unobserved_m2,
+                self.gyro_z,
+                self.dist_since_fix_m,
+                (self.stage, self.stage_stale),
+            ) = (gates, unobserved, gyro_z, dist, stage);
             return None;
         }
         self.rebuild(pose, &sc);

@@ -32,7 +32,6 @@ impl Method {
 
 /// Either estimator behind one type, so a [`locfuse_core::Stream`] can run both.
 #[derive(Clone, Debug)]
-#[expect(clippy::large_enum_variant, reason = "one per stream, held by value in it: no gain from a box")]
 pub enum AnyEstimator {
     /// The paper's method.
     Mse(MseFusion),
@@ -92,6 +91,8 @@ pub fn mse_params(robot: &RobotConfig, variant: Variant) -> MseFusionParams {
     if let Some(m) = robot.magnetometer {
         p.mag_rms_ut = m.rms_ut;
         p.declination_rad = m.declination_rad;
+        p.mag_field_ut = m.field_ut;
+        p.mag_inclination_rad = Some(m.inclination_rad);
     }
     p
 }
