@@ -345,7 +345,8 @@ impl MseFusion {
         &self.p
     }
 
-    /// The gyro's estimated body-z bias (rad/s) and relative scale error (-) ([`GyroZ`]).
+    /// The gyro's estimated body-z bias (rad/s) and relative scale error (-), learned beside the
+    /// heading when `MseFusionParams::gyro_bias_rms_rad_per_s` or `gyro_scale_rms` is above 0.
     pub fn gyro_z_errors(&self) -> (f64, f64) {
         (self.gyro_z.x[0], self.gyro_z.x[1])
     }
@@ -775,6 +776,8 @@ mod tests {
         let run = |bias_rms: f64| {
             let mut p = params(Variant::Consistent);
             p.gyro_bias_rms_rad_per_s = bias_rms;
+            // The paper's path (without odometry the attitude stage would serve instead).
+            p.attitude_stage = false;
             // No odometry: at rest its zero heading increment with zero MSE would hold the heading.
             let sensors = SensorSet::ALL.without(SensorKind::Odometry);
             let mut s = Stream::new(
