@@ -30,7 +30,7 @@ use crate::attitude::{Attitude, AttitudeParams, MagUse};
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
-use crate::math::{atan2, sin_cos, sq};
+use crate::math::{atan2, sin_cos, sq, sqrt};
 use crate::odometry::{self, OdometryParams};
 use crate::pose::{
     AngleEntries, Euler, Mat4, PoseMse, SinCos, euler_mse_from_entries, euler_of, mse_from_euler_sc,
@@ -271,19 +271,18 @@ impl GyroZ {
     }
 
     /// Propagation by a heading step that took `share` of the gyro's increment (the rest from
-    /// odometry), with the corrected body rate `w` over `dt` at roll φ and pitch θ, and the bias
-    /// walk: returns what the yaw MSE gains beyond the method's own increment MSE.
+    /// odometry), with the corrected body rate `w` over `dt` at roll φ and pitch θ (`cos φ/cos θ`),
+    /// and the bias walk: returns what the yaw MSE gains beyond the method's own increment MSE.
     fn predict(
         &mut self,
         share: f64,
         w: &Vector3<f64>,
         dt: f64,
-        sc_roll: (f64, f64),
-        cos_pitch: f64,
+        cos_roll_over_cos_pitch: f64,
         walk2: f64,
     ) -> f64 {
         // ψ̇ = (sin φ·ω_y + cos φ·ω_z)/cos θ; ∂ω_z/∂b = −1/(1 + s), ∂ω_z/∂s = −ω_z/(1 + s).
-        let k = share * sc_roll.1 / cos_pitch.max(1e-3) * dt / (1.0 + self.x[1]);
+        let k = share * cos_roll_over_cos_pitch * dt / (1.0 + self.x[1]);
         let j = nalgebra::Vector2::new(-k, -k * w.z);
         let pj = self.cov * j;
         let gain = 2.0 * j.dot(&self.cov_yaw) + j.dot(&pj);
@@ -488,13 +487,8 @@ impl MseFusion {
     /// committed (the state stays as it was) and gives `None`.
     #[expect(clippy::too_many_lines, reason = "the steps of Algorithm 1 in their order, with their gates")]
     fn advance(&mut self, input: &StepInput, check: bool) -> Option<SensorSet> {
-        let (gates, unobserved, gyro_z, dist, stage) = (
-            self.gates,
-            self.unobserved_m2,
-            self.gyro_z,
-            self.dist_since_fix_m,
-            (self.stage, self.stage_stale),
-        );
+        let (gates, unobserved, gyro_z, dist, stale) =
+            (self.gates, self.unobserved_m2, self.gyro_z, self.dist_since_fix_m, self.stage_stale);
         let p = &self.p;
         let prev = self.pose;
         let dt = input.dt_secs;
@@ -506,6 +500,8 @@ impl MseFusion {
             && !input.odometry_in_set
             && input.wheels.is_none()
             && (input.accel_m_per_s2.is_some() || self.stage.started());
+        // The stage changes only in steps that use it: only then is it kept for a refused step.
+        let stage = use_stage.then_some(self.stage);
 
         // Step 1: odometry (17), (24) and gyro (32), (34), both from the last fused T.
         let mut mse_pos = prev.mse_position_m2;
@@ -533,11 +529,14 @@ impl MseFusion {
                 // error were new at every step; it stays for the whole way since the last fix,
                 // so the lateral error grows with that distance D: the cross term
                 // 2·MSE(ψ)·D·|Δd|, across the direction of travel (beyond the paper).
-                let step = libm::hypot(inc.dx_m, inc.dy_m);
+                let step = sqrt(inc.dx_m * inc.dx_m + inc.dy_m * inc.dy_m);
                 let cross = 2.0 * prev.mse_attitude_rad2.yaw_rad * self.dist_since_fix_m * step;
-                let (sy, cy) = sin_cos(prev.attitude.yaw_rad);
-                mse_pos.x += cross * sy * sy;
-                mse_pos.y += cross * cy * cy;
+                // sin² ψ and cos² ψ of the previous heading from its rotation: R₁₀ ∝ sin ψ,
+                // R₀₀ ∝ cos ψ (both times cos θ).
+                let (c, s) = (self.t[(0, 0)], self.t[(1, 0)]);
+                let n2 = (c * c + s * s).max(1e-300);
+                mse_pos.x += cross * s * s / n2;
+                mse_pos.y += cross * c * c / n2;
                 self.dist_since_fix_m += step;
             }
             fused = fused.with(SensorKind::Odometry);
@@ -602,8 +601,11 @@ impl MseFusion {
         if let (false, Some(w), Some(g)) = (paper, w_gyro, &gyr) {
             let share = odo.as_ref().map_or(1.0, |o| 1.0 - gain(g.increment.yaw_rad, o.increment.yaw_rad));
             let walk2 = sq(p.gyro_bias_walk_rad_per_s_per_sqrt_s);
-            let cos_pitch = sin_cos(prev.attitude.pitch_rad).1;
-            yaw.mse += self.gyro_z.predict(share, &w, dt, sin_cos(prev.attitude.roll_rad), cos_pitch, walk2);
+            // cos φ / cos θ of the previous pose from its rotation: R₂₂ = cos θ·cos φ and
+            // 1 − R₂₀² = cos² θ.
+            let r = &self.t;
+            let cos_roll_over_cos_pitch = r[(2, 2)] / (1.0 - r[(2, 0)] * r[(2, 0)]).max(1e-6);
+            yaw.mse += self.gyro_z.predict(share, &w, dt, cos_roll_over_cos_pitch, walk2);
         }
 
         // Steps 2–3 (tilt): α_ao, β_ao by (64)–(66), or by (38), (40)–(44) when no odometry
@@ -704,13 +706,11 @@ impl MseFusion {
             mse_attitude_rad2: Euler::new(roll.mse, pitch.mse, yaw.mse),
         };
         if check && !pose.is_finite() {
-            (
-                self.gates,
-                self.unobserved_m2,
-                self.gyro_z,
-                self.dist_since_fix_m,
-                (self.stage, self.stage_stale),
-            ) = (gates, unobserved, gyro_z, dist, stage);
+            (self.gates, self.unobserved_m2, self.gyro_z, self.dist_since_fix_m, self.stage_stale) =
+                (gates, unobserved, gyro_z, dist, stale);
+            if let Some(stage) = stage {
+                self.stage = stage;
+            }
             return None;
         }
         self.rebuild(pose, &sc);
