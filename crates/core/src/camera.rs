@@ -32,7 +32,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::fusion::wrap_angle;
 use crate::landmark::{LandmarkError, LandmarkFix, Mark};
-use crate::math::{atan2, sin_cos, sqrt};
+use crate::math::{atan2, sin_cos, sq, sqrt};
 use crate::pose::{Euler, rotation_from_euler};
 
 /// A pinhole camera with radial distortion, its mount on the robot, and the ceiling it sees.
@@ -231,7 +231,7 @@ impl PinholeCamera {
             .filter(|m| self.mark_in_view(attitude, position_m, m))
             .filter_map(|m| self.detection_of_mark(attitude, position_m, m))
             .min_by(|a, b| {
-                let d = |x: &ImageDetection| (x.u_px - cu).powi(2) + (x.v_px - cv).powi(2);
+                let d = |x: &ImageDetection| sq(x.u_px - cu) + sq(x.v_px - cv);
                 d(a).total_cmp(&d(b))
             })
     }
@@ -294,7 +294,7 @@ impl PinholeCamera {
         let mse_yaw = 2.0 * mse_xy / (self.mark_size_m * self.mark_size_m); // Eq. (31)
         // A tilt error δ turns the ray by δ: the ceiling point moves by about h·δ, pitch along
         // the heading, roll across it.
-        let h2 = (-self.ceiling_height_m - tilt.z_m).powi(2);
+        let h2 = sq(-self.ceiling_height_m - tilt.z_m);
         let (mp, mr) = (h2 * tilt.mse_pitch_rad2, h2 * tilt.mse_roll_rad2);
         let (lx, ly) = (x - mark.x_m, y - mark.y_m);
         Ok(LandmarkFix {
