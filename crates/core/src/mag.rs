@@ -42,12 +42,16 @@ pub fn heading_sc(
     b_rms_ut: f64,
     declination_rad: f64,
 ) -> Estimate {
-    let (x, y, z) = (b_body_ut.x, b_body_ut.y, b_body_ut.z);
-    let bx = x * cb + y * sa * sb + z * ca * sb; // Eq. (46)
-    let by = y * ca - z * sa; // Eq. (47)
+    let (bx, by) = horizontal(b_body_ut, (sa, ca), (sb, cb));
     let gamma = atan2(-by, bx); // Eq. (45)
     let mse = heading_mse_sc(b_body_ut, (sa, ca), (sb, cb), mse_roll_rad2, mse_pitch_rad2, b_rms_ut);
     Estimate::new(wrap_angle(gamma + declination_rad), mse)
+}
+
+/// The field's horizontal components `(B_x, B_y)` for roll and pitch given as `(sin, cos)`
+/// pairs, Eqs. (46)–(47).
+fn horizontal(b: &Vector3<f64>, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> (f64, f64) {
+    (b.x * cb + b.y * sa * sb + b.z * ca * sb, b.y * ca - b.z * sa)
 }
 
 /// The MSE of [`heading_sc`]'s heading alone, Eqs. (46)–(50) (rad²).
@@ -60,8 +64,7 @@ pub fn heading_mse_sc(
     b_rms_ut: f64,
 ) -> f64 {
     let (x, y, z) = (b_body_ut.x, b_body_ut.y, b_body_ut.z);
-    let bx = x * cb + y * sa * sb + z * ca * sb; // Eq. (46)
-    let by = y * ca - z * sa; // Eq. (47)
+    let (bx, by) = horizontal(b_body_ut, (sa, ca), (sb, cb));
     let n2 = b_rms_ut * b_rms_ut;
     let d_bx_roll = (y * ca - z * sa) * sb;
     let d_bx_pitch = -x * sb + y * sa * cb + z * ca * cb;

@@ -194,6 +194,59 @@ fn refuse_position_only(truth: &PoseReader, truth_path: &Path) -> Result<(), Log
     })
 }
 
+/// Where the estimate stands at a reference stamp.
+enum At {
+    /// Before the estimate's first row.
+    Before,
+    /// Interpolated between the two rows around the stamp.
+    Pose(PoseSample),
+    /// After its last row.
+    After,
+}
+
+/// The estimate's rows read forward and interpolated at increasing stamps.
+struct EstimateCursor {
+    reader: PoseReader,
+    a: Option<PoseSample>,
+    b: Option<PoseSample>,
+}
+
+impl EstimateCursor {
+    fn new(mut reader: PoseReader) -> Result<Self, LogError> {
+        let a = reader.next_sample()?;
+        let b = reader.next_sample()?;
+        Ok(Self { reader, a, b })
+    }
+
+    /// The estimate at `t_nanos`, not before the previous call's stamp. `a` stays for the next
+    /// stamp (it may fall in the same interval).
+    fn at(&mut self, t_nanos: i64) -> Result<At, LogError> {
+        while let Some(b) = self.b.as_ref()
+            && b.t_nanos < t_nanos
+        {
+            self.a = self.b.take();
+            self.b = self.reader.next_sample()?;
+        }
+        let Some(a) = self.a.as_ref() else { return Ok(At::Before) };
+        if a.t_nanos > t_nanos {
+            return Ok(At::Before);
+        }
+        Ok(match self.b.as_ref() {
+            Some(b) => At::Pose(interpolate(a, b, t_nanos)),
+            None if a.t_nanos == t_nanos => At::Pose(*a),
+            None => At::After,
+        })
+    }
+
+    /// Read the rows left, so that a malformed one after the reference ends is an error too.
+    fn finish(mut self) -> Result<(), LogError> {
+        while self.b.is_some() {
+            self.b = self.reader.next_sample()?;
+        }
+        Ok(())
+    }
+}
+
 /// Evaluate the estimate file against the truth file.
 ///
 /// # Errors
@@ -201,35 +254,22 @@ fn refuse_position_only(truth: &PoseReader, truth_path: &Path) -> Result<(), Log
 pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogError> {
     let mut truth = PoseReader::open(truth_path)?;
     refuse_position_only(&truth, truth_path)?;
-    let mut est = PoseReader::open(estimate_path)?;
+    let mut est = EstimateCursor::new(PoseReader::open(estimate_path)?)?;
     let mut m = Metrics::default();
     let (mut s_xyz, mut s_r, mut s_p, mut s_y, mut s_t, mut s_h, mut s_i) =
         (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     let mut n_xyz = 0u64;
     let mut max_xyz: f64 = 0.0;
-    let mut a = est.next_sample()?;
-    let mut b = est.next_sample()?;
     let (mut truth_first, mut truth_last) = (None, None);
     let (mut cmp_first, mut cmp_last) = (None, None);
     while let Some(tr) = truth.next_sample()? {
         m.truth_samples += 1;
         truth_first.get_or_insert(tr.t_nanos);
         truth_last = Some(tr.t_nanos);
-        // Advance the estimate until b is at or after the truth's time.
-        while let Some(bb) = b.as_ref()
-            && bb.t_nanos < tr.t_nanos
-        {
-            a = b;
-            b = est.next_sample()?;
-        }
-        let Some(ea) = a.as_ref() else { continue };
-        if ea.t_nanos > tr.t_nanos {
-            continue; // before the estimate starts
-        }
-        let e = match b.as_ref() {
-            Some(eb) => interpolate(ea, eb, tr.t_nanos),
-            None if ea.t_nanos == tr.t_nanos => *ea,
-            None => break, // after the estimate ends
+        let e = match est.at(tr.t_nanos)? {
+            At::Before => continue,
+            At::Pose(e) => e,
+            At::After => break,
         };
         m.samples += 1;
         cmp_first.get_or_insert(tr.t_nanos);
@@ -259,12 +299,8 @@ pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogE
             max_xyz = max_xyz.max(err);
             m.final_xyz_m = Some(err);
         }
-        // Keep `a` for the next truth sample (it may fall in the same interval).
     }
-    // The estimate's rows after the truth ends are read too: a malformed one is an error.
-    while b.is_some() {
-        b = est.next_sample()?;
-    }
+    est.finish()?;
     let refuse = |reason: String| Err(LogError::Path { path: estimate_path.to_path_buf(), reason });
     if m.samples == 0 {
         return refuse(format!("no sample of {} lies within the estimate's time span", truth_path.display()));
@@ -387,7 +423,7 @@ pub fn fit_rigid_2d(est: &[[f64; 2]], reference: &[[f64; 2]]) -> Fit2d {
 /// span.
 pub fn evaluate_fit_2d(reference_path: &Path, estimate_path: &Path) -> Result<Fit2d, LogError> {
     let mut reference = PoseReader::open(reference_path)?;
-    let mut est = PoseReader::open(estimate_path)?;
+    let est = PoseReader::open(estimate_path)?;
     for (r, p) in [(&reference, reference_path), (&est, estimate_path)] {
         if !r.has_position() {
             return Err(LogError::Row {
@@ -398,29 +434,19 @@ pub fn evaluate_fit_2d(reference_path: &Path, estimate_path: &Path) -> Result<Fi
         }
     }
     let (mut a_pts, mut b_pts) = (Vec::new(), Vec::new());
-    let mut a = est.next_sample()?;
-    let mut b = est.next_sample()?;
+    let mut est = EstimateCursor::new(est)?;
     while let Some(tr) = reference.next_sample()? {
-        while let Some(bb) = b.as_ref()
-            && bb.t_nanos < tr.t_nanos
-        {
-            a = b;
-            b = est.next_sample()?;
-        }
-        let Some(ea) = a.as_ref() else { continue };
-        if ea.t_nanos > tr.t_nanos {
-            continue;
-        }
-        let e = match b.as_ref() {
-            Some(eb) => interpolate(ea, eb, tr.t_nanos),
-            None if ea.t_nanos == tr.t_nanos => *ea,
-            None => break,
+        let e = match est.at(tr.t_nanos)? {
+            At::Before => continue,
+            At::Pose(e) => e,
+            At::After => break,
         };
         if let (Some(p), Some(q)) = (e.position, tr.position) {
             a_pts.push([p.x, p.y]);
             b_pts.push([q.x, q.y]);
         }
     }
+    est.finish()?;
     if a_pts.is_empty() {
         return Err(LogError::Row {
             path: estimate_path.to_path_buf(),
