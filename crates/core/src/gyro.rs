@@ -2,6 +2,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::math::{sin_cos, sqrt};
 use crate::pose::{Mat4, mse_of_product};
 
 /// `T_gyro` of Eq. (33): the first-order rotation by the body rates `ω'` (rad/s) over `dt_secs`.
@@ -57,6 +58,29 @@ pub fn apply(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
     out
 }
 
+/// `T·exp([ω'Δt]×)`: the rotation by the angle `|ω'|·Δt` about the body axis `ω'`, exactly
+/// (Rodrigues' formula), position unchanged. The first-order step of Eq. (33) turns by
+/// `atan(|ω'|Δt)` once re-orthonormalised: 1.107 rad instead of 2 after a 1 s gap at 2 rad/s.
+/// Beyond the paper; its method as printed keeps [`apply`].
+pub fn apply_exact(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
+    let w = rate_rad_per_s * dt_secs;
+    let th2 = w.norm_squared();
+    // sin θ/θ and (1 − cos θ)/θ², by their series below 1e-4 rad where the quotients lose digits.
+    let (a, b) = if th2 < 1e-8 {
+        (1.0 - th2 / 6.0, 0.5 - th2 / 24.0)
+    } else {
+        let th = sqrt(th2);
+        let (s, c) = sin_cos(th);
+        (s / th, (1.0 - c) / th2)
+    };
+    let k = Matrix3::new(0.0, -w.z, w.y, w.z, 0.0, -w.x, -w.y, w.x, 0.0);
+    let step = Matrix3::identity() + k * a + k * k * b;
+    let mut out = *t;
+    let r = t.fixed_view::<3, 3>(0, 0) * step;
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    out
+}
+
 /// The nearest rotation in the sense of the symmetric correction `R ← R·(3I − RᵀR)/2`, one
 /// Newton step towards the polar factor; for the drift of one or a few gyro steps (`|RᵀR − I| ≲
 /// 1e-3`) one step restores orthonormality to rounding.
@@ -67,7 +91,7 @@ pub fn orthonormalize(r: &Matrix3<f64>) -> Matrix3<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pose::{Euler, euler_mse_of, euler_of, rotation_from_euler, spatial_from_euler};
+    use crate::pose::{Euler, euler_mse_of, euler_of, position_of, rotation_from_euler, spatial_from_euler};
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
@@ -87,6 +111,29 @@ mod tests {
         // One Newton step per gyro step leaves a residual of order (ωΔt)⁴.
         let r = t.fixed_view::<3, 3>(0, 0);
         assert!((r.transpose() * r - Matrix3::identity()).norm() < 1e-9);
+    }
+
+    /// Large steps (an IMU gap): the exact step against nalgebra's rotation of a scaled axis,
+    /// and the series branch against the closed form just above its threshold.
+    #[test]
+    fn the_exact_step_turns_by_the_whole_angle() {
+        let t0 = spatial_from_euler(Euler::new(0.2, -0.4, 1.0), Vector3::new(1.0, 2.0, 3.0));
+        for (w, dt) in [
+            (Vector3::new(0.0, 0.0, 2.005), 1.0),
+            (Vector3::new(1.5, -0.7, 2.5), 0.8),
+            (Vector3::new(3e-5, -2e-5, 6e-5), 1.0),
+            (Vector3::new(0.3, 0.1, -0.2), 0.005),
+        ] {
+            let t = apply_exact(&t0, &w, dt);
+            let r0 = t0.fixed_view::<3, 3>(0, 0).into_owned();
+            let expected = r0 * nalgebra::Rotation3::from_scaled_axis(w * dt).into_inner();
+            let r = t.fixed_view::<3, 3>(0, 0);
+            assert!((r - expected).norm() < 1e-14, "{w:?}·{dt}: {}", (r - expected).norm());
+            assert_eq!(position_of(&t), Vector3::new(1.0, 2.0, 3.0));
+        }
+        // A yaw rate of 2.005 rad/s over a 1 s gap, level: 2.005 rad of heading.
+        let t = apply_exact(&Mat4::identity(), &Vector3::new(0.0, 0.0, 2.005), 1.0);
+        assert!((euler_of(&t).yaw_rad - 2.005).abs() < 1e-12);
     }
 
     #[test]

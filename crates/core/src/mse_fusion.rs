@@ -549,7 +549,10 @@ impl MseFusion {
         let gyr = w_gyro.map(|w| {
             let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(p.gyro_rms_rad_per_s, dt));
             fused = fused.with(SensorKind::Gyro);
-            Propagated::new(gyro::apply(&self.t, &w, dt), &self.t2, &self.m, &t_g, &m_g, paper)
+            // The rotation itself exactly: after an IMU gap `ω'·Δt` is not small (beyond the
+            // paper, whose first-order step (33) is kept for its method as printed).
+            let t = if paper { gyro::apply(&self.t, &w, dt) } else { gyro::apply_exact(&self.t, &w, dt) };
+            Propagated::new(t, &self.t2, &self.m, &t_g, &m_g, paper)
         });
 
         if odo.is_none() && input.position_noise_m2 > 0.0 {
@@ -763,6 +766,28 @@ mod tests {
 
     fn odo(t: i64, l: f64, r: f64, s: &mut Stream<MseFusion>) -> Result<(), Rejection> {
         s.push(t, &Measurement::Odometry { left_m: l, right_m: r }, |_| ())
+    }
+
+    /// An IMU silent for 1 s while the robot turns at 2.005 rad/s: the step over the gap turns by
+    /// the whole 2.005 rad in the consistent reading (exact rotation); the first-order step of
+    /// Eq. (33), kept by the paper's method as printed, turns by atan(2.005) ≈ 1.108 rad.
+    #[test]
+    fn a_one_second_imu_gap_turns_by_the_whole_angle() {
+        let w = 2.005;
+        let yaw_after_gap = |variant| {
+            let mut s = stream(variant, SensorSet::NONE.with(SensorKind::Gyro), origin(0.0));
+            let gyro =
+                Measurement::Imu { gyro_rad_per_s: Some(Vector3::new(0.0, 0.0, w)), accel_m_per_s2: None };
+            for t in [0, 5_000_000, 1_005_000_000] {
+                push_all(&mut s, t, &[gyro]);
+            }
+            s.pose().attitude.yaw_rad
+        };
+        let truth = wrap_angle(w * 1.005);
+        let e = angle_diff(yaw_after_gap(Variant::Consistent), truth);
+        assert!(e.abs() < 1e-9, "consistent: {e} rad off");
+        let e = angle_diff(yaw_after_gap(Variant::Paper), truth);
+        assert!((e + (w - libm::atan(w))).abs() < 1e-6, "paper: {e} rad off");
     }
 
     /// A robot at rest with a gyro whose z reads 0.3°/s off, under a magnetometer, for 60 s
