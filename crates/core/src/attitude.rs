@@ -43,7 +43,7 @@ use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
 
 use crate::fusion::{Estimate, angle_diff, wrap_angle};
 use crate::math::{PI, asin_clamped, atan2, sin_cos, sq, sqrt, tan};
-use crate::mse_fusion::{ParamError, non_negative, positive};
+use crate::params::{ParamError, non_negative, positive};
 
 /// Settings of the attitude stage; every value in SI units.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -6,7 +6,7 @@
 //! constant bias and a constant scale error as white noise and become over-confident within
 //! seconds (on the default simulation, a bias of up to 0.1°/s leaves only 27 % of the yaw errors
 //! within the reported 3σ). The measured rate is `w = (1 + s_z·e_z e_zᵀ)·ω + b_g`. With
-//! [`MseFusionParams::gyro_bias_rms_rad_per_s`] and [`MseFusionParams::gyro_scale_rms`] 0 and no
+//! [`GyroParams::bias_rms_rad_per_s`](crate::params::GyroParams::bias_rms_rad_per_s) and [`GyroParams::scale_rms`](crate::params::GyroParams::scale_rms) 0 and no
 //! bias walk (the defaults), these states stay zero and the filter is the paper's. Input `u = [ΔsL, ΔsR, ωx, ωy, ωz]` (71). The prediction (72) moves the position by the wheel
 //! increments along the body axes (the ε-branch of Eqs. (15)–(16)) and the angles by the Euler
 //! rates `E(φ, θ)·ω·Δt`; without a gyro, the body yaw rate is the odometric `Δγ/Δt` of Eq. (13),
@@ -34,7 +34,12 @@ use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{angle_diff, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
 use crate::math::{sin_cos, sq};
-use crate::mse_fusion::{MseFusionParams, ParamError, validate_pose};
+#[cfg(doc)]
+use crate::mse_fusion::MseFusionParams;
+use crate::mse_fusion::validate_pose;
+#[cfg(doc)]
+use crate::params::MagParams;
+use crate::params::{DEFAULT_INCLINATION_RAD, ParamError, RobotParams};
 use crate::pose::{Euler, PoseMse, SinCos, rotation_partials_sc, rotation_sc};
 
 /// Index of x in the state (70).
@@ -65,15 +70,23 @@ const UNKNOWN_VARIANCE: f64 = 1e6;
 /// inclination that Eq. (74) needs and the gyro bias model.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EkfParams {
-    /// Sensor noise and geometry, as for the fusion method (its `variant` is not used).
-    pub sensors: MseFusionParams,
-    /// Inclination δ of the Earth field, positive down (rad), Eq. (74). Default 65°.
-    pub mag_inclination_rad: f64,
+    /// The robot's geometry and sensor models, shared with the stream and the fusion method;
+    /// the field's inclination δ of Eq. (74) is [`MagParams::inclination_rad`], or
+    /// [`DEFAULT_INCLINATION_RAD`] without it.
+    pub robot: RobotParams,
+    /// Without odometry, weigh each accelerometer sample also by how far its norm is from
+    /// gravity, as the fusion method does ([`MseFusionParams::accel_weight_by_norm`]). Default
+    /// `true`.
+    pub accel_weight_by_norm: bool,
+    /// Without odometry, add to the accelerometer's tilt variance the part of its squared
+    /// innovation that the variances do not explain, as the fusion method does
+    /// ([`MseFusionParams::accel_weight_by_innovation`]). Default `true`.
+    pub accel_weight_by_innovation: bool,
 }
 
 impl Default for EkfParams {
     fn default() -> Self {
-        Self { sensors: MseFusionParams::default(), mag_inclination_rad: 65f64.to_radians() }
+        Self { robot: RobotParams::default(), accel_weight_by_norm: true, accel_weight_by_innovation: true }
     }
 }
 
@@ -128,14 +141,10 @@ impl Ekf {
     /// # Errors
     /// A parameter or the initial pose out of range.
     pub fn new(p: EkfParams, initial: PoseMse) -> Result<Self, ParamError> {
-        p.sensors.validate()?;
+        p.robot.validate()?;
         validate_pose(&initial)?;
-        if !(p.mag_inclination_rad.is_finite() && p.mag_inclination_rad.abs() <= core::f64::consts::FRAC_PI_2)
-        {
-            return Err(ParamError::NonFinite("mag_inclination_rad"));
-        }
-        let (si, ci) = sin_cos(p.mag_inclination_rad);
-        let (sd, cd) = sin_cos(p.sensors.declination_rad);
+        let (si, ci) = sin_cos(p.robot.mag.inclination_rad.unwrap_or(DEFAULT_INCLINATION_RAD));
+        let (sd, cd) = sin_cos(p.robot.mag.declination_rad);
         let mut s = Self {
             p,
             x: StateVector::zeros(),
@@ -145,9 +154,9 @@ impl Ekf {
         };
         s.set_pose(initial);
         for i in 0..3 {
-            s.cov[(IDX_BIAS + i, IDX_BIAS + i)] = sq(p.sensors.gyro_bias_rms_rad_per_s);
+            s.cov[(IDX_BIAS + i, IDX_BIAS + i)] = sq(p.robot.gyro.bias_rms_rad_per_s);
         }
-        s.cov[(IDX_SCALE_Z, IDX_SCALE_Z)] = sq(p.sensors.gyro_scale_rms);
+        s.cov[(IDX_SCALE_Z, IDX_SCALE_Z)] = sq(p.robot.gyro.scale_rms);
         Ok(s)
     }
 
@@ -220,7 +229,7 @@ impl Ekf {
             c.z /= scale;
             c
         };
-        let b = self.p.sensors.odometry.axle_width_m;
+        let b = self.p.robot.odometry.axle_width_m;
         let (l, r) = ds;
         let e = Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]);
         let sc = SinCos::of(e);
@@ -394,7 +403,7 @@ impl Ekf {
     /// `Rᵀ·e_z`; without odometry the noise grows with the own-acceleration bound, the norm
     /// deviation and the innovation, as in the fusion method. Returns whether it was applied.
     fn update_accel(&mut self, t_nanos: i64, a: &Vector3<f64>, own: Option<Vector3<f64>>) -> bool {
-        let sp = self.p.sensors;
+        let (sp, rp) = (self.p, self.p.robot);
         let g = -(a - own.unwrap_or_else(Vector3::zeros));
         let n = g.norm();
         if n <= 1e-3 {
@@ -402,14 +411,14 @@ impl Ekf {
         }
         let y = g / n;
         let (h_x, h) = Self::direction_model(&self.x, &Vector3::z());
-        let s2 = sq(sp.accel_rms_m_per_s2 / n);
+        let s2 = sq(rp.accel.rms_m_per_s2 / n);
         let (own_xy, own_z) = match own {
             Some(_) => (0.0, 0.0),
             None if sp.accel_weight_by_norm => {
-                let d2 = sq(n - sp.gravity_m_per_s2);
-                ((sq(sp.own_accel_bound_m_per_s2) + d2) / (n * n), d2 / (n * n))
+                let d2 = sq(n - rp.accel.gravity_m_per_s2);
+                ((sq(rp.accel.own_accel_bound_m_per_s2) + d2) / (n * n), d2 / (n * n))
             }
-            None => (sq(sp.own_accel_bound_m_per_s2 / n), 0.0),
+            None => (sq(rp.accel.own_accel_bound_m_per_s2 / n), 0.0),
         };
         let e = y - h_x;
         let r0 = Vector3::new(s2 + own_xy, s2 + own_xy, s2 + own_z);
@@ -428,7 +437,7 @@ impl Ekf {
 
 impl Estimator for Ekf {
     fn step(&mut self, input: &StepInput) -> SensorSet {
-        let sp = self.p.sensors;
+        let rp = self.p.robot;
         let dt = input.dt_secs;
         let mut fused = SensorSet::NONE;
         let prev_pos = Vector3::new(self.x[IDX_X], self.x[IDX_Y], self.x[IDX_Z]);
@@ -437,7 +446,7 @@ impl Estimator for Ekf {
         // Prediction (72), (76).
         if input.wheels.is_some() || input.gyro_rad_per_s.is_some() {
             let ds = input.wheels.map_or((0.0, 0.0), |w| (w.ds_left_m, w.ds_right_m));
-            let b = sp.odometry.axle_width_m;
+            let b = rp.odometry.axle_width_m;
             let from_wheels = input.gyro_rad_per_s.is_none();
             let w = match input.gyro_rad_per_s {
                 Some(w) => w,
@@ -453,11 +462,11 @@ impl Estimator for Ekf {
             };
             let (x_new, f, g) = self.predict_model(&self.x, ds, &w, dt_model, from_wheels);
             let d2 =
-                sp.odometry.rel_error * sp.odometry.rel_error * input.wheels.map_or(1.0, |w| w.mse_scale);
-            let q = sp.gyro_rms_rad_per_s * sp.gyro_rms_rad_per_s;
+                rp.odometry.rel_error * rp.odometry.rel_error * input.wheels.map_or(1.0, |w| w.mse_scale);
+            let q = rp.gyro.rms_rad_per_s * rp.gyro.rms_rad_per_s;
             let u = [d2 * ds.0 * ds.0, d2 * ds.1 * ds.1, q, q, q];
             let mut pc = propagate_covariance(&self.cov, &f, &g, &u); // (76)
-            let walk = sq(sp.gyro_bias_walk_rad_per_s_per_sqrt_s) * dt.max(0.0);
+            let walk = sq(rp.gyro.bias_walk_rad_per_s_per_sqrt_s) * dt.max(0.0);
             for i in IDX_BIAS..STATE_DIM {
                 pc[(i, i)] += walk;
             }
@@ -497,7 +506,7 @@ impl Estimator for Ekf {
             let n = b.norm();
             if n > 1e-6 {
                 let (h_x, h) = Self::direction_model(&self.x, &self.field_dir_world);
-                let s2 = sq(sp.mag_rms_ut / n) + sq(yaw_rate * age);
+                let s2 = sq(rp.mag.rms_ut / n) + sq(yaw_rate * age);
                 let (e, r) = (b / n - h_x, Matrix3::from_diagonal_element(s2));
                 if self.gated_update(0, input.t_nanos, &e, &h, &r, gate::CHI2_3DOF) {
                     fused = fused.with(SensorKind::Mag);
@@ -533,6 +542,10 @@ impl Estimator for Ekf {
         fused
     }
 
+    fn robot(&self) -> &RobotParams {
+        &self.p.robot
+    }
+
     fn pose(&self) -> PoseMse {
         let d = self.cov.diagonal();
         PoseMse {
@@ -548,15 +561,12 @@ impl Estimator for Ekf {
 mod tests {
     use super::*;
     use crate::estimator::{Measurement, Stream, StreamParams, WheelStep};
-    use crate::mse_fusion::MseFusion;
-    use crate::odometry::OdometryParams;
-    use crate::testutil::{B, G, SlopeCircle, run_exact, stream_params};
+    use crate::mse_fusion::{MseFusion, MseFusionParams};
+    use crate::testutil::{B, G, SlopeCircle, robot, run_exact, stream_params};
     use proptest::prelude::*;
 
     fn params() -> EkfParams {
-        let mut p = EkfParams::default();
-        p.sensors.odometry = OdometryParams { axle_width_m: B, ..OdometryParams::default() };
-        p
+        EkfParams { robot: robot(), ..EkfParams::default() }
     }
 
     fn pose0(mse: f64) -> PoseMse {
@@ -724,9 +734,9 @@ mod tests {
     /// With the gyro's bias and z scale estimated, a MEMS gyro's figures.
     fn gyro_states() -> EkfParams {
         let mut p = params();
-        p.sensors.gyro_bias_rms_rad_per_s = 0.0087;
-        p.sensors.gyro_bias_walk_rad_per_s_per_sqrt_s = 1e-5;
-        p.sensors.gyro_scale_rms = 0.01;
+        p.robot.gyro.bias_rms_rad_per_s = 0.0087;
+        p.robot.gyro.bias_walk_rad_per_s_per_sqrt_s = 1e-5;
+        p.robot.gyro.scale_rms = 0.01;
         p
     }
 
@@ -771,7 +781,7 @@ mod tests {
     #[test]
     fn a_gyro_scale_error_is_learned() {
         let mut p = gyro_states();
-        p.sensors.gyro_scale_rms = 0.05;
+        p.robot.gyro.scale_rms = 0.05;
         let mut s = Stream::new(Ekf::new(p, pose0(1e-4)).unwrap(), stream_params());
         let (amp, w0, scale) = (1.5, core::f64::consts::TAU / 8.0, 0.03);
         for k in 0..12_000i64 {
@@ -814,7 +824,11 @@ mod tests {
         let sensors = SensorSet::cumulative(1);
         let sp = StreamParams { sensors, ..stream_params() };
         let mut ekf = Stream::new(Ekf::new(params(), pose0(0.0)).unwrap(), sp);
-        let mut mse = Stream::new(MseFusion::new(params().sensors, pose0(0.0)).unwrap(), sp);
+        let mut mse = Stream::new(
+            MseFusion::new(MseFusionParams { robot: robot(), ..MseFusionParams::default() }, pose0(0.0))
+                .unwrap(),
+            sp,
+        );
         let (mut l, mut r) = (0.0, 0.0);
         for k in 0..20_000i64 {
             let t = f64::from(i32::try_from(k).unwrap()) * 0.005;

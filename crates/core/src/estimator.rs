@@ -41,6 +41,7 @@ use nalgebra::Vector3;
 use crate::camera::{ImageDetection, PinholeCamera, Tilt};
 use crate::landmark::{LandmarkError, LandmarkFix, Mark};
 use crate::odometry::{OwnAcceleration, OwnMotion};
+use crate::params::RobotParams;
 use crate::pose::PoseMse;
 
 /// The sensors of the paper's robot.
@@ -260,6 +261,9 @@ pub trait Estimator: Clone {
     fn step(&mut self, input: &StepInput) -> SensorSet;
     /// The current estimate.
     fn pose(&self) -> PoseMse;
+    /// The robot's geometry and sensor models the estimator was built with: the stream reads
+    /// the same values (axle width, the Earth field), so there is one place to set them.
+    fn robot(&self) -> &RobotParams;
     /// [`Self::step`], unless the estimate would become non-finite: then the state is left as
     /// it was and the result is `None`. The default keeps a copy of the whole estimator; an
     /// estimator that can check before it commits overrides it.
@@ -541,8 +545,6 @@ pub struct StreamParams {
     /// An IMU silent for longer than this is failed, and odometry drives the steps (s).
     /// Default 0.25.
     pub imu_timeout_secs: f64,
-    /// Odometric axle width b for Eq. (63) (m). Default 0.053 (e-puck).
-    pub axle_width_m: f64,
     /// A known gyro bias subtracted from every gyro sample (rad/s). Default 0.
     pub gyro_bias_rad_per_s: Vector3<f64>,
     /// If > 0: the robot is at rest for this long from its first gyro sample (s), and the mean
@@ -565,11 +567,6 @@ pub struct StreamParams {
     /// of the travelled distance grows as if each odometry sample of length Δt_odo had an
     /// independent error `δ·√(max(Δt_odo, 2τ)/Δt_odo)`. Default 0 (independent samples).
     pub odometry_error_correlation_secs: f64,
-    /// The Earth field's magnitude (µT); 0: learned as the mean of the first
-    /// [`MAG_LEARN_SAMPLES`] samples. Default 0.
-    pub mag_field_ut: f64,
-    /// The field's inclination (rad), for the dip check; `None`: no dip check. Default `None`.
-    pub mag_inclination_rad: Option<f64>,
     /// A magnetometer sample whose magnitude differs from the field's by more than this share
     /// of it, or whose dip (with the current roll and pitch) differs from the inclination by
     /// more than this many radians, is taken as a disturbed field and not used. Default 0.2
@@ -593,7 +590,6 @@ impl Default for StreamParams {
             speed_window: 3,
             odometry_timeout_secs: 0.25,
             imu_timeout_secs: 0.25,
-            axle_width_m: 0.053,
             gyro_bias_rad_per_s: Vector3::zeros(),
             gyro_rest_calibration_secs: 0.0,
             odometry_latency_secs: 0.25,
@@ -601,8 +597,6 @@ impl Default for StreamParams {
             max_abs_position_m: 1e7,
             max_time_jump_secs: 3600.0,
             odometry_error_correlation_secs: 0.0,
-            mag_field_ut: 0.0,
-            mag_inclination_rad: None,
             mag_disturbance_tolerance: 0.2,
             gyro_range_rad_per_s: f64::INFINITY,
             camera: None,
@@ -726,8 +720,8 @@ impl<E: Estimator> Stream<E> {
     /// A stream feeding `estimator`.
     pub fn new(estimator: E, params: StreamParams) -> Self {
         Self {
+            own: OwnMotion::new(params.speed_window, estimator.robot().odometry.axle_width_m),
             estimator,
-            own: OwnMotion::new(params.speed_window, params.axle_width_m),
             params,
             t_state: None,
             last: [None; 5],
@@ -903,8 +897,9 @@ impl<E: Estimator> Stream<E> {
     fn disturbed(&mut self, t_nanos: i64, b: &Vector3<f64>) -> Option<Rejection> {
         let n = b.norm();
         let tol = self.params.mag_disturbance_tolerance;
-        let expected = if self.params.mag_field_ut > 0.0 {
-            self.params.mag_field_ut
+        let field = self.estimator.robot().mag;
+        let expected = if let Some(f) = field.field_ut {
+            f
         } else if self.mag_learn.1 < MAG_LEARN_SAMPLES {
             self.mag_learn = (self.mag_learn.0 + n, self.mag_learn.1 + 1);
             return None;
@@ -919,7 +914,7 @@ impl<E: Estimator> Stream<E> {
         let (x2, z2) = (cp * b.x + sp * z1, -sp * b.x + cp * z1);
         let dip = libm::atan2(z2, libm::sqrt(x2 * x2 + y1 * y1));
         let bad_norm = (n - expected).abs() > tol * expected;
-        let bad_dip = self.params.mag_inclination_rad.is_some_and(|i| (dip - i).abs() > tol);
+        let bad_dip = field.inclination_rad.is_some_and(|i| (dip - i).abs() > tol);
         (bad_norm || bad_dip).then_some(Rejection::MagDisturbed {
             t_nanos,
             norm_ut: n,
@@ -1288,7 +1283,61 @@ pub fn present(input: &StepInput) -> SensorSet {
 mod tests {
     use std::string::ToString;
 
-    use super::Secs;
+    use super::*;
+    use crate::pose::Euler;
+
+    /// An estimator that keeps the last input it was given.
+    #[derive(Clone, Debug, Default)]
+    struct LastInput {
+        robot: RobotParams,
+        last: Option<StepInput>,
+    }
+
+    impl Estimator for LastInput {
+        fn step(&mut self, input: &StepInput) -> SensorSet {
+            self.last = Some(*input);
+            SensorSet::NONE
+        }
+        fn pose(&self) -> PoseMse {
+            let zero = Euler::default();
+            PoseMse {
+                position_m: Vector3::zeros(),
+                attitude: zero,
+                mse_position_m2: Vector3::zeros(),
+                mse_attitude_rad2: zero,
+            }
+        }
+        fn robot(&self) -> &RobotParams {
+            &self.robot
+        }
+    }
+
+    /// The stream's own acceleration (Eq. (63)) uses the axle width of the estimator's robot:
+    /// there is no second copy to forget. A wide robot (0.5 m) on a circle of 2 m at 1 m/s has
+    /// a radial acceleration of 0.5 m/s² (with the default 0.053 m it would read 4.7 m/s²).
+    #[test]
+    fn the_stream_reads_the_axle_width_of_the_estimators_robot() {
+        let (b, radius, v) = (0.5, 2.0, 1.0);
+        let mut robot = RobotParams::default();
+        robot.odometry.axle_width_m = b;
+        let mut s = Stream::new(LastInput { robot, last: None }, StreamParams::default());
+        for k in 0..200i64 {
+            let t = k as f64 * 0.005;
+            let th = v * t / radius;
+            let tn = k * 5_000_000;
+            let odo =
+                Measurement::Odometry { left_m: (radius + b / 2.0) * th, right_m: (radius - b / 2.0) * th };
+            let imu = Measurement::Imu {
+                gyro_rad_per_s: Some(Vector3::new(0.0, 0.0, v / radius)),
+                accel_m_per_s2: None,
+            };
+            s.push(tn, &odo, |_| ()).unwrap();
+            s.push(tn, &imu, |_| ()).unwrap();
+        }
+        let own = s.estimator().last.and_then(|i| i.own_accel).unwrap();
+        assert!((own.radial_m_per_s2 - v * v / radius).abs() < 1e-9, "{own:?}");
+        assert!((own.yaw_rate_rad_per_s - v / radius).abs() < 1e-9, "{own:?}");
+    }
 
     #[test]
     fn stamps_read_as_exact_seconds() {

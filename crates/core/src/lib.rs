@@ -46,6 +46,7 @@ pub mod mag;
 pub mod math;
 pub mod mse_fusion;
 pub mod odometry;
+pub mod params;
 pub mod pose;
 #[cfg(test)]
 mod testutil;
@@ -54,4 +55,5 @@ pub use estimator::{
     Estimator, Measurement, Rejection, SensorKind, SensorSet, StepInput, StepOutput, Stream,
 };
 pub use fusion::Estimate;
+pub use params::RobotParams;
 pub use pose::{Euler, PoseMse};

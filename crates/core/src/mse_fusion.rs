@@ -31,7 +31,9 @@ use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
 use crate::math::{atan2, sin_cos, sq, sqrt};
-use crate::odometry::{self, OdometryParams};
+use crate::odometry;
+pub use crate::params::ParamError;
+use crate::params::RobotParams;
 use crate::pose::{
     AngleEntries, Euler, Mat4, PoseMse, SinCos, euler_mse_from_entries, euler_of, mse_from_euler_sc,
     position_of, rotation_sc, spatial_from_rotation,
@@ -48,20 +50,12 @@ pub enum Variant {
     Consistent,
 }
 
-/// Parameters of the fusion method. Every value in SI units; defaults are the paper's robot
-/// (e-puck odometry, Tables 1–3).
+/// Parameters of the fusion method: the robot's ([`RobotParams`], shared with the stream) and
+/// the method's own settings. Defaults: the paper's robot (e-puck odometry, Tables 1–3).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MseFusionParams {
-    /// Odometer geometry and error.
-    pub odometry: OdometryParams,
-    /// Gyro RMS error per axis, bias included (rad/s), Eq. (34). Default 0.7 °/s + 0.1 °/s
-    /// calibrated bias error in quadrature ≈ 0.01234 rad/s (Table 1).
-    pub gyro_rms_rad_per_s: f64,
-    /// Accelerometer RMS noise a_RMS (m/s²), Eqs. (40)–(44), (65)–(66). Default 0.11 (Table 2).
-    pub accel_rms_m_per_s2: f64,
-    /// The own acceleration assumed along x and y when no odometry can remove it (a_fwd and
-    /// a_rad of Eqs. (40)–(41)) (m/s²). Default 0.5.
-    pub own_accel_bound_m_per_s2: f64,
+    /// The robot's geometry and sensor models.
+    pub robot: RobotParams,
     /// Without odometry, also weigh each accelerometer sample by how far its norm is from
     /// gravity ([`crate::accel::tilt_weighted_by_norm`]); `false` is Eqs. (40)–(44) with the
     /// bound alone. Default `true`.
@@ -71,28 +65,6 @@ pub struct MseFusionParams {
     /// not explain (a robust weight: a sample that disagrees by Δ moves the estimate by at most
     /// about MSE/Δ). Default `true`.
     pub accel_weight_by_innovation: bool,
-    /// Gravity for that weighting (m/s²). Default 9.81.
-    pub gravity_m_per_s2: f64,
-    /// Magnetometer RMS noise per axis B_RMS (µT), Eqs. (48)–(49). Default 2 (Table 3).
-    pub mag_rms_ut: f64,
-    /// Magnetic declination added to the magnetic heading (rad). Default 0.
-    pub declination_rad: f64,
-    /// RMS of the gyro's residual bias per axis at the start (rad/s): with it, the EKF carries
-    /// the bias as three states and the method (consistent reading) the body-z bias, learned
-    /// from the absolute headings (beyond the paper). Default 0 (known: the paper's model); a
-    /// MEMS gyro's turn-on bias is about 0.0087 (0.5°/s).
-    pub gyro_bias_rms_rad_per_s: f64,
-    /// Random-walk density of that bias (rad/s per √s): its variance grows by the square times
-    /// the time. Default 0; a MEMS gyro drifts by about 1e-5.
-    pub gyro_bias_walk_rad_per_s_per_sqrt_s: f64,
-    /// RMS of the relative scale error of the gyro's body-z axis (-), estimated like the bias.
-    /// Default 0 (known); a MEMS gyro's datasheet gives about 0.01.
-    pub gyro_scale_rms: f64,
-    /// The Earth field's magnitude (µT) and inclination (rad), if known: the attitude stage's
-    /// first references for its disturbance test ([`AttitudeParams::field_ut`]). Default `None`.
-    pub mag_field_ut: Option<f64>,
-    /// See [`Self::mag_field_ut`].
-    pub mag_inclination_rad: Option<f64>,
     /// Which reading of Algorithm 1. Default [`Variant::Consistent`].
     pub variant: Variant,
     /// [`Variant::Consistent`] only: without odometry among the stream's sensors
@@ -105,55 +77,13 @@ pub struct MseFusionParams {
 impl Default for MseFusionParams {
     fn default() -> Self {
         Self {
-            odometry: OdometryParams::default(),
-            gyro_rms_rad_per_s: libm::hypot(0.7f64.to_radians(), 0.1f64.to_radians()),
-            accel_rms_m_per_s2: 0.11,
-            own_accel_bound_m_per_s2: 0.5,
+            robot: RobotParams::default(),
             accel_weight_by_norm: true,
             accel_weight_by_innovation: true,
-            gravity_m_per_s2: 9.81,
-            mag_rms_ut: 2.0,
-            declination_rad: 0.0,
-            gyro_bias_rms_rad_per_s: 0.0,
-            gyro_bias_walk_rad_per_s_per_sqrt_s: 0.0,
-            gyro_scale_rms: 0.0,
-            mag_field_ut: None,
-            mag_inclination_rad: None,
             variant: Variant::Consistent,
             attitude_stage: true,
         }
     }
-}
-
-/// A parameter out of its physical range.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[non_exhaustive]
-pub enum ParamError {
-    /// The named parameter must be finite and > 0.
-    NotPositive(&'static str),
-    /// The named parameter must be finite and ≥ 0.
-    Negative(&'static str),
-    /// The named value is not finite.
-    NonFinite(&'static str),
-}
-
-impl core::fmt::Display for ParamError {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        match self {
-            Self::NotPositive(n) => write!(f, "{n} must be a finite number > 0"),
-            Self::Negative(n) => write!(f, "{n} must be a finite number ≥ 0"),
-            Self::NonFinite(n) => write!(f, "{n} must be finite"),
-        }
-    }
-}
-
-impl core::error::Error for ParamError {}
-
-pub(crate) fn positive(v: f64, name: &'static str) -> Result<(), ParamError> {
-    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(ParamError::NotPositive(name)) }
-}
-pub(crate) fn non_negative(v: f64, name: &'static str) -> Result<(), ParamError> {
-    if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(ParamError::Negative(name)) }
 }
 
 impl MseFusionParams {
@@ -162,32 +92,19 @@ impl MseFusionParams {
     /// # Errors
     /// The first parameter out of range.
     pub fn validate(&self) -> Result<(), ParamError> {
-        positive(self.odometry.axle_width_m, "odometry.axle_width_m")?;
-        non_negative(self.odometry.rel_error, "odometry.rel_error")?;
-        non_negative(self.odometry.epsilon_m, "odometry.epsilon_m")?;
-        positive(self.gyro_rms_rad_per_s, "gyro_rms_rad_per_s")?;
-        positive(self.accel_rms_m_per_s2, "accel_rms_m_per_s2")?;
-        non_negative(self.own_accel_bound_m_per_s2, "own_accel_bound_m_per_s2")?;
-        positive(self.mag_rms_ut, "mag_rms_ut")?;
-        positive(self.gravity_m_per_s2, "gravity_m_per_s2")?;
-        if !self.declination_rad.is_finite() {
-            return Err(ParamError::NonFinite("declination_rad"));
-        }
-        non_negative(self.gyro_bias_rms_rad_per_s, "gyro_bias_rms_rad_per_s")?;
-        non_negative(self.gyro_bias_walk_rad_per_s_per_sqrt_s, "gyro_bias_walk_rad_per_s_per_sqrt_s")?;
-        non_negative(self.gyro_scale_rms, "gyro_scale_rms")?;
-        Ok(())
+        self.robot.validate()
     }
 
-    /// The settings of the attitude stage: the sensors' noise from these parameters, the
+    /// The settings of the attitude stage: the sensors' noise from the robot's models, the
     /// stage's own time constants at their defaults.
     pub fn attitude_params(&self) -> AttitudeParams {
+        let r = &self.robot;
         AttitudeParams {
-            gyro_rms_rad_per_s: self.gyro_rms_rad_per_s,
-            mag_rms_ut: self.mag_rms_ut,
-            declination_rad: self.declination_rad,
-            field_ut: self.mag_field_ut,
-            inclination_rad: self.mag_inclination_rad,
+            gyro_rms_rad_per_s: r.gyro.rms_rad_per_s,
+            mag_rms_ut: r.mag.rms_ut,
+            declination_rad: r.mag.declination_rad,
+            field_ut: r.mag.field_ut,
+            inclination_rad: r.mag.inclination_rad,
             ..AttitudeParams::default()
         }
     }
@@ -323,7 +240,12 @@ impl MseFusion {
             gates: [Gate::default(); 3],
             unobserved_m2: 0.0,
             gyro_z: GyroZ {
-                cov: nalgebra::Matrix2::new(sq(p.gyro_bias_rms_rad_per_s), 0.0, 0.0, sq(p.gyro_scale_rms)),
+                cov: nalgebra::Matrix2::new(
+                    sq(p.robot.gyro.bias_rms_rad_per_s),
+                    0.0,
+                    0.0,
+                    sq(p.robot.gyro.scale_rms),
+                ),
                 ..GyroZ::default()
             },
             dist_since_fix_m: 0.0,
@@ -421,10 +343,15 @@ fn accel_tilt(
 ) -> (Estimate, Estimate) {
     let Some(own) = own else {
         let (ra, pa) = if p.accel_weight_by_norm {
-            tilt_weighted_by_norm(a, p.accel_rms_m_per_s2, p.own_accel_bound_m_per_s2, p.gravity_m_per_s2)
+            tilt_weighted_by_norm(
+                a,
+                p.robot.accel.rms_m_per_s2,
+                p.robot.accel.own_accel_bound_m_per_s2,
+                p.robot.accel.gravity_m_per_s2,
+            )
         } else {
-            let b = p.own_accel_bound_m_per_s2;
-            tilt_ignoring_own_accel(a, p.accel_rms_m_per_s2, b, b)
+            let b = p.robot.accel.own_accel_bound_m_per_s2;
+            tilt_ignoring_own_accel(a, p.robot.accel.rms_m_per_s2, b, b)
         };
         if !p.accel_weight_by_innovation {
             return (ra, pa);
@@ -437,7 +364,7 @@ fn accel_tilt(
         };
         return (inflate(ra, roll), inflate(pa, pitch));
     };
-    tilt_with_own_accel(a, &own.body_m_per_s2(), p.accel_rms_m_per_s2)
+    tilt_with_own_accel(a, &own.body_m_per_s2(), p.robot.accel.rms_m_per_s2)
 }
 
 /// One propagated pose of step 1 with the MSEs that Algorithm 1 reads from it.
@@ -477,6 +404,10 @@ impl Estimator for MseFusion {
         self.pose
     }
 
+    fn robot(&self) -> &RobotParams {
+        &self.p.robot
+    }
+
     fn screens_magnetometer(&self) -> bool {
         self.p.variant != Variant::Paper
     }
@@ -507,7 +438,7 @@ impl MseFusion {
         let mut mse_pos = prev.mse_position_m2;
         let mut pos = prev.position_m;
         let odo = input.wheels.map(|w| {
-            let mut inc = odometry::increment(w.ds_left_m, w.ds_right_m, &p.odometry);
+            let mut inc = odometry::increment(w.ds_left_m, w.ds_right_m, &p.robot.odometry);
             // The displacement's MSEs (19)–(20) as the step's share of its odometry sample
             // (`WheelStep::mse_scale`); the paper takes every step as a whole sample with
             // independent errors. The heading's (21) keeps the per-step form: it is weighed
@@ -547,7 +478,7 @@ impl MseFusion {
             .filter(|_| !use_stage)
             .map(|w| if paper { w } else { self.gyro_z.correct(w) });
         let gyr = w_gyro.map(|w| {
-            let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(p.gyro_rms_rad_per_s, dt));
+            let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(p.robot.gyro.rms_rad_per_s, dt));
             fused = fused.with(SensorKind::Gyro);
             // The rotation itself exactly: after an IMU gap `ω'·Δt` is not small (beyond the
             // paper, whose first-order step (33) is kept for its method as printed).
@@ -603,7 +534,7 @@ impl MseFusion {
         // of the gyro in the heading step.
         if let (false, Some(w), Some(g)) = (paper, w_gyro, &gyr) {
             let share = odo.as_ref().map_or(1.0, |o| 1.0 - gain(g.increment.yaw_rad, o.increment.yaw_rad));
-            let walk2 = sq(p.gyro_bias_walk_rad_per_s_per_sqrt_s);
+            let walk2 = sq(p.robot.gyro.bias_walk_rad_per_s_per_sqrt_s);
             // cos φ / cos θ of the previous pose from its rotation: R₂₂ = cos θ·cos φ and
             // 1 − R₂₀² = cos² θ.
             let r = &self.t;
@@ -635,8 +566,15 @@ impl MseFusion {
 
         // Step 4: the magnetometer, tilt-compensated with α_aog, β_aog; aged by (51).
         if let Some((b, age)) = input.mag.filter(|_| !use_stage) {
-            let ym =
-                mag::heading_sc(&b, sc_roll, sc_pitch, roll.mse, pitch.mse, p.mag_rms_ut, p.declination_rad);
+            let ym = mag::heading_sc(
+                &b,
+                sc_roll,
+                sc_pitch,
+                roll.mse,
+                pitch.mse,
+                p.robot.mag.rms_ut,
+                p.robot.mag.declination_rad,
+            );
             let ym = aged(ym, yaw_rate, age);
             let e = angle_diff(ym.value, yaw.value);
             let d2 = if paper { 0.0 } else { e * e / (ym.mse + yaw.mse) };
@@ -727,14 +665,10 @@ mod tests {
     use crate::estimator::{Measurement, Rejection, Stream, StreamParams};
     use crate::fusion::angle_diff;
     use crate::landmark::LandmarkFix;
-    use crate::testutil::{B, G, SlopeCircle, run_exact, stream_params};
+    use crate::testutil::{B, G, SlopeCircle, robot, run_exact, stream_params};
 
     fn params(variant: Variant) -> MseFusionParams {
-        MseFusionParams {
-            odometry: OdometryParams { axle_width_m: B, ..OdometryParams::default() },
-            variant,
-            ..MseFusionParams::default()
-        }
+        MseFusionParams { robot: robot(), variant, ..MseFusionParams::default() }
     }
 
     fn origin(mse: f64) -> PoseMse {
@@ -800,7 +734,7 @@ mod tests {
         let b = 0.3f64.to_radians();
         let run = |bias_rms: f64| {
             let mut p = params(Variant::Consistent);
-            p.gyro_bias_rms_rad_per_s = bias_rms;
+            p.robot.gyro.bias_rms_rad_per_s = bias_rms;
             // The paper's path (without odometry the attitude stage would serve instead).
             p.attitude_stage = false;
             // No odometry: at rest its zero heading increment with zero MSE would hold the heading.
@@ -960,7 +894,7 @@ mod tests {
             use crate::ekf::{Ekf, EkfParams};
             let mut a = stream(Variant::Consistent, SensorSet::ALL, origin(1e-4));
             let mut e = Stream::new(
-                Ekf::new(EkfParams { sensors: params(Variant::Consistent), ..EkfParams::default() }, origin(1e-4)).unwrap(),
+                Ekf::new(EkfParams { robot: robot(), ..EkfParams::default() }, origin(1e-4)).unwrap(),
                 StreamParams { sensors: SensorSet::ALL, ..stream_params() },
             );
             let mut t = 0i64;

@@ -117,5 +117,12 @@ pub fn run_exact<E: Estimator>(
 }
 
 pub fn stream_params() -> StreamParams {
-    StreamParams { axle_width_m: B, ..StreamParams::default() }
+    StreamParams::default()
+}
+
+/// The paper's robot with the test circle's axle width [`B`].
+pub fn robot() -> crate::params::RobotParams {
+    let mut r = crate::params::RobotParams::default();
+    r.odometry.axle_width_m = B;
+    r
 }

@@ -271,11 +271,11 @@ pub fn reproduce(opts: &Options, progress: &(dyn Fn(u64, u64) + Sync)) -> Result
     let robot = robot_config(&Simulator::new(&cfgs[1], opts.seed));
     let mse = crate::setup::mse_params(&robot, Variant::Consistent);
     for (name, value, unit) in [
-        ("estimator_relative_error", mse.odometry.rel_error, "-"),
-        ("estimator_gyro_rms", mse.gyro_rms_rad_per_s, "rad/s"),
-        ("estimator_accel_rms", mse.accel_rms_m_per_s2, "m/s^2"),
-        ("estimator_own_accel_bound", mse.own_accel_bound_m_per_s2, "m/s^2"),
-        ("estimator_mag_rms", mse.mag_rms_ut, "uT"),
+        ("estimator_relative_error", mse.robot.odometry.rel_error, "-"),
+        ("estimator_gyro_rms", mse.robot.gyro.rms_rad_per_s, "rad/s"),
+        ("estimator_accel_rms", mse.robot.accel.rms_m_per_s2, "m/s^2"),
+        ("estimator_own_accel_bound", mse.robot.accel.own_accel_bound_m_per_s2, "m/s^2"),
+        ("estimator_mag_rms", mse.robot.mag.rms_ut, "uT"),
         ("estimator_initial_tilt_rms", robot.initial.roll_pitch_rms_rad, "rad"),
     ] {
         parameters.push(ParamOut { name: name.into(), value, unit, source: "derived" });

@@ -4,8 +4,8 @@
 use locfuse_core::ekf::{Ekf, EkfParams};
 use locfuse_core::estimator::StreamParams;
 use locfuse_core::mse_fusion::{MseFusion, MseFusionParams, ParamError, Variant};
-use locfuse_core::odometry::OdometryParams;
-use locfuse_core::{Estimator, Euler, PoseMse, SensorSet, StepInput};
+use locfuse_core::params::{GyroParams, MagParams};
+use locfuse_core::{Estimator, Euler, PoseMse, RobotParams, SensorSet, StepInput};
 use nalgebra::Vector3;
 
 use crate::log::RobotConfig;
@@ -52,6 +52,12 @@ impl Estimator for AnyEstimator {
             Self::Ekf(e) => e.pose(),
         }
     }
+    fn robot(&self) -> &RobotParams {
+        match self {
+            Self::Mse(e) => e.robot(),
+            Self::Ekf(e) => e.robot(),
+        }
+    }
     fn checked_step(&mut self, input: &StepInput) -> Option<SensorSet> {
         match self {
             Self::Mse(e) => e.checked_step(input),
@@ -66,35 +72,50 @@ impl Estimator for AnyEstimator {
     }
 }
 
-/// The fusion method's parameters from `robot.toml` (absent sections keep their defaults:
-/// their sensors are not in the log).
-pub fn mse_params(robot: &RobotConfig, variant: Variant) -> MseFusionParams {
-    let mut p = MseFusionParams { variant, ..MseFusionParams::default() };
+/// The robot's geometry and sensor models from `robot.toml` (absent sections keep their
+/// defaults: their sensors are not in the log): the one value that the stream and both
+/// estimators read.
+pub fn robot_params(robot: &RobotConfig) -> RobotParams {
+    let mut p = RobotParams::default();
     if let Some(r) = robot.robot {
-        p.odometry = OdometryParams { axle_width_m: r.axle_width_m, ..p.odometry };
+        p.odometry.axle_width_m = r.axle_width_m;
     }
     if let Some(o) = robot.odometry {
         p.odometry.rel_error = o.relative_error;
     }
     if let Some(g) = robot.gyro {
-        p.gyro_rms_rad_per_s = g.rms_rad_per_s;
-        p.gyro_bias_rms_rad_per_s = g.bias_rms_rad_per_s.unwrap_or(0.0);
-        p.gyro_bias_walk_rad_per_s_per_sqrt_s = g.bias_walk_rad_per_s_per_sqrt_s.unwrap_or(0.0);
-        p.gyro_scale_rms = g.scale_error_rms.unwrap_or(0.0);
+        p.gyro = GyroParams {
+            rms_rad_per_s: g.rms_rad_per_s,
+            bias_rms_rad_per_s: g.bias_rms_rad_per_s.unwrap_or(0.0),
+            bias_walk_rad_per_s_per_sqrt_s: g.bias_walk_rad_per_s_per_sqrt_s.unwrap_or(0.0),
+            scale_rms: g.scale_error_rms.unwrap_or(0.0),
+        };
     }
     if let Some(a) = robot.accelerometer {
-        p.accel_rms_m_per_s2 = a.rms_m_per_s2;
-        p.own_accel_bound_m_per_s2 = a.own_accel_bound_m_per_s2;
-        p.accel_weight_by_norm = a.weight_by_norm.unwrap_or(true);
-        p.accel_weight_by_innovation = a.weight_by_innovation.unwrap_or(true);
+        p.accel.rms_m_per_s2 = a.rms_m_per_s2;
+        p.accel.own_accel_bound_m_per_s2 = a.own_accel_bound_m_per_s2;
     }
     if let Some(m) = robot.magnetometer {
-        p.mag_rms_ut = m.rms_ut;
-        p.declination_rad = m.declination_rad;
-        p.mag_field_ut = m.field_ut;
-        p.mag_inclination_rad = Some(m.inclination_rad);
+        p.mag = MagParams {
+            rms_ut: m.rms_ut,
+            declination_rad: m.declination_rad,
+            field_ut: m.field_ut,
+            inclination_rad: Some(m.inclination_rad),
+        };
     }
     p
+}
+
+/// The fusion method's parameters from `robot.toml`.
+pub fn mse_params(robot: &RobotConfig, variant: Variant) -> MseFusionParams {
+    let a = robot.accelerometer;
+    MseFusionParams {
+        robot: robot_params(robot),
+        variant,
+        accel_weight_by_norm: a.and_then(|a| a.weight_by_norm).unwrap_or(true),
+        accel_weight_by_innovation: a.and_then(|a| a.weight_by_innovation).unwrap_or(true),
+        ..MseFusionParams::default()
+    }
 }
 
 /// The initial pose of `[initial]`.
@@ -113,7 +134,6 @@ pub fn initial_pose(robot: &RobotConfig) -> PoseMse {
 pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
     StreamParams {
         sensors,
-        axle_width_m: robot.robot.map_or(StreamParams::default().axle_width_m, |r| r.axle_width_m),
         gyro_bias_rad_per_s: robot
             .gyro
             .and_then(|g| g.bias_rad_per_s)
@@ -129,8 +149,6 @@ pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
             .and_then(|r| r.max_wheel_speed_m_per_s)
             .unwrap_or(StreamParams::default().max_wheel_speed_m_per_s),
         odometry_error_correlation_secs: robot.odometry.and_then(|o| o.slip_correlation_s).unwrap_or(0.0),
-        mag_field_ut: robot.magnetometer.and_then(|m| m.field_ut).unwrap_or(0.0),
-        mag_inclination_rad: robot.magnetometer.map(|m| m.inclination_rad),
         gyro_range_rad_per_s: robot.gyro.and_then(|g| g.range_rad_per_s).unwrap_or(f64::INFINITY),
         camera: robot.camera.and_then(|c| c.pinhole()),
         ..StreamParams::default()
@@ -139,11 +157,11 @@ pub fn stream_params(robot: &RobotConfig, sensors: SensorSet) -> StreamParams {
 
 /// The EKF's parameters for `robot.toml`.
 pub fn ekf_params(robot: &RobotConfig) -> EkfParams {
+    let m = mse_params(robot, Variant::Consistent);
     EkfParams {
-        sensors: mse_params(robot, Variant::Consistent),
-        mag_inclination_rad: robot
-            .magnetometer
-            .map_or(EkfParams::default().mag_inclination_rad, |m| m.inclination_rad),
+        robot: m.robot,
+        accel_weight_by_norm: m.accel_weight_by_norm,
+        accel_weight_by_innovation: m.accel_weight_by_innovation,
     }
 }
 

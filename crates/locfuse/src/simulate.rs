@@ -58,7 +58,7 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
         }),
         accelerometer: Some(AccelSection {
             rms_m_per_s2: c.accel.rms_error(),
-            own_accel_bound_m_per_s2: 0.5,
+            own_accel_bound_m_per_s2: locfuse_core::params::DEFAULT_OWN_ACCEL_BOUND_M_PER_S2,
             weight_by_norm: None,
             weight_by_innovation: None,
         }),

@@ -108,7 +108,8 @@ pub struct AccelSection {
     /// RMS noise per axis, a_RMS of Eqs. (40)–(44) (m/s²), > 0.
     pub rms_m_per_s2: f64,
     /// Bound on the own acceleration assumed when no odometry removes it, a_fwd and a_rad of
-    /// Eqs. (40)–(41) (m/s²), ≥ 0. Optional, default 0.5.
+    /// Eqs. (40)–(41) (m/s²), ≥ 0. Optional, default
+    /// [`locfuse_core::params::DEFAULT_OWN_ACCEL_BOUND_M_PER_S2`] (0.5).
     #[serde(default = "default_own_accel", skip_serializing_if = "is_default_own_accel")]
     pub own_accel_bound_m_per_s2: f64,
     /// Without odometry, also weigh each sample by how far its norm is from gravity
@@ -122,7 +123,7 @@ pub struct AccelSection {
 }
 
 fn default_own_accel() -> f64 {
-    0.5
+    locfuse_core::params::DEFAULT_OWN_ACCEL_BOUND_M_PER_S2
 }
 #[expect(
     clippy::trivially_copy_pass_by_ref,
