@@ -13,7 +13,7 @@
 //!   (as if |β| ≤ 89.99°), so the MSEs of roll, pitch and heading stay finite but become very large,
 //!   which tells a fusion step that these angles carry no information.
 
-use nalgebra::{Matrix3, Matrix4, Vector3};
+use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 
 use crate::math::{asin_clamped, atan2, sin_cos};
 
@@ -45,6 +45,30 @@ impl Euler {
 /// The rotation `R = Rz(γ)·Ry(β)·Rx(α)` of Eq. (1) (`world_from_body`).
 pub fn rotation_from_euler(e: Euler) -> Matrix3<f64> {
     rotation_sc(&SinCos::of(e))
+}
+
+/// The unit quaternion of `R = Rz(γ)·Ry(β)·Rx(α)` (`world_from_body`), `q = q_z(γ)·q_y(β)·q_x(α)`
+/// from the half angles, with `w ≥ 0`: the rotation ↔ quaternion conversion of the project (TUM
+/// files, the orientation error of `eval`), in one place.
+pub fn quaternion_from_euler(e: Euler) -> UnitQuaternion<f64> {
+    let (sr, cr) = sin_cos(0.5 * e.roll_rad);
+    let (sp, cp) = sin_cos(0.5 * e.pitch_rad);
+    let (sy, cy) = sin_cos(0.5 * e.yaw_rad);
+    let q = Quaternion::new(
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    );
+    let q = if q.w < 0.0 { -q } else { q };
+    UnitQuaternion::new_unchecked(q)
+}
+
+/// The Z-Y-X Euler angles of a unit quaternion (`world_from_body`), by Eqs. (5)–(7) on its
+/// rotation matrix (so the same clamping near |β| = 90°).
+pub fn euler_from_quaternion(q: &UnitQuaternion<f64>) -> Euler {
+    let r = q.to_rotation_matrix().into_inner();
+    euler_of(&spatial_from_rotation(&r, Vector3::zeros()))
 }
 
 /// Sines and cosines of roll, pitch and yaw, computed once for Eq. (1) and its partials.
@@ -282,6 +306,18 @@ mod tests {
             prop_assert!((back.pitch_rad - e.pitch_rad).abs() < 1e-9);
             prop_assert!((back.yaw_rad - e.yaw_rad).abs() < 1e-9);
             prop_assert!((position_of(&t) - Vector3::new(x, y, -x)).norm() < 1e-12);
+        }
+
+        #[test]
+        fn quaternions_agree_with_the_rotation_matrix(e in angles()) {
+            let q = quaternion_from_euler(e);
+            prop_assert!(q.w >= 0.0);
+            prop_assert!((q.into_inner().norm() - 1.0).abs() < 1e-15);
+            let r = q.to_rotation_matrix().into_inner();
+            prop_assert!((r - rotation_from_euler(e)).norm() < 1e-14);
+            let back = euler_from_quaternion(&q);
+            let r_back = rotation_from_euler(back);
+            prop_assert!((r_back - rotation_from_euler(e)).norm() < 1e-12);
         }
 
         #[test]

@@ -19,8 +19,8 @@
 use std::path::Path;
 
 use locfuse_core::fusion::angle_diff;
-use locfuse_core::pose::{Euler, rotation_from_euler};
-use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+use locfuse_core::pose::{Euler, quaternion_from_euler};
+use nalgebra::Vector3;
 use serde::Serialize;
 
 use crate::log::csvfile::CsvFile;
@@ -150,10 +150,7 @@ pub struct Metrics {
 
 /// Orientation errors `(total, heading, inclination)` of `est` against `truth` (rad).
 pub fn orientation_errors(est: Euler, truth: Euler) -> (f64, f64, f64) {
-    let q = |e: Euler| {
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rotation_from_euler(e)))
-    };
-    let qe = q(est) * q(truth).inverse();
+    let qe = quaternion_from_euler(est) * quaternion_from_euler(truth).inverse();
     let (w, z) = (qe.w.abs(), qe.k.abs());
     let total = 2.0 * w.min(1.0).acos();
     let heading = 2.0 * z.atan2(w);

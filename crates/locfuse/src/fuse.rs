@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 use locfuse_core::estimator::Secs;
 use locfuse_core::estimator::{LastPerStamp, StreamParams};
 use locfuse_core::{Measurement, Rejection, SensorKind, SensorSet, StepOutput, Stream};
-use nalgebra::{Rotation3, UnitQuaternion};
 
 use crate::log::write::{AtomicFile, push_secs, secs_text};
 use crate::log::{LogDir, LogError, columns};
@@ -201,8 +200,7 @@ impl RowWriter {
                 }
             }
             Format::Tum => {
-                let r = locfuse_core::pose::rotation_from_euler(p.attitude);
-                let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+                let q = locfuse_core::pose::quaternion_from_euler(p.attitude);
                 let pos = if self.attitude_only { nalgebra::Vector3::zeros() } else { p.position_m };
                 for v in [pos.x, pos.y, pos.z, q.i, q.j, q.k, q.w] {
                     self.num(' ', v);

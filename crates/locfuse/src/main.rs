@@ -1071,9 +1071,7 @@ fn to_tum(input: &Path, out: &Path) -> Result<()> {
     let mut line = String::new();
     let mut n = 0u64;
     while let Some(s) = r.next_sample()? {
-        let rot = locfuse_core::pose::rotation_from_euler(s.attitude);
-        let q =
-            nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(rot));
+        let q = locfuse_core::pose::quaternion_from_euler(s.attitude);
         let p = s.position.unwrap_or_else(nalgebra::Vector3::zeros);
         let row = [p.x, p.y, p.z, q.i, q.j, q.k, q.w];
         if let Some(f) = f.as_mut() {

@@ -3,7 +3,7 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 
-use locfuse_core::pose::{Euler, euler_of, spatial_from_rotation};
+use locfuse_core::pose::{Euler, euler_from_quaternion};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::LogError;
@@ -66,8 +66,7 @@ impl TumFile {
             let Some(q) = UnitQuaternion::try_new(q, 1e-9) else {
                 return Err(self.err("the quaternion is zero".into()));
             };
-            let r = q.to_rotation_matrix().into_inner();
-            let e: Euler = euler_of(&spatial_from_rotation(&r, Vector3::zeros()));
+            let e: Euler = euler_from_quaternion(&q);
             return Ok(Some(PoseSample {
                 t_nanos: t,
                 position: Some(Vector3::new(v[1], v[2], v[3])),
