@@ -182,8 +182,9 @@ impl AngleEntries {
         Self([e(0, 0), e(1, 0), e(2, 0), e(2, 1), e(2, 2)])
     }
 
-    /// The entries of `MSE(A·B)` by Eq. (8), `MSE(A)·B∘2 + A∘2·MSE(B)`, given `A∘2` and `B∘2`.
-    pub fn of_mse_product(mse_a: &Mat4, b2: &Mat4, a2: &Mat4, mse_b: &Mat4) -> Self {
+    /// The entries of `MSE(A·B)` by Eq. (8), `MSE(A)·B∘2 + A∘2·MSE(B)`, given `A∘2` and `B∘2`;
+    /// the arguments in the order of [`mse_of_product`]: `A∘2, MSE(A), B∘2, MSE(B)`.
+    pub fn of_mse_product(a2: &Mat4, mse_a: &Mat4, b2: &Mat4, mse_b: &Mat4) -> Self {
         let (p, q) = (Self::of_product(mse_a, b2), Self::of_product(a2, mse_b));
         Self(core::array::from_fn(|k| p.0[k] + q.0[k]))
     }
@@ -445,6 +446,10 @@ mod tests {
         let ma = Mat4::from_fn(|i, j| if i < 3 { 1e-4 * (1 + i + j) as f64 } else { 0.0 });
         let mb = Mat4::from_fn(|i, j| if i < 3 { 2e-4 * (1 + 2 * i + j) as f64 } else { 0.0 });
         let pred = mse_of_product(&a, &ma, &b, &mb);
+        let entries = AngleEntries::of_mse_product(&a.component_mul(&a), &ma, &b.component_mul(&b), &mb);
+        for (x, y) in entries.0.iter().zip(AngleEntries::of(&pred).0) {
+            assert!((x - y).abs() <= 1e-15 * y.abs(), "{x} against {y}");
+        }
         let n = 50_000;
         let mut acc = Mat4::zeros();
         for _ in 0..n {
