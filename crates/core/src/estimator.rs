@@ -24,8 +24,10 @@
 //! - **Every magnetometer sample and landmark fix is used**: up to [`PENDING_LEN`] of each
 //!   may wait for the next step; when more than one is due at a step, the oldest goes into the
 //!   step and each further one into a step of `dt = 0` at the same stamp after it.
-//! - **Rejected** with a [`Rejection`] and no change of state: a measurement of a switched-off
-//!   sensor, one with a non-finite value, one not newer than the previous one of its sensor, an
+//! - **A switched-off sensor** ([`StreamParams::sensors`]) is not used: [`Outcome::SwitchedOff`],
+//!   not an error.
+//! - **Rejected** with a [`Rejection`] and no change of state: a measurement with a non-finite
+//!   value, one not newer than the previous one of its sensor, an
 //!   implausible one (a wheel faster than [`StreamParams::max_wheel_speed_m_per_s`], a fix
 //!   farther than [`StreamParams::max_abs_position_m`] from the origin, a stamp more than
 //!   [`StreamParams::max_time_jump_secs`] ahead of the estimator), odometry that arrives after
@@ -284,12 +286,20 @@ pub trait Estimator: Clone {
     }
 }
 
+/// What became of a measurement that [`Stream::push`] did not reject.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// Taken: fused in the steps this push completed, or waiting for the step it belongs to.
+    Accepted,
+    /// Its sensor is switched off in [`StreamParams::sensors`]: not used, by request, and not an
+    /// error (the part of an IMU sample whose sensor is on is still taken: [`Self::Accepted`]).
+    SwitchedOff,
+}
+
 /// Why a measurement was not used. The estimator's state is unchanged.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[non_exhaustive]
 pub enum Rejection {
-    /// The sensor is switched off in the [`SensorSet`].
-    Disabled(SensorKind),
     /// A value is NaN or infinite (or an MSE is negative).
     NonFinite(SensorKind),
     /// The stamp is not later than the previous accepted sample of the same sensor.
@@ -392,7 +402,6 @@ impl Rejection {
     /// A short name of the reason, the same for every instance (for counting).
     pub const fn reason(&self) -> &'static str {
         match self {
-            Self::Disabled(_) => "sensor switched off",
             Self::NonFinite(_) => "non-finite value",
             Self::NotNewer { .. } => "stamp not newer than the previous one",
             Self::BeforeEstimatorTime { .. } => "IMU sample older than the estimator",
@@ -414,7 +423,7 @@ impl Rejection {
     /// The stamp of the rejected measurement (ns), where it has one.
     pub const fn t_nanos(&self) -> Option<i64> {
         match *self {
-            Self::Disabled(_) | Self::NonFinite(_) => None,
+            Self::NonFinite(_) => None,
             Self::NotNewer { t_nanos, .. }
             | Self::BeforeEstimatorTime { t_nanos, .. }
             | Self::Late { t_nanos, .. }
@@ -434,7 +443,6 @@ impl Rejection {
 impl core::fmt::Display for Rejection {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            Self::Disabled(k) => write!(f, "{k} is switched off"),
             Self::NonFinite(k) => write!(f, "{k} sample has a non-finite value or a negative MSE"),
             Self::NotNewer { sensor, t_nanos, last_nanos } => write!(
                 f,
@@ -766,7 +774,8 @@ impl<E: Estimator> Stream<E> {
     }
 
     /// Feed one measurement stamped `t_nanos`; `on_step` receives every step it completes
-    /// (none, one, or several queued IMU steps at once).
+    /// (none, one, or several queued IMU steps at once). A measurement of a switched-off sensor
+    /// is [`Outcome::SwitchedOff`], not an error.
     ///
     /// # Errors
     /// A [`Rejection`] when the measurement is not used; the state is then unchanged.
@@ -775,14 +784,16 @@ impl<E: Estimator> Stream<E> {
         t_nanos: i64,
         m: &Measurement,
         on_step: impl FnMut(&StepOutput),
-    ) -> Result<(), Rejection> {
+    ) -> Result<Outcome, Rejection> {
+        let Some(m) = self.filter(m) else {
+            return Ok(Outcome::SwitchedOff);
+        };
         let kind = m.kind() as usize;
-        let r = self.push_inner(t_nanos, m, on_step);
+        let r = self.push_inner(t_nanos, &m, on_step);
         let c = &mut self.counts[kind];
         match r {
             Ok(()) => c.used += 1,
             Err(Rejection::MagDisturbed { .. } | Rejection::GyroSaturated { .. }) => c.gated += 1,
-            Err(Rejection::Disabled(_)) => {}
             Err(_) => c.rejected += 1,
         }
         // Samples an estimator gated in the steps this push completed (they were counted as
@@ -801,7 +812,7 @@ impl<E: Estimator> Stream<E> {
         match (r, gated) {
             (Err(e), _) => Err(e),
             (Ok(()), Some(g)) => Err(g),
-            (Ok(()), None) => Ok(()),
+            (Ok(()), None) => Ok(Outcome::Accepted),
         }
     }
 
@@ -811,8 +822,7 @@ impl<E: Estimator> Stream<E> {
         m: &Measurement,
         mut on_step: impl FnMut(&StepOutput),
     ) -> Result<(), Rejection> {
-        let m = self.filter(m)?;
-        let m = match m {
+        let m = match *m {
             Measurement::Sighting { mark, detection } => {
                 Measurement::Landmark(self.sighting_fix(t_nanos, &mark, &detection)?)
             }
@@ -958,7 +968,6 @@ impl<E: Estimator> Stream<E> {
         }
     }
 
-    /// Drop the parts of a measurement whose sensor is off.
     /// The fix of a mark sighting with the estimator's current roll, pitch and height.
     fn sighting_fix(
         &self,
@@ -985,20 +994,17 @@ impl<E: Estimator> Stream<E> {
         })
     }
 
-    fn filter(&self, m: &Measurement) -> Result<Measurement, Rejection> {
+    /// The measurement without the parts whose sensor is off; `None` if nothing is left.
+    fn filter(&self, m: &Measurement) -> Option<Measurement> {
         let on = |k| self.params.sensors.contains(k);
         match *m {
             Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
                 let g = gyro_rad_per_s.filter(|_| on(SensorKind::Gyro));
                 let a = accel_m_per_s2.filter(|_| on(SensorKind::Accel));
-                if g.is_none() && a.is_none() {
-                    Err(Rejection::Disabled(m.kind()))
-                } else {
-                    Ok(Measurement::Imu { gyro_rad_per_s: g, accel_m_per_s2: a })
-                }
+                (g.is_some() || a.is_some())
+                    .then_some(Measurement::Imu { gyro_rad_per_s: g, accel_m_per_s2: a })
             }
-            _ if !on(m.kind()) => Err(Rejection::Disabled(m.kind())),
-            _ => Ok(*m),
+            _ => on(m.kind()).then_some(*m),
         }
     }
 

@@ -52,7 +52,7 @@ pub mod pose;
 mod testutil;
 
 pub use estimator::{
-    Estimator, Measurement, Rejection, SensorKind, SensorSet, StepInput, StepOutput, Stream,
+    Estimator, Measurement, Outcome, Rejection, SensorKind, SensorSet, StepInput, StepOutput, Stream,
 };
 pub use fusion::Estimate;
 pub use params::RobotParams;

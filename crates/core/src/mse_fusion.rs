@@ -691,7 +691,7 @@ mod tests {
         let mut n = 0;
         for m in ms {
             match s.push(t, m, |_| n += 1) {
-                Ok(()) | Err(Rejection::Disabled(_)) => {}
+                Ok(_) => {}
                 Err(e) => panic!("{e}"),
             }
         }
@@ -699,7 +699,7 @@ mod tests {
     }
 
     fn odo(t: i64, l: f64, r: f64, s: &mut Stream<MseFusion>) -> Result<(), Rejection> {
-        s.push(t, &Measurement::Odometry { left_m: l, right_m: r }, |_| ())
+        s.push(t, &Measurement::Odometry { left_m: l, right_m: r }, |_| ()).map(|_| ())
     }
 
     /// An IMU silent for 1 s while the robot turns at 2.005 rad/s: the step over the gap turns by
@@ -1082,10 +1082,15 @@ mod tests {
         // A stale sample of one sensor does not block another.
         push_all(&mut s, 30_000_000, &[Measurement::Odometry { left_m: 0.02, right_m: 0.02 }]);
         assert!(s.pose().position_m.x > before.position_m.x);
-        // A switched-off sensor is reported.
+        // A switched-off sensor is an outcome, not an error, and changes nothing.
         let mut s = stream(Variant::Consistent, SensorSet::cumulative(1), origin(1e-4));
+        let before = s.pose();
         let r = s.push(1, &Measurement::Mag { field_ut: Vector3::new(20.0, 0.0, 40.0) }, |_| ());
-        assert_eq!(r, Err(Rejection::Disabled(SensorKind::Mag)));
+        assert_eq!(r, Ok(crate::Outcome::SwitchedOff));
+        assert_eq!(s.pose(), before);
+        assert_eq!(s.counts()[SensorKind::Mag as usize], crate::estimator::SensorCounts::default());
+        let odo = Measurement::Odometry { left_m: 0.0, right_m: 0.0 };
+        assert_eq!(s.push(2, &odo, |_| ()), Ok(crate::Outcome::Accepted));
     }
 
     #[test]
@@ -1200,7 +1205,7 @@ mod tests {
         assert!(std::string::ToString::to_string(&r.unwrap_err()).contains("does not meet the ceiling"));
         let sp = StreamParams { camera: Some(up), ..stream_params() };
         let mut s = Stream::new(MseFusion::new(params(Variant::Consistent), origin(1e-4)).unwrap(), sp);
-        assert_eq!(s.push(3, &m, |_| ()), Ok(()));
+        assert_eq!(s.push(3, &m, |_| ()), Ok(crate::Outcome::Accepted));
         assert_eq!(s.counts()[SensorKind::Landmarks as usize].used, 1);
     }
 

@@ -4,7 +4,7 @@
 use locfuse_core::estimator::LastPerStamp;
 use locfuse_core::fusion::angle_diff;
 use locfuse_core::landmark::fix_from_detection;
-use locfuse_core::{Measurement, SensorSet, StepOutput, Stream};
+use locfuse_core::{Measurement, Outcome, Rejection, SensorSet, StepOutput, Stream};
 use locfuse_sim::{Event, SimConfig, Simulator, TruthSample};
 
 use crate::setup::{Method, estimator, stream_params};
@@ -177,8 +177,7 @@ pub fn run_sim(
         let Some((t, m)) = measurement(&sim, &e) else { continue };
         for (i, s) in streams.iter_mut().enumerate() {
             let (sum, keep) = (&mut sums[i], &mut last[i]);
-            // Rejections (a switched-off sensor) are expected here.
-            let _ = s.push(t, &m, |o| {
+            let r = s.push(t, &m, |o| {
                 if let Some(tr) = truth.as_ref().filter(|tr| tr.t_nanos == o.t_nanos)
                     && let Some((p, tr)) = keep.offer(o.t_nanos, (*o, *tr))
                 {
@@ -186,6 +185,7 @@ pub fn run_sim(
                     on_step(i, &p, &tr);
                 }
             });
+            debug_assert_simulated(&r, t);
         }
     }
     for (i, keep) in last.iter_mut().enumerate() {
@@ -195,6 +195,16 @@ pub fn run_sim(
         }
     }
     sums
+}
+
+/// In a simulated run the only rejections are the estimators' own verdicts on a sample (a gate,
+/// a disturbed field); any other is a defect of the simulator or the stream, caught by the
+/// tests' debug assertions instead of being dropped.
+fn debug_assert_simulated(r: &Result<Outcome, Rejection>, t_nanos: i64) {
+    debug_assert!(
+        matches!(r, Ok(_) | Err(Rejection::Gated { .. } | Rejection::MagDisturbed { .. })),
+        "a simulated measurement at {t_nanos} ns was rejected: {r:?}"
+    );
 }
 
 #[cfg(test)]
@@ -243,7 +253,8 @@ mod tests {
                 }
                 let Some((t, m)) = measurement(&sim, &e) else { continue };
                 let mut done = None;
-                let _ = s.push(t, &m, |o| done = Some(o.t_nanos));
+                let r = s.push(t, &m, |o| done = Some(o.t_nanos));
+                debug_assert_simulated(&r, t);
                 if let (Some(t_out), Some(tr)) = (done, truth)
                     && t_out == tr.t_nanos
                     && t_out > 1_000_000_000

@@ -13,7 +13,7 @@ use locfuse_core::fusion::angle_diff;
 use locfuse_core::landmark::Mark;
 use locfuse_core::mse_fusion::Variant;
 use locfuse_core::pose::{Euler, rotation_from_euler};
-use locfuse_core::{Measurement, SensorSet, Stream};
+use locfuse_core::{Measurement, Rejection, SensorSet, Stream};
 use locfuse_sim::camera::{RenderParams, Renderer};
 use locfuse_sim::{Event, LandmarkMode, Scenario, SimConfig, Simulator};
 use nalgebra::Vector3;
@@ -174,7 +174,14 @@ fn fix_errors_on_hills() -> (f64, f64) {
                 None => continue,
             },
         };
-        let _ = stream.push(m.0, &m.1, |_| ());
+        // The stream may refuse a sighting whose ray misses the ceiling or a fix the estimator
+        // gates; anything else is a defect.
+        let r = stream.push(m.0, &m.1, |_| ());
+        assert!(
+            matches!(r, Ok(_) | Err(Rejection::NoFix { .. } | Rejection::Gated { .. })),
+            "{r:?} at {} ns",
+            m.0
+        );
     }
     assert!(n > 40.0, "{n} sightings");
     ((tilted / n).sqrt(), (level / n).sqrt())
