@@ -74,10 +74,12 @@ enum Command {
         #[arg(long)]
         camera: bool,
         /// Override a simulation parameter, NAME=VALUE in the unit that --print-params shows
-        /// (repeatable), e.g. --set slip_correlation=2.
+        /// (repeatable), e.g. --set slip_correlation=2. Every listed name is settable; a value
+        /// outside the range --print-params shows is an error, not clamped.
         #[arg(long = "set", value_name = "NAME=VALUE")]
         set: Vec<String>,
-        /// Print every simulation parameter with its unit and source before simulating.
+        /// Print every simulation parameter with its value, unit, source and valid range
+        /// before simulating.
         #[arg(long)]
         print_params: bool,
     },
@@ -297,7 +299,8 @@ enum Command {
         /// Also write SVG plots into this directory.
         #[arg(long)]
         plots: Option<PathBuf>,
-        /// Override a simulation parameter, NAME=VALUE (repeatable); see `simulate --print-params`.
+        /// Override a simulation parameter, NAME=VALUE (repeatable); `simulate --print-params`
+        /// lists the names, units and valid ranges (a value outside its range is an error).
         #[arg(long = "set", value_name = "NAME=VALUE")]
         set: Vec<String>,
         /// Worker threads (default: all cores). The output does not depend on it.
@@ -443,9 +446,9 @@ fn parse_sets(set: &[String]) -> Result<Vec<(String, f64)>> {
 
 fn print_params(cfg: &locfuse_sim::SimConfig) -> Result<()> {
     let mut out = std::io::stdout().lock();
-    writeln!(out, "{:<28} {:>14} {:<7} source", "parameter", "value", "unit")?;
+    writeln!(out, "{:<28} {:>14} {:<7} {:<9} valid range (--set)", "parameter", "value", "unit", "source")?;
     for p in cfg.parameters() {
-        writeln!(out, "{:<28} {:>14.6} {:<7} {}", p.name, p.value, p.unit, p.source)?;
+        writeln!(out, "{:<28} {:>14.6} {:<7} {:<9} {}", p.name, p.value, p.unit, p.source, p.range)?;
     }
     Ok(())
 }

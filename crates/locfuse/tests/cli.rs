@@ -37,6 +37,38 @@ fn simulate_refuses_a_non_empty_directory_and_prints_its_parameters() {
     assert!(err.contains("--duration"), "{err}");
 }
 
+/// `--set` takes every name `--print-params` lists (issue #17: `gyro_rate` did not) and refuses
+/// values out of range instead of clamping them (`field_inclination=7` was clamped to π/2).
+#[test]
+fn set_takes_every_listed_parameter_and_refuses_out_of_range_values() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let d = dir.path().to_str().expect("UTF-8 path");
+    let base = ["simulate", "--duration", "1", "--out", d, "--force", "--print-params"];
+    let out = ok(&[&base[..], &["--set", "gyro_rate=100"]].concat());
+    let row = out.lines().find(|l| l.starts_with("gyro_rate ")).expect("gyro_rate listed");
+    assert!(row.contains(" 100.000000 Hz "), "{row}");
+    let imu = std::fs::read_to_string(dir.path().join("imu.csv")).expect("imu.csv written");
+    assert_eq!(imu.lines().count(), 1 + 101, "1 s at 100 Hz: a header and 101 rows (both ends)");
+    let err = fails(&[&base[..], &["--set", "field_inclination=7"]].concat());
+    assert!(
+        err.contains("field_inclination = 7 rad: out of range")
+            && err.contains("[-1.5707963267948966, 1.5707963267948966]"),
+        "{err}"
+    );
+    let err = fails(&[
+        "reproduce",
+        "--trajectories",
+        "1",
+        "--duration",
+        "1",
+        "--record",
+        "0",
+        "--set",
+        "camera_fov=4",
+    ]);
+    assert!(err.contains("camera_fov = 4 rad: out of range (valid: (0, 3] rad)"), "{err}");
+}
+
 #[test]
 fn bench_json_has_its_schema() {
     let out = ok(&["bench", "--duration", "5", "--repeat", "1", "--json"]);
