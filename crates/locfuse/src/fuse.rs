@@ -12,7 +12,7 @@ use nalgebra::{Rotation3, UnitQuaternion};
 
 use crate::log::write::{AtomicFile, push_secs, secs_text};
 use crate::log::{LogDir, LogError, columns};
-use crate::setup::{Method, estimator, stream_params};
+use crate::setup::{AnyEstimator, Method, estimator, stream_params};
 
 /// Output format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,6 +123,8 @@ fn file_of(k: SensorKind) -> &'static str {
 struct Output {
     rows: RowWriter,
     last: LastPerStamp<StepOutput>,
+    /// Write every output as it comes (live), not only the last of each stamp.
+    immediate: bool,
     written: u64,
     err: Option<std::io::Error>,
 }
@@ -145,7 +147,9 @@ impl Output {
     }
     /// A stream output; writes the previous stamp's last output once a later stamp arrives.
     fn offer(&mut self, sink: &mut dyn Write, o: &StepOutput) {
-        if let Some(prev) = self.last.offer(o.t_nanos, *o) {
+        if self.immediate {
+            self.write(sink, o);
+        } else if let Some(prev) = self.last.offer(o.t_nanos, *o) {
             self.write(sink, &prev);
         }
     }
@@ -220,7 +224,6 @@ impl RowWriter {
 /// # Errors
 /// A malformed log (nothing is left under the output name then), a parameter out of range, a
 /// requested sensor without a file, a write error.
-#[expect(clippy::too_many_lines, reason = "set-up, the two-thread loop and the summary read best together")]
 pub fn fuse(
     dir: &Path,
     opts: &Options,
@@ -247,26 +250,9 @@ pub fn fuse(
     if log.robot.initial.align_from_sensors {
         align_initial_attitude(dir, opts.robot.as_deref(), &mut log.robot)?;
     }
-    let robot_path = opts.robot.clone().unwrap_or_else(|| dir.join("robot.toml")).display().to_string();
-    let est = estimator(&log.robot, opts.method)
-        .map_err(|e| FuseError::Param { path: robot_path, reason: e.to_string() })?;
-    let sp = StreamParams {
-        odometry_timeout_secs: opts.gap_limit_s,
-        imu_timeout_secs: opts.gap_limit_s,
-        odometry_latency_secs: opts.odometry_latency_s,
-        assume_level_camera: opts.level_camera,
-        ..stream_params(&log.robot, sensors)
-    };
-    let mut stream = Stream::new(est, sp);
-    let log_robot_gyro = log.robot.gyro;
-    let speed_window_default = log.robot.odometry.is_some_and(|o| o.speed_window.is_none());
-    let attitude_only = !sensors.contains(SensorKind::Odometry);
-    let mut summary = Summary { sensors, attitude_only, ..Summary::default() };
-    if attitude_only {
-        summary
-            .warnings
-            .push("no odometry: attitude only; the position columns are left empty (CSV) or 0 (TUM)".into());
-    }
+    let robot_path = opts.robot.clone().unwrap_or_else(|| dir.join("robot.toml"));
+    let paths: Vec<PathBuf> = (0..log.files().len()).map(|i| log.source_path(i).to_path_buf()).collect();
+    let mut fusion = Fusion::new(&log.robot, &robot_path, sensors, opts, paths, false)?;
     let header = if opts.format == Format::Csv { columns::ESTIMATE.join(",") } else { String::new() };
     let mut file = out.map(|p| AtomicFile::create(p, &header)).transpose()?;
     let stdout = std::io::stdout();
@@ -274,24 +260,10 @@ pub fn fuse(
     if file.is_none() && opts.format == Format::Csv {
         writeln!(lock, "{}", columns::ESTIMATE.join(","))?;
     }
-    let mut out = Output {
-        rows: RowWriter { format: opts.format, attitude_only, line: String::new(), buf: ryu::Buffer::new() },
-        last: LastPerStamp::default(),
-        written: 0,
-        err: None,
-    };
-    let mut gaps = GapWatch::new(opts.gap_limit_s);
-    let mut episodes = Episodes::default();
-    let paths: Vec<PathBuf> = (0..log.files().len()).map(|i| log.source_path(i).to_path_buf()).collect();
-    // The estimator's own magnetometer verdicts arrive with the sample that completed the step
-    // (an IMU sample); their episodes are reported under the magnetometer's file.
-    let mag_src = paths
-        .iter()
-        .position(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("magnetometer")));
     // Two threads: one parses the files, the other fuses and writes; batches through a bounded
     // channel keep the memory constant.
-    let (rejected_markers, marker_warnings) =
-        std::thread::scope(|scope| -> Result<(u64, Vec<String>), FuseError> {
+    let (summary, (rejected_markers, marker_warnings)) =
+        std::thread::scope(|scope| -> Result<(Summary, (u64, Vec<String>)), FuseError> {
             let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Batch, LogError>>(4);
             let reader = scope.spawn(move || {
                 loop {
@@ -312,7 +284,7 @@ pub fn fuse(
                         break;
                     }
                 }
-                (log.rejected_markers, log.marker_warnings)
+                (log.conv.rejected_markers, log.conv.marker_warnings)
             });
             let sink: &mut dyn Write = match file.as_mut() {
                 Some(f) => f,
@@ -322,77 +294,13 @@ pub fn fuse(
                 let batch = batch?;
                 progress(batch.read, batch.total);
                 for (t, m, (src, line)) in batch.items {
-                    if let Some(w) = gaps.see(&m, t, &paths[src]) {
-                        push_warning(&mut summary, "gap", w);
-                    }
-                    let r = stream.push(t, &m, |o| out.offer(sink, o));
-                    if let Some(e) = out.err.take() {
-                        return Err(e.into());
-                    }
-                    if let Err(rej) = r {
-                        // A disturbed field comes in intervals: the stream's screen or the
-                        // estimator's own detector (gated magnetometer samples).
-                        let episodic = matches!(
-                            rej,
-                            Rejection::MagDisturbed { .. }
-                                | Rejection::GyroSaturated { .. }
-                                | Rejection::Gated { sensor: SensorKind::Mag, .. }
-                        );
-                        match rej.t_nanos() {
-                            Some(t) if episodic => {
-                                let file = match rej {
-                                    Rejection::Gated { .. } => mag_src.unwrap_or(src),
-                                    _ => src,
-                                };
-                                episodes.see(rej.reason(), t, &paths[file]);
-                            }
-                            _ => push_warning(
-                                &mut summary,
-                                rej.reason(),
-                                format!("{}:{line}: {}: {rej}", paths[src].display(), rej_word(&rej)),
-                            ),
-                        }
-                    }
+                    fusion.push(sink, t, &m, src, line)?;
                 }
             }
-            stream.flush(|o| out.offer(sink, o));
-            out.finish(sink);
-            if let Some(e) = out.err.take() {
-                return Err(e.into());
-            }
-            sink.flush()?;
-            summary.rows = out.written;
-            Ok(reader.join().unwrap_or_default())
+            let summary = fusion.finish(sink)?;
+            Ok((summary, reader.join().unwrap_or_default()))
         })?;
-    summary.counts = stream.counts();
-    for (reason, file, list) in episodes.0 {
-        for (k, (a, b, n)) in list.iter().enumerate() {
-            if k == 5 {
-                summary.warnings.push(format!(
-                    "{}: {reason}: {} more episodes",
-                    file.display(),
-                    list.len() - 5
-                ));
-                break;
-            }
-            summary.warnings.push(format!(
-                "{}: {reason} from {} s to {} s ({n} samples not used)",
-                file.display(),
-                Secs(*a),
-                Secs(*b)
-            ));
-        }
-        summary.rejected.insert(reason.to_owned(), list.iter().map(|e| e.2).sum());
-    }
-    if let Some(w) = speed_window_notice(speed_window_default, sp.speed_window, gaps.odometry_interval_s()) {
-        summary.warnings.push(w);
-    }
-    let calibrated =
-        log_robot_gyro.is_some_and(|g| g.bias_rad_per_s.is_some() || g.rest_calibration_s.is_some());
-    if calibrated {
-        let b = stream.gyro_bias_estimate();
-        summary.gyro_bias_rad_per_s = Some([b.x, b.y, b.z]);
-    }
+    let mut summary = summary;
     summary.warnings.extend(marker_warnings);
     if rejected_markers > 0 {
         summary.rejected.insert("unknown mark id".into(), rejected_markers);
@@ -401,6 +309,185 @@ pub fn fuse(
         f.finish()?;
     }
     Ok(summary)
+}
+
+/// A fusion run between its input and its output: the stream, the output rows, the gap and
+/// rejection bookkeeping. The batch run over a log directory and the live run over standard
+/// input drive it alike.
+pub(crate) struct Fusion {
+    stream: Stream<AnyEstimator>,
+    out: Output,
+    gaps: GapWatch,
+    episodes: Episodes,
+    summary: Summary,
+    /// The input's sources (files; `stdin` for the live run), by the `src` of [`Self::push`].
+    paths: Vec<PathBuf>,
+    /// The magnetometer's source: the estimator's own verdicts on its samples arrive with the
+    /// sample that completed the step (an IMU sample); their episodes are reported under it.
+    mag_src: Option<usize>,
+    sp: StreamParams,
+    speed_window_default: bool,
+    calibrated: bool,
+}
+
+impl Fusion {
+    /// The estimator of `robot` (read from `robot_path`) for `sensors`, with `opts`; rows to
+    /// be written for every output (`immediate`) or the last of each stamp.
+    pub(crate) fn new(
+        robot: &crate::log::RobotConfig,
+        robot_path: &Path,
+        sensors: SensorSet,
+        opts: &Options,
+        paths: Vec<PathBuf>,
+        immediate: bool,
+    ) -> Result<Self, FuseError> {
+        let est = estimator(robot, opts.method).map_err(|e| FuseError::Param {
+            path: robot_path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        let sp = StreamParams {
+            odometry_timeout_secs: opts.gap_limit_s,
+            imu_timeout_secs: opts.gap_limit_s,
+            odometry_latency_secs: opts.odometry_latency_s,
+            assume_level_camera: opts.level_camera,
+            ..stream_params(robot, sensors)
+        };
+        let attitude_only = !sensors.contains(SensorKind::Odometry);
+        let mut summary = Summary { sensors, attitude_only, ..Summary::default() };
+        if attitude_only {
+            summary.warnings.push(
+                "no odometry: attitude only; the position columns are left empty (CSV) or 0 (TUM)".into(),
+            );
+        }
+        let mag_src = paths
+            .iter()
+            .position(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("magnetometer")));
+        Ok(Self {
+            stream: Stream::new(est, sp),
+            out: Output {
+                rows: RowWriter {
+                    format: opts.format,
+                    attitude_only,
+                    line: String::new(),
+                    buf: ryu::Buffer::new(),
+                },
+                last: LastPerStamp::default(),
+                immediate,
+                written: 0,
+                err: None,
+            },
+            gaps: GapWatch::new(opts.gap_limit_s),
+            episodes: Episodes::default(),
+            summary,
+            paths,
+            mag_src,
+            sp,
+            speed_window_default: robot.odometry.is_some_and(|o| o.speed_window.is_none()),
+            calibrated: robot
+                .gyro
+                .is_some_and(|g| g.bias_rad_per_s.is_some() || g.rest_calibration_s.is_some()),
+        })
+    }
+
+    /// Rows written so far.
+    pub(crate) fn rows(&self) -> u64 {
+        self.out.written
+    }
+
+    /// One measurement from line `line` of source `src`; its outputs written to `sink`.
+    ///
+    /// # Errors
+    /// Writing failed, or an estimate was not finite.
+    pub(crate) fn push(
+        &mut self,
+        sink: &mut dyn Write,
+        t: i64,
+        m: &Measurement,
+        src: usize,
+        line: u64,
+    ) -> Result<(), FuseError> {
+        if let Some(w) = self.gaps.see(m, t, &self.paths[src]) {
+            push_warning(&mut self.summary, "gap", w);
+        }
+        let out = &mut self.out;
+        let r = self.stream.push(t, m, |o| out.offer(sink, o));
+        if let Some(e) = self.out.err.take() {
+            return Err(e.into());
+        }
+        if let Err(rej) = r {
+            // A disturbed field comes in intervals: the stream's screen or the estimator's own
+            // detector (gated magnetometer samples).
+            let episodic = matches!(
+                rej,
+                Rejection::MagDisturbed { .. }
+                    | Rejection::GyroSaturated { .. }
+                    | Rejection::Gated { sensor: SensorKind::Mag, .. }
+            );
+            match rej.t_nanos() {
+                Some(t) if episodic => {
+                    let file = match rej {
+                        Rejection::Gated { .. } => self.mag_src.unwrap_or(src),
+                        _ => src,
+                    };
+                    self.episodes.see(rej.reason(), t, &self.paths[file]);
+                }
+                _ => push_warning(
+                    &mut self.summary,
+                    rej.reason(),
+                    format!("{}:{line}: {}: {rej}", self.paths[src].display(), rej_word(&rej)),
+                ),
+            }
+        }
+        Ok(())
+    }
+
+    /// The end of the input: the outputs held written, `sink` flushed, the summary.
+    ///
+    /// # Errors
+    /// Writing failed, or an estimate was not finite.
+    pub(crate) fn finish(mut self, sink: &mut dyn Write) -> Result<Summary, FuseError> {
+        let out = &mut self.out;
+        self.stream.flush(|o| out.offer(sink, o));
+        self.out.finish(sink);
+        if let Some(e) = self.out.err.take() {
+            return Err(e.into());
+        }
+        sink.flush()?;
+        let mut summary = self.summary;
+        summary.rows = self.out.written;
+        summary.counts = self.stream.counts();
+        for (reason, file, list) in self.episodes.0 {
+            for (k, (a, b, n)) in list.iter().enumerate() {
+                if k == 5 {
+                    summary.warnings.push(format!(
+                        "{}: {reason}: {} more episodes",
+                        file.display(),
+                        list.len() - 5
+                    ));
+                    break;
+                }
+                summary.warnings.push(format!(
+                    "{}: {reason} from {} s to {} s ({n} samples not used)",
+                    file.display(),
+                    Secs(*a),
+                    Secs(*b)
+                ));
+            }
+            summary.rejected.insert(reason.to_owned(), list.iter().map(|e| e.2).sum());
+        }
+        if let Some(w) = speed_window_notice(
+            self.speed_window_default,
+            self.sp.speed_window,
+            self.gaps.odometry_interval_s(),
+        ) {
+            summary.warnings.push(w);
+        }
+        if self.calibrated {
+            let b = self.stream.gyro_bias_estimate();
+            summary.gyro_bias_rad_per_s = Some([b.x, b.y, b.z]);
+        }
+        Ok(summary)
+    }
 }
 
 /// `[initial] align_from_sensors`: roll and pitch from the first accelerometer sample, the

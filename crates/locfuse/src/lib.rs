@@ -8,6 +8,7 @@ pub mod camera;
 pub mod check;
 pub mod eval;
 pub mod fuse;
+pub mod live;
 pub mod log;
 pub mod plots;
 pub mod reproduce;

@@ -91,8 +91,9 @@ enum Command {
     /// TUM format. Without odometry only the attitude is estimated: the position columns are
     /// left empty (CSV) or 0 (TUM).
     Fuse {
-        /// The log directory.
-        dir: PathBuf,
+        /// The log directory (with --live: optional, for its robot.toml).
+        #[arg(required_unless_present = "live")]
+        dir: Option<PathBuf>,
         /// The estimator: the paper's method (consistent reading), as printed, or the EKF.
         #[arg(long, value_enum, default_value = "mse")]
         method: MethodArg,
@@ -127,6 +128,27 @@ enum Command {
         /// vertical-camera assumption), instead of with the estimated roll and pitch.
         #[arg(long)]
         level_camera: bool,
+        /// Live mode: read merged measurement lines from standard input (SENSOR,t,... with
+        /// SENSOR a sensor file's stem, odometry, imu, magnetometer, landmarks or markers, and
+        /// that file's columns; docs/log-format.md, "The live stream") and write each pose to
+        /// standard output as soon as it is computed, flushed after each row. Needs --robot FILE
+        /// or DIR (its robot.toml). A bad line is an error naming stdin, the line and the
+        /// column; end of input ends the run with the summary on standard error.
+        #[arg(long, conflicts_with_all = ["out", "emit_live", "no_check"])]
+        live: bool,
+        /// With --live: report a bad line on standard error and go on, instead of stopping.
+        #[arg(long, requires = "live")]
+        skip_bad: bool,
+        /// With --live: print the per-line latency on standard error at the end: from having
+        /// read a line to the rows it completed flushed (median, 99th percentile, largest; µs).
+        #[arg(long, requires = "live")]
+        latency: bool,
+        /// Write the log in DIR as the live line stream (what --live reads) to standard
+        /// output instead of fusing it: each sensor's header line, then every row in the order
+        /// `fuse` reads them. `locfuse fuse DIR --emit-live | locfuse fuse --live --robot
+        /// DIR/robot.toml` gives the rows of `locfuse fuse DIR`.
+        #[arg(long, conflicts_with = "out")]
+        emit_live: bool,
     },
     /// Detect AprilTag tag36h11 marks in camera frames and write markers.csv.
     ///
@@ -453,6 +475,7 @@ fn print_params(cfg: &locfuse_sim::SimConfig) -> Result<()> {
     Ok(())
 }
 
+#[expect(clippy::too_many_lines, reason = "one arm per command, each handing its options on")]
 fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     if let Command::Check { dir, json, suggest, robot } = &cli.command {
@@ -476,6 +499,30 @@ fn run() -> Result<ExitCode> {
             dir,
             method,
             sensors,
+            format,
+            gap_limit,
+            odometry_latency,
+            robot,
+            level_camera,
+            live,
+            skip_bad,
+            latency,
+            emit_live,
+            ..
+        } if live || emit_live => live_cmd(
+            dir.as_deref(),
+            method,
+            sensors.as_deref(),
+            format,
+            (gap_limit, odometry_latency),
+            robot,
+            level_camera,
+            (emit_live, skip_bad, latency),
+        ),
+        Command::Fuse {
+            dir: Some(dir),
+            method,
+            sensors,
             out,
             format,
             gap_limit,
@@ -483,6 +530,7 @@ fn run() -> Result<ExitCode> {
             robot,
             no_check,
             level_camera,
+            ..
         } => fuse(
             &dir,
             method,
@@ -493,6 +541,7 @@ fn run() -> Result<ExitCode> {
             robot,
             (no_check, level_camera),
         ),
+        Command::Fuse { dir: None, .. } => bail!("fuse: the log directory DIR is required (unless --live)"),
         Command::Detect { dir, out } => detect(&dir, out.as_deref()),
 
         Command::Eval { truth, estimate, json, fit_2d } => {
@@ -810,47 +859,32 @@ fn fuse(
     robot: Option<PathBuf>,
     (no_check, level_camera): (bool, bool),
 ) -> Result<()> {
-    use locfuse::fuse::{Format, Options, parse_sensors};
     if dir.join("camera").is_dir() && !dir.join("markers.csv").exists() {
         eprintln!("{}: camera/ and no markers.csv: detecting the marks first", dir.display());
         detect(dir, None)?;
     }
-    if !(gap_limit.is_finite() && gap_limit > 0.0) {
-        bail!("--gap-limit must be a positive number of seconds");
-    }
-    if !(latency.is_finite() && latency >= 0.0) {
-        bail!("--odometry-latency must be a number of seconds ≥ 0");
-    }
+    let opts = fuse_options(method, sensors, format, (gap_limit, latency), robot, level_camera)?;
     if !no_check {
         // The quick checks: the first 60 s of every file (docs/check.md).
-        let opts = locfuse::check::Options { robot: robot.clone(), max_seconds: Some(60.0), quick: true };
+        let opts =
+            locfuse::check::Options { robot: opts.robot.clone(), max_seconds: Some(60.0), quick: true };
         let report = locfuse::check::check(dir, &opts)?;
         for f in report.findings.iter().filter(|f| f.severity >= locfuse::check::Severity::Warning) {
             eprintln!("warning: check [{}] {}: {} (fix: {})", f.check, f.file, f.message, f.suggestion);
         }
     }
-    let sensors = sensors.map(parse_sensors).transpose().map_err(|e| anyhow::anyhow!("--sensors: {e}"))?;
-    let method = match method {
-        MethodArg::Mse => locfuse::setup::Method::Mse(locfuse_core::mse_fusion::Variant::Consistent),
-        MethodArg::MsePaper => locfuse::setup::Method::Mse(locfuse_core::mse_fusion::Variant::Paper),
-        MethodArg::Ekf => locfuse::setup::Method::Ekf,
-    };
-    let format = if format == FormatArg::Csv { Format::Csv } else { Format::Tum };
-    let opts = Options {
-        method,
-        sensors,
-        format,
-        gap_limit_s: gap_limit,
-        odometry_latency_s: latency,
-        robot,
-        level_camera,
-    };
     let bar = progress_bar(0, "bytes");
     let summary = locfuse::fuse::fuse(dir, &opts, out, &mut |read, total| {
         bar.set_length(total);
         bar.set_position(read);
     })?;
     bar.finish_and_clear();
+    report_summary(&summary, &dir.display().to_string(), opts.method.name(), out);
+    Ok(())
+}
+
+/// The summary of a fusion run on standard error: warnings, per-sensor counts, the run.
+fn report_summary(summary: &locfuse::fuse::Summary, input: &str, method: &str, out: Option<&Path>) {
     for w in &summary.warnings {
         eprintln!("warning: {w}");
     }
@@ -874,13 +908,97 @@ fn fuse(
         .collect();
     eprintln!(
         "fused {} with {} ({}): {} rows{}{}",
-        dir.display(),
-        method.name(),
+        input,
+        method,
         names.join(","),
         summary.rows,
         out.map(|p| format!(" into {}", p.display())).unwrap_or_default(),
         if rejected.is_empty() { String::new() } else { format!("; reported: {}", rejected.join(", ")) }
     );
+}
+
+/// The options of `fuse`, checked.
+fn fuse_options(
+    method: MethodArg,
+    sensors: Option<&str>,
+    format: FormatArg,
+    (gap_limit, latency): (f64, f64),
+    robot: Option<PathBuf>,
+    level_camera: bool,
+) -> Result<locfuse::fuse::Options> {
+    use locfuse::fuse::{Format, Options, parse_sensors};
+    if !(gap_limit.is_finite() && gap_limit > 0.0) {
+        bail!("--gap-limit must be a positive number of seconds");
+    }
+    if !(latency.is_finite() && latency >= 0.0) {
+        bail!("--odometry-latency must be a number of seconds ≥ 0");
+    }
+    let sensors = sensors.map(parse_sensors).transpose().map_err(|e| anyhow::anyhow!("--sensors: {e}"))?;
+    let method = match method {
+        MethodArg::Mse => locfuse::setup::Method::Mse(locfuse_core::mse_fusion::Variant::Consistent),
+        MethodArg::MsePaper => locfuse::setup::Method::Mse(locfuse_core::mse_fusion::Variant::Paper),
+        MethodArg::Ekf => locfuse::setup::Method::Ekf,
+    };
+    let format = if format == FormatArg::Csv { Format::Csv } else { Format::Tum };
+    Ok(Options {
+        method,
+        sensors,
+        format,
+        gap_limit_s: gap_limit,
+        odometry_latency_s: latency,
+        robot,
+        level_camera,
+    })
+}
+
+/// `fuse --live` (standard input to standard output) and `fuse DIR --emit-live`.
+#[expect(clippy::too_many_arguments, reason = "the command's options")]
+fn live_cmd(
+    dir: Option<&Path>,
+    method: MethodArg,
+    sensors: Option<&str>,
+    format: FormatArg,
+    limits: (f64, f64),
+    robot: Option<PathBuf>,
+    level_camera: bool,
+    (emit, skip_bad, latency): (bool, bool, bool),
+) -> Result<()> {
+    let opts = fuse_options(method, sensors, format, limits, robot.clone(), level_camera)?;
+    let stdout = std::io::stdout();
+    if emit {
+        let dir = dir.context("--emit-live needs the log directory DIR")?;
+        let n = locfuse::live::emit(
+            dir,
+            robot.as_deref(),
+            opts.sensors.unwrap_or(locfuse_core::SensorSet::ALL),
+            &mut stdout.lock(),
+        )?;
+        eprintln!("{}: {n} live lines written", dir.display());
+        return Ok(());
+    }
+    let robot_path = match (robot, dir) {
+        (Some(r), _) => r,
+        (None, Some(d)) => d.join("robot.toml"),
+        (None, None) => bail!("--live needs the robot description: --robot FILE or a log directory DIR"),
+    };
+    let stdin = std::io::stdin();
+    let s =
+        locfuse::live::live(&robot_path, &opts, skip_bad, &mut stdin.lock(), &mut stdout.lock(), &mut |e| {
+            eprintln!("skipped: {e}");
+        })?;
+    report_summary(&s.summary, locfuse::live::STDIN, opts.method.name(), None);
+    if latency {
+        match locfuse::live::percentiles(&s.latency_ns) {
+            Some((p50, p99, max)) => eprintln!(
+                "latency from a line read to its rows flushed, over {} lines that completed rows: median {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+                s.latency_ns.len(),
+                p50 as f64 * 1e-3,
+                p99 as f64 * 1e-3,
+                max as f64 * 1e-3
+            ),
+            None => eprintln!("latency: no line completed a row"),
+        }
+    }
     Ok(())
 }
 

@@ -7,6 +7,7 @@ mod faults;
 mod fuse;
 mod fuzz;
 mod landmarks;
+mod live;
 mod output;
 mod reproduce;
 mod ros;

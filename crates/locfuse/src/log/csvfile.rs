@@ -96,6 +96,44 @@ pub fn parse_stamp_nanos(text: &str) -> Result<i64, String> {
     i64::try_from(if neg { -ns } else { ns }).map_err(|_| range())
 }
 
+/// The fields of one row (`t` first) parsed: `t` to the nanosecond and not before `last_t`
+/// (which it then becomes), every other field a finite number (or, with `allow_empty`, empty:
+/// NaN). `err(column, reason)` makes the errors.
+///
+/// # Errors
+/// A field that is not a number or not finite, time going backwards.
+pub fn parse_row<'a>(
+    fields: impl Iterator<Item = &'a str>,
+    allow_empty: bool,
+    last_t: &mut Option<i64>,
+    err: &dyn Fn(usize, String) -> LogError,
+) -> Result<Row, LogError> {
+    let mut values = [0.0; MAX_COLUMNS];
+    let mut t_nanos = 0;
+    for (i, field) in fields.map(str::trim).enumerate() {
+        if i == 0 {
+            t_nanos = parse_stamp_nanos(field).map_err(|e| err(0, e))?;
+            continue;
+        }
+        if allow_empty && field.is_empty() {
+            values[i - 1] = f64::NAN;
+            continue;
+        }
+        let v: f64 = field.parse().map_err(|_| err(i, format!("`{field}` is not a number")))?;
+        if !v.is_finite() {
+            return Err(err(i, format!("`{field}` is not finite")));
+        }
+        values[i - 1] = v;
+    }
+    if let Some(last) = *last_t
+        && t_nanos < last
+    {
+        return Err(err(0, format!("time goes backwards: {} s after {} s", Secs(t_nanos), Secs(last))));
+    }
+    *last_t = Some(t_nanos);
+    Ok(Row { t_nanos, values })
+}
+
 /// A CSV file of the log format, read one row at a time.
 pub struct CsvFile {
     path: PathBuf,
@@ -176,6 +214,10 @@ impl CsvFile {
         self.allow_empty = yes;
     }
 
+    /// The header's column names.
+    pub fn columns(&self) -> &[String] {
+        &self.columns
+    }
     /// The file's path.
     pub fn path(&self) -> &Path {
         &self.path
@@ -241,33 +283,12 @@ impl CsvFile {
             return Err(self.row_error("the last line has no line end: the file looks truncated".into()));
         }
         self.ahead = Some(next);
-        let mut values = [0.0; MAX_COLUMNS];
-        let mut t_nanos = 0;
-        for (i, field) in self.record.iter().map(str::trim).enumerate() {
-            if i == 0 {
-                t_nanos = parse_stamp_nanos(field).map_err(|e| self.field_error(0, e))?;
-                continue;
-            }
-            if self.allow_empty && field.is_empty() {
-                values[i - 1] = f64::NAN;
-                continue;
-            }
-            let v: f64 =
-                field.parse().map_err(|_| self.field_error(i, format!("`{field}` is not a number")))?;
-            if !v.is_finite() {
-                return Err(self.field_error(i, format!("`{field}` is not finite")));
-            }
-            values[i - 1] = v;
-        }
-        if let Some(last) = self.last_t
-            && t_nanos < last
-        {
-            return Err(self
-                .field_error(0, format!("time goes backwards: {} s after {} s", Secs(t_nanos), Secs(last))));
-        }
-        self.last_t = Some(t_nanos);
+        let mut last_t = self.last_t;
+        let row =
+            parse_row(self.record.iter(), self.allow_empty, &mut last_t, &|i, e| self.field_error(i, e))?;
+        self.last_t = last_t;
         self.rows += 1;
-        Ok(Some(Row { t_nanos, values }))
+        Ok(Some(row))
     }
 
     fn read_ahead(&mut self) -> Result<(bool, csv::StringRecord), LogError> {

@@ -16,7 +16,7 @@ use locfuse_core::odometry::TickCounter;
 use locfuse_core::{Measurement, SensorKind, SensorSet};
 use nalgebra::Vector3;
 
-pub use csvfile::CsvFile;
+pub use csvfile::{CsvFile, Row};
 pub use robot::RobotConfig;
 
 /// Anything wrong with a log directory, naming the file and where in it.
@@ -144,7 +144,7 @@ fn tick_distances(
     v: &[f64],
     (k_left, k_right): (f64, f64),
     counters: &mut (TickCounter, TickCounter),
-    file: &CsvFile,
+    file: &dyn RowPlace,
     warnings: &mut Vec<String>,
 ) -> Result<(f64, f64), LogError> {
     let count = |j: usize, c: &mut TickCounter, k: f64| -> Result<f64, LogError> {
@@ -198,20 +198,77 @@ struct Source {
     file: CsvFile,
     kind: Kind,
     next: Option<(i64, Measurement, u64)>,
+    /// The row `next` was made from, as read (for [`LogDir::next_raw`]).
+    raw: Option<Row>,
     /// Order among sources for equal stamps.
     rank: usize,
     /// `[time_offsets]` of this file (ns), added to every stamp.
     offset_nanos: i64,
 }
 
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Kind {
+/// What a row of a sensor file is, by its file and header.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// `odometry.csv` with distances (m).
     OdometryM,
+    /// `odometry.csv` with encoder counts.
     OdometryTicks,
+    /// `imu.csv`.
     Imu,
+    /// `magnetometer.csv`.
     Mag,
+    /// `landmarks.csv`.
     Landmarks,
+    /// `markers.csv` (with or without the corners).
     Markers,
+}
+
+/// A header a sensor file may have and what its rows are.
+pub type ColumnSet = (&'static [&'static str], Kind);
+
+/// A row as read by [`LogDir::next_raw`]: its file's stem, the file's header, the row.
+pub type RawRow = (&'static str, Vec<String>, Row);
+
+/// The sensor files by their stem (`imu` for `imu.csv`, the name a live line starts with), with
+/// their accepted headers and what each makes a row (the first header is the default).
+pub const FILE_KINDS: [(&str, &[ColumnSet]); 5] = [
+    ("odometry", &[(columns::ODOMETRY_M, Kind::OdometryM), (columns::ODOMETRY_TICKS, Kind::OdometryTicks)]),
+    ("imu", &[(columns::IMU, Kind::Imu)]),
+    ("magnetometer", &[(columns::MAG, Kind::Mag)]),
+    ("landmarks", &[(columns::LANDMARKS, Kind::Landmarks)]),
+    ("markers", &[(columns::MARKERS, Kind::Markers), (columns::MARKERS_CORNERS, Kind::Markers)]),
+];
+
+/// Where a row came from, for its errors: a line of a CSV file or of the live stream.
+pub trait RowPlace {
+    /// The file (`stdin` for the live stream).
+    fn path(&self) -> &Path;
+    /// The 1-based line.
+    fn line(&self) -> u64;
+    /// The stamp of the row (ns), as read.
+    fn last_stamp(&self) -> Option<i64>;
+    /// An error about the row.
+    fn row_error(&self, reason: String) -> LogError;
+    /// An error about column `index` of the row (0: `t`).
+    fn field_error(&self, index: usize, reason: String) -> LogError;
+}
+
+impl RowPlace for CsvFile {
+    fn path(&self) -> &Path {
+        CsvFile::path(self)
+    }
+    fn line(&self) -> u64 {
+        CsvFile::line(self)
+    }
+    fn last_stamp(&self) -> Option<i64> {
+        CsvFile::last_stamp(self)
+    }
+    fn row_error(&self, reason: String) -> LogError {
+        CsvFile::row_error(self, reason)
+    }
+    fn field_error(&self, index: usize, reason: String) -> LogError {
+        CsvFile::field_error(self, index, reason)
+    }
 }
 
 /// A heap entry: the earliest stamp first, then the source rank.
@@ -247,6 +304,13 @@ pub struct LogDir {
     pub present: SensorSet,
     sources: Vec<Source>,
     heap: BinaryHeap<Next>,
+    /// Rows into measurements.
+    pub conv: Converter,
+}
+
+/// Turns rows of the sensor files into measurements with `robot.toml`'s calibrations and
+/// mounts; the log directory's reader and the live stream's share it.
+pub struct Converter {
     marks: Vec<Mark>,
     camera: Option<MarkerModel>,
     /// The left and right encoder counters of `ticks_left`/`ticks_right`, unwrapped.
@@ -260,6 +324,163 @@ pub struct LogDir {
     body_from_imu: nalgebra::Matrix3<f64>,
     /// `[magnetometer_mount]` (default: the IMU's): rotates field samples into the body.
     body_from_mag: nalgebra::Matrix3<f64>,
+}
+
+impl Converter {
+    /// The converter of `robot` (read from `robot_path`, for its errors).
+    ///
+    /// # Errors
+    /// `[robot] counter_bits` out of range.
+    pub fn new(robot: &RobotConfig, robot_path: &Path) -> Result<Self, LogError> {
+        let bits = robot.robot.and_then(|r| r.counter_bits).unwrap_or(32);
+        let counter = TickCounter::new(bits).map_err(|e| LogError::Config {
+            path: robot_path.to_path_buf(),
+            line: None,
+            key: "robot.counter_bits".into(),
+            reason: e.to_string(),
+        })?;
+        Ok(Self {
+            marks: robot
+                .marks
+                .iter()
+                .map(|m| Mark { id: m.id, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
+                .collect(),
+            camera: robot.camera.map(|c| match c.abstract_model() {
+                Some(a) => MarkerModel::Abstract(a),
+                None => MarkerModel::Pinhole,
+            }),
+            counters: (counter, counter),
+            rejected_markers: 0,
+            marker_warnings: Vec::new(),
+            body_from_imu: robot.body_from_imu(),
+            body_from_mag: robot.body_from_magnetometer(),
+        })
+    }
+
+    /// The measurement of a row of `kind` (the values after `t`), with `robot.toml`'s
+    /// calibrations (per-wheel radii and `[odometry] right_scale`, `[magnetometer]` hard and
+    /// soft iron) and mounts (`[imu_mount]`, `[magnetometer_mount]`: sensor axes into the body);
+    /// `None` for a detection of a mark that is not in the map (counted and warned about).
+    ///
+    /// # Errors
+    /// A value beyond its physical limit, a section of `robot.toml` the row needs, an encoder
+    /// count that is not whole; each naming `at`'s file, line and column.
+    #[expect(clippy::too_many_lines, reason = "one conversion per file kind, with its checks")]
+    pub fn convert(
+        &mut self,
+        robot: &RobotConfig,
+        kind: Kind,
+        v: &[f64; csvfile::MAX_COLUMNS],
+        at: &dyn RowPlace,
+    ) -> Result<Option<Measurement>, LogError> {
+        let right_scale = robot.odometry.and_then(|o| o.right_scale).unwrap_or(1.0);
+        Ok(Some(match kind {
+            Kind::OdometryM => Measurement::Odometry { left_m: v[0], right_m: v[1] * right_scale },
+            Kind::OdometryTicks => {
+                let r =
+                    robot.robot.ok_or_else(|| at.row_error("[robot] is needed for encoder counts".into()))?;
+                let (kl, kr) = r.metres_per_tick();
+                let (l, r) = tick_distances(
+                    v,
+                    (kl, kr * right_scale),
+                    &mut self.counters,
+                    at,
+                    &mut self.marker_warnings,
+                )?;
+                Measurement::Odometry { left_m: l, right_m: r }
+            }
+            Kind::Imu => {
+                for (j, lim) in [
+                    (0, limits::GYRO_RAD_PER_S),
+                    (1, limits::GYRO_RAD_PER_S),
+                    (2, limits::GYRO_RAD_PER_S),
+                    (3, limits::ACCEL_M_PER_S2),
+                    (4, limits::ACCEL_M_PER_S2),
+                    (5, limits::ACCEL_M_PER_S2),
+                ] {
+                    if v[j].abs() > lim {
+                        return Err(
+                            at.field_error(j + 1, format!("{} is beyond the physical limit ±{lim}", v[j]))
+                        );
+                    }
+                }
+                let (gyro_imu, accel_imu) = (Vector3::new(v[0], v[1], v[2]), Vector3::new(v[3], v[4], v[5]));
+                Measurement::Imu {
+                    gyro_rad_per_s: Some(self.body_from_imu * gyro_imu),
+                    accel_m_per_s2: Some(self.body_from_imu * accel_imu),
+                }
+            }
+            Kind::Mag => {
+                for (j, b) in v.iter().take(3).enumerate() {
+                    if b.abs() > limits::MAG_UT {
+                        let reason = format!("{b} µT is beyond the physical limit ±{}", limits::MAG_UT);
+                        return Err(at.field_error(j + 1, reason));
+                    }
+                }
+                // Calibrated in the sensor frame ([magnetometer] hard/soft iron), then turned
+                // into the body ([magnetometer_mount]).
+                let raw = Vector3::new(v[0], v[1], v[2]);
+                let field_ut = robot.magnetometer.map_or(raw, |c| c.calibrate(raw));
+                Measurement::Mag { field_ut: self.body_from_mag * field_ut }
+            }
+            Kind::Landmarks => {
+                let l = robot.landmarks.ok_or_else(|| at.row_error("[landmarks] is needed".into()))?;
+                let (p2, h2) = (l.position_rms_m * l.position_rms_m, l.heading_rms_rad * l.heading_rms_rad);
+                Measurement::Landmark(LandmarkFix {
+                    x_m: v[0],
+                    y_m: v[1],
+                    yaw_rad: v[2],
+                    mse_x_m2: p2,
+                    mse_y_m2: p2,
+                    mse_yaw_rad2: h2,
+                })
+            }
+            Kind::Markers => {
+                let id = v[0];
+                if id.fract() != 0.0 || !(0.0..=f64::from(u32::MAX)).contains(&id) {
+                    return Err(at.field_error(1, format!("{id} is not a mark id (a whole number ≥ 0)")));
+                }
+                #[expect(
+                    clippy::cast_possible_truncation,
+                    clippy::cast_sign_loss,
+                    reason = "checked to be a whole number in range"
+                )]
+                let det = Detection { id: id as u32, u_px: v[1], v_px: v[2], psi_rad: v[3] };
+                let cam = self.camera.ok_or_else(|| at.row_error("[camera] is needed".into()))?;
+                let m = match cam {
+                    MarkerModel::Abstract(cam) => {
+                        fix_from_detection(&det, &self.marks, &cam).map(Measurement::Landmark)
+                    }
+                    // The stream turns it into a fix with the estimator's tilt.
+                    MarkerModel::Pinhole => self
+                        .marks
+                        .iter()
+                        .find(|m| m.id == det.id)
+                        .map(|&mark| Measurement::Sighting {
+                            mark,
+                            detection: ImageDetection {
+                                id: det.id,
+                                u_px: det.u_px,
+                                v_px: det.v_px,
+                                psi_rad: det.psi_rad,
+                            },
+                        })
+                        .ok_or(LandmarkError::UnknownMark(det.id)),
+                };
+                match m {
+                    Ok(m) => m,
+                    Err(e) => {
+                        self.rejected_markers += 1;
+                        if self.rejected_markers <= 5 {
+                            let w = format!("{}:{}: {e}; detection skipped", at.path().display(), at.line());
+                            self.marker_warnings.push(w);
+                        }
+                        return Ok(None);
+                    }
+                }
+            }
+        }))
+    }
 }
 
 impl LogDir {
@@ -277,7 +498,6 @@ impl LogDir {
     ///
     /// # Errors
     /// As [`Self::open`].
-    #[expect(clippy::too_many_lines, reason = "one check per sensor file, in the format's order")]
     pub fn open_with(dir: &Path, robot: Option<&Path>, wanted: SensorSet) -> Result<Self, LogError> {
         let (robot_path, robot) = load_robot(dir, robot)?;
         let need = |section: &str, ok: bool, file: &str| -> Result<(), LogError> {
@@ -311,7 +531,7 @@ impl LogDir {
                     Kind::Landmarks | Kind::Markers => "landmarks.csv",
                 };
                 let offset_nanos = offsets.nanos_for(name);
-                sources.push(Source { file, kind, next: None, rank, offset_nanos });
+                sources.push(Source { file, kind, next: None, raw: None, rank, offset_nanos });
             }
         };
         let has = |k| wanted.contains(k);
@@ -350,7 +570,6 @@ impl LogDir {
             }
             add(f, &mut sources);
         }
-        let mut camera = None;
         if has(SensorKind::Landmarks) {
             let f = open("landmarks.csv", &[columns::LANDMARKS], &[Kind::Landmarks])?;
             if f.is_some() {
@@ -367,40 +586,11 @@ impl LogDir {
                 need("camera", robot.camera.is_some(), "markers.csv")?;
                 need("marks", !robot.marks.is_empty(), "markers.csv")?;
                 present = present.with(SensorKind::Landmarks);
-                camera = robot.camera.map(|c| match c.abstract_model() {
-                    Some(a) => MarkerModel::Abstract(a),
-                    None => MarkerModel::Pinhole,
-                });
             }
             add(f, &mut sources);
         }
-        let bits = robot.robot.and_then(|r| r.counter_bits).unwrap_or(32);
-        let counter = TickCounter::new(bits).map_err(|e| LogError::Config {
-            path: robot_path.clone(),
-            line: None,
-            key: "robot.counter_bits".into(),
-            reason: e.to_string(),
-        })?;
-        let marks = robot
-            .marks
-            .iter()
-            .map(|m| Mark { id: m.id, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
-            .collect();
-        let (body_from_imu, body_from_mag) = (robot.body_from_imu(), robot.body_from_magnetometer());
-        let mut log = Self {
-            dir: dir.to_path_buf(),
-            body_from_imu,
-            body_from_mag,
-            robot,
-            present,
-            sources,
-            heap: BinaryHeap::new(),
-            marks,
-            camera,
-            counters: (counter, counter),
-            rejected_markers: 0,
-            marker_warnings: Vec::new(),
-        };
+        let conv = Converter::new(&robot, &robot_path)?;
+        let mut log = Self { dir: dir.to_path_buf(), robot, present, sources, heap: BinaryHeap::new(), conv };
         for i in 0..log.sources.len() {
             log.fill(i)?;
         }
@@ -417,152 +607,15 @@ impl LogDir {
         self.sources.iter().fold((0, 0), |(t, r), s| (t + s.file.len_bytes(), r + s.file.position_bytes()))
     }
 
-    /// An IMU sample in sensor axes (rad/s, m/s²) → body axes (`[imu_mount]`).
-    fn imu_to_body(
-        body_from_imu: &nalgebra::Matrix3<f64>,
-        gyro_imu_rad_per_s: Vector3<f64>,
-        accel_imu_m_per_s2: Vector3<f64>,
-    ) -> Measurement {
-        Measurement::Imu {
-            gyro_rad_per_s: Some(body_from_imu * gyro_imu_rad_per_s),
-            accel_m_per_s2: Some(body_from_imu * accel_imu_m_per_s2),
-        }
-    }
-
-    /// A field sample in the magnetometer's axes (µT) → body axes (`[magnetometer_mount]`).
-    /// (A hard/soft-iron calibration belongs before this, in the sensor's axes.)
-    fn mag_to_body(body_from_mag: &nalgebra::Matrix3<f64>, field_mag_ut: Vector3<f64>) -> Vector3<f64> {
-        body_from_mag * field_mag_ut
-    }
-
-    #[expect(clippy::too_many_lines, reason = "one conversion per file kind, with its checks")]
     fn fill(&mut self, i: usize) -> Result<(), LogError> {
         let s = &mut self.sources[i];
         s.next = None;
         while let Some(row) = s.file.next_row()? {
-            // Calibrations of robot.toml (docs/log-format.md): `[time_offsets]`, per-wheel
-            // radii and `[odometry] right_scale`, `[magnetometer]` hard and soft iron.
+            // `[time_offsets]` (docs/log-format.md); the other calibrations in the converter.
             let t = row.t_nanos.saturating_add(s.offset_nanos);
-            let v = row.values;
-            let right_scale = self.robot.odometry.and_then(|o| o.right_scale).unwrap_or(1.0);
-            let m = match s.kind {
-                Kind::OdometryM => Measurement::Odometry { left_m: v[0], right_m: v[1] * right_scale },
-                Kind::OdometryTicks => {
-                    let r = self
-                        .robot
-                        .robot
-                        .ok_or_else(|| s.file.row_error("[robot] is needed for encoder counts".into()))?;
-                    let (kl, kr) = r.metres_per_tick();
-                    let (l, r) = tick_distances(
-                        &v,
-                        (kl, kr * right_scale),
-                        &mut self.counters,
-                        &s.file,
-                        &mut self.marker_warnings,
-                    )?;
-                    Measurement::Odometry { left_m: l, right_m: r }
-                }
-                Kind::Imu => {
-                    for (j, lim) in [
-                        (0, limits::GYRO_RAD_PER_S),
-                        (1, limits::GYRO_RAD_PER_S),
-                        (2, limits::GYRO_RAD_PER_S),
-                        (3, limits::ACCEL_M_PER_S2),
-                        (4, limits::ACCEL_M_PER_S2),
-                        (5, limits::ACCEL_M_PER_S2),
-                    ] {
-                        if v[j].abs() > lim {
-                            return Err(s.file.field_error(
-                                j + 1,
-                                format!("{} is beyond the physical limit ±{lim}", v[j]),
-                            ));
-                        }
-                    }
-                    let (gyro_imu, accel_imu) =
-                        (Vector3::new(v[0], v[1], v[2]), Vector3::new(v[3], v[4], v[5]));
-                    Self::imu_to_body(&self.body_from_imu, gyro_imu, accel_imu)
-                }
-                Kind::Mag => {
-                    for (j, b) in v.iter().take(3).enumerate() {
-                        if b.abs() > limits::MAG_UT {
-                            let reason = format!("{b} µT is beyond the physical limit ±{}", limits::MAG_UT);
-                            return Err(s.file.field_error(j + 1, reason));
-                        }
-                    }
-                    // Calibrated in the sensor frame ([magnetometer] hard/soft iron), then turned
-                    // into the body ([magnetometer_mount]).
-                    let raw = Vector3::new(v[0], v[1], v[2]);
-                    let field_ut = self.robot.magnetometer.map_or(raw, |c| c.calibrate(raw));
-                    Measurement::Mag { field_ut: Self::mag_to_body(&self.body_from_mag, field_ut) }
-                }
-                Kind::Landmarks => {
-                    let l = self
-                        .robot
-                        .landmarks
-                        .ok_or_else(|| s.file.row_error("[landmarks] is needed".into()))?;
-                    let (p2, h2) =
-                        (l.position_rms_m * l.position_rms_m, l.heading_rms_rad * l.heading_rms_rad);
-                    Measurement::Landmark(LandmarkFix {
-                        x_m: v[0],
-                        y_m: v[1],
-                        yaw_rad: v[2],
-                        mse_x_m2: p2,
-                        mse_y_m2: p2,
-                        mse_yaw_rad2: h2,
-                    })
-                }
-                Kind::Markers => {
-                    let id = v[0];
-                    if id.fract() != 0.0 || !(0.0..=f64::from(u32::MAX)).contains(&id) {
-                        return Err(s
-                            .file
-                            .field_error(1, format!("{id} is not a mark id (a whole number ≥ 0)")));
-                    }
-                    #[expect(
-                        clippy::cast_possible_truncation,
-                        clippy::cast_sign_loss,
-                        reason = "checked to be a whole number in range"
-                    )]
-                    let det = Detection { id: id as u32, u_px: v[1], v_px: v[2], psi_rad: v[3] };
-                    let cam = self.camera.ok_or_else(|| s.file.row_error("[camera] is needed".into()))?;
-                    let m = match cam {
-                        MarkerModel::Abstract(cam) => {
-                            fix_from_detection(&det, &self.marks, &cam).map(Measurement::Landmark)
-                        }
-                        // The stream turns it into a fix with the estimator's tilt.
-                        MarkerModel::Pinhole => self
-                            .marks
-                            .iter()
-                            .find(|m| m.id == det.id)
-                            .map(|&mark| Measurement::Sighting {
-                                mark,
-                                detection: ImageDetection {
-                                    id: det.id,
-                                    u_px: det.u_px,
-                                    v_px: det.v_px,
-                                    psi_rad: det.psi_rad,
-                                },
-                            })
-                            .ok_or(LandmarkError::UnknownMark(det.id)),
-                    };
-                    match m {
-                        Ok(m) => m,
-                        Err(e) => {
-                            self.rejected_markers += 1;
-                            if self.rejected_markers <= 5 {
-                                let w = format!(
-                                    "{}:{}: {e}; detection skipped",
-                                    s.file.path().display(),
-                                    s.file.line()
-                                );
-                                self.marker_warnings.push(w);
-                            }
-                            continue;
-                        }
-                    }
-                }
-            };
+            let Some(m) = self.conv.convert(&self.robot, s.kind, &row.values, &s.file)? else { continue };
             s.next = Some((t, m, s.file.line()));
+            s.raw = Some(row);
             self.heap.push(Next(t, s.rank, i));
             break;
         }
@@ -588,6 +641,23 @@ impl LogDir {
         let next = self.sources[i].next.take();
         self.fill(i)?;
         Ok(next.map(|(t, m, line)| (t, m, (i, line))))
+    }
+
+    /// [`Self::next_located`] as read: the source's file stem and header (see [`FILE_KINDS`]),
+    /// and the row before `[time_offsets]` and any calibration; in the same order (by stamp
+    /// with the offsets, then file). Rows that the reader skips (detections of marks not in the
+    /// map) are skipped here too.
+    ///
+    /// # Errors
+    /// A malformed row in any file.
+    pub fn next_raw(&mut self) -> Result<Option<RawRow>, LogError> {
+        let Some(&Next(_, _, i)) = self.heap.peek() else { return Ok(None) };
+        let raw = self.sources[i].raw.take();
+        self.next_located()?;
+        let s = &self.sources[i];
+        let stem =
+            FILE_KINDS.iter().find(|(_, sets)| sets.iter().any(|(_, k)| *k == s.kind)).map_or("", |f| f.0);
+        Ok(raw.map(|r| (stem, s.file.columns().to_vec(), r)))
     }
 
     /// The file of source `i` of [`Self::next_located`].

@@ -1,0 +1,311 @@
+//! `locfuse fuse --live`: merged measurement lines from standard input through either
+//! estimator, each pose written and flushed as soon as it is computed, for piping a robot's
+//! sensors through it; and `locfuse fuse DIR --emit-live`, a log directory as that line stream.
+//!
+//! The line format (`docs/log-format.md`, "The live stream"): each line is `SENSOR,t,...` where
+//! `SENSOR` is the stem of a sensor file of the log format (`odometry`, `imu`, `magnetometer`,
+//! `landmarks`, `markers`) and the rest is a row of that file, with its columns. A line
+//! `SENSOR,t,COLUMN,...` (the second field is `t`) declares the columns of that sensor's
+//! later lines, as a file's header does (`odometry,t,ticks_left,ticks_right` for encoder
+//! counts); without one a sensor has the first column set of its file. Blank lines and lines
+//! starting with `#` are ignored. The lines are fused in the order they arrive.
+
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use locfuse_core::{SensorKind, SensorSet};
+
+use crate::fuse::{FuseError, Fusion, Options, Summary};
+use crate::log::csvfile::parse_row;
+use crate::log::write::push_secs;
+use crate::log::{FILE_KINDS, LogDir, LogError, RobotConfig, RowPlace};
+
+/// The name the live stream's errors give standard input.
+pub const STDIN: &str = "stdin";
+
+/// What a live run did beyond the fusion's summary.
+#[derive(Clone, Debug, Default)]
+pub struct LiveSummary {
+    /// The fusion's summary.
+    pub summary: Summary,
+    /// Lines read.
+    pub lines: u64,
+    /// Bad lines skipped (`--skip-bad`).
+    pub skipped: u64,
+    /// For each line after which rows were written: the time from having read the line to the
+    /// rows flushed (ns).
+    pub latency_ns: Vec<u64>,
+}
+
+/// The sensors a live run fuses: `requested`, or those `robot.toml` describes.
+///
+/// # Errors
+/// A requested sensor whose section `robot.toml` lacks.
+fn live_sensors(
+    robot: &RobotConfig,
+    robot_path: &Path,
+    requested: Option<SensorSet>,
+) -> Result<SensorSet, FuseError> {
+    let sections = [
+        (SensorKind::Odometry, "odometry", robot.odometry.is_some() && robot.robot.is_some()),
+        (SensorKind::Gyro, "gyro", robot.gyro.is_some()),
+        (SensorKind::Accel, "accelerometer", robot.accelerometer.is_some()),
+        (SensorKind::Mag, "magnetometer", robot.magnetometer.is_some()),
+        (SensorKind::Landmarks, "landmarks", robot.landmarks.is_some() || robot.camera.is_some()),
+    ];
+    let mut set = SensorSet::NONE;
+    for (k, section, configured) in sections {
+        match requested {
+            Some(r) if r.contains(k) && !configured => {
+                return Err(FuseError::Param {
+                    path: robot_path.display().to_string(),
+                    reason: format!("--sensors {}: section [{section}] is required for it", k.name()),
+                });
+            }
+            Some(r) if r.contains(k) => set = set.with(k),
+            None if configured => set = set.with(k),
+            _ => {}
+        }
+    }
+    Ok(set)
+}
+
+/// A line of the live stream, for its errors.
+struct LineAt<'a> {
+    path: &'a Path,
+    line: u64,
+    columns: &'a [&'a str],
+    t_nanos: i64,
+}
+
+impl RowPlace for LineAt<'_> {
+    fn path(&self) -> &Path {
+        self.path
+    }
+    fn line(&self) -> u64 {
+        self.line
+    }
+    fn last_stamp(&self) -> Option<i64> {
+        Some(self.t_nanos)
+    }
+    fn row_error(&self, reason: String) -> LogError {
+        LogError::Row { path: self.path.to_path_buf(), line: self.line, reason }
+    }
+    fn field_error(&self, index: usize, reason: String) -> LogError {
+        field_error(self.path, self.line, self.columns, index, reason)
+    }
+}
+
+fn field_error(path: &Path, line: u64, columns: &[&str], index: usize, reason: String) -> LogError {
+    LogError::Field {
+        path: path.to_path_buf(),
+        line,
+        column: columns.get(index).map(|c| (*c).to_owned()).unwrap_or_default(),
+        reason,
+    }
+}
+
+/// Per sensor file kind: the column set in use, the last stamp, the `[time_offsets]` offset.
+struct Lanes {
+    set: [usize; FILE_KINDS.len()],
+    last_t: [Option<i64>; FILE_KINDS.len()],
+    offset_nanos: [i64; FILE_KINDS.len()],
+}
+
+/// Whether sensor file `stem`'s measurements are among `sensors`.
+fn wanted(stem: &str, sensors: SensorSet) -> bool {
+    match stem {
+        "odometry" => sensors.contains(SensorKind::Odometry),
+        "imu" => sensors.contains(SensorKind::Gyro) || sensors.contains(SensorKind::Accel),
+        "magnetometer" => sensors.contains(SensorKind::Mag),
+        _ => sensors.contains(SensorKind::Landmarks),
+    }
+}
+
+/// Fuse the live stream `input` with the robot of `robot_path`, writing each row to `out` as
+/// soon as it is computed and flushing after it; `warn` gets the lines skipped with
+/// `skip_bad`. Every output step is written (a batch run writes only the last of each stamp:
+/// where one stamp gives several outputs, the later row supersedes the earlier).
+///
+/// # Errors
+/// A bad line (naming `stdin`, the line and the column) unless `skip_bad`; a bad `robot.toml`;
+/// `[initial] align_from_sensors` (it reads the log's first samples before fusing); a write error.
+pub fn live(
+    robot_path: &Path,
+    opts: &Options,
+    skip_bad: bool,
+    input: &mut dyn BufRead,
+    out: &mut dyn Write,
+    warn: &mut dyn FnMut(&LogError),
+) -> Result<LiveSummary, FuseError> {
+    let robot = RobotConfig::load(robot_path)?;
+    if robot.initial.align_from_sensors {
+        return Err(FuseError::Param {
+            path: robot_path.display().to_string(),
+            reason: "[initial] align_from_sensors reads the log's first samples before fusing; \
+                     it cannot be used with --live (set the initial attitude instead)"
+                .into(),
+        });
+    }
+    let sensors = live_sensors(&robot, robot_path, opts.sensors)?;
+    let stdin = PathBuf::from(STDIN);
+    let mut fusion = Fusion::new(&robot, robot_path, sensors, opts, vec![stdin.clone()], true)?;
+    let mut conv = crate::log::Converter::new(&robot, robot_path)?;
+    let offsets = robot.time_offsets.unwrap_or_default();
+    let mut lanes = Lanes {
+        set: [0; FILE_KINDS.len()],
+        last_t: [None; FILE_KINDS.len()],
+        offset_nanos: FILE_KINDS.map(|(stem, _)| offsets.nanos_for(&format!("{stem}.csv"))),
+    };
+    if opts.format == crate::fuse::Format::Csv {
+        writeln!(out, "{}", crate::log::columns::ESTIMATE.join(","))?;
+        out.flush()?;
+    }
+    let mut s = LiveSummary::default();
+    let mut text = String::new();
+    loop {
+        text.clear();
+        let n = input.read_line(&mut text).map_err(|e| LogError::Io { path: stdin.clone(), source: e })?;
+        if n == 0 {
+            break;
+        }
+        let read_at = Instant::now();
+        s.lines += 1;
+        let rows = fusion.rows();
+        let res = line(&text, s.lines, &stdin, &robot, sensors, &mut lanes, &mut conv);
+        match res {
+            Ok(Some((t, m))) => fusion.push(out, t, &m, 0, s.lines)?,
+            Ok(None) => {}
+            Err(e) if skip_bad => {
+                warn(&e);
+                s.skipped += 1;
+            }
+            Err(e) => return Err(e.into()),
+        }
+        if fusion.rows() > rows {
+            out.flush()?;
+            s.latency_ns.push(u64::try_from(read_at.elapsed().as_nanos()).unwrap_or(u64::MAX));
+        }
+    }
+    s.summary = fusion.finish(out)?;
+    s.summary.warnings.extend(conv.marker_warnings);
+    if conv.rejected_markers > 0 {
+        s.summary.rejected.insert("unknown mark id".into(), conv.rejected_markers);
+    }
+    if s.skipped > 0 {
+        s.summary.rejected.insert("bad line".into(), s.skipped);
+    }
+    Ok(s)
+}
+
+/// One line of the live stream: `None` for a blank, comment or header line, or a sensor not
+/// fused; otherwise the measurement and its stamp (ns) with `[time_offsets]`.
+fn line(
+    text: &str,
+    number: u64,
+    stdin: &Path,
+    robot: &RobotConfig,
+    sensors: SensorSet,
+    lanes: &mut Lanes,
+    conv: &mut crate::log::Converter,
+) -> Result<Option<(i64, locfuse_core::Measurement)>, LogError> {
+    let text = text.trim_end_matches(['\n', '\r']);
+    if text.trim().is_empty() || text.starts_with('#') {
+        return Ok(None);
+    }
+    let row_error = |reason: String| LogError::Row { path: stdin.to_path_buf(), line: number, reason };
+    let (stem, rest) = text.split_once(',').unwrap_or((text, ""));
+    let stem = stem.trim();
+    let Some(fi) = FILE_KINDS.iter().position(|(n, _)| *n == stem) else {
+        let names: Vec<&str> = FILE_KINDS.iter().map(|f| f.0).collect();
+        return Err(row_error(format!(
+            "unknown sensor `{stem}` (a line is SENSOR,t,... with SENSOR one of {})",
+            names.join(", ")
+        )));
+    };
+    let sets = FILE_KINDS[fi].1;
+    let fields = rest.split(',').map(str::trim);
+    if rest.split(',').next().map(str::trim) == Some("t") {
+        let k = sets.iter().position(|(cols, _)| cols.iter().copied().eq(fields.clone()));
+        let Some(k) = k else {
+            let want: Vec<String> = sets.iter().map(|(c, _)| format!("{stem},{}", c.join(","))).collect();
+            return Err(row_error(format!("header `{text}` is not {}", want.join(" or "))));
+        };
+        lanes.set[fi] = k;
+        return Ok(None);
+    }
+    let (cols, kind) = sets[lanes.set[fi]];
+    let count = fields.clone().count();
+    if count != cols.len() {
+        return Err(row_error(format!(
+            "{count} fields after `{stem}` where its columns {} are {}",
+            cols.join(","),
+            cols.len()
+        )));
+    }
+    if !wanted(stem, sensors) {
+        return Ok(None);
+    }
+    let row =
+        parse_row(fields, false, &mut lanes.last_t[fi], &|i, e| field_error(stdin, number, cols, i, e))?;
+    let at = LineAt { path: stdin, line: number, columns: cols, t_nanos: row.t_nanos };
+    let Some(m) = conv.convert(robot, kind, &row.values, &at)? else { return Ok(None) };
+    Ok(Some((row.t_nanos.saturating_add(lanes.offset_nanos[fi]), m)))
+}
+
+/// Write the log in `dir` (robot description `robot`, or `dir/robot.toml`) as the live stream:
+/// every row of its sensor files of `sensors` in the order `locfuse fuse` reads them, each
+/// sensor's header line before its first row; returns the lines written. Stamps and values as
+/// in the files (the stamp to the nanosecond, values in their shortest exact form), so a
+/// `--live` run on the output fuses what `fuse DIR` fuses.
+///
+/// # Errors
+/// A malformed log, a write error.
+pub fn emit(
+    dir: &Path,
+    robot: Option<&Path>,
+    sensors: SensorSet,
+    out: &mut dyn Write,
+) -> Result<u64, FuseError> {
+    let mut log = LogDir::open_with(dir, robot, sensors)?;
+    let mut seen: Vec<&'static str> = Vec::new();
+    let (mut line, mut buf, mut n) = (String::new(), ryu::Buffer::new(), 0);
+    while let Some((stem, columns, row)) = log.next_raw()? {
+        line.clear();
+        if !seen.contains(&stem) {
+            seen.push(stem);
+            line.push_str(stem);
+            for c in &columns {
+                line.push(',');
+                line.push_str(c);
+            }
+            line.push('\n');
+            n += 1;
+        }
+        line.push_str(stem);
+        line.push(',');
+        push_secs(&mut line, row.t_nanos);
+        for v in &row.values[..columns.len() - 1] {
+            line.push(',');
+            line.push_str(buf.format(*v));
+        }
+        line.push('\n');
+        out.write_all(line.as_bytes())?;
+        n += 1;
+    }
+    out.flush()?;
+    Ok(n)
+}
+
+/// The median, 99th percentile and largest of `ns` (ns), `None` when empty.
+pub fn percentiles(ns: &[u64]) -> Option<(u64, u64, u64)> {
+    let mut v = ns.to_vec();
+    v.sort_unstable();
+    let at = |q: f64| {
+        #[expect(clippy::cast_possible_truncation, clippy::cast_sign_loss, reason = "an index in 0..len")]
+        let i = ((v.len() - 1) as f64 * q).round() as usize;
+        v[i]
+    };
+    (!v.is_empty()).then(|| (at(0.5), at(0.99), at(1.0)))
+}

@@ -1,0 +1,148 @@
+//! `locfuse fuse --live`: the rows of the batch run, errors naming stdin and the line, and a
+//! pose before the input ends.
+
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Command, Stdio};
+
+use crate::util::{ok, simulated_log};
+
+/// Run `locfuse ARGS` with `input` on standard input: (exit code, stdout, stderr).
+fn with_stdin(args: &[&str], input: &str) -> (Option<i32>, String, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_locfuse"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    let mut stdin = child.stdin.take().expect("stdin");
+    let text = input.to_owned();
+    // Written from a thread: the child's output pipe must be read meanwhile.
+    let writer = std::thread::spawn(move || {
+        let _ = stdin.write_all(text.as_bytes());
+    });
+    let out = child.wait_with_output().expect("the binary ends");
+    writer.join().expect("writer");
+    let text = |b: Vec<u8>| String::from_utf8(b).expect("UTF-8");
+    (out.status.code(), text(out.stdout), text(out.stderr))
+}
+
+/// Rows keyed by stamp, keeping the last row of each stamp (what the batch run writes).
+fn last_per_stamp(csv: &str) -> Vec<&str> {
+    let mut rows: Vec<&str> = Vec::new();
+    for line in csv.lines() {
+        let t = line.split(',').next();
+        if rows.last().is_some_and(|l| l.split(',').next() == t) {
+            rows.pop();
+        }
+        rows.push(line);
+    }
+    rows
+}
+
+#[test]
+fn live_rows_are_the_batch_rows() {
+    let dir = simulated_log("20", &[]);
+    let d = dir.path().to_str().expect("UTF-8 path");
+    let robot = dir.path().join("robot.toml");
+    let robot = robot.to_str().expect("UTF-8 path");
+    for method in ["mse", "ekf"] {
+        let batch = ok(&["fuse", d, "--method", method, "--no-check"]);
+        let stream = ok(&["fuse", d, "--emit-live"]);
+        assert!(stream.starts_with("odometry,t,left,right\nodometry,0.000000000,"), "{}", &stream[..200]);
+        let (code, live, err) =
+            with_stdin(&["fuse", "--live", "--robot", robot, "--method", method], &stream);
+        assert_eq!(code, Some(0), "{err}");
+        assert!(err.contains("fused stdin with") && err.contains(" rows"), "the summary on stderr: {err}");
+        // Live writes every output step at once; batch the last one of each stamp (a stamp gives
+        // several outputs when more than one magnetometer sample or fix is due at a step, or at
+        // the start). With the superseded rows dropped they agree to the byte.
+        let (b, l): (Vec<&str>, Vec<&str>) = (batch.lines().collect(), last_per_stamp(&live));
+        assert!(b.len() > 2000, "20 s at 200 Hz: {}", b.len());
+        assert_eq!(b.len(), l.len(), "{method}");
+        for (i, (x, y)) in b.iter().zip(&l).enumerate() {
+            assert_eq!(x, y, "{method}: row {i}");
+        }
+        let extra = live.lines().count() - b.len();
+        assert!(extra <= 5, "{method}: {extra} superseded rows");
+    }
+}
+
+#[test]
+fn a_bad_line_is_an_error_naming_stdin_the_line_and_the_column() {
+    let dir = simulated_log("1", &[]);
+    let robot = dir.path().join("robot.toml");
+    let robot = robot.to_str().expect("UTF-8 path");
+    let good = "imu,0.0,0,0,0,0,0,-9.81\nodometry,0.0,0,0\n";
+    for (bad, want) in [
+        ("imu,0.005,0,abc,0,0,0,-9.81\n", "stdin:3: column `gy`: `abc` is not a number"),
+        (
+            "imu,0.005,0,0,0,0,-9.81\n",
+            "stdin:3: 6 fields after `imu` where its columns t,gx,gy,gz,ax,ay,az are 7",
+        ),
+        ("lidar,0.005,1,2\n", "stdin:3: unknown sensor `lidar`"),
+        (
+            "magnetometer,-0.5,20,0,40\nmagnetometer,-0.6,20,0,40\n",
+            "stdin:4: column `t`: time goes backwards",
+        ),
+        ("imu,0.005,0,0,0,0,0,inf\n", "stdin:3: column `az`: `inf` is not finite"),
+        (
+            "odometry,t,left,rihgt\n",
+            "stdin:3: header `odometry,t,left,rihgt` is not odometry,t,left,right or",
+        ),
+    ] {
+        let (code, out, err) =
+            with_stdin(&["fuse", "--live", "--robot", robot], &format!("{good}{bad}imu,1,0,0,0,0,0,-9.81\n"));
+        assert_eq!(code, Some(1), "{bad}: {err}");
+        assert!(err.contains(want), "{bad}: {err}");
+        assert!(!err.contains("panicked") && !out.contains("NaN"), "{err}");
+    }
+    // --skip-bad reports the line and goes on.
+    let input = format!("{good}imu,0.005,0,abc,0,0,0,-9.81\nimu,0.01,0,0,0,0,0,-9.81\nodometry,0.01,0,0\n");
+    let (code, out, err) = with_stdin(&["fuse", "--live", "--skip-bad", "--robot", robot], &input);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("skipped: stdin:3: column `gy`") && err.contains("1 × bad line"), "{err}");
+    assert!(out.lines().any(|l| l.starts_with("0.010000000,")), "the row after the bad line: {out}");
+}
+
+#[test]
+fn a_pose_comes_out_while_stdin_is_still_open() {
+    let dir = simulated_log("2", &[]);
+    let d = dir.path().to_str().expect("UTF-8 path");
+    let stream = ok(&["fuse", d, "--emit-live"]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_locfuse"))
+        .args(["fuse", "--live", d])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the binary runs");
+    let mut stdin = child.stdin.take().expect("stdin");
+    // The first 0.1 s: odometry at 0, 0.05 and 0.1 s completes the IMU steps up to 0.1 s.
+    let mut first = String::new();
+    for l in stream.lines().take_while(|l| {
+        l.split(',').nth(1).is_none_or(|t| t == "t" || t.parse::<f64>().is_ok_and(|t| t <= 0.1))
+    }) {
+        first.push_str(l);
+        first.push('\n');
+    }
+    stdin.write_all(first.as_bytes()).expect("write");
+    stdin.flush().expect("flush");
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stdout = child.stdout.take().expect("stdout");
+    std::thread::spawn(move || {
+        let mut lines = BufReader::new(stdout).lines();
+        let header = lines.next();
+        let row = lines.next();
+        let _ = tx.send((header, row));
+        for _ in lines {}
+    });
+    let (header, row) =
+        rx.recv_timeout(std::time::Duration::from_secs(20)).expect("a row within 20 s, stdin open");
+    assert!(header.expect("header").expect("text").starts_with("t,x,y,z,roll"));
+    let row = row.expect("a row").expect("text");
+    assert!(row.starts_with("0.000000000,"), "{row}");
+    // stdin is open still; closing it ends the run cleanly.
+    drop(stdin);
+    assert!(child.wait().expect("ends").success());
+}
