@@ -19,7 +19,7 @@ use locfuse_core::estimator::StreamParams;
 use locfuse_core::landmark::LandmarkFix;
 use locfuse_core::math::{atan2, cos, sin, sin_cos, sq};
 use locfuse_core::mse_fusion::{MseFusion, MseFusionParams};
-use locfuse_core::odometry::OdometryParams;
+use locfuse_core::params::{AccelParams, GyroParams, MagParams, OdometryParams, RobotParams};
 use locfuse_core::{Euler, Measurement, PoseMse, SensorSet, StepOutput, Stream};
 use nalgebra::Vector3;
 
@@ -27,7 +27,7 @@ use nalgebra::Vector3;
 const RADIUS_M: f64 = 0.5;
 /// Forward speed (m/s).
 const SPEED_M_PER_S: f64 = 0.1;
-/// Odometric axle width (m), one constant for the stream and the estimator.
+/// Odometric axle width (m).
 const AXLE_WIDTH_M: f64 = 0.053;
 /// Earth field: total intensity (µT) and inclination (rad), declination 0.
 const FIELD_UT: f64 = 49.0;
@@ -100,7 +100,7 @@ impl Queue {
 
 /// The main loop's body: every queued sample into the stream, each pose that comes out to
 /// `on_pose` (an IMU sample waits for the odometry of its time, so one push may give several).
-/// Returns how many samples the stream refused (a switched-off sensor, an implausible value).
+/// Returns how many samples the stream refused (an implausible value, a gated sample).
 fn fuse_pending(
     stream: &mut Stream<MseFusion>,
     queue: &mut Queue,
@@ -169,29 +169,30 @@ fn interrupts(t: i64, noise: &mut Noise, queue: &mut Queue) -> bool {
 
 /// The estimator and its stream with fixed parameters (what firmware would compile in).
 fn build() -> Result<Stream<MseFusion>, locfuse_core::mse_fusion::ParamError> {
-    let params = MseFusionParams {
+    // The robot, once: the stream and the estimator read the same values.
+    let robot = RobotParams {
         odometry: OdometryParams { axle_width_m: AXLE_WIDTH_M, rel_error: 0.02, ..OdometryParams::default() },
-        gyro_rms_rad_per_s: GYRO_NOISE_RAD_PER_S,
-        accel_rms_m_per_s2: ACCEL_NOISE_M_PER_S2,
-        mag_rms_ut: MAG_NOISE_UT,
-        gravity_m_per_s2: GRAVITY_M_PER_S2,
-        mag_field_ut: Some(FIELD_UT),
-        mag_inclination_rad: Some(INCLINATION_RAD),
-        ..MseFusionParams::default()
+        gyro: GyroParams { rms_rad_per_s: GYRO_NOISE_RAD_PER_S, ..GyroParams::default() },
+        accel: AccelParams {
+            rms_m_per_s2: ACCEL_NOISE_M_PER_S2,
+            gravity_m_per_s2: GRAVITY_M_PER_S2,
+            ..AccelParams::default()
+        },
+        mag: MagParams {
+            rms_ut: MAG_NOISE_UT,
+            field_ut: Some(FIELD_UT),
+            inclination_rad: Some(INCLINATION_RAD),
+            ..MagParams::default()
+        },
     };
+    let params = MseFusionParams { robot, ..MseFusionParams::default() };
     let initial = PoseMse {
         position_m: Vector3::zeros(),
         attitude: Euler::new(0.0, 0.0, 0.0),
         mse_position_m2: Vector3::repeat(1e-6),
         mse_attitude_rad2: Euler::new(1e-4, 1e-4, 1e-4),
     };
-    let stream_params = StreamParams {
-        sensors: SensorSet::ALL,
-        axle_width_m: AXLE_WIDTH_M,
-        mag_field_ut: FIELD_UT,
-        mag_inclination_rad: Some(INCLINATION_RAD),
-        ..StreamParams::default()
-    };
+    let stream_params = StreamParams { sensors: SensorSet::ALL, ..StreamParams::default() };
     Ok(Stream::new(MseFusion::new(params, initial)?, stream_params))
 }
 

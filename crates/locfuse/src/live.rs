@@ -34,7 +34,7 @@ pub struct LiveSummary {
     /// Bad lines skipped (`--skip-bad`).
     pub skipped: u64,
     /// For each line after which rows were written: the time from having read the line to the
-    /// rows flushed (ns).
+    /// rows flushed (ns); empty unless asked for.
     pub latency_ns: Vec<u64>,
 }
 
@@ -125,7 +125,8 @@ fn wanted(stem: &str, sensors: SensorSet) -> bool {
 
 /// Fuse the live stream `input` with the robot of `robot_path`, writing each row to `out` as
 /// soon as it is computed and flushing after it; `warn` gets the lines skipped with
-/// `skip_bad`. Every output step is written (a batch run writes only the last of each stamp:
+/// `skip_bad`. With `record_latency` each row's latency is kept for
+/// [`LiveSummary::latency_ns`] (8 bytes a line; without it a run of any length keeps nothing). Every output step is written (a batch run writes only the last of each stamp:
 /// where one stamp gives several outputs, the later row supersedes the earlier).
 ///
 /// # Errors
@@ -135,6 +136,7 @@ pub fn live(
     robot_path: &Path,
     opts: &Options,
     skip_bad: bool,
+    record_latency: bool,
     input: &mut dyn BufRead,
     out: &mut dyn Write,
     warn: &mut dyn FnMut(&LogError),
@@ -185,7 +187,9 @@ pub fn live(
         }
         if fusion.rows() > rows {
             out.flush()?;
-            s.latency_ns.push(u64::try_from(read_at.elapsed().as_nanos()).unwrap_or(u64::MAX));
+            if record_latency {
+                s.latency_ns.push(u64::try_from(read_at.elapsed().as_nanos()).unwrap_or(u64::MAX));
+            }
         }
     }
     s.summary = fusion.finish(out)?;

@@ -982,10 +982,17 @@ fn live_cmd(
         (None, None) => bail!("--live needs the robot description: --robot FILE or a log directory DIR"),
     };
     let stdin = std::io::stdin();
-    let s =
-        locfuse::live::live(&robot_path, &opts, skip_bad, &mut stdin.lock(), &mut stdout.lock(), &mut |e| {
+    let s = locfuse::live::live(
+        &robot_path,
+        &opts,
+        skip_bad,
+        latency,
+        &mut stdin.lock(),
+        &mut stdout.lock(),
+        &mut |e| {
             eprintln!("skipped: {e}");
-        })?;
+        },
+    )?;
     report_summary(&s.summary, locfuse::live::STDIN, opts.method.name(), None);
     if latency {
         match locfuse::live::percentiles(&s.latency_ns) {
