@@ -65,9 +65,14 @@ pub fn apply(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
 pub fn apply_exact(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
     let w = rate_rad_per_s * dt_secs;
     let th2 = w.norm_squared();
-    // sin θ/θ and (1 − cos θ)/θ², by their series below 1e-4 rad where the quotients lose digits.
-    let (a, b) = if th2 < 1e-8 {
-        (1.0 - th2 / 6.0, 0.5 - th2 / 24.0)
+    // sin θ/θ and (1 − cos θ)/θ²: below 0.1 rad (every step of an IMU at 200 Hz below 20 rad/s)
+    // by their series to θ⁶, whose first omitted terms are below 3e-14 and 1e-15 of the value, and
+    // which spare a sine, a cosine and a square root; above it in closed form.
+    let (a, b) = if th2 < 0.01 {
+        (
+            1.0 - th2 / 6.0 * (1.0 - th2 / 20.0 * (1.0 - th2 / 42.0)),
+            0.5 - th2 / 24.0 * (1.0 - th2 / 30.0 * (1.0 - th2 / 56.0)),
+        )
     } else {
         let th = sqrt(th2);
         let (s, c) = sin_cos(th);
@@ -130,6 +135,13 @@ mod tests {
             let r = t.fixed_view::<3, 3>(0, 0);
             assert!((r - expected).norm() < 1e-14, "{w:?}·{dt}: {}", (r - expected).norm());
             assert_eq!(position_of(&t), Vector3::new(1.0, 2.0, 3.0));
+        }
+        // The series and the closed form agree where they meet (θ = 0.1 rad), to 1e-14.
+        for th in [0.0999_f64, 0.1, 0.10001] {
+            let w = Vector3::new(th, 0.0, 0.0);
+            let r = apply_exact(&Mat4::identity(), &w, 1.0).fixed_view::<3, 3>(0, 0).into_owned();
+            let expected = nalgebra::Rotation3::from_scaled_axis(w).into_inner();
+            assert!((r - expected).norm() < 1e-14, "θ = {th}: {}", (r - expected).norm());
         }
         // A yaw rate of 2.005 rad/s over a 1 s gap, level: 2.005 rad of heading.
         let t = apply_exact(&Mat4::identity(), &Vector3::new(0.0, 0.0, 2.005), 1.0);
