@@ -26,16 +26,7 @@ use serde::Serialize;
 use crate::log::csvfile::CsvFile;
 use crate::log::{LogError, columns};
 
-/// A pose sample of a truth or estimate file; `position` is `None` for attitude only.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PoseSample {
-    /// Stamp (ns).
-    pub t_nanos: i64,
-    /// Position (m), if the file has one.
-    pub position: Option<Vector3<f64>>,
-    /// Attitude.
-    pub attitude: Euler,
-}
+pub use crate::log::PoseSample;
 
 /// A reader of pose files: truth CSV (`t,x,y,z,roll,pitch,yaw` or `t,roll,pitch,yaw`),
 /// estimate CSV (as `locfuse fuse` writes it), or TUM (`t x y z qx qy qz qw`).

@@ -413,5 +413,4 @@ pub fn detect_dir(dir: &Path, out: &Path, known: Option<&BTreeSet<u32>>) -> Resu
 }
 
 /// `markers.csv` with the corners `locfuse detect` writes.
-pub const MARKER_COLUMNS: [&str; 13] =
-    ["t", "id", "u", "v", "psi", "u0", "v0", "u1", "v1", "u2", "v2", "u3", "v3"];
+pub use crate::log::columns::MARKER_COLUMNS;

@@ -18,6 +18,7 @@ use nalgebra::Vector3;
 
 pub use csvfile::{CsvFile, Row};
 pub use robot::RobotConfig;
+pub use tum::PoseSample;
 
 /// Anything wrong with a log directory, naming the file and where in it.
 #[derive(Debug, thiserror::Error)]
@@ -102,7 +103,10 @@ pub mod columns {
     pub const MARKERS: &[&str] = &["t", "id", "u", "v", "psi"];
     /// `markers.csv` as `locfuse detect` writes it: with the black square's corners (px), from
     /// the printed tag's top-left clockwise.
-    pub const MARKERS_CORNERS: &[&str] = &crate::camera::MARKER_COLUMNS;
+    pub const MARKERS_CORNERS: &[&str] = &MARKER_COLUMNS;
+    /// [`MARKERS_CORNERS`] as an array.
+    pub const MARKER_COLUMNS: [&str; 13] =
+        ["t", "id", "u", "v", "psi", "u0", "v0", "u1", "v1", "u2", "v2", "u3", "v3"];
     /// `ground_truth.csv`, full pose.
     pub const TRUTH: &[&str] = &["t", "x", "y", "z", "roll", "pitch", "yaw"];
     /// `ground_truth.csv`, position only (a GNSS reference; `locfuse eval --fit-2d`).
@@ -759,7 +763,6 @@ mod tests {
             let _ = drain(dir.path());
             std::fs::write(dir.path().join("robot.toml"), ROBOT).unwrap();
             let _ = drain(dir.path());
-            let _ = crate::eval::evaluate(&dir.path().join("imu.csv"), &dir.path().join("odometry.csv"));
         }
 
         /// Well-formed rows are read back exactly.

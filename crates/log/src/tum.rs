@@ -8,7 +8,17 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::LogError;
 use super::csvfile::parse_stamp_nanos;
-use crate::eval::PoseSample;
+
+/// A pose sample of a truth or estimate file; `position` is `None` for attitude only.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseSample {
+    /// Stamp (ns).
+    pub t_nanos: i64,
+    /// Position (m), if the file has one.
+    pub position: Option<Vector3<f64>>,
+    /// Attitude.
+    pub attitude: Euler,
+}
 
 /// A TUM file read line by line.
 pub struct TumFile {
