@@ -44,10 +44,12 @@ pub mod gyro;
 pub mod landmark;
 pub mod mag;
 pub mod math;
+pub mod measurement;
 pub mod mse_fusion;
 pub mod odometry;
 pub mod params;
 pub mod pose;
+pub mod stream;
 #[cfg(test)]
 mod testutil;
 

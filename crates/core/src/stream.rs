@@ -1,0 +1,1102 @@
+//! The stream: stamped measurements in one at a time, [`Estimator`] steps and fused poses out at
+//! the rate of the fastest propagation sensor.
+//!
+//! An [`Estimator`] (the paper's method, [`crate::mse_fusion::MseFusion`], or the EKF) advances by
+//! *steps*: one [`StepInput`] holds everything that happened over one interval `dt`
+//! ([`crate::estimator`]). A [`Stream`] turns a time-ordered sequence of stamped [`Measurement`]s from sensors running at
+//! different, jittery rates into such steps:
+//!
+//! - **Steps follow the IMU** (gyro and accelerometer) while it is alive: each IMU sample at `t`
+//!   is one step ending at `t`. The odometer's cumulative wheel distances are interpolated
+//!   linearly to `t`, so the wheel increments of a step cover exactly its interval. An IMU
+//!   sample whose time the odometer has not reached yet waits in a fixed queue
+//!   ([`IMU_QUEUE_LEN`]) until the next odometry sample arrives; with equal stamps the order in
+//!   which the two samples arrive does not matter.
+//! - **Without an IMU** (switched off, or silent for longer than
+//!   [`StreamParams::imu_timeout_secs`]) each odometry sample is one step.
+//! - **A sensor that stops sending is simply not fused.** Odometry silent for longer than
+//!   [`StreamParams::odometry_timeout_secs`] is treated as failed: IMU steps go on without wheel
+//!   increments. When it comes back, its first sample becomes the new reference (the distance
+//!   travelled during the gap cannot be placed in time and is dropped).
+//! - **Magnetometer samples and landmark fixes** are fused in the first step that ends at or
+//!   after their stamp; one stamped before the estimator's time (camera latency) goes into the
+//!   next step, its MSE aged by Eq. (51) over the age.
+//! - **Every magnetometer sample and landmark fix is used**: up to [`PENDING_LEN`] of each
+//!   may wait for the next step; when more than one is due at a step, the oldest goes into the
+//!   step and each further one into a step of `dt = 0` at the same stamp after it.
+//! - **A switched-off sensor** ([`StreamParams::sensors`]) is not used: [`Outcome::SwitchedOff`],
+//!   not an error.
+//! - **Rejected** with a [`Rejection`] and no change of state: a measurement with a non-finite
+//!   value, one not newer than the previous one of its sensor, an
+//!   implausible one (a wheel faster than [`StreamParams::max_wheel_speed_m_per_s`], a fix
+//!   farther than [`StreamParams::max_abs_position_m`] from the origin, a stamp more than
+//!   [`StreamParams::max_time_jump_secs`] ahead of the estimator), odometry that arrives after
+//!   the estimator has stepped past its stamp (late by more than
+//!   [`StreamParams::odometry_latency_secs`]), and any measurement whose step would make the
+//!   estimate non-finite (the estimator's state before the step is kept).
+//! - **Odometry that jumps** (a counter glitch: an increment no wheel could make) is rejected;
+//!   if the next sample agrees with the jumped one rather than with the last accepted one (the
+//!   counter was reset), that sample becomes the new reference, as after a failure.
+
+use nalgebra::Vector3;
+
+use crate::camera::{ImageDetection, PinholeCamera, Tilt};
+use crate::estimator::{Estimator, StepInput, StepOutput, WheelStep};
+use crate::landmark::{LandmarkError, LandmarkFix, Mark};
+use crate::measurement::{Measurement, SensorKind, SensorSet};
+use crate::odometry::OwnMotion;
+use crate::pose::PoseMse;
+
+/// What became of a measurement that [`Stream::push`] did not reject.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// Taken: fused in the steps this push completed, or waiting for the step it belongs to.
+    Accepted,
+    /// Its sensor is switched off in [`StreamParams::sensors`]: not used, by request, and not an
+    /// error (the part of an IMU sample whose sensor is on is still taken: [`Self::Accepted`]).
+    SwitchedOff,
+}
+
+/// Why a measurement was not used. The estimator's state is unchanged.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum Rejection {
+    /// A value is NaN or infinite (or an MSE is negative).
+    NonFinite(SensorKind),
+    /// The stamp is not later than the previous accepted sample of the same sensor.
+    NotNewer {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The previous stamp (ns).
+        last_nanos: i64,
+    },
+    /// An IMU sample stamped before the estimator's current time.
+    BeforeEstimatorTime {
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The estimator's time (ns).
+        state_nanos: i64,
+    },
+    /// An odometry sample that arrived after the estimator had stepped past its stamp (by
+    /// more than the latency tolerance the stream waits for odometry).
+    Late {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The estimator's time (ns).
+        state_nanos: i64,
+    },
+    /// A wheel moved faster than any wheel of the robot can (m/s): an encoder glitch.
+    WheelSpeed {
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The larger of the two wheel speeds since the last accepted sample (m/s).
+        speed_m_per_s: f64,
+        /// The limit (m/s).
+        limit_m_per_s: f64,
+    },
+    /// A stamp far ahead of the estimator's time: a clock jump.
+    TimeJump {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+        /// The estimator's time (ns).
+        state_nanos: i64,
+    },
+    /// A mark sighting that gives no fix: no camera configured, or its ray misses the ceiling.
+    NoFix {
+        /// The sighting's stamp (ns).
+        t_nanos: i64,
+        /// Why (`None`: no camera in [`StreamParams::camera`]).
+        reason: Option<LandmarkError>,
+    },
+    /// A landmark fix outside the plausible world.
+    FixOutOfBounds {
+        /// The rejected stamp (ns).
+        t_nanos: i64,
+    },
+    /// The step this measurement completed would have made the estimate non-finite; the
+    /// estimator kept its state from before the step.
+    NonFiniteResult {
+        /// The step's stamp (ns).
+        t_nanos: i64,
+    },
+    /// A magnetometer sample of a disturbed field (magnitude or dip far from the Earth field's).
+    MagDisturbed {
+        /// The sample's stamp (ns).
+        t_nanos: i64,
+        /// Its magnitude (µT).
+        norm_ut: f64,
+        /// The field's magnitude (µT).
+        expected_ut: f64,
+        /// Its dip with the current roll and pitch (rad), if checked.
+        dip_rad: f64,
+    },
+    /// A gyro sample at the end of the gyro's range: its rate is unknown.
+    GyroSaturated {
+        /// The sample's stamp (ns).
+        t_nanos: i64,
+    },
+    /// The estimator did not use the sample: it disagreed with the prediction beyond what the
+    /// uncertainties explain ([`crate::gate`]).
+    Gated {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The sample's stamp (ns).
+        t_nanos: i64,
+    },
+    /// More magnetometer samples or landmark fixes arrived between two steps than the stream
+    /// holds ([`PENDING_LEN`]); the oldest waiting one was dropped.
+    Overflow {
+        /// The sensor.
+        sensor: SensorKind,
+        /// The stamp of the dropped sample (ns).
+        t_nanos: i64,
+    },
+}
+
+impl Rejection {
+    /// A short name of the reason, the same for every instance (for counting).
+    pub const fn reason(&self) -> &'static str {
+        match self {
+            Self::NonFinite(_) => "non-finite value",
+            Self::NotNewer { .. } => "stamp not newer than the previous one",
+            Self::BeforeEstimatorTime { .. } => "IMU sample older than the estimator",
+            Self::Late { .. } => "late odometry",
+            Self::WheelSpeed { .. } => "implausible wheel speed (encoder glitch)",
+            Self::TimeJump { .. } => "time jump",
+            Self::FixOutOfBounds { .. } => "landmark fix out of bounds",
+            Self::NoFix { .. } => "mark sighting without a fix",
+            Self::NonFiniteResult { .. } => "step refused: non-finite result",
+            Self::Overflow { .. } => "too many samples between two steps",
+            Self::MagDisturbed { .. } => "magnetic field disturbed",
+            Self::GyroSaturated { .. } => "gyro saturated",
+            Self::Gated { sensor: SensorKind::Landmarks, .. } => "landmark fix gated",
+            Self::Gated { sensor: SensorKind::Accel, .. } => "accelerometer sample gated",
+            Self::Gated { .. } => "magnetometer sample gated",
+        }
+    }
+
+    /// The stamp of the rejected measurement (ns), where it has one.
+    pub const fn t_nanos(&self) -> Option<i64> {
+        match *self {
+            Self::NonFinite(_) => None,
+            Self::NotNewer { t_nanos, .. }
+            | Self::BeforeEstimatorTime { t_nanos, .. }
+            | Self::Late { t_nanos, .. }
+            | Self::WheelSpeed { t_nanos, .. }
+            | Self::TimeJump { t_nanos, .. }
+            | Self::FixOutOfBounds { t_nanos }
+            | Self::NoFix { t_nanos, .. }
+            | Self::NonFiniteResult { t_nanos }
+            | Self::Overflow { t_nanos, .. }
+            | Self::MagDisturbed { t_nanos, .. }
+            | Self::GyroSaturated { t_nanos }
+            | Self::Gated { t_nanos, .. } => Some(t_nanos),
+        }
+    }
+}
+
+impl core::fmt::Display for Rejection {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::NonFinite(k) => write!(f, "{k} sample has a non-finite value or a negative MSE"),
+            Self::NotNewer { sensor, t_nanos, last_nanos } => write!(
+                f,
+                "{sensor} sample at {} s is not newer than the previous one at {} s",
+                Secs(*t_nanos),
+                Secs(*last_nanos)
+            ),
+            Self::BeforeEstimatorTime { t_nanos, state_nanos } => write!(
+                f,
+                "IMU sample at {} s is older than the estimator's time {} s",
+                Secs(*t_nanos),
+                Secs(*state_nanos)
+            ),
+            Self::Late { sensor, t_nanos, state_nanos } => write!(
+                f,
+                "{sensor} sample at {} s arrived after the estimator had reached {} s (late by more than the latency tolerance)",
+                Secs(*t_nanos),
+                Secs(*state_nanos)
+            ),
+            Self::WheelSpeed { t_nanos, speed_m_per_s, limit_m_per_s } => write!(
+                f,
+                "odometry sample at {} s implies a wheel speed of {speed_m_per_s:.3e} m/s, above the limit {limit_m_per_s} m/s (an encoder glitch?)",
+                Secs(*t_nanos)
+            ),
+            Self::TimeJump { sensor, t_nanos, state_nanos } => write!(
+                f,
+                "{sensor} sample at {} s is {:.3e} s ahead of the estimator's time {} s (a clock jump?)",
+                Secs(*t_nanos),
+                (*t_nanos - *state_nanos) as f64 * 1e-9,
+                Secs(*state_nanos)
+            ),
+            Self::FixOutOfBounds { t_nanos } => {
+                write!(f, "landmark fix at {} s lies outside the plausible world", Secs(*t_nanos))
+            }
+            Self::NoFix { t_nanos, reason: Some(e) } => {
+                write!(f, "mark sighting at {} s gives no fix: {e}", Secs(*t_nanos))
+            }
+            Self::NoFix { t_nanos, reason: None } => {
+                write!(f, "mark sighting at {} s gives no fix: no camera model is configured", Secs(*t_nanos))
+            }
+            Self::NonFiniteResult { t_nanos } => write!(
+                f,
+                "the step at {} s would have made the estimate non-finite; the estimator kept its state",
+                Secs(*t_nanos)
+            ),
+            Self::MagDisturbed { t_nanos, norm_ut, expected_ut, dip_rad } => write!(
+                f,
+                "magnetometer sample at {} s: the field is disturbed (|B| = {norm_ut:.1} µT against {expected_ut:.1} µT, dip {:.1}°); not used",
+                Secs(*t_nanos),
+                dip_rad.to_degrees()
+            ),
+            Self::GyroSaturated { t_nanos } => write!(
+                f,
+                "gyro sample at {} s is at the end of the gyro's range (saturated); the step goes on without it",
+                Secs(*t_nanos)
+            ),
+            Self::Gated { sensor: SensorKind::Landmarks, t_nanos } => write!(
+                f,
+                "landmark fix at {} s gated: it disagrees with the estimate beyond both uncertainties",
+                Secs(*t_nanos)
+            ),
+            Self::Gated { sensor, t_nanos } => write!(
+                f,
+                "{sensor} sample at {} s gated: it disagrees with the estimate beyond both uncertainties",
+                Secs(*t_nanos)
+            ),
+            Self::Overflow { sensor, t_nanos } => write!(
+                f,
+                "{sensor} sample at {} s dropped: more than {PENDING_LEN} waited for one step",
+                Secs(*t_nanos)
+            ),
+        }
+    }
+}
+
+impl core::error::Error for Rejection {}
+
+/// A stamp in integer nanoseconds shown as exact decimal seconds, trailing zeros dropped
+/// (`990000000` → `0.99`, `-1500000000` → `-1.5`, `3000000000` → `3.0`), for messages a person
+/// reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Secs(pub i64);
+
+impl core::fmt::Display for Secs {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let a = self.0.unsigned_abs();
+        let (whole, mut frac) = (a / 1_000_000_000, a % 1_000_000_000);
+        let mut digits = 9;
+        while digits > 1 && frac % 10 == 0 {
+            frac /= 10;
+            digits -= 1;
+        }
+        let sign = if self.0 < 0 { "-" } else { "" };
+        write!(f, "{sign}{whole}.{frac:0digits$}")
+    }
+}
+
+/// Settings of a [`Stream`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StreamParams {
+    /// The sensors to fuse. Default: all.
+    pub sensors: SensorSet,
+    /// Averaging window N of Eqs. (61)–(63) (odometry samples). Default 3 (0.15 s at 20 Hz;
+    /// choose N·Δt_odo ≈ 0.1–0.2 s).
+    pub speed_window: usize,
+    /// Odometry silent for longer than this is failed (s). Default 0.25.
+    pub odometry_timeout_secs: f64,
+    /// An IMU silent for longer than this is failed, and odometry drives the steps (s).
+    /// Default 0.25.
+    pub imu_timeout_secs: f64,
+    /// A known gyro bias subtracted from every gyro sample (rad/s). Default 0.
+    pub gyro_bias_rad_per_s: Vector3<f64>,
+    /// If > 0: the robot is at rest for this long from its first gyro sample (s), and the mean
+    /// gyro reading over that time is its bias (on top of [`Self::gyro_bias_rad_per_s`]). The
+    /// running mean so far is subtracted meanwhile, so the estimate is causal. Default 0 (off).
+    pub gyro_rest_calibration_secs: f64,
+    /// How long IMU steps wait for a late odometry sample (s): up to this, odometry that
+    /// arrives after the IMU samples of its time is still used; later, it is rejected as late.
+    /// Default 0.25; at most [`IMU_QUEUE_LEN`] IMU samples wait.
+    pub odometry_latency_secs: f64,
+    /// A wheel faster than this is an encoder glitch (m/s). Default 20.
+    pub max_wheel_speed_m_per_s: f64,
+    /// A landmark fix farther than this from the origin along x or y is implausible (m).
+    /// Default 10⁷ (10 000 km).
+    pub max_abs_position_m: f64,
+    /// A sample stamped more than this ahead of the estimator's time is a clock jump (s).
+    /// Default 3600.
+    pub max_time_jump_secs: f64,
+    /// Correlation time τ of the wheels' relative error (slip) (s): over a long run the error
+    /// of the travelled distance grows as if each odometry sample of length Δt_odo had an
+    /// independent error `δ·√(max(Δt_odo, 2τ)/Δt_odo)`. Default 0 (independent samples).
+    pub odometry_error_correlation_secs: f64,
+    /// A magnetometer sample whose magnitude differs from the field's by more than this share
+    /// of it, or whose dip (with the current roll and pitch) differs from the inclination by
+    /// more than this many radians, is taken as a disturbed field and not used. Default 0.2
+    /// (with a field of 49 µT and 2 µT of noise per axis, five standard deviations of either).
+    pub mag_disturbance_tolerance: f64,
+    /// The gyro's full scale (rad/s): a sample with an axis at 99.5 % of it or beyond is
+    /// saturated, and the step goes on without the gyro (heading from odometry). Default ∞.
+    pub gyro_range_rad_per_s: f64,
+    /// The camera that turns [`Measurement::Sighting`]s into fixes. Default `None`: sightings
+    /// are rejected.
+    pub camera: Option<PinholeCamera>,
+    /// Turn sightings into fixes as if the robot were level (roll and pitch 0): the paper's
+    /// vertical-camera assumption, for comparison. Default false.
+    pub assume_level_camera: bool,
+}
+
+impl Default for StreamParams {
+    fn default() -> Self {
+        Self {
+            sensors: SensorSet::ALL,
+            speed_window: 3,
+            odometry_timeout_secs: 0.25,
+            imu_timeout_secs: 0.25,
+            gyro_bias_rad_per_s: Vector3::zeros(),
+            gyro_rest_calibration_secs: 0.0,
+            odometry_latency_secs: 0.25,
+            max_wheel_speed_m_per_s: 20.0,
+            max_abs_position_m: 1e7,
+            max_time_jump_secs: 3600.0,
+            odometry_error_correlation_secs: 0.0,
+            mag_disturbance_tolerance: 0.2,
+            gyro_range_rad_per_s: f64::INFINITY,
+            camera: None,
+            assume_level_camera: false,
+        }
+    }
+}
+
+/// Magnetometer samples averaged for the field's magnitude when it is not configured.
+pub const MAG_LEARN_SAMPLES: u32 = 20;
+
+/// How many IMU samples may wait for the odometer at most (at 200 Hz: 0.64 s); the wait itself
+/// is [`StreamParams::odometry_latency_secs`].
+pub const IMU_QUEUE_LEN: usize = 128;
+
+/// How many magnetometer samples, and how many landmark fixes, may wait for one step.
+pub const PENDING_LEN: usize = 8;
+
+/// A small FIFO of stamped samples (no allocation).
+#[derive(Clone, Copy, Debug)]
+struct Pending<T: Copy> {
+    items: [Option<(i64, T)>; PENDING_LEN],
+    len: usize,
+}
+
+impl<T: Copy> Pending<T> {
+    const EMPTY: Self = Self { items: [None; PENDING_LEN], len: 0 };
+
+    /// Append; returns the stamp of the oldest sample if it had to be dropped.
+    fn push(&mut self, t_nanos: i64, v: T) -> Option<i64> {
+        let mut dropped = None;
+        if self.len == PENDING_LEN {
+            dropped = self.items[0].map(|(t, _)| t);
+            self.items.copy_within(1.., 0);
+            self.len -= 1;
+        }
+        self.items[self.len] = Some((t_nanos, v));
+        self.len += 1;
+        dropped
+    }
+
+    /// Take the oldest sample stamped at or before `t_nanos`.
+    fn pop_due(&mut self, t_nanos: i64) -> Option<(i64, T)> {
+        let first = self.items[0].filter(|(t, _)| *t <= t_nanos)?;
+        self.items.copy_within(1.., 0);
+        self.items[PENDING_LEN - 1] = None;
+        self.len -= 1;
+        Some(first)
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct ImuSample {
+    t_nanos: i64,
+    gyro: Option<Vector3<f64>>,
+    accel: Option<Vector3<f64>>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct OdoSample {
+    t_nanos: i64,
+    left_m: f64,
+    right_m: f64,
+}
+
+const NANOS: f64 = 1e9;
+
+fn secs(d_nanos: i64) -> f64 {
+    d_nanos as f64 / NANOS
+}
+
+#[expect(clippy::cast_possible_truncation, reason = "ages of samples, far inside i64 ns")]
+fn secs_to_nanos(s: f64) -> i64 {
+    libm::round(s * NANOS) as i64
+}
+
+/// Turns stamped measurements into estimator steps (see the module docs). No allocation.
+#[derive(Clone, Debug)]
+pub struct Stream<E> {
+    estimator: E,
+    params: StreamParams,
+    own: OwnMotion,
+    t_state: Option<i64>,
+    last: [Option<i64>; 5],
+    odo_prev: Option<OdoSample>,
+    odo_last: Option<OdoSample>,
+    odo_used: (f64, f64),
+    queue: [ImuSample; IMU_QUEUE_LEN],
+    q_head: usize,
+    q_len: usize,
+    imu_last: Option<i64>,
+    gyro_prev: Option<(i64, Vector3<f64>)>,
+    /// Rest calibration: first gyro stamp, sum and count of the samples in the window.
+    gyro_rest: Option<(i64, Vector3<f64>, u32)>,
+    pending_mag: Pending<Vector3<f64>>,
+    pending_landmark: Pending<LandmarkFix>,
+    /// An odometry sample rejected as a jump, kept to tell a glitch from a counter reset.
+    odo_jumped: Option<OdoSample>,
+    /// The stamp of a step refused because its result was not finite, since the last push.
+    refused: Option<i64>,
+    /// The field magnitude being learned: sum and count of the first samples' norms.
+    mag_learn: (f64, u32),
+    /// Samples gated by the estimator since the last push (stamps of mag, landmark, accel).
+    gated: (Option<i64>, Option<i64>, Option<i64>),
+    /// Per sensor (in [`SensorKind::ALL`]'s order): samples used, gated, rejected.
+    counts: [SensorCounts; 5],
+}
+
+/// What became of one sensor's samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SensorCounts {
+    /// Accepted by the stream (and, for the magnetometer and landmarks, fused).
+    pub used: u64,
+    /// Not fused: disturbed, saturated, or gated by the estimator.
+    pub gated: u64,
+    /// Rejected by the stream (a [`Rejection`] other than the above).
+    pub rejected: u64,
+}
+
+impl<E: Estimator> Stream<E> {
+    /// A stream feeding `estimator`.
+    pub fn new(estimator: E, params: StreamParams) -> Self {
+        Self {
+            own: OwnMotion::new(params.speed_window, estimator.robot().odometry.axle_width_m),
+            estimator,
+            params,
+            t_state: None,
+            last: [None; 5],
+            odo_prev: None,
+            odo_last: None,
+            odo_used: (0.0, 0.0),
+            queue: [ImuSample::default(); IMU_QUEUE_LEN],
+            q_head: 0,
+            q_len: 0,
+            imu_last: None,
+            gyro_prev: None,
+            gyro_rest: None,
+            pending_mag: Pending::EMPTY,
+            pending_landmark: Pending::EMPTY,
+            odo_jumped: None,
+            refused: None,
+            mag_learn: (0.0, 0),
+            gated: (None, None, None),
+            counts: [SensorCounts::default(); 5],
+        }
+    }
+
+    /// Per sensor, in the order of [`SensorKind::ALL`]: how many samples were used, gated and
+    /// rejected so far.
+    pub fn counts(&self) -> [SensorCounts; 5] {
+        self.counts
+    }
+
+    /// The estimator.
+    pub fn estimator(&self) -> &E {
+        &self.estimator
+    }
+
+    /// The estimator's current pose.
+    pub fn pose(&self) -> PoseMse {
+        self.estimator.pose()
+    }
+
+    /// The time of the estimator's state (ns), once it has one.
+    pub fn time_nanos(&self) -> Option<i64> {
+        self.t_state
+    }
+
+    /// Feed one measurement stamped `t_nanos`; `on_step` receives every step it completes
+    /// (none, one, or several queued IMU steps at once). A measurement of a switched-off sensor
+    /// is [`Outcome::SwitchedOff`], not an error.
+    ///
+    /// # Errors
+    /// A [`Rejection`] when the measurement is not used; the state is then unchanged.
+    pub fn push(
+        &mut self,
+        t_nanos: i64,
+        m: &Measurement,
+        on_step: impl FnMut(&StepOutput),
+    ) -> Result<Outcome, Rejection> {
+        let Some(m) = self.filter(m) else {
+            return Ok(Outcome::SwitchedOff);
+        };
+        let kind = m.kind() as usize;
+        let r = self.push_inner(t_nanos, &m, on_step);
+        let c = &mut self.counts[kind];
+        match r {
+            Ok(()) => c.used += 1,
+            Err(Rejection::MagDisturbed { .. } | Rejection::GyroSaturated { .. }) => c.gated += 1,
+            Err(_) => c.rejected += 1,
+        }
+        // Samples an estimator gated in the steps this push completed (they were counted as
+        // used when they arrived).
+        let (gm, gl, ga) = (self.gated.0.take(), self.gated.1.take(), self.gated.2.take());
+        for (g, k) in [(gm, SensorKind::Mag), (gl, SensorKind::Landmarks), (ga, SensorKind::Accel)] {
+            if g.is_some() {
+                let c = &mut self.counts[k as usize];
+                c.used = c.used.saturating_sub(1);
+                c.gated += 1;
+            }
+        }
+        let gated = [(gl, SensorKind::Landmarks), (gm, SensorKind::Mag), (ga, SensorKind::Accel)]
+            .into_iter()
+            .find_map(|(g, sensor)| g.map(|t_nanos| Rejection::Gated { sensor, t_nanos }));
+        match (r, gated) {
+            (Err(e), _) => Err(e),
+            (Ok(()), Some(g)) => Err(g),
+            (Ok(()), None) => Ok(Outcome::Accepted),
+        }
+    }
+
+    fn push_inner(
+        &mut self,
+        t_nanos: i64,
+        m: &Measurement,
+        mut on_step: impl FnMut(&StepOutput),
+    ) -> Result<(), Rejection> {
+        let m = match *m {
+            Measurement::Sighting { mark, detection } => {
+                Measurement::Landmark(self.sighting_fix(t_nanos, &mark, &detection)?)
+            }
+            m => m,
+        };
+        let kind = m.kind();
+        if !m.is_finite() {
+            return Err(Rejection::NonFinite(kind));
+        }
+        let slot = kind as usize;
+        if let Some(last) = self.last[slot]
+            && t_nanos <= last
+        {
+            return Err(Rejection::NotNewer { sensor: kind, t_nanos, last_nanos: last });
+        }
+        if let Some(ts) = self.t_state {
+            if secs(t_nanos.saturating_sub(ts)) > self.params.max_time_jump_secs {
+                return Err(Rejection::TimeJump { sensor: kind, t_nanos, state_nanos: ts });
+            }
+            match m {
+                Measurement::Imu { .. } if t_nanos < ts => {
+                    return Err(Rejection::BeforeEstimatorTime { t_nanos, state_nanos: ts });
+                }
+                Measurement::Odometry { .. } if t_nanos < ts && self.odo_last.is_some() => {
+                    return Err(Rejection::Late { sensor: kind, t_nanos, state_nanos: ts });
+                }
+                _ => {}
+            }
+        }
+        match m {
+            Measurement::Odometry { left_m, right_m } => {
+                let s = OdoSample { t_nanos, left_m, right_m };
+                if let Some(r) = self.implausible_odometry(s) {
+                    return Err(r);
+                }
+                self.last[slot] = Some(t_nanos);
+                self.on_odometry(s, &mut on_step);
+            }
+            Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
+                self.last[slot] = Some(t_nanos);
+                let limit = 0.995 * self.params.gyro_range_rad_per_s;
+                let saturated = gyro_rad_per_s.is_some_and(|w| w.iter().any(|c| c.abs() >= limit));
+                let gyro = gyro_rad_per_s.filter(|_| !saturated);
+                self.on_imu(ImuSample { t_nanos, gyro, accel: accel_m_per_s2 }, &mut on_step);
+                if saturated {
+                    return Err(Rejection::GyroSaturated { t_nanos });
+                }
+            }
+            Measurement::Mag { field_ut } => {
+                self.last[slot] = Some(t_nanos);
+                if let Some(r) =
+                    self.disturbed(t_nanos, &field_ut).filter(|_| self.estimator.screens_magnetometer())
+                {
+                    return Err(r);
+                }
+                if let Some(t) = self.pending_mag.push(t_nanos, field_ut) {
+                    return Err(Rejection::Overflow { sensor: kind, t_nanos: t });
+                }
+            }
+            // Turned into a fix above.
+            Measurement::Sighting { .. } => return Err(Rejection::NoFix { t_nanos, reason: None }),
+            Measurement::Landmark(fix) => {
+                let bound = self.params.max_abs_position_m;
+                if fix.x_m.abs() > bound || fix.y_m.abs() > bound {
+                    return Err(Rejection::FixOutOfBounds { t_nanos });
+                }
+                self.last[slot] = Some(t_nanos);
+                if let Some(t) = self.pending_landmark.push(t_nanos, fix) {
+                    return Err(Rejection::Overflow { sensor: kind, t_nanos: t });
+                }
+            }
+        }
+        match self.refused.take() {
+            Some(t) => Err(Rejection::NonFiniteResult { t_nanos: t }),
+            None => Ok(()),
+        }
+    }
+
+    /// A rejection if magnetometer sample `b` is not of the Earth field: its magnitude far from
+    /// the configured (or learned) one, or its dip, with the estimator's roll and pitch, far
+    /// from the inclination.
+    fn disturbed(&mut self, t_nanos: i64, b: &Vector3<f64>) -> Option<Rejection> {
+        let n = b.norm();
+        let tol = self.params.mag_disturbance_tolerance;
+        let field = self.estimator.robot().mag;
+        let expected = if let Some(f) = field.field_ut {
+            f
+        } else if self.mag_learn.1 < MAG_LEARN_SAMPLES {
+            self.mag_learn = (self.mag_learn.0 + n, self.mag_learn.1 + 1);
+            return None;
+        } else {
+            self.mag_learn.0 / f64::from(self.mag_learn.1)
+        };
+        let a = self.estimator.pose().attitude;
+        // The field in a level frame: roll and pitch undone (R_y(β)·R_x(α)·b).
+        let (sr, cr) = (libm::sin(a.roll_rad), libm::cos(a.roll_rad));
+        let (sp, cp) = (libm::sin(a.pitch_rad), libm::cos(a.pitch_rad));
+        let (y1, z1) = (cr * b.y - sr * b.z, sr * b.y + cr * b.z);
+        let (x2, z2) = (cp * b.x + sp * z1, -sp * b.x + cp * z1);
+        let dip = libm::atan2(z2, libm::sqrt(x2 * x2 + y1 * y1));
+        let bad_norm = (n - expected).abs() > tol * expected;
+        let bad_dip = field.inclination_rad.is_some_and(|i| (dip - i).abs() > tol);
+        (bad_norm || bad_dip).then_some(Rejection::MagDisturbed {
+            t_nanos,
+            norm_ut: n,
+            expected_ut: expected,
+            dip_rad: dip,
+        })
+    }
+
+    /// A rejection if odometry sample `s` moves a wheel faster than the limit since the last
+    /// accepted sample; a sample that agrees with an earlier jumped one (a counter reset) is
+    /// accepted and becomes the new reference.
+    fn implausible_odometry(&mut self, s: OdoSample) -> Option<Rejection> {
+        let speed = |a: OdoSample| {
+            let dt = secs(s.t_nanos - a.t_nanos).max(1e-9);
+            (s.left_m - a.left_m).abs().max((s.right_m - a.right_m).abs()) / dt
+        };
+        let limit = self.params.max_wheel_speed_m_per_s;
+        let last = self.odo_last?;
+        let v = speed(last);
+        if v <= limit {
+            self.odo_jumped = None;
+            return None;
+        }
+        if let Some(j) = self.odo_jumped.replace(s)
+            && speed(j) <= limit
+        {
+            // Two samples that agree with each other and not with the past: the counter was
+            // reset (or the sensor restarted). Start again from here, as after a failure.
+            self.odo_jumped = None;
+            self.odo_last = None;
+            return None;
+        }
+        Some(Rejection::WheelSpeed { t_nanos: s.t_nanos, speed_m_per_s: v, limit_m_per_s: limit })
+    }
+
+    /// Emit the IMU steps still waiting for the odometer (at the end of a log).
+    pub fn flush(&mut self, mut on_step: impl FnMut(&StepOutput)) {
+        while let Some(s) = self.pop() {
+            let wheels = self.wheels_to(s.t_nanos);
+            self.emit(s.t_nanos, wheels, s.gyro, s.accel, &mut on_step);
+        }
+    }
+
+    /// The fix of a mark sighting with the estimator's current roll, pitch and height.
+    fn sighting_fix(
+        &self,
+        t_nanos: i64,
+        mark: &Mark,
+        det: &ImageDetection,
+    ) -> Result<LandmarkFix, Rejection> {
+        let cam = self.params.camera.ok_or(Rejection::NoFix { t_nanos, reason: None })?;
+        let pose = self.estimator.pose();
+        let tilt = if self.params.assume_level_camera {
+            Tilt { z_m: pose.position_m.z, ..Tilt::default() }
+        } else {
+            Tilt {
+                roll_rad: pose.attitude.roll_rad,
+                pitch_rad: pose.attitude.pitch_rad,
+                mse_roll_rad2: pose.mse_attitude_rad2.roll_rad,
+                mse_pitch_rad2: pose.mse_attitude_rad2.pitch_rad,
+                z_m: pose.position_m.z,
+            }
+        };
+        cam.fix(det, mark, &tilt).map_err(|e| match e {
+            LandmarkError::NonFinite => Rejection::NonFinite(SensorKind::Landmarks),
+            e => Rejection::NoFix { t_nanos, reason: Some(e) },
+        })
+    }
+
+    /// The measurement without the parts whose sensor is off; `None` if nothing is left.
+    fn filter(&self, m: &Measurement) -> Option<Measurement> {
+        let on = |k| self.params.sensors.contains(k);
+        match *m {
+            Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
+                let g = gyro_rad_per_s.filter(|_| on(SensorKind::Gyro));
+                let a = accel_m_per_s2.filter(|_| on(SensorKind::Accel));
+                (g.is_some() || a.is_some())
+                    .then_some(Measurement::Imu { gyro_rad_per_s: g, accel_m_per_s2: a })
+            }
+            _ => on(m.kind()).then_some(*m),
+        }
+    }
+
+    fn imu_alive_at(&self, t_nanos: i64) -> bool {
+        self.imu_last.is_some_and(|l| secs(t_nanos - l) <= self.params.imu_timeout_secs)
+    }
+
+    fn odometry_covers(&self, t_nanos: i64) -> bool {
+        self.odo_last.is_some_and(|o| o.t_nanos >= t_nanos)
+    }
+
+    fn odometry_alive_at(&self, t_nanos: i64) -> bool {
+        self.odo_last.is_some_and(|o| secs(t_nanos - o.t_nanos) <= self.params.odometry_timeout_secs)
+    }
+
+    fn on_odometry(&mut self, s: OdoSample, on_step: &mut impl FnMut(&StepOutput)) {
+        let restart = match self.odo_last {
+            None => true,
+            Some(l) => secs(s.t_nanos - l.t_nanos) > self.params.odometry_timeout_secs,
+        };
+        self.odo_prev = if restart { None } else { self.odo_last };
+        self.odo_last = Some(s);
+        if restart {
+            // The first sample, or the first after a failure: the new reference.
+            self.odo_used = (s.left_m, s.right_m);
+            self.own.reset();
+        }
+        self.own.push(secs(s.t_nanos), s.left_m, s.right_m);
+        // Queued IMU steps the odometer now covers.
+        while let Some(q) = self.peek()
+            && q.t_nanos <= s.t_nanos
+        {
+            let q = self.pop().unwrap_or(q);
+            let wheels = self.wheels_to(q.t_nanos);
+            self.emit(q.t_nanos, wheels, q.gyro, q.accel, on_step);
+        }
+        if !self.imu_alive_at(s.t_nanos) && self.t_state.is_none_or(|t| s.t_nanos > t) {
+            let wheels = self.wheels_to(s.t_nanos);
+            self.emit(s.t_nanos, wheels, None, None, on_step);
+        }
+    }
+
+    /// The gyro bias to subtract at `t_nanos`, after learning from sample `w` (see
+    /// [`StreamParams::gyro_rest_calibration_secs`]).
+    fn gyro_bias(&mut self, t_nanos: i64, w: &Vector3<f64>) -> Vector3<f64> {
+        let fixed = self.params.gyro_bias_rad_per_s;
+        if self.params.gyro_rest_calibration_secs <= 0.0 {
+            return fixed;
+        }
+        let (t0, sum, n) = self.gyro_rest.get_or_insert((t_nanos, Vector3::zeros(), 0));
+        if secs(t_nanos - *t0) <= self.params.gyro_rest_calibration_secs {
+            *sum += w - fixed;
+            *n += 1;
+        }
+        fixed + *sum / f64::from((*n).max(1))
+    }
+
+    /// The learned gyro bias so far (rad/s), configured plus rest calibration.
+    pub fn gyro_bias_estimate(&self) -> Vector3<f64> {
+        let learned = self.gyro_rest.map_or(Vector3::zeros(), |(_, s, n)| s / f64::from(n.max(1)));
+        self.params.gyro_bias_rad_per_s + learned
+    }
+
+    fn on_imu(&mut self, mut s: ImuSample, on_step: &mut impl FnMut(&StepOutput)) {
+        self.imu_last = Some(s.t_nanos);
+        if let Some(w) = s.gyro {
+            s.gyro = Some(w - self.gyro_bias(s.t_nanos, &w));
+        }
+        if !self.params.sensors.contains(SensorKind::Odometry) || !self.odometry_alive_at(s.t_nanos) {
+            // No odometer to wait for: release what waited for it, then step.
+            while let Some(q) = self.pop() {
+                let wheels = self.wheels_to(q.t_nanos);
+                self.emit(q.t_nanos, wheels, q.gyro, q.accel, on_step);
+            }
+            self.emit(s.t_nanos, None, s.gyro, s.accel, on_step);
+        } else if self.q_len == 0 && self.odometry_covers(s.t_nanos) {
+            let wheels = self.wheels_to(s.t_nanos);
+            self.emit(s.t_nanos, wheels, s.gyro, s.accel, on_step);
+        } else {
+            // Samples that waited longer than the latency tolerance step without the odometer
+            // (it holds its last distance); a full queue releases its oldest too.
+            let latency = self.params.odometry_latency_secs;
+            while let Some(q) = self.peek()
+                && (self.q_len == IMU_QUEUE_LEN || secs(s.t_nanos - q.t_nanos) > latency)
+            {
+                let q = self.pop().unwrap_or(q);
+                let wheels = self.wheels_to(q.t_nanos);
+                self.emit(q.t_nanos, wheels, q.gyro, q.accel, on_step);
+            }
+            self.queue[(self.q_head + self.q_len) % IMU_QUEUE_LEN] = s;
+            self.q_len += 1;
+        }
+    }
+
+    fn peek(&self) -> Option<ImuSample> {
+        (self.q_len > 0).then(|| self.queue[self.q_head])
+    }
+
+    fn pop(&mut self) -> Option<ImuSample> {
+        let s = self.peek()?;
+        self.q_head = (self.q_head + 1) % IMU_QUEUE_LEN;
+        self.q_len -= 1;
+        Some(s)
+    }
+
+    /// The wheel increments from the state's time to `t_nanos`: cumulative distances
+    /// interpolated linearly between the two latest odometry samples; beyond the latest, the rest
+    /// up to it once, then `None` (the odometer has failed or not reached `t_nanos` in time).
+    fn wheels_to(&mut self, t_nanos: i64) -> Option<WheelStep> {
+        let last = self.odo_last?;
+        if !self.params.sensors.contains(SensorKind::Odometry) {
+            return None;
+        }
+        let (l, r) = match self.odo_prev {
+            Some(p) if t_nanos < last.t_nanos && t_nanos > p.t_nanos => {
+                let f = (t_nanos - p.t_nanos) as f64 / (last.t_nanos - p.t_nanos) as f64;
+                (p.left_m + f * (last.left_m - p.left_m), p.right_m + f * (last.right_m - p.right_m))
+            }
+            Some(p) if t_nanos <= p.t_nanos => (p.left_m, p.right_m),
+            _ if t_nanos < last.t_nanos => return None,
+            // Beyond the latest sample (the odometer is later than the steps may wait, or
+            // failing), the motion up to it is applied once; after that the wheels' motion is
+            // not known. Holding the latest distances would claim "not moved, not turned" with a
+            // zero MSE, which overrides the gyro's heading; such steps go on without wheels
+            // (and the position's uncertainty grows with the top speed).
+            _ if t_nanos == last.t_nanos || (last.left_m, last.right_m) != self.odo_used => {
+                (last.left_m, last.right_m)
+            }
+            _ => return None,
+        };
+        if !self.odometry_alive_at(t_nanos) && t_nanos > last.t_nanos {
+            return None;
+        }
+        // The odometry sample period Δt_odo around this step, and the step's length.
+        let period = self.odo_prev.map_or(0.0, |p| secs(last.t_nanos - p.t_nanos));
+        let dt = self.t_state.map_or(0.0, |t| secs(t_nanos - t));
+        let span = period.max(2.0 * self.params.odometry_error_correlation_secs);
+        let mse_scale = if dt > 0.0 && span > 0.0 { span / dt } else { 1.0 };
+        let step = WheelStep { ds_left_m: l - self.odo_used.0, ds_right_m: r - self.odo_used.1, mse_scale };
+        self.odo_used = (l, r);
+        Some(step)
+    }
+
+    fn emit(
+        &mut self,
+        t_nanos: i64,
+        wheels: Option<WheelStep>,
+        gyro: Option<Vector3<f64>>,
+        accel: Option<Vector3<f64>>,
+        on_step: &mut impl FnMut(&StepOutput),
+    ) {
+        let dt = self.t_state.map_or(0.0, |t| secs(t_nanos - t).max(0.0));
+        // The body rate over the step: the trapezoid of the previous and this gyro sample (the
+        // rectangle would err by ω̇·Δt²/2 per step), the sample alone after a gap.
+        let gyro = gyro.map(|w| {
+            let prev = self.gyro_prev.filter(|(tp, _)| secs(t_nanos - tp) <= self.params.imu_timeout_secs);
+            self.gyro_prev = Some((t_nanos, w));
+            prev.map_or(w, |(_, wp)| (wp + w) * 0.5)
+        });
+        let odometry_alive = self.odometry_alive_at(t_nanos);
+        let own_accel = if odometry_alive { self.own.latest() } else { None };
+        // The odometer is on but silent: the robot may have moved at up to its top speed.
+        let position_noise_m2 = if self.params.sensors.contains(SensorKind::Odometry)
+            && wheels.is_none()
+            && self.odo_last.is_some()
+        {
+            let d = self.params.max_wheel_speed_m_per_s * dt;
+            d * d
+        } else {
+            0.0
+        };
+        let mag = self.pending_mag.pop_due(t_nanos).map(|(tm, b)| (b, secs(t_nanos - tm)));
+        let landmark = self.pending_landmark.pop_due(t_nanos).map(|(tl, f)| (f, secs(t_nanos - tl)));
+        let input = StepInput {
+            t_nanos,
+            dt_secs: dt,
+            wheels,
+            gyro_rad_per_s: gyro,
+            accel_m_per_s2: accel,
+            own_accel,
+            mag,
+            landmark,
+            position_noise_m2,
+            odometry_in_set: self.params.sensors.contains(SensorKind::Odometry),
+        };
+        self.guarded_step(&input, on_step);
+        // More magnetometer samples or fixes of this step: each fused in a step of dt = 0 at the
+        // same stamp, aged by its own age.
+        loop {
+            let mag = self.pending_mag.pop_due(t_nanos).map(|(tm, b)| (b, secs(t_nanos - tm)));
+            let landmark = self.pending_landmark.pop_due(t_nanos).map(|(tl, f)| (f, secs(t_nanos - tl)));
+            if mag.is_none() && landmark.is_none() {
+                break;
+            }
+            let input = StepInput {
+                t_nanos,
+                dt_secs: 0.0,
+                own_accel,
+                mag,
+                landmark,
+                odometry_in_set: self.params.sensors.contains(SensorKind::Odometry),
+                ..StepInput::default()
+            };
+            self.guarded_step(&input, on_step);
+        }
+    }
+
+    /// One estimator step; if it would make the estimate non-finite, the state from before it
+    /// is kept and the step is reported through [`Self::push`]'s result.
+    fn guarded_step(&mut self, input: &StepInput, on_step: &mut impl FnMut(&StepOutput)) {
+        let Some(fused) = self.estimator.checked_step(input) else {
+            self.refused = Some(input.t_nanos);
+            return;
+        };
+        if input.mag.is_some() && !fused.contains(SensorKind::Mag) {
+            self.gated.0 = Some(input.t_nanos - secs_to_nanos(input.mag.map_or(0.0, |m| m.1)));
+        }
+        if input.accel_m_per_s2.is_some() && !fused.contains(SensorKind::Accel) {
+            self.gated.2 = Some(input.t_nanos);
+        }
+        if input.landmark.is_some() && !fused.contains(SensorKind::Landmarks) {
+            self.gated.1 = Some(input.t_nanos - secs_to_nanos(input.landmark.map_or(0.0, |l| l.1)));
+        }
+        let pose = self.estimator.pose();
+        self.t_state = Some(input.t_nanos.max(self.t_state.unwrap_or(i64::MIN)));
+        on_step(&StepOutput { t_nanos: input.t_nanos, pose, fused });
+    }
+}
+
+/// Keeps, of the outputs of a [`Stream`], the last one of each stamp. A stamp can see more than
+/// one step (an odometry sample that arrives before the IMU sample of the same instant makes a
+/// step of its own; the IMU sample then refines it with `dt = 0`): the last is the estimate of
+/// that instant.
+#[derive(Clone, Copy, Debug)]
+pub struct LastPerStamp<T: Copy> {
+    held: Option<(i64, T)>,
+}
+
+impl<T: Copy> Default for LastPerStamp<T> {
+    fn default() -> Self {
+        Self { held: None }
+    }
+}
+
+impl<T: Copy> LastPerStamp<T> {
+    /// Offer the output `v` of stamp `t_nanos`; returns the previous stamp's last output once a
+    /// later stamp arrives.
+    pub fn offer(&mut self, t_nanos: i64, v: T) -> Option<T> {
+        let done = self.held.filter(|(t, _)| *t != t_nanos).map(|(_, p)| p);
+        self.held = Some((t_nanos, v));
+        done
+    }
+
+    /// The last output held, at the end of the stream.
+    pub fn finish(&mut self) -> Option<T> {
+        self.held.take().map(|(_, v)| v)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::string::ToString;
+
+    use super::*;
+    use crate::params::RobotParams;
+    use crate::pose::Euler;
+
+    /// An estimator that keeps the last input it was given.
+    #[derive(Clone, Debug, Default)]
+    struct LastInput {
+        robot: RobotParams,
+        last: Option<StepInput>,
+    }
+
+    impl Estimator for LastInput {
+        fn step(&mut self, input: &StepInput) -> SensorSet {
+            self.last = Some(*input);
+            SensorSet::NONE
+        }
+        fn pose(&self) -> PoseMse {
+            let zero = Euler::default();
+            PoseMse {
+                position_m: Vector3::zeros(),
+                attitude: zero,
+                mse_position_m2: Vector3::zeros(),
+                mse_attitude_rad2: zero,
+            }
+        }
+        fn robot(&self) -> &RobotParams {
+            &self.robot
+        }
+    }
+
+    /// The stream's own acceleration (Eq. (63)) uses the axle width of the estimator's robot:
+    /// there is no second copy to forget. A wide robot (0.5 m) on a circle of 2 m at 1 m/s has
+    /// a radial acceleration of 0.5 m/s² (with the default 0.053 m it would read 4.7 m/s²).
+    #[test]
+    fn the_stream_reads_the_axle_width_of_the_estimators_robot() {
+        let (b, radius, v) = (0.5, 2.0, 1.0);
+        let mut robot = RobotParams::default();
+        robot.odometry.axle_width_m = b;
+        let mut s = Stream::new(LastInput { robot, last: None }, StreamParams::default());
+        for k in 0..200i64 {
+            let t = k as f64 * 0.005;
+            let th = v * t / radius;
+            let tn = k * 5_000_000;
+            let odo =
+                Measurement::Odometry { left_m: (radius + b / 2.0) * th, right_m: (radius - b / 2.0) * th };
+            let imu = Measurement::Imu {
+                gyro_rad_per_s: Some(Vector3::new(0.0, 0.0, v / radius)),
+                accel_m_per_s2: None,
+            };
+            s.push(tn, &odo, |_| ()).unwrap();
+            s.push(tn, &imu, |_| ()).unwrap();
+        }
+        let own = s.estimator().last.and_then(|i| i.own_accel).unwrap();
+        assert!((own.radial_m_per_s2 - v * v / radius).abs() < 1e-9, "{own:?}");
+        assert!((own.yaw_rate_rad_per_s - v / radius).abs() < 1e-9, "{own:?}");
+    }
+
+    #[test]
+    fn stamps_read_as_exact_seconds() {
+        for (ns, text) in [
+            (990_000_000, "0.99"),
+            (-1_500_000_000, "-1.5"),
+            (3_000_000_000, "3.0"),
+            (1, "0.000000001"),
+            (1_700_000_000_005_000_000, "1700000000.005"),
+            (i64::MIN, "-9223372036.854775808"),
+        ] {
+            assert_eq!(Secs(ns).to_string(), text);
+        }
+    }
+}
