@@ -546,6 +546,10 @@ impl Estimator for Ekf {
         &self.p.robot
     }
 
+    fn set_pose(&mut self, pose: PoseMse) {
+        Ekf::set_pose(self, pose);
+    }
+
     fn pose(&self) -> PoseMse {
         let d = self.cov.diagonal();
         PoseMse {

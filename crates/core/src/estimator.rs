@@ -90,6 +90,10 @@ pub trait Estimator: Clone {
     fn step(&mut self, input: &StepInput) -> SensorSet;
     /// The current estimate.
     fn pose(&self) -> PoseMse;
+    /// Replace the pose and its MSEs: a reset, or a relocalisation (the robot was carried, or an
+    /// external fix is to be taken as it is). What the estimator learned of its sensors (the
+    /// gyro's bias and scale) stays.
+    fn set_pose(&mut self, pose: PoseMse);
     /// The robot's geometry and sensor models the estimator was built with: the stream reads
     /// the same values (axle width, the Earth field), so there is one place to set them.
     fn robot(&self) -> &RobotParams;

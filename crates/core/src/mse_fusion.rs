@@ -256,9 +256,14 @@ impl MseFusion {
         Ok(s)
     }
 
-    /// Replace the state (tests, resets).
+    /// Replace the pose and its MSEs (resets, relocalisation): the attitude stage starts again
+    /// from it, the motion counted since the last fix is dropped; the gyro's learned z bias and
+    /// scale stay.
     pub fn set_pose(&mut self, pose: PoseMse) {
         self.rebuild(pose, &SinCos::of(pose.attitude));
+        self.stage_stale = true;
+        self.unobserved_m2 = 0.0;
+        self.dist_since_fix_m = 0.0;
     }
 
     /// The parameters.
@@ -402,6 +407,10 @@ impl Estimator for MseFusion {
 
     fn pose(&self) -> PoseMse {
         self.pose
+    }
+
+    fn set_pose(&mut self, pose: PoseMse) {
+        MseFusion::set_pose(self, pose);
     }
 
     fn robot(&self) -> &RobotParams {
@@ -700,6 +709,42 @@ mod tests {
 
     fn odo(t: i64, l: f64, r: f64, s: &mut Stream<MseFusion>) -> Result<(), Rejection> {
         s.push(t, &Measurement::Odometry { left_m: l, right_m: r }, |_| ()).map(|_| ())
+    }
+
+    /// A relocalisation through the stream: the next step goes on from the pose that was set,
+    /// also on the attitude stage's path (no odometry), which keeps its own quaternion.
+    #[test]
+    fn a_pose_that_is_set_is_where_the_next_step_starts() {
+        let field = crate::mag::earth_field_ned_ut(49.0, 65f64.to_radians());
+        let at_rest = [
+            Measurement::Imu {
+                gyro_rad_per_s: Some(Vector3::zeros()),
+                accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+            },
+            Measurement::Mag { field_ut: field },
+        ];
+        let sensors = SensorSet::ALL.without(SensorKind::Odometry).without(SensorKind::Landmarks);
+        let mut s = stream(Variant::Consistent, sensors, origin(1e-4));
+        // The stage may hold a magnetometer sample back (gated) while it settles.
+        let mut push = |s: &mut Stream<MseFusion>, t: i64| {
+            for m in &at_rest {
+                match s.push(t, m, |_| ()) {
+                    Ok(_) | Err(Rejection::Gated { sensor: SensorKind::Mag, .. }) => {}
+                    Err(e) => panic!("{e}"),
+                }
+            }
+        };
+        for k in 0..400 {
+            push(&mut s, k * 5_000_000);
+        }
+        assert!(s.pose().attitude.yaw_rad.abs() < 0.01, "{:?}", s.pose().attitude);
+        let mut there = origin(1e-6);
+        there.attitude.yaw_rad = 1.0;
+        s.set_pose(there);
+        assert_eq!(s.pose(), there);
+        push(&mut s, 400 * 5_000_000);
+        let yaw = s.pose().attitude.yaw_rad;
+        assert!((yaw - 1.0).abs() < 0.01, "yaw {yaw} one step after the pose was set to 1 rad");
     }
 
     /// An IMU silent for 1 s while the robot turns at 2.005 rad/s: the step over the gap turns by

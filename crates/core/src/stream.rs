@@ -529,6 +529,14 @@ impl<E: Estimator> Stream<E> {
         self.estimator.pose()
     }
 
+    /// Replace the estimator's pose and its MSEs ([`Estimator::set_pose`]): a reset or a
+    /// relocalisation between two measurements. The stream's own state (the odometry's
+    /// reference, the queued samples, the counts) stays: the next odometry increment moves the
+    /// new pose.
+    pub fn set_pose(&mut self, pose: PoseMse) {
+        self.estimator.set_pose(pose);
+    }
+
     /// The time of the estimator's state (ns), once it has one.
     pub fn time_nanos(&self) -> Option<i64> {
         self.t_state
@@ -1045,6 +1053,7 @@ mod tests {
             self.last = Some(*input);
             SensorSet::NONE
         }
+        fn set_pose(&mut self, _: PoseMse) {}
         fn pose(&self) -> PoseMse {
             let zero = Euler::default();
             PoseMse {

@@ -58,6 +58,12 @@ impl Estimator for AnyEstimator {
             Self::Ekf(e) => e.robot(),
         }
     }
+    fn set_pose(&mut self, pose: PoseMse) {
+        match self {
+            Self::Mse(e) => Estimator::set_pose(e, pose),
+            Self::Ekf(e) => Estimator::set_pose(e, pose),
+        }
+    }
     fn checked_step(&mut self, input: &StepInput) -> Option<SensorSet> {
         match self {
             Self::Mse(e) => e.checked_step(input),
