@@ -726,7 +726,7 @@ mod tests {
         let sensors = SensorSet::ALL.without(SensorKind::Odometry).without(SensorKind::Landmarks);
         let mut s = stream(Variant::Consistent, sensors, origin(1e-4));
         // The stage may hold a magnetometer sample back (gated) while it settles.
-        let mut push = |s: &mut Stream<MseFusion>, t: i64| {
+        let push = |s: &mut Stream<MseFusion>, t: i64| {
             for m in &at_rest {
                 match s.push(t, m, |_| ()) {
                     Ok(_) | Err(Rejection::Gated { sensor: SensorKind::Mag, .. }) => {}
