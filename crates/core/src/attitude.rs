@@ -31,6 +31,13 @@
 //!    stage rides through on the gyro; its heading MSE grows meanwhile, so that the gyro test
 //!    lets a true field back in. A field that stays different for
 //!    [`AttitudeParams::mag_max_rejection_s`] becomes the new reference.
+//! 6. **Alignment**: the heading, once first found (or after a new reference), is the mean of
+//!    the samples' headings over the next [`AttitudeParams::tau_mag_s`] (gain `1/n`), not the
+//!    first sample's alone; an unknown heading waits for the first field that passes the tests.
+//! 7. **Hard iron**: a magnet fixed to the body (a constant offset in the body frame) is fitted
+//!    online from the gyro's rotations by linear least squares, and removed from every sample
+//!    when the fit is good, its Earth field passes the tests and the offset exceeds their
+//!    tolerance ([`field_matches`]); a field that varies in space does not fit.
 //!
 //! **MSEs.** The heading MSE is propagated by the fixed-gain filter's own recursion
 //! `P ← (1 − k)²·(P + Q) + k²·R`, with `Q` from the gyro noise and the residual bias, `R` the
@@ -39,7 +46,7 @@
 //! angle between the raw specific force and the vertical (own acceleration that the filter only
 //! partly removes): a deliberately conservative figure.
 
-use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Quaternion, Unit, UnitQuaternion, Vector3};
 
 use crate::fusion::{Estimate, angle_diff, wrap_angle};
 use crate::math::{PI, asin_clamped, atan2, sin_cos, sq, sqrt, tan};
@@ -137,6 +144,93 @@ const TAU_MAG_REF_S: f64 = 20.0;
 const BIAS_WALK: f64 = (0.002 * PI / 180.0) * (0.002 * PI / 180.0);
 /// The bias RMS (rad/s) at which the in-motion estimate runs at half its full gain.
 const BIAS_REF_RAD_PER_S: f64 = 0.1 * PI / 180.0;
+
+/// Memory of the hard-iron fit (s): long enough to span several orientations, short enough
+/// that the gyro's frame does not drift within it and that a magnet that is moved is relearned.
+const TAU_HARD_IRON_S: f64 = 20.0;
+/// The fit is solved at this interval (s).
+const HARD_IRON_SOLVE_S: f64 = 0.5;
+/// Least spread of the orientations within the memory for an offset to be taken: a lower bound
+/// of the smallest eigenvalue of `M/W` (below), 0 without rotation, 2/9 for every direction
+/// alike. Rotation about one axis only leaves the offset along it unobserved (0).
+const HARD_IRON_MIN_SPREAD: f64 = 0.05;
+/// Largest RMS residual per axis of the fit, in units of the magnetometer's noise: the rest is
+/// the attitude error of the gyro's frame over the memory and calibration errors of a few µT.
+const HARD_IRON_MAX_RESIDUAL: f64 = 4.0;
+
+/// An online hard-iron fit: a magnet (or magnetised steel) fixed to the body adds a constant
+/// offset `o` in the body frame, `b_k = R_kᵀ·m + o` with `R_k` the gyro's body → I rotation and
+/// `m` the Earth field in I. Both are linear unknowns: least squares with exponential
+/// forgetting over the sums `W = Σ1`, `S_R = ΣR_k`, `S_c = ΣR_k·b_k`, `S_b = Σb_k`,
+/// `S_bb = Σ|b_k|²` give `(W·I − S_Rᵀ·S_R/W)·o = S_b − S_Rᵀ·S_c/W`, `m = (S_c − S_R·o)/W` and the
+/// residual `S_bb − m·S_c − o·S_b`. The simpler model without an offset, `m = S_c/W` with
+/// residual `S_bb − |S_c|²/W`, is preferred whenever it fits (small residual, `m` with the Earth
+/// field's magnitude and dip): then the offset is zero. Otherwise an offset is taken when the
+/// orientations spread, its fit's residual is small (a field that varies in space, like a magnet
+/// on the table, does not fit), its `m` is the Earth field's, and the offset is larger than the
+/// magnitude test's tolerance (a smaller one is not told from a field that varies in space); it
+/// is kept until a fit passes.
+#[derive(Clone, Copy, Debug, Default)]
+struct HardIron {
+    w: f64,
+    s_r: Matrix3<f64>,
+    s_c: Vector3<f64>,
+    s_b: Vector3<f64>,
+    s_bb: f64,
+    since_solve_s: f64,
+    offset_ut: Vector3<f64>,
+}
+
+impl HardIron {
+    /// Add sample `b` (body, µT) seen at gyro attitude `q_g` after `dt_s`; every
+    /// [`HARD_IRON_SOLVE_S`] solve and take a fit that passes `earth(m_I)`.
+    fn update(
+        &mut self,
+        q_g: &UnitQuaternion<f64>,
+        b: &Vector3<f64>,
+        dt_s: f64,
+        max_rms_ut: f64,
+        earth: impl Fn(&Vector3<f64>) -> bool,
+    ) {
+        let keep = 1.0 - dt_s / (TAU_HARD_IRON_S + dt_s);
+        let r = q_g.to_rotation_matrix().into_inner();
+        self.w = self.w * keep + 1.0;
+        self.s_r = self.s_r * keep + r;
+        self.s_c = self.s_c * keep + r * b;
+        self.s_b = self.s_b * keep + b;
+        self.s_bb = self.s_bb * keep + b.norm_squared();
+        self.since_solve_s += dt_s;
+        if self.since_solve_s < HARD_IRON_SOLVE_S {
+            return;
+        }
+        self.since_solve_s = 0.0;
+        let w = self.w;
+        let max_res = 3.0 * w * sq(max_rms_ut);
+        let plain = self.s_c / w;
+        if self.s_bb - plain.dot(&self.s_c) <= max_res && earth(&plain) {
+            self.offset_ut = Vector3::zeros();
+            return;
+        }
+        let m = Matrix3::identity() * w - self.s_r.transpose() * self.s_r / w;
+        // λ_min ≥ det / e₂, e₂ the sum of the principal 2×2 minors (λ₂λ₃ ≤ e₂).
+        let e2 = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)] + m[(0, 0)] * m[(2, 2)]
+            - m[(0, 2)] * m[(2, 0)]
+            + m[(1, 1)] * m[(2, 2)]
+            - m[(1, 2)] * m[(2, 1)];
+        let det = m.determinant();
+        if !(e2 > 0.0 && det / e2 >= HARD_IRON_MIN_SPREAD * w) {
+            return;
+        }
+        let Some(inv) = m.try_inverse() else { return };
+        let o = inv * (self.s_b - self.s_r.transpose() * self.s_c / w);
+        let field = (self.s_c - self.s_r * o) / w;
+        let res = (self.s_bb - field.dot(&self.s_c) - o.dot(&self.s_b)).max(0.0);
+        // An offset within the magnitude test's tolerance is not told from a field that varies.
+        if res <= max_res && o.norm() > MAG_NORM_TOL * field.norm() && earth(&field) {
+            self.offset_ut = o;
+        }
+    }
+}
 
 /// A second-order Butterworth low-pass filter of a 3-vector (bilinear transform, transposed
 /// direct form II), its coefficients kept for the last step length.
@@ -237,6 +331,12 @@ pub struct Attitude {
     /// know; this term adds it to the reported heading MSE.
     mag_slow: f64,
     mag_slow2: f64,
+    /// An alignment in progress (heading first found, or a lasting new field): samples averaged
+    /// (0: none in progress), their span (s), the mean square of their disagreements (rad²).
+    mag_avg_n: u32,
+    mag_avg_s: f64,
+    mag_avg_e2: f64,
+    hard_iron: HardIron,
 }
 
 /// The MSE of an angle nothing has observed yet (rad²): that of a uniform heading, π²/3.
@@ -277,6 +377,10 @@ impl Attitude {
             mag_rejected_s: 0.0,
             mag_slow: 0.0,
             mag_slow2: 0.0,
+            mag_avg_n: 0,
+            mag_avg_s: 0.0,
+            mag_avg_e2: 0.0,
+            hard_iron: HardIron::default(),
         })
     }
 
@@ -322,6 +426,7 @@ impl Attitude {
         self.q_c = turn * self.q_c;
         self.yaw_mse = yaw.mse;
         self.heading_started = true;
+        self.mag_avg_n = 0;
     }
 
     /// Take `attitude` (heading MSE `yaw_mse_rad2`) as the orientation, keeping the bias; the
@@ -332,6 +437,10 @@ impl Attitude {
         self.q_c = q * self.q_g.inverse();
         self.heading_started = yaw_mse_rad2 < 0.1;
         self.yaw_mse = if self.heading_started { yaw_mse_rad2 } else { UNKNOWN_RAD2 };
+        // A first heading (before any sample: an alignment from one magnetometer sample) counts
+        // as one sample of the alignment's mean; a later one (after steps with odometry) stands.
+        let first = !self.tilt_started && self.heading_started;
+        (self.mag_avg_n, self.mag_avg_s, self.mag_avg_e2) = (u32::from(first), 0.0, self.yaw_mse);
         self.lp_restart = true;
     }
 
@@ -458,9 +567,26 @@ impl Attitude {
         }
     }
 
-    fn mag_update(&mut self, t_nanos: i64, b: &Vector3<f64>) -> MagUse {
+    /// The hard-iron offset taken (µT, body; zero until a fit passes).
+    pub fn hard_iron_ut(&self) -> Vector3<f64> {
+        self.hard_iron.offset_ut
+    }
+
+    fn mag_update(&mut self, t_nanos: i64, b_raw: &Vector3<f64>) -> MagUse {
         let dt_s = self.mag_t_nanos.map_or(0.0, |t| (t_nanos - t).max(0) as f64 * 1e-9);
         self.mag_t_nanos = Some(t_nanos);
+        if b_raw.iter().all(|x| x.is_finite()) {
+            let (q_c, refs) =
+                (self.q_c, (self.p.field_ut.or(Some(self.mag_norm_ref)), Some(self.mag_dip_ref)));
+            let learned = self.mag_learned >= MAG_LEARN || self.p.field_ut.is_some();
+            let earth = |m_i: &Vector3<f64>| {
+                let m = q_c.transform_vector(m_i);
+                let dip = atan2(m.z, sqrt(m.x * m.x + m.y * m.y));
+                learned && field_matches(m.norm(), dip, refs.0, refs.1)
+            };
+            self.hard_iron.update(&self.q_g, b_raw, dt_s, HARD_IRON_MAX_RESIDUAL * self.p.mag_rms_ut, earth);
+        }
+        let b = &(b_raw - self.hard_iron.offset_ut);
         let q = self.orientation();
         let m = q.transform_vector(b);
         let norm = m.norm();
@@ -479,8 +605,7 @@ impl Attitude {
             }
             self.mag_learned += 1;
         }
-        let bad_field = (norm - self.mag_norm_ref).abs() > MAG_NORM_TOL * self.mag_norm_ref
-            || (dip - self.mag_dip_ref).abs() > MAG_DIP_TOL_RAD;
+        let bad_field = !field_matches(norm, dip, Some(self.mag_norm_ref), Some(self.mag_dip_ref));
         let err = wrap_angle(atan2(m.y, m.x) - self.p.declination_rad);
         let (sc_roll, sc_pitch) = tilt_sc(&q);
         let tilt = self.tilt_mse();
@@ -488,49 +613,81 @@ impl Attitude {
         if !r.is_finite() {
             return MagUse::Disturbed;
         }
-        if !self.heading_started {
-            // Align to the first field that passes the configured references.
+        let long = self.mag_rejected_s >= self.p.mag_max_rejection_s;
+        if !self.heading_started || long {
+            // Align to the first field that passes the configured references, or to a field
+            // that stayed different for long (then the new reference): this sample first, then
+            // the mean of the samples over the next τ_mag.
             let known = self.p.field_ut.is_some() || self.p.inclination_rad.is_some();
-            if known && bad_field && self.mag_rejected_s < self.p.mag_max_rejection_s {
+            if !long && known && bad_field {
                 self.mag_rejected_s += dt_s;
                 return MagUse::Disturbed;
             }
+            if long {
+                self.mag_norm_ref = norm;
+                self.mag_dip_ref = dip;
+            }
             self.mag_rejected_s = 0.0;
             self.set_heading(Estimate::new(wrap_angle(yaw_of(&q) - err), r));
+            (self.mag_avg_n, self.mag_avg_s, self.mag_avg_e2) = (1, 0.0, r);
             return MagUse::Fused;
         }
+        if self.mag_avg_n > 0 {
+            return self.mag_average(dt_s, err, r, bad_field);
+        }
         let bad_heading = err.abs() > MAG_GYRO_TOL_RAD && sq(err) > 9.0 * (self.yaw_mse + r);
-        let long = self.mag_rejected_s >= self.p.mag_max_rejection_s;
-        if (bad_field || bad_heading) && !long {
+        if bad_field || bad_heading {
             self.mag_rejected_s += dt_s;
             return MagUse::Disturbed;
         }
-        let k_tau = dt_s / (self.p.tau_mag_s + dt_s);
-        let k = if long {
-            // A lasting new field: take it as the reference and converge on it at once.
-            self.mag_norm_ref = norm;
-            self.mag_dip_ref = dip;
-            1.0
-        } else {
-            let km = dt_s / (TAU_MAG_REF_S + dt_s);
-            self.mag_norm_ref += (norm - self.mag_norm_ref) * km;
-            self.mag_dip_ref += (dip - self.mag_dip_ref) * km;
-            k_tau
-        };
+        let k = dt_s / (self.p.tau_mag_s + dt_s);
+        let km = dt_s / (TAU_MAG_REF_S + dt_s);
+        self.mag_norm_ref += (norm - self.mag_norm_ref) * km;
+        self.mag_dip_ref += (dip - self.mag_dip_ref) * km;
         self.mag_rejected_s = 0.0;
         self.mag_slow += (err - self.mag_slow) * (dt_s / (TAU_REST_S + dt_s));
-        self.mag_slow2 += (sq(self.mag_slow) - self.mag_slow2) * k_tau;
+        self.mag_slow2 += (sq(self.mag_slow) - self.mag_slow2) * k;
         // Disagreement beyond what the two MSEs explain counts as measurement error.
         let r_eff = r + (sq(err) - (self.yaw_mse + r)).max(0.0);
         self.yaw_mse = sq(1.0 - k) * self.yaw_mse + k * k * r_eff;
         let turn = -k * err;
         self.q_c = about_z(turn) * self.q_c;
         self.q_c.renormalize_fast();
-        if k <= k_tau {
-            self.bias_from_correction(&Vector3::new(0.0, 0.0, turn));
+        self.bias_from_correction(&Vector3::new(0.0, 0.0, turn));
+        MagUse::Fused
+    }
+
+    /// One sample of an alignment: the heading becomes the mean of the samples' headings so far
+    /// (each carried to the present by the gyro), gain `1/n`, without the test against the gyro
+    /// (whose heading is what is being found). Its MSE is the mean square of the disagreements,
+    /// not that over `n`: samples from nearby places in a field that is not uniform err alike.
+    /// After τ_mag the fixed-gain filter of the same memory takes over.
+    fn mag_average(&mut self, dt_s: f64, err: f64, r: f64, bad_field: bool) -> MagUse {
+        if bad_field {
+            self.mag_rejected_s += dt_s;
+            return MagUse::Disturbed;
+        }
+        self.mag_rejected_s = 0.0;
+        self.mag_avg_n += 1;
+        let k = 1.0 / f64::from(self.mag_avg_n);
+        self.mag_avg_e2 += (sq(err) - self.mag_avg_e2) * k;
+        self.yaw_mse = self.mag_avg_e2.max(r);
+        self.q_c = about_z(-k * err) * self.q_c;
+        self.q_c.renormalize_fast();
+        self.mag_avg_s += dt_s;
+        if self.mag_avg_s >= self.p.tau_mag_s {
+            self.mag_avg_n = 0;
         }
         MagUse::Fused
     }
+}
+
+/// Whether a field of magnitude `norm_ut` (µT) and dip `dip_rad` is that of the references,
+/// where given: its magnitude within 10 % and its dip within 10°. The stage's disturbance test
+/// by magnitude and dip; `fuse` applies it to the first sample before it aligns the heading.
+pub fn field_matches(norm_ut: f64, dip_rad: f64, ref_norm_ut: Option<f64>, ref_dip_rad: Option<f64>) -> bool {
+    ref_norm_ut.is_none_or(|r| (norm_ut - r).abs() <= MAG_NORM_TOL * r)
+        && ref_dip_rad.is_none_or(|r| (dip_rad - r).abs() <= MAG_DIP_TOL_RAD)
 }
 
 // Quaternion helpers on the crate's `libm` wrappers: nalgebra's own would take the platform's
@@ -877,5 +1034,118 @@ mod tests {
             true,
         );
         assert!(worst < deg(0.5), "{:.3}°", worst.to_degrees());
+    }
+
+    /// Tumbling: every body axis turns through large angles (heading ±70°, pitch ±34°, roll ±46°).
+    fn tumbling(t: f64) -> (UnitQuaternion<f64>, Vector3<f64>) {
+        let q = UnitQuaternion::from_euler_angles(
+            0.8 * (0.5 * t).sin(),
+            0.6 * (0.37 * t).sin(),
+            1.2 * (0.23 * t).sin(),
+        );
+        (q, Vector3::zeros())
+    }
+
+    /// A stage that knows the Earth field of [`run`] (49 µT, dip 65°) from the first sample.
+    fn known_field_stage() -> Attitude {
+        Attitude::new(AttitudeParams {
+            mag_rms_ut: 2.0,
+            field_ut: Some(49.0),
+            inclination_rad: Some(deg(65.0)),
+            ..AttitudeParams::default()
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn a_magnet_fixed_to_the_body_is_learned_as_hard_iron() {
+        // An offset of (10, −5, 30) µT in the body frame from the first sample: the field's
+        // magnitude and dip are wrong from the start, its heading by up to 60°.
+        let o = Vector3::new(10.0, -5.0, 30.0);
+        let earth = earth_field_ned_ut(49.0, deg(65.0));
+        let mut s = known_field_stage();
+        let (mut worst_raw, mut late) = (0.0f64, 0.0f64);
+        for k in 0..=12_000i64 {
+            let t = k as f64 * DT;
+            let (q, _) = tumbling(t);
+            let (q_prev, _) = tumbling(t - DT);
+            let rate = (q_prev.inverse() * q).scaled_axis() / DT;
+            let f = q.inverse_transform_vector(&Vector3::new(0.0, 0.0, -G));
+            let b = q.inverse_transform_vector(&earth) + o;
+            let dt = if k == 0 { 0.0 } else { DT };
+            s.update(k * 10_000_000, dt, Some(&rate), Some(&f), Some(&b));
+            // What the raw field says of the heading: the control that the test can fail.
+            let m = q.transform_vector(&b);
+            worst_raw = worst_raw.max(m.y.atan2(m.x).abs());
+            if t > 90.0 {
+                late = late.max(err(&s.orientation(), &q));
+            }
+        }
+        let e = s.hard_iron_ut() - o;
+        assert!(e.norm() < 0.5, "offset error {e:?} µT");
+        assert!(late < deg(0.5), "error after 90 s {:.3}°", late.to_degrees());
+        assert!(worst_raw > deg(20.0), "the raw field errs by {:.1}° only", worst_raw.to_degrees());
+    }
+
+    #[test]
+    fn a_field_that_varies_in_space_is_not_taken_for_hard_iron() {
+        // A magnet on the table: its field (up to 20 µT) depends on where the body is, not on its
+        // attitude. No offset may be fitted to it, and none is needed once it is gone.
+        let mut s = known_field_stage();
+        let near = |t: f64| {
+            let d = 20.0 * (0.3 * t).sin().max(0.0);
+            Vector3::new(d * (0.7 * t).cos(), d * (0.7 * t).sin(), 0.5 * d)
+        };
+        let mut worst = 0.0f64;
+        run(
+            &mut s,
+            tumbling,
+            (0, 12_000),
+            none,
+            none,
+            near,
+            |_, s, _, _| worst = worst.max(s.hard_iron_ut().norm()),
+            true,
+        );
+        assert!(worst < 1e-12, "an offset of {worst:.2} µT was taken");
+    }
+
+    #[test]
+    fn the_heading_is_the_mean_of_the_first_samples_not_the_first_alone() {
+        // The first sample carries +8 µT towards east (its heading 21° off, magnitude and dip
+        // within the tests); the rest are exact. Aligned to that sample alone, the gyro test would
+        // then refuse the true field (21° > 10° and > 3σ) for a whole minute.
+        let first = |t: f64| if t < 0.5 * DT { Vector3::new(0.0, 8.0, 0.0) } else { Vector3::zeros() };
+        let mut s = stage();
+        let (mut at_2s, mut refused) = (f64::NAN, 0usize);
+        run(
+            &mut s,
+            rocking,
+            (0, 1000),
+            none,
+            none,
+            first,
+            |t, s, q, used| {
+                refused += usize::from(used == MagUse::Disturbed);
+                if (t - 2.0).abs() < 0.5 * DT {
+                    at_2s = err(&s.orientation(), q);
+                }
+            },
+            true,
+        );
+        assert!(at_2s < deg(0.5), "error after 2 s {:.3}°", at_2s.to_degrees());
+        assert_eq!(refused, 0);
+        let mut late = 0.0f64;
+        run(
+            &mut s,
+            rocking,
+            (1001, 3000),
+            none,
+            none,
+            none,
+            |_, s, q, _| late = late.max(err(&s.orientation(), q)),
+            false,
+        );
+        assert!(late < deg(0.1), "{:.3}°", late.to_degrees());
     }
 }

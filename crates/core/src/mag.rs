@@ -3,7 +3,7 @@
 use nalgebra::Vector3;
 
 use crate::fusion::{Estimate, wrap_angle};
-use crate::math::{atan2, sin_cos};
+use crate::math::{atan2, sin_cos, sqrt};
 
 /// Below this squared horizontal field (µT²) the heading is not observable (infinite MSE).
 const MIN_H2: f64 = 1e-12;
@@ -52,6 +52,14 @@ pub fn heading_sc(
 /// pairs, Eqs. (46)–(47).
 fn horizontal(b: &Vector3<f64>, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> (f64, f64) {
     (b.x * cb + b.y * sa * sb + b.z * ca * sb, b.y * ca - b.z * sa)
+}
+
+/// The field's dip (rad, positive down) for roll and pitch given as `(sin, cos)` pairs: the
+/// angle of the tilt-compensated field below the horizontal.
+pub fn dip_sc(b: &Vector3<f64>, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> f64 {
+    let (bx, by) = horizontal(b, (sa, ca), (sb, cb));
+    let down = -b.x * sb + (b.y * sa + b.z * ca) * cb;
+    atan2(down, sqrt(bx * bx + by * by))
 }
 
 /// The MSE of [`heading_sc`]'s heading alone, Eqs. (46)–(50) (rad²).

@@ -477,8 +477,11 @@ impl Estimator for MseFusion {
         self.pose
     }
 
+    /// The paper's method as printed fuses every sample; the attitude stage, once it runs (no
+    /// odometry), tests every sample itself after removing a hard-iron offset
+    /// ([`crate::attitude`]), so it needs the samples that look disturbed before that.
     fn screens_magnetometer(&self) -> bool {
-        self.p.variant != Variant::Paper
+        self.p.variant != Variant::Paper && (self.stage_stale || !self.p.attitude_stage)
     }
 }
 

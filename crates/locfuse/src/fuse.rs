@@ -406,6 +406,10 @@ pub fn fuse(
 /// `[initial] align_from_sensors`: roll and pitch from the first accelerometer sample, the
 /// heading from the first magnetometer sample after it (tilt-compensated with that roll and
 /// pitch, plus the declination). Reads the log's first rows again; the main pass is untouched.
+/// A first field whose magnitude or dip is not that of `[magnetometer] field_ut` and
+/// `inclination_rad` (a magnet, steel: disturbed from the first sample) still gives the best
+/// guess there is, but not a known heading: `yaw_rms_rad` becomes that of a uniform heading
+/// (π/√3), and the estimator aligns to the first undisturbed samples.
 fn align_initial_attitude(
     dir: &Path,
     robot: Option<&Path>,
@@ -424,7 +428,17 @@ fn align_initial_attitude(
                 if let Some((r, p)) = tilt {
                     let e = |v| locfuse_core::Estimate::new(v, 0.0);
                     let decl = cfg.magnetometer.map_or(0.0, |m| m.declination_rad);
-                    yaw = Some(locfuse_core::mag::heading(&field_ut, e(r), e(p), 1.0, decl).value);
+                    let (sc_r, sc_p) = (locfuse_core::math::sin_cos(r), locfuse_core::math::sin_cos(p));
+                    let dip = locfuse_core::mag::dip_sc(&field_ut, sc_r, sc_p);
+                    let earth = cfg.magnetometer.is_none_or(|m| {
+                        locfuse_core::attitude::field_matches(
+                            field_ut.norm(),
+                            dip,
+                            m.field_ut,
+                            Some(m.inclination_rad),
+                        )
+                    });
+                    yaw = Some((locfuse_core::mag::heading(&field_ut, e(r), e(p), 1.0, decl).value, earth));
                 }
             }
             _ => {}
@@ -437,8 +451,11 @@ fn align_initial_attitude(
         cfg.initial.roll_rad = r;
         cfg.initial.pitch_rad = p;
     }
-    if let Some(y) = yaw {
+    if let Some((y, earth)) = yaw {
         cfg.initial.yaw_rad = y;
+        if !earth {
+            cfg.initial.yaw_rms_rad = core::f64::consts::PI / 3f64.sqrt();
+        }
     }
     Ok(())
 }

@@ -32,6 +32,10 @@ impl Method {
 
 /// Either estimator behind one type, so a [`locfuse_core::Stream`] can run both.
 #[derive(Clone, Debug)]
+#[expect(
+    clippy::large_enum_variant,
+    reason = "one per run, stepped in place; a box would add an indirection to every step"
+)]
 pub enum AnyEstimator {
     /// The paper's method.
     Mse(MseFusion),
