@@ -3,7 +3,7 @@
 
     python3 -m venv /tmp/vqfenv && /tmp/vqfenv/bin/pip install vqf==2.1.2
     /tmp/vqfenv/bin/python scripts/vqf-compare.py [DIR] [--method mse] [--robot data/broad/robot.toml]
-        [--short-rest]
+        [--short-rest] [--vqf PARAM=VALUE ...]
 
 DIR defaults to LOCFUSE_BROAD_DIR, else data/broad. VQF (D. Laidig, T. Seel, Information Fusion
 91, 2023; PyPI `vqf`, a development tool here, never a dependency of the crates) runs online
@@ -13,7 +13,9 @@ into FRD -> NED Z-Y-X angles and written as an estimate file, so that both estim
 by the same `locfuse eval` (the BROAD metric: RMSE of the total, heading and inclination errors
 over the movement phase, in degrees); for locfuse also the share of truth samples whose heading
 error lies within three of its reported standard deviations. With --short-rest, both run on each trial cut to start 2 s
-before its movement phase (the truth's first stamp) instead of after a rest of 30-45 s.
+before its movement phase (the truth's first stamp) instead of after a rest of 30-45 s. --vqf
+sets one of VQF's parameters (e.g. restBiasEstEnabled=False), for experiments only: the targets
+are against VQF's defaults.
 
 Data: D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD - A Benchmark for Robust Inertial
 Orientation Estimation", Data 6(7):72, 2021, doi:10.3390/data6070072 (CC BY 4.0).
@@ -48,7 +50,7 @@ def read_csv(d: Path, name: str) -> np.ndarray:
         return np.loadtxt(f, delimiter=",", skiprows=1, ndmin=2)
 
 
-def vqf_estimate(d: Path, out: Path) -> None:
+def vqf_estimate(d: Path, out: Path, params: dict | None = None) -> None:
     imu = read_csv(d, "imu.csv")
     mag = read_csv(d, "magnetometer.csv")
     if len(imu) != len(mag) or not np.allclose(imu[:, 0], mag[:, 0]):
@@ -59,7 +61,7 @@ def vqf_estimate(d: Path, out: Path) -> None:
     gyr = np.ascontiguousarray(imu[:, 1:4] * flip)
     acc = np.ascontiguousarray(imu[:, 4:7] * flip)
     mg = np.ascontiguousarray(mag[:, 1:4] * flip)
-    q = VQF(ts).updateBatch(gyr, acc, mg)["quat9D"]  # w, x, y, z: sensor -> ENU
+    q = VQF(ts, **(params or {})).updateBatch(gyr, acc, mg)["quat9D"]  # w, x, y, z: sensor -> ENU
     w, x, y, z = q.T
     # Rotation matrix sensor -> ENU, then NED <- ENU (swap x, y; negate z) and sensor <- FRD.
     r = np.empty((len(t), 3, 3))
@@ -129,7 +131,13 @@ def main() -> None:
     ap.add_argument("--method", default="mse")
     ap.add_argument("--robot", default=str(ROOT / "data/broad/robot.toml"))
     ap.add_argument("--short-rest", action="store_true", help="cut each trial to 2 s of rest")
+    ap.add_argument("--vqf", action="append", default=[], metavar="PARAM=VALUE",
+                    help="a VQF parameter other than its default (experiments only)")
     a = ap.parse_args()
+    params = {}
+    for kv in a.vqf:
+        k, _, v = kv.partition("=")
+        params[k] = {"True": True, "False": False}[v] if v in ("True", "False") else float(v)
     subprocess.run(["cargo", "build", "--release", "--quiet", "--locked", "-p", "locfuse"], cwd=ROOT, check=True)
     bin_ = ROOT / "target/release/locfuse"
     rows = []
@@ -140,7 +148,7 @@ def main() -> None:
                 continue
             if a.short_rest:
                 d = cut_trial(d, Path(tmp) / d.name)
-            vqf_estimate(d, est)
+            vqf_estimate(d, est, params)
             v = score(bin_, d, est)
             subprocess.run([bin_, "fuse", d, "--robot", a.robot, "--method", a.method, "--out", est],
                            check=True, capture_output=True)
