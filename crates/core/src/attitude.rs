@@ -148,6 +148,8 @@ const BIAS_REF_RAD_PER_S: f64 = 0.1 * PI / 180.0;
 /// Memory of the hard-iron fit (s): long enough to span several orientations, short enough
 /// that the gyro's frame does not drift within it and that a magnet that is moved is relearned.
 const TAU_HARD_IRON_S: f64 = 20.0;
+/// The fit takes a sample at most this often (s): its memory needs orientations, not rate.
+const HARD_IRON_SAMPLE_S: f64 = 0.05;
 /// The fit is solved at this interval (s).
 const HARD_IRON_SOLVE_S: f64 = 0.5;
 /// Least spread of the orientations within the memory for an offset to be taken: a lower bound
@@ -177,13 +179,15 @@ struct HardIron {
     s_c: Vector3<f64>,
     s_b: Vector3<f64>,
     s_bb: f64,
+    since_sample_s: f64,
     since_solve_s: f64,
     offset_ut: Vector3<f64>,
 }
 
 impl HardIron {
-    /// Add sample `b` (body, µT) seen at gyro attitude `q_g` after `dt_s`; every
-    /// [`HARD_IRON_SOLVE_S`] solve and take a fit that passes `earth(m_I)`.
+    /// Add sample `b` (body, µT) seen at gyro attitude `q_g` after `dt_s` (one every
+    /// [`HARD_IRON_SAMPLE_S`]); every [`HARD_IRON_SOLVE_S`] solve and take a fit that passes
+    /// `earth(m_I)`.
     fn update(
         &mut self,
         q_g: &UnitQuaternion<f64>,
@@ -192,14 +196,19 @@ impl HardIron {
         max_rms_ut: f64,
         earth: impl Fn(&Vector3<f64>) -> bool,
     ) {
-        let keep = 1.0 - dt_s / (TAU_HARD_IRON_S + dt_s);
+        self.since_sample_s += dt_s;
+        if self.w > 0.0 && self.since_sample_s < HARD_IRON_SAMPLE_S {
+            return;
+        }
+        let keep = 1.0 - self.since_sample_s / (TAU_HARD_IRON_S + self.since_sample_s);
+        self.since_solve_s += self.since_sample_s;
+        self.since_sample_s = 0.0;
         let r = q_g.to_rotation_matrix().into_inner();
         self.w = self.w * keep + 1.0;
         self.s_r = self.s_r * keep + r;
         self.s_c = self.s_c * keep + r * b;
         self.s_b = self.s_b * keep + b;
         self.s_bb = self.s_bb * keep + b.norm_squared();
-        self.since_solve_s += dt_s;
         if self.since_solve_s < HARD_IRON_SOLVE_S {
             return;
         }

@@ -503,8 +503,9 @@ impl MseFusion {
             && !input.odometry_in_set
             && input.wheels.is_none()
             && (input.accel_m_per_s2.is_some() || self.stage.started());
-        // The stage changes only in steps that use it: only then is it kept for a refused step.
-        let stage = use_stage.then_some(self.stage);
+        // The stage changes only in steps that use it: only then is it kept for a refused step
+        // (and copied: `then_some` would copy it in every step).
+        let stage = if use_stage { Some(self.stage) } else { None };
 
         // Step 1: odometry (17), (24) and gyro (32), (34), both from the last fused T.
         let mut mse_pos = prev.mse_position_m2;
