@@ -169,8 +169,8 @@ pub struct MseFusion {
 /// MSE `P_ψψ` of the pose, a small Kalman filter on `[ψ, b, s]` whose heading part is the
 /// method's own propagation and fusion, so that an absolute heading (magnetometer, landmark)
 /// also corrects `b` and `s` by their covariance with ψ, and a constant bias no longer makes
-/// the reported yaw MSE too small. All zero when `MseFusionParams::gyro_bias_rms_rad_per_s`,
-/// its walk and `gyro_scale_rms` are 0: the paper's model.
+/// the reported yaw MSE too small. All zero when `GyroParams::bias_rms_rad_per_s`,
+/// its walk and `scale_rms` are 0: the paper's model.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct GyroZ {
     /// `[b, s]`.
@@ -272,7 +272,7 @@ impl MseFusion {
     }
 
     /// The gyro's estimated body-z bias (rad/s) and relative scale error (-), learned beside the
-    /// heading when `MseFusionParams::gyro_bias_rms_rad_per_s` or `gyro_scale_rms` is above 0.
+    /// heading when `GyroParams::bias_rms_rad_per_s` or `scale_rms` is above 0.
     pub fn gyro_z_errors(&self) -> (f64, f64) {
         (self.gyro_z.x[0], self.gyro_z.x[1])
     }
