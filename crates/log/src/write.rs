@@ -167,12 +167,17 @@ impl AtomicFile {
                     use std::os::unix::fs::PermissionsExt;
                     builder.permissions(std::fs::Permissions::from_mode(0o644));
                 }
+                // The file is created and registered under the registry's lock: a signal between
+                // the two would otherwise find the file but not its name (the handler takes the
+                // same lock, so it waits for the registration and then removes the file).
+                let mut registry = live();
                 // tempfile's error names the temporary file; the user named the destination.
                 let tmp = builder.tempfile_in(&dir).map_err(|e| LogError::Path {
                     path: dest.to_path_buf(),
                     reason: format!("cannot create a file in {}: {}", dir.display(), e.kind()),
                 })?;
-                let reg = Registered::new(tmp.path());
+                let reg = Registered::new_locked(&mut registry, tmp.path());
+                drop(registry);
                 Sink::Temp(BufWriter::with_capacity(1 << 16, tmp), reg)
             }
         };
@@ -276,8 +281,9 @@ impl AtomicFile {
 struct Registered(PathBuf);
 
 impl Registered {
-    fn new(path: &Path) -> Self {
-        live().push(path.to_path_buf());
+    /// Register `path` in the registry `live` (locked by the caller).
+    fn new_locked(live: &mut Vec<PathBuf>, path: &Path) -> Self {
+        live.push(path.to_path_buf());
         Self(path.to_path_buf())
     }
 }
