@@ -3,8 +3,8 @@
 //!
 //! An [`Estimator`] (the paper's method, [`crate::mse_fusion::MseFusion`], or the EKF) advances by
 //! *steps*: one [`StepInput`] holds everything that happened over one interval `dt`
-//! ([`crate::estimator`]). A [`Stream`] turns a time-ordered sequence of stamped [`Measurement`]s from sensors running at
-//! different, jittery rates into such steps:
+//! ([`crate::estimator`]). A [`Stream`] turns a time-ordered sequence of stamped
+//! [`Measurement`]s from sensors running at different, jittery rates into such steps:
 //!
 //! - **Steps follow the IMU** (gyro and accelerometer) while it is alive: each IMU sample at `t`
 //!   is one step ending at `t`. The odometer's cumulative wheel distances are interpolated
