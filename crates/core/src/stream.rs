@@ -43,6 +43,7 @@ use nalgebra::Vector3;
 use crate::camera::{ImageDetection, PinholeCamera, Tilt};
 use crate::estimator::{Estimator, StepInput, StepOutput, WheelStep};
 use crate::landmark::{LandmarkError, LandmarkFix, Mark};
+use crate::math::sin_cos;
 use crate::measurement::{Measurement, SensorKind, SensorSet};
 use crate::odometry::OwnMotion;
 use crate::pose::PoseMse;
@@ -686,12 +687,7 @@ impl<E: Estimator> Stream<E> {
             self.mag_learn.0 / f64::from(self.mag_learn.1)
         };
         let a = self.estimator.pose().attitude;
-        // The field in a level frame: roll and pitch undone (R_y(β)·R_x(α)·b).
-        let (sr, cr) = (libm::sin(a.roll_rad), libm::cos(a.roll_rad));
-        let (sp, cp) = (libm::sin(a.pitch_rad), libm::cos(a.pitch_rad));
-        let (y1, z1) = (cr * b.y - sr * b.z, sr * b.y + cr * b.z);
-        let (x2, z2) = (cp * b.x + sp * z1, -sp * b.x + cp * z1);
-        let dip = libm::atan2(z2, libm::sqrt(x2 * x2 + y1 * y1));
+        let dip = crate::mag::dip_sc(b, sin_cos(a.roll_rad), sin_cos(a.pitch_rad));
         let bad_norm = (n - expected).abs() > tol * expected;
         let bad_dip = field.inclination_rad.is_some_and(|i| (dip - i).abs() > tol);
         (bad_norm || bad_dip).then_some(Rejection::MagDisturbed {
