@@ -7,7 +7,8 @@
 use nalgebra::Vector3;
 
 use crate::fusion::Estimate;
-use crate::math::{atan2, sqrt};
+use crate::math::{atan2, atan2_near, sqrt};
+use crate::pose::{Euler, SinCos};
 
 /// Below this squared norm (m²/s⁴) of the gravity estimate (|g'| < 1 mm/s², free fall or a dead
 /// sensor) the tilt is not observable: the estimates get an infinite MSE.
@@ -17,6 +18,26 @@ const MIN_G2: f64 = 1e-6;
 pub fn tilt_from_gravity(g: &Vector3<f64>) -> (f64, f64) {
     let roll = atan2(g.y, g.z); // Eq. (36)
     let pitch = atan2(-g.x, sqrt(g.y * g.y + g.z * g.z)); // Eq. (37)
+    (roll, pitch)
+}
+
+/// A roll and pitch near which the accelerometer's are expected, with their sines and cosines
+/// (the previous step's attitude): [`tilt_from_gravity_near`] reads the angles as small
+/// differences from them, at a fraction of the cost of `atan2`.
+#[derive(Clone, Copy, Debug)]
+pub struct TiltNear<'a> {
+    /// The angles (only roll and pitch are read).
+    pub angles: Euler,
+    /// Their sines and cosines.
+    pub sc: &'a SinCos,
+}
+
+/// [`tilt_from_gravity`] read near `near` ([`crate::math::atan2_near`]): the same angles to a
+/// few ulp; without `near`, [`tilt_from_gravity`] itself.
+pub fn tilt_from_gravity_near(g: &Vector3<f64>, near: Option<TiltNear<'_>>) -> (f64, f64) {
+    let Some(n) = near else { return tilt_from_gravity(g) };
+    let roll = atan2_near(g.y, g.z, n.angles.roll_rad, n.sc.roll); // Eq. (36)
+    let pitch = atan2_near(-g.x, sqrt(g.y * g.y + g.z * g.z), n.angles.pitch_rad, n.sc.pitch); // Eq. (37)
     (roll, pitch)
 }
 
@@ -41,6 +62,7 @@ pub fn tilt_ignoring_own_accel(
     a_rms_m_per_s2: f64,
     a_fwd_m_per_s2: f64,
     a_rad_m_per_s2: f64,
+    near: Option<TiltNear<'_>>,
 ) -> (Estimate, Estimate) {
     let g = -specific_force_m_per_s2; // Eq. (38)
     let n2 = a_rms_m_per_s2 * a_rms_m_per_s2;
@@ -49,12 +71,16 @@ pub fn tilt_ignoring_own_accel(
         a_rad_m_per_s2 * a_rad_m_per_s2 + n2, // Eq. (41)
         n2,                                   // Eq. (42)
     );
-    tilt_estimates(&g, &mse_g)
+    tilt_estimates(&g, &mse_g, near)
 }
 
 /// Roll and pitch of `g` (Eqs. (36)–(37)) with their MSEs from the per-axis MSE (43)–(44).
-fn tilt_estimates(g: &Vector3<f64>, mse_g: &Vector3<f64>) -> (Estimate, Estimate) {
-    let (roll, pitch) = tilt_from_gravity(g);
+fn tilt_estimates(
+    g: &Vector3<f64>,
+    mse_g: &Vector3<f64>,
+    near: Option<TiltNear<'_>>,
+) -> (Estimate, Estimate) {
+    let (roll, pitch) = tilt_from_gravity_near(g, near);
     let (mr, mp) = tilt_mse(g, mse_g);
     (Estimate::new(roll, mr), Estimate::new(pitch, mp))
 }
@@ -69,13 +95,14 @@ pub fn tilt_weighted_by_norm(
     a_rms_m_per_s2: f64,
     own_accel_bound_m_per_s2: f64,
     gravity_m_per_s2: f64,
+    near: Option<TiltNear<'_>>,
 ) -> (Estimate, Estimate) {
     let g = -specific_force_m_per_s2;
     let d = g.norm() - gravity_m_per_s2;
     let (n2, b2, d2) =
         (a_rms_m_per_s2 * a_rms_m_per_s2, own_accel_bound_m_per_s2 * own_accel_bound_m_per_s2, d * d);
     let mse_g = Vector3::new(n2 + b2 + d2, n2 + b2 + d2, n2 + d2);
-    tilt_estimates(&g, &mse_g)
+    tilt_estimates(&g, &mse_g, near)
 }
 
 /// Roll and pitch with the own acceleration `[a_fwd, a_rad, 0]` from odometry removed,
@@ -84,9 +111,10 @@ pub fn tilt_with_own_accel(
     specific_force_m_per_s2: &Vector3<f64>,
     own_accel_body_m_per_s2: &Vector3<f64>,
     a_rms_m_per_s2: f64,
+    near: Option<TiltNear<'_>>,
 ) -> (Estimate, Estimate) {
     let g = -(specific_force_m_per_s2 - own_accel_body_m_per_s2); // Eq. (64)
-    let (roll, pitch) = tilt_from_gravity(&g);
+    let (roll, pitch) = tilt_from_gravity_near(&g, near);
     let r2 = g.y * g.y + g.z * g.z;
     let n2 = r2 + g.x * g.x;
     let a2 = a_rms_m_per_s2 * a_rms_m_per_s2;
@@ -98,7 +126,7 @@ pub fn tilt_with_own_accel(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pose::{Euler, rotation_from_euler};
+    use crate::pose::rotation_from_euler;
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
@@ -111,18 +139,35 @@ mod tests {
 
     #[test]
     fn level_static_imu_gives_zero_tilt() {
-        let (r, p) = tilt_ignoring_own_accel(&Vector3::new(0.0, 0.0, -G), 0.11, 0.0, 0.0);
+        let (r, p) = tilt_ignoring_own_accel(&Vector3::new(0.0, 0.0, -G), 0.11, 0.0, 0.0, None);
         assert_eq!((r.value, p.value), (0.0, 0.0));
         // Eq. (65)–(66) at rest: MSE = a_rms²/g².
-        let (r, p) = tilt_with_own_accel(&Vector3::new(0.0, 0.0, -G), &Vector3::zeros(), 0.11);
+        let (r, p) = tilt_with_own_accel(&Vector3::new(0.0, 0.0, -G), &Vector3::zeros(), 0.11, None);
         assert!((r.mse - (0.11f64 / G).powi(2)).abs() < 1e-15 && (p.mse - r.mse).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_tilt_read_near_a_reference_is_the_tilt() {
+        for (e, d) in [
+            (Euler::new(0.3, -0.2, 1.0), 0.01),
+            (Euler::new(-2.9, 0.7, 0.0), -0.05),
+            (Euler::new(0.1, 0.1, 0.0), 1.5),
+        ] {
+            let g = -at_rest(e);
+            let near = Euler::new(e.roll_rad + d, e.pitch_rad - d, 0.0);
+            let sc = SinCos::of(near);
+            let (r, p) = tilt_from_gravity_near(&g, Some(TiltNear { angles: near, sc: &sc }));
+            let (r0, p0) = tilt_from_gravity(&g);
+            assert!((r - r0).abs() < 1e-14 && (p - p0).abs() < 1e-14, "{e:?} {d}: {r} {p} vs {r0} {p0}");
+            assert!((r - e.roll_rad).abs() < 1e-12 && (p - e.pitch_rad).abs() < 1e-12);
+        }
     }
 
     #[test]
     fn known_tilt_is_recovered() {
         for (roll, pitch) in [(0.3, -0.2), (-0.5, 0.52), (0.0, 0.2), (1.0, -1.2)] {
             let e = Euler::new(roll, pitch, 2.0);
-            let (r, p) = tilt_with_own_accel(&at_rest(e), &Vector3::zeros(), 0.11);
+            let (r, p) = tilt_with_own_accel(&at_rest(e), &Vector3::zeros(), 0.11, None);
             assert!((r.value - roll).abs() < 1e-12 && (p.value - pitch).abs() < 1e-12);
         }
     }
@@ -132,30 +177,30 @@ mod tests {
         let e = Euler::new(0.1, -0.3, 0.0);
         let own = Vector3::new(0.4, -0.7, 0.0);
         let a = at_rest(e) + own;
-        let (r, p) = tilt_with_own_accel(&a, &own, 0.11);
+        let (r, p) = tilt_with_own_accel(&a, &own, 0.11, None);
         assert!((r.value - 0.1).abs() < 1e-12 && (p.value + 0.3).abs() < 1e-12);
-        let (r0, _) = tilt_ignoring_own_accel(&a, 0.11, 0.0, 0.0);
+        let (r0, _) = tilt_ignoring_own_accel(&a, 0.11, 0.0, 0.0, None);
         assert!((r0.value - 0.1).abs() > 0.05, "own acceleration must bias the naive tilt");
     }
 
     #[test]
     fn norm_weighting_distrusts_a_shock_and_matches_eqs_40_42_at_rest() {
         let a = at_rest(Euler::new(0.2, -0.1, 0.0));
-        let (r0, p0) = tilt_ignoring_own_accel(&a, 0.11, 0.5, 0.5);
-        let (r1, p1) = tilt_weighted_by_norm(&a, 0.11, 0.5, G);
+        let (r0, p0) = tilt_ignoring_own_accel(&a, 0.11, 0.5, 0.5, None);
+        let (r1, p1) = tilt_weighted_by_norm(&a, 0.11, 0.5, G, None);
         // At rest (|a| = g) the z-axis MSE differs only by the bound: close to (40)–(42).
         assert!((r1.value - r0.value).abs() < 1e-12 && (p1.mse / p0.mse - 1.0).abs() < 0.05);
         let shock = a * 3.0;
-        let (r2, p2) = tilt_weighted_by_norm(&shock, 0.11, 0.5, G);
+        let (r2, p2) = tilt_weighted_by_norm(&shock, 0.11, 0.5, G, None);
         assert!(r2.mse > 50.0 * r1.mse && p2.mse > 50.0 * p1.mse, "{r2:?} {p2:?}");
     }
 
     #[test]
     fn zero_reading_is_uninformative_not_nan() {
-        let (r, p) = tilt_with_own_accel(&Vector3::zeros(), &Vector3::zeros(), 0.11);
+        let (r, p) = tilt_with_own_accel(&Vector3::zeros(), &Vector3::zeros(), 0.11, None);
         assert!(r.mse.is_infinite() && p.mse.is_infinite());
         assert!(r.value.is_finite() && p.value.is_finite());
-        let (r, p) = tilt_ignoring_own_accel(&Vector3::zeros(), 0.11, 0.0, 0.0);
+        let (r, p) = tilt_ignoring_own_accel(&Vector3::zeros(), 0.11, 0.0, 0.0, None);
         assert!(r.mse.is_infinite() && p.mse.is_infinite());
     }
 

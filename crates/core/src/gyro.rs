@@ -3,7 +3,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::math::{sin_cos, sqrt};
-use crate::pose::{Mat4, mse_of_product};
+use crate::pose::{AngleEntries, Mat4, mse_of_product};
 
 /// `T_gyro` of Eq. (33): the first-order rotation by the body rates `ω'` (rad/s) over `dt_secs`.
 #[rustfmt::skip]
@@ -28,6 +28,21 @@ pub fn m_gyro(rms_rad_per_s: f64, dt_secs: f64) -> Mat4 {
         q,   q,   0.0, 0.0,
         0.0, 0.0, 0.0, 0.0,
     )
+}
+
+/// The five entries of the step's term `T∘2·M_gyro` of Eq. (34) that Eqs. (9)–(11) read
+/// ([`AngleEntries`]), from the structure of `M_gyro`: `q = (σΔt)²` off the diagonal of its
+/// rotation block, zero elsewhere. Equal to `AngleEntries::of_product(t2, &m_gyro(..))` at a
+/// fraction of its cost.
+pub fn increment_angle_entries(t2: &Mat4, rms_rad_per_s: f64, dt_secs: f64) -> AngleEntries {
+    let q = rms_rad_per_s * rms_rad_per_s * dt_secs * dt_secs;
+    AngleEntries([
+        q * (t2[(0, 1)] + t2[(0, 2)]),
+        q * (t2[(1, 1)] + t2[(1, 2)]),
+        q * (t2[(2, 1)] + t2[(2, 2)]),
+        q * (t2[(2, 0)] + t2[(2, 2)]),
+        q * (t2[(2, 0)] + t2[(2, 1)]),
+    ])
 }
 
 /// Propagate a pose and its MSE by one gyro step, Eqs. (32) and (34):
@@ -78,11 +93,20 @@ pub fn apply_exact(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat
         let (s, c) = sin_cos(th);
         (s / th, (1.0 - c) / th2)
     };
-    let k = Matrix3::new(0.0, -w.z, w.y, w.z, 0.0, -w.x, -w.y, w.x, 0.0);
-    let step = Matrix3::identity() + k * a + k * k * b;
+    // I + a·K + b·K² with K² = w·wᵀ − θ²·I, entry by entry; then T's columns combined by it.
+    let (d, bx, by, bz) = (1.0 - b * th2, b * w.x, b * w.y, b * w.z);
+    let (ax, ay, az) = (a * w.x, a * w.y, a * w.z);
+    // Column j of the step: [s0j, s1j, s2j].
+    let step = [
+        [d + bx * w.x, bx * w.y + az, bx * w.z - ay],
+        [bx * w.y - az, d + by * w.y, by * w.z + ax],
+        [bx * w.z + ay, by * w.z - ax, d + bz * w.z],
+    ];
+    let (c0, c1, c2) = (t.column(0).into_owned(), t.column(1).into_owned(), t.column(2).into_owned());
     let mut out = *t;
-    let r = t.fixed_view::<3, 3>(0, 0) * step;
-    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    for (j, s) in step.iter().enumerate() {
+        out.set_column(j, &(c0 * s[0] + c1 * s[1] + c2 * s[2]));
+    }
     out
 }
 
@@ -146,6 +170,20 @@ mod tests {
         // A yaw rate of 2.005 rad/s over a 1 s gap, level: 2.005 rad of heading.
         let t = apply_exact(&Mat4::identity(), &Vector3::new(0.0, 0.0, 2.005), 1.0);
         assert!((euler_of(&t).yaw_rad - 2.005).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_increments_entries_are_those_of_the_whole_product() {
+        let t = spatial_from_euler(Euler::new(0.3, -0.5, 2.0), Vector3::new(1.0, 2.0, 3.0));
+        let t2 = t.component_mul(&t);
+        let (fast, full) = (
+            increment_angle_entries(&t2, 0.012, 0.005),
+            AngleEntries::of_product(&t2, &m_gyro(0.012, 0.005)),
+        );
+        for (a, b) in fast.0.iter().zip(full.0) {
+            assert!((a - b).abs() <= 1e-15 * b.abs(), "{fast:?} vs {full:?}");
+        }
+        assert!(full.0.iter().all(|v| *v > 0.0));
     }
 
     #[test]

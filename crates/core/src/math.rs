@@ -59,3 +59,120 @@ pub fn abs(x: f64) -> f64 {
 pub fn sq(x: f64) -> f64 {
     x * x
 }
+
+/// Beyond this `|u|` (the tangent of the difference from the reference in [`atan2_near`], or the
+/// difference itself in [`sin_cos_near`]) the short series give way to `libm`.
+const NEAR_BOUND: f64 = 1.0 / 16.0;
+
+/// `atan(u)` for `|u| ≤ 1/16` by its Taylor series to `u¹³`: the first omitted term,
+/// `u¹⁵/15`, is below `1e-18·|u|`, far under half an ulp.
+#[inline]
+fn atan_small(u: f64) -> f64 {
+    let v = u * u;
+    u * (1.0
+        + v * (-1.0 / 3.0
+            + v * (1.0 / 5.0 + v * (-1.0 / 7.0 + v * (1.0 / 9.0 + v * (-1.0 / 11.0 + v * (1.0 / 13.0)))))))
+}
+
+/// `(sin d, cos d)` for `|d| ≤ 1/16` by their Taylor series to `d⁹` and `d⁸`: the first omitted
+/// terms, `d¹¹/11!` and `d¹⁰/10!`, are below `2e-21` and `3e-19`.
+#[inline]
+fn sin_cos_small(d: f64) -> (f64, f64) {
+    let v = d * d;
+    let s = d * (1.0 - v / 6.0 * (1.0 - v / 20.0 * (1.0 - v / 42.0 * (1.0 - v / 72.0))));
+    let c = 1.0 - v / 2.0 * (1.0 - v / 12.0 * (1.0 - v / 30.0 * (1.0 - v / 56.0)));
+    (s, c)
+}
+
+/// `atan2(y, x)` for a direction near the angle `r` (rad) whose sine and cosine are `sc`:
+/// `r + atan(u)`, `u = tan(θ − r)` from `(y, x)` turned back by `r`, wrapped to `[−π, π]`. The
+/// angles of a step differ from the previous step's by little, and this costs a fifth of
+/// `libm`'s `atan2`; where `|u| > 1/16` (or `x`, `y` are not finite, or `(y, x)` points away
+/// from `r`) it is `libm`'s. Agrees with [`atan2`] to a few ulp of `π` when `sc` is the sine and
+/// cosine of `r` to an ulp.
+#[inline]
+pub fn atan2_near(y: f64, x: f64, r: f64, sc: (f64, f64)) -> f64 {
+    let (s, c) = sc;
+    let num = y * c - x * s; // ρ·sin(θ − r)
+    let den = x * c + y * s; // ρ·cos(θ − r)
+    if den > 0.0 && abs(num) <= NEAR_BOUND * den {
+        let a = r + atan_small(num / den);
+        if a > PI {
+            a - TAU
+        } else if a < -PI {
+            a + TAU
+        } else {
+            a
+        }
+    } else {
+        atan2(y, x)
+    }
+}
+
+/// `(sin x, cos x)` from those of a nearby angle `r`, `sc`, by the sum formulas with the series
+/// of `x − r` where `|x − r| ≤ 1/16`; `libm`'s otherwise. Each use adds about an ulp of error to
+/// what `sc` had, so a caller that chains it refreshes from [`sin_cos`] now and then.
+#[inline]
+pub fn sin_cos_near(x: f64, r: f64, sc: (f64, f64)) -> (f64, f64) {
+    let d = x - r;
+    if abs(d) <= NEAR_BOUND {
+        let (s, c) = sc;
+        let (sd, cd) = sin_cos_small(d);
+        (s * cd + c * sd, c * cd - s * sd)
+    } else {
+        sin_cos(x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Error in units of the spacing of doubles at π (4.4e-16).
+    fn ulps_of_pi(a: f64, b: f64) -> f64 {
+        let d = abs(a - b);
+        // ±π are the same direction.
+        abs(d.min(TAU - d)) / (PI * f64::EPSILON)
+    }
+
+    proptest! {
+        #[test]
+        fn atan2_near_agrees_with_libm(theta in -PI..PI, d in -0.2_f64..0.2, rho in 1e-3_f64..1e3) {
+            let r = crate::fusion::wrap_angle(theta - d);
+            let (y, x) = (rho * sin(theta), rho * cos(theta));
+            let e = ulps_of_pi(atan2_near(y, x, r, sin_cos(r)), atan2(y, x));
+            prop_assert!(e <= 2.0, "θ = {theta}, r = {r}: {e} ulp");
+        }
+
+        #[test]
+        fn sin_cos_near_agrees_with_libm(x in -PI..PI, d in -0.1_f64..0.1) {
+            let r = x - d;
+            let (s, c) = sin_cos_near(x, r, sin_cos(r));
+            let (s0, c0) = sin_cos(x);
+            prop_assert!(abs(s - s0) <= 2.0 * f64::EPSILON && abs(c - c0) <= 2.0 * f64::EPSILON,
+                "x = {x}, r = {r}: {} {}", s - s0, c - c0);
+        }
+    }
+
+    #[test]
+    #[expect(clippy::float_cmp, reason = "the fallback is libm's value, bit for bit")]
+    fn the_series_hold_at_their_bound_and_the_edges_fall_back() {
+        for u in [NEAR_BOUND, -NEAR_BOUND, 1e-9, 0.0] {
+            assert!(abs(atan_small(u) - libm::atan(u)) <= f64::EPSILON * abs(u), "{u}");
+            let (s, c) = sin_cos_small(u);
+            assert!(abs(s - sin(u)) <= f64::EPSILON * abs(u) && abs(c - cos(u)) <= f64::EPSILON, "{u}");
+        }
+        // Across ±π the result stays in [−π, π].
+        let r = PI - 0.01;
+        let a = atan2_near(sin(PI + 0.02), cos(PI + 0.02), r, sin_cos(r));
+        assert!((-PI..=PI).contains(&a) && ulps_of_pi(a, -PI + 0.02) <= 2.0, "{a}");
+        // Far from the reference, pointing away, zero and NaN: libm's answer.
+        assert_eq!(atan2_near(1.0, 0.0, 0.0, (0.0, 1.0)), atan2(1.0, 0.0));
+        assert_eq!(atan2_near(0.0, -1.0, 0.0, (0.0, 1.0)), atan2(0.0, -1.0));
+        assert_eq!(atan2_near(0.0, 0.0, 0.3, sin_cos(0.3)), 0.0);
+        assert!(atan2_near(f64::NAN, 1.0, 0.0, (0.0, 1.0)).is_nan());
+        assert!(sin_cos_near(f64::NAN, 0.0, (0.0, 1.0)).0.is_nan());
+        assert_eq!(sin_cos_near(2.0, 0.0, (0.0, 1.0)), sin_cos(2.0));
+    }
+}

@@ -135,7 +135,7 @@ impl Measurement {
     }
 
     pub(crate) fn is_finite(&self) -> bool {
-        let v = |x: &Vector3<f64>| x.iter().all(|c| c.is_finite());
+        let v = |x: &Vector3<f64>| x.x.is_finite() && x.y.is_finite() && x.z.is_finite();
         match self {
             Self::Odometry { left_m, right_m } => left_m.is_finite() && right_m.is_finite(),
             Self::Imu { gyro_rad_per_s, accel_m_per_s2 } => {

@@ -25,18 +25,18 @@
 
 use nalgebra::Vector3;
 
-use crate::accel::{tilt_ignoring_own_accel, tilt_weighted_by_norm, tilt_with_own_accel};
+use crate::accel::{TiltNear, tilt_ignoring_own_accel, tilt_weighted_by_norm, tilt_with_own_accel};
 use crate::attitude::{Attitude, AttitudeParams, MagUse};
 use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
 use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
-use crate::math::{atan2, sin_cos, sq, sqrt};
+use crate::math::{atan2_near, sin_cos, sin_cos_near, sq, sqrt};
 use crate::odometry;
 pub use crate::params::ParamError;
 use crate::params::RobotParams;
 use crate::pose::{
-    AngleEntries, Euler, Mat4, PoseMse, SinCos, euler_mse_from_entries, euler_of, mse_from_euler_sc,
-    position_of, rotation_sc, spatial_from_rotation,
+    AngleEntries, Euler, Mat4, PoseMse, SinCos, euler_mse_from_entries, euler_of, euler_of_near,
+    mse_from_euler_sc, mse_from_euler_sc_columns, position_of, rotation_sc, spatial_from_rotation,
 };
 use crate::{gyro, mag};
 
@@ -146,8 +146,15 @@ pub struct MseFusion {
     t: Mat4,
     /// `T∘2`, used by every propagation (Eqs. (24), (34)).
     t2: Mat4,
-    /// `MSE(T)`, rebuilt after every step by Eq. (8) on Eq. (1).
+    /// `MSE(T)`, rebuilt after every step by Eq. (8) on Eq. (1); in the consistent reading only
+    /// the columns that it reads (the first two and the position's), the third is zero.
     m: Mat4,
+    /// The sines and cosines of the pose's angles: the next step reads its angles as small
+    /// differences from them ([`crate::math::atan2_near`]) and takes its own sines and cosines
+    /// from them ([`crate::math::sin_cos_near`]), and `libm` refreshes them in the first step
+    /// of every [`SC_REFRESH_NANOS`] of time (`sc_period`: the period of the last refresh).
+    sc: SinCos,
+    sc_period: i64,
     /// Gates of the magnetometer heading, of landmark fixes and of the accelerometer's tilt
     /// ([`crate::gate`]).
     gates: [Gate; 3],
@@ -237,6 +244,8 @@ impl MseFusion {
             t: Mat4::identity(),
             t2: Mat4::identity(),
             m: Mat4::zeros(),
+            sc: SinCos::of(initial.attitude),
+            sc_period: i64::MIN,
             gates: [Gate::default(); 3],
             unobserved_m2: 0.0,
             gyro_z: GyroZ {
@@ -261,6 +270,7 @@ impl MseFusion {
     /// scale stay.
     pub fn set_pose(&mut self, pose: PoseMse) {
         self.rebuild(pose, &SinCos::of(pose.attitude));
+        self.sc_period = i64::MIN;
         self.stage_stale = true;
         self.unobserved_m2 = 0.0;
         self.dist_since_fix_m = 0.0;
@@ -284,13 +294,18 @@ impl MseFusion {
         let cap = |v: f64| if v.is_finite() { v } else { 1e6 };
         let ma = pose.mse_attitude_rad2;
         self.pose = pose;
+        self.sc = *sc;
         self.t = spatial_from_rotation(&rotation_sc(sc), pose.position_m);
         self.t2 = self.t.component_mul(&self.t);
-        self.m = mse_from_euler_sc(
-            sc,
-            Euler::new(cap(ma.roll_rad), cap(ma.pitch_rad), cap(ma.yaw_rad)),
-            pose.mse_position_m2.map(cap),
-        );
+        let (ma, mp) =
+            (Euler::new(cap(ma.roll_rad), cap(ma.pitch_rad), cap(ma.yaw_rad)), pose.mse_position_m2.map(cap));
+        // The consistent reading reads only the first two columns and the position's
+        // ([`odometry::position_mse`]); the paper's reads all of it.
+        self.m = if self.p.variant == Variant::Paper {
+            mse_from_euler_sc(sc, ma, mp)
+        } else {
+            mse_from_euler_sc_columns::<2>(sc, ma, mp)
+        };
     }
 }
 
@@ -345,6 +360,7 @@ fn accel_tilt(
     own: Option<&crate::odometry::OwnAcceleration>,
     roll: Estimate,
     pitch: Estimate,
+    near: TiltNear<'_>,
 ) -> (Estimate, Estimate) {
     let Some(own) = own else {
         let (ra, pa) = if p.accel_weight_by_norm {
@@ -353,10 +369,11 @@ fn accel_tilt(
                 p.robot.accel.rms_m_per_s2,
                 p.robot.accel.own_accel_bound_m_per_s2,
                 p.robot.accel.gravity_m_per_s2,
+                Some(near),
             )
         } else {
             let b = p.robot.accel.own_accel_bound_m_per_s2;
-            tilt_ignoring_own_accel(a, p.robot.accel.rms_m_per_s2, b, b)
+            tilt_ignoring_own_accel(a, p.robot.accel.rms_m_per_s2, b, b, Some(near))
         };
         if !p.accel_weight_by_innovation {
             return (ra, pa);
@@ -369,7 +386,7 @@ fn accel_tilt(
         };
         return (inflate(ra, roll), inflate(pa, pitch));
     };
-    tilt_with_own_accel(a, &own.body_m_per_s2(), p.robot.accel.rms_m_per_s2)
+    tilt_with_own_accel(a, &own.body_m_per_s2(), p.robot.accel.rms_m_per_s2, Some(near))
 }
 
 /// One propagated pose of step 1 with the MSEs that Algorithm 1 reads from it.
@@ -383,18 +400,28 @@ struct Propagated {
 }
 
 impl Propagated {
-    /// `t` = `T·T_step`; `t2_prev` = `T∘2`; the step's `T_step` and `M_step`.
-    fn new(t: Mat4, t2_prev: &Mat4, m_prev: &Mat4, t_step: &Mat4, m_step: &Mat4, need_full: bool) -> Self {
+    /// The paper's reading: `t` = `T·T_step`; `t2_prev` = `T∘2`; the step's `T_step` and
+    /// `M_step`; the whole propagated `MSE(T)` read by (9)–(11).
+    fn new(t: Mat4, t2_prev: &Mat4, m_prev: &Mat4, t_step: &Mat4, m_step: &Mat4) -> Self {
         let inc = AngleEntries::of_product(t2_prev, m_step);
-        let full = if need_full {
-            let carried = AngleEntries::of_product(m_prev, &t_step.component_mul(t_step));
-            euler_mse_from_entries(&t, &AngleEntries(core::array::from_fn(|k| carried.0[k] + inc.0[k])))
-        } else {
-            Euler::default()
-        };
+        let carried = AngleEntries::of_product(m_prev, &t_step.component_mul(t_step));
+        let full =
+            euler_mse_from_entries(&t, &AngleEntries(core::array::from_fn(|k| carried.0[k] + inc.0[k])));
         Self { t, full, increment: euler_mse_from_entries(&t, &inc) }
     }
+
+    /// The consistent reading, which needs only the step's own term: `t` = `T·T_step` and the
+    /// entries of `T∘2·M_step` that (9)–(11) read.
+    fn of_increment(t: Mat4, inc: &AngleEntries) -> Self {
+        Self { t, full: Euler::default(), increment: euler_mse_from_entries(&t, inc) }
+    }
 }
+
+/// How long the method chains [`crate::math::sin_cos_near`] before it takes the sines and
+/// cosines from `libm` again (ns): each link adds about an ulp, so at 200 Hz they never drift
+/// beyond ~50 ulp. By time, not by steps, so that the result does not depend on how many steps
+/// a stamp gave (a step that changes nothing leaves them exactly as they were).
+const SC_REFRESH_NANOS: i64 = 250_000_000;
 
 impl Estimator for MseFusion {
     fn step(&mut self, input: &StepInput) -> SensorSet {
@@ -460,14 +487,15 @@ impl MseFusion {
                 inc.mse_dx_m2 *= w.mse_scale;
                 inc.mse_dy_m2 *= w.mse_scale;
             }
-            let (t_odo, m_odo) = (odometry::t_odo(&inc), odometry::m_odo(&inc));
-            let o = Propagated::new(odometry::apply(&self.t, &inc), &self.t2, &self.m, &t_odo, &m_odo, paper);
+            let t_new = odometry::apply(&self.t, &inc);
+            let o = if paper {
+                Propagated::new(t_new, &self.t2, &self.m, &odometry::t_odo(&inc), &odometry::m_odo(&inc))
+            } else {
+                Propagated::of_increment(t_new, &odometry::increment_angle_entries(&self.t2, &inc))
+            };
             // x_o, y_o, z_o: column 4 of (17), its MSE column 4 of (24).
             pos = position_of(&o.t);
-            let (c4, m4) = (t_odo.column(3).component_mul(&t_odo.column(3)), m_odo.column(3));
-            mse_pos = Vector3::from_fn(|i, _| {
-                self.m.row(i).dot(&c4.transpose()) + self.t2.row(i).dot(&m4.transpose())
-            });
+            mse_pos = odometry::position_mse(&self.t2, &self.m, &inc);
             if !paper {
                 // (24) adds the heading's share of each step's displacement as if the heading
                 // error were new at every step; it stays for the whole way since the last fix,
@@ -491,12 +519,17 @@ impl MseFusion {
             .filter(|_| !use_stage)
             .map(|w| if paper { w } else { self.gyro_z.correct(w) });
         let gyr = w_gyro.map(|w| {
-            let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(p.robot.gyro.rms_rad_per_s, dt));
+            let rms = p.robot.gyro.rms_rad_per_s;
             fused = fused.with(SensorKind::Gyro);
             // The rotation itself exactly: after an IMU gap `ω'·Δt` is not small (beyond the
             // paper, whose first-order step (33) is kept for its method as printed).
-            let t = if paper { gyro::apply(&self.t, &w, dt) } else { gyro::apply_exact(&self.t, &w, dt) };
-            Propagated::new(t, &self.t2, &self.m, &t_g, &m_g, paper)
+            if paper {
+                let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(rms, dt));
+                Propagated::new(gyro::apply(&self.t, &w, dt), &self.t2, &self.m, &t_g, &m_g)
+            } else {
+                let inc = gyro::increment_angle_entries(&self.t2, rms, dt);
+                Propagated::of_increment(gyro::apply_exact(&self.t, &w, dt), &inc)
+            }
         });
 
         if odo.is_none() && input.position_noise_m2 > 0.0 {
@@ -513,7 +546,10 @@ impl MseFusion {
                 let (a, i) = (prev.mse_attitude_rad2, o.increment);
                 Euler::new(a.roll_rad + i.roll_rad, a.pitch_rad + i.pitch_rad, a.yaw_rad + i.yaw_rad)
             };
-            (euler_of(&o.t), me)
+            // The paper's first-order gyro step leaves T's columns longer than 1, where Eq. (6)
+            // and the near reading's pitch differ: its method keeps (5)–(7) as printed.
+            let e = if paper { euler_of(&o.t) } else { euler_of_near(&o.t, prev.attitude, &self.sc) };
+            (e, me)
         };
         let (att, mse_att) = match (&gyr, &odo) {
             (Some(g), _) => angles(g),
@@ -531,7 +567,7 @@ impl MseFusion {
 
         // Step 3 (heading): γ_og = fuse(γ_o, γ_g), Eq. (57).
         if let (Some(o), Some(g)) = (&odo, &gyr) {
-            let yaw_o = atan2(o.t[(1, 0)], o.t[(0, 0)]); // Eq. (7)
+            let yaw_o = atan2_near(o.t[(1, 0)], o.t[(0, 0)], prev.attitude.yaw_rad, self.sc.yaw); // Eq. (7)
             if paper {
                 yaw = fuse2_angle(Estimate::new(yaw_o, o.full.yaw_rad), yaw);
             } else {
@@ -558,7 +594,8 @@ impl MseFusion {
         // Steps 2–3 (tilt): α_ao, β_ao by (64)–(66), or by (38), (40)–(44) when no odometry
         // gives the own acceleration; then α_aog, β_aog by (67)–(68).
         if let Some(a) = input.accel_m_per_s2.filter(|_| !use_stage) {
-            let (ra, pa) = accel_tilt(p, &a, input.own_accel.as_ref(), roll, pitch);
+            let near = TiltNear { angles: prev.attitude, sc: &self.sc };
+            let (ra, pa) = accel_tilt(p, &a, input.own_accel.as_ref(), roll, pitch, near);
             let (er, ep) = (angle_diff(ra.value, roll.value), angle_diff(pa.value, pitch.value));
             let d2 = if paper { 0.0 } else { er * er / (ra.mse + roll.mse) + ep * ep / (pa.mse + pitch.mse) };
             let verdict =
@@ -573,7 +610,16 @@ impl MseFusion {
                 fused = fused.with(SensorKind::Accel);
             }
         }
-        let (sc_roll, sc_pitch) = (sin_cos(roll.value), sin_cos(pitch.value));
+        // The new sines and cosines from the previous step's ([`SC_REFRESH_NANOS`]).
+        let period = input.t_nanos.div_euclid(SC_REFRESH_NANOS);
+        let refresh = period != self.sc_period;
+        let prev_sc = self.sc;
+        let near_sc =
+            |x: f64, r: f64, sc: (f64, f64)| if refresh { sin_cos(x) } else { sin_cos_near(x, r, sc) };
+        let (sc_roll, sc_pitch) = (
+            near_sc(roll.value, prev.attitude.roll_rad, prev_sc.roll),
+            near_sc(pitch.value, prev.attitude.pitch_rad, prev_sc.pitch),
+        );
 
         let yaw_rate = if dt > 0.0 { angle_diff(yaw.value, prev.attitude.yaw_rad) / dt } else { 0.0 };
 
@@ -652,7 +698,11 @@ impl MseFusion {
 
         // Step 6: the new T from the fused angles and position by (1); MSE(T) by (8) on (1).
         let yaw_value = wrap_angle(yaw.value);
-        let sc = SinCos { roll: sc_roll, pitch: sc_pitch, yaw: sin_cos(yaw_value) };
+        let sc = SinCos {
+            roll: sc_roll,
+            pitch: sc_pitch,
+            yaw: near_sc(yaw_value, prev.attitude.yaw_rad, prev_sc.yaw),
+        };
         let pose = PoseMse {
             position_m: pos,
             attitude: Euler::new(wrap_angle(roll.value), pitch.value, yaw_value),
@@ -668,6 +718,7 @@ impl MseFusion {
             return None;
         }
         self.rebuild(pose, &sc);
+        self.sc_period = period;
         Some(fused)
     }
 }

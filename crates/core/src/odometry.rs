@@ -8,7 +8,7 @@
 use nalgebra::Vector3;
 
 use crate::math::{TAU, abs, sin_cos};
-use crate::pose::{Mat4, mse_of_product};
+use crate::pose::{AngleEntries, Mat4, mse_of_product};
 
 /// Distance travelled by a wheel for a count of encoder steps, Eqs. (12) and (69):
 /// `Δs = R_wheel·Δφ` with `Δφ = 2π·ticks/N_odo`.
@@ -205,6 +205,34 @@ pub fn m_odo(inc: &OdometryIncrement) -> Mat4 {
     )
 }
 
+/// The five entries of the step's term `T∘2·M_odo` of Eq. (24) that Eqs. (9)–(11) read
+/// ([`AngleEntries`]), from the structure of `M_odo`: only its upper-left 2×2 block enters
+/// them. Equal to `AngleEntries::of_product(t2, &m_odo(inc))` at a fraction of its cost.
+pub fn increment_angle_entries(t2: &Mat4, inc: &OdometryIncrement) -> AngleEntries {
+    let mg = inc.mse_dyaw_rad2;
+    let mc = inc.dyaw_rad * inc.dyaw_rad * mg; // Eq. (23)
+    AngleEntries([
+        t2[(0, 0)] * mc + t2[(0, 1)] * mg,
+        t2[(1, 0)] * mc + t2[(1, 1)] * mg,
+        t2[(2, 0)] * mc + t2[(2, 1)] * mg,
+        t2[(2, 0)] * mg + t2[(2, 1)] * mc,
+        0.0,
+    ])
+}
+
+/// The position's MSE after the step, column 4 of Eq. (24): `MSE(T)·T_odo∘2 + T∘2·M_odo`
+/// read at `[x, y, z]`, from the structure of `T_odo` (its displacement has no z) and `M_odo`.
+pub fn position_mse(t2: &Mat4, mse: &Mat4, inc: &OdometryIncrement) -> Vector3<f64> {
+    let (dx2, dy2) = (inc.dx_m * inc.dx_m, inc.dy_m * inc.dy_m);
+    Vector3::from_fn(|i, _| {
+        mse[(i, 0)] * dx2
+            + mse[(i, 1)] * dy2
+            + mse[(i, 3)]
+            + t2[(i, 0)] * inc.mse_dx_m2
+            + t2[(i, 1)] * inc.mse_dy_m2
+    })
+}
+
 /// Propagate a pose and its MSE by one odometry step, Eqs. (17) and (24):
 /// `T ← T·T_odo`, `MSE(T) ← MSE(T)·T_odo∘2 + T∘2·M_odo`.
 pub fn propagate(t: &Mat4, mse: &Mat4, inc: &OdometryIncrement) -> (Mat4, Mat4) {
@@ -353,6 +381,28 @@ mod tests {
     use rand_distr::{Distribution, Normal};
 
     const P: OdometryParams = OdometryParams { axle_width_m: 0.053, rel_error: 0.027, epsilon_m: 1e-9 };
+
+    #[test]
+    fn the_structured_products_are_those_of_the_whole_matrices() {
+        let t = spatial_from_euler(Euler::new(0.3, -0.5, 2.0), nalgebra::Vector3::new(1.0, 2.0, 3.0));
+        let mse = crate::pose::mse_from_euler(
+            Euler::new(0.3, -0.5, 2.0),
+            Euler::new(1e-3, 2e-3, 3e-3),
+            nalgebra::Vector3::new(1e-2, 2e-2, 3e-2),
+        );
+        let t2 = t.component_mul(&t);
+        let inc = increment(0.012, 0.009, &P);
+        let full = AngleEntries::of_product(&t2, &m_odo(&inc));
+        let fast = increment_angle_entries(&t2, &inc);
+        for (a, b) in fast.0.iter().zip(full.0) {
+            assert!((a - b).abs() <= 1e-15 * b.abs(), "{fast:?} vs {full:?}");
+        }
+        let whole = mse_of_product(&t, &mse, &t_odo(&inc), &m_odo(&inc));
+        let pos = position_mse(&t2, &mse, &inc);
+        for i in 0..3 {
+            assert!((pos[i] - whole[(i, 3)]).abs() <= 1e-15 * whole[(i, 3)], "{pos:?} vs {whole}");
+        }
+    }
 
     #[test]
     fn straight_line() {

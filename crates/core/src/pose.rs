@@ -15,7 +15,7 @@
 
 use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 
-use crate::math::{asin_clamped, atan2, sin_cos};
+use crate::math::{asin_clamped, atan2, atan2_near, sin_cos, sqrt};
 
 /// A 4×4 matrix of `f64`: a spatial matrix, or the element-wise MSE of one.
 pub type Mat4 = Matrix4<f64>;
@@ -128,6 +128,20 @@ pub fn euler_of(t: &Mat4) -> Euler {
     }
 }
 
+/// [`euler_of`] for a `t` whose angles are near `near`, with the sines and cosines `sc` of
+/// `near`: each angle as `near`'s plus a small difference ([`crate::math::atan2_near`]), which
+/// is a fraction of the cost where the angles moved little, as they do in one step; the pitch
+/// as `atan2(−T31, √(T11² + T21²))`, equal to Eq. (6) for an orthonormal rotation. Agrees with
+/// [`euler_of`] to a few ulp.
+pub fn euler_of_near(t: &Mat4, near: Euler, sc: &SinCos) -> Euler {
+    let (t11, t21, t31) = (t[(0, 0)], t[(1, 0)], t[(2, 0)]);
+    Euler {
+        roll_rad: atan2_near(t[(2, 1)], t[(2, 2)], near.roll_rad, sc.roll), // Eq. (5)
+        pitch_rad: atan2_near(-t31, sqrt(t11 * t11 + t21 * t21), near.pitch_rad, sc.pitch), // Eq. (6)
+        yaw_rad: atan2_near(t21, t11, near.yaw_rad, sc.yaw),                // Eq. (7)
+    }
+}
+
 /// Composition of spatial matrices: `a_from_c = a_from_b · b_from_c`.
 pub fn compose(a_from_b: &Mat4, b_from_c: &Mat4) -> Mat4 {
     a_from_b * b_from_c
@@ -210,6 +224,7 @@ pub fn rotation_partials(e: Euler) -> [[[f64; 3]; 3]; 3] {
 
 /// [`rotation_partials`] from precomputed sines and cosines.
 #[rustfmt::skip]
+#[inline]
 pub fn rotation_partials_sc(sc: &SinCos) -> [[[f64; 3]; 3]; 3] {
     let ((sa, ca), (sb, cb), (sg, cg)) = (sc.roll, sc.pitch, sc.yaw);
     [
@@ -240,11 +255,22 @@ pub fn mse_from_euler(e: Euler, mse_angles_rad2: Euler, mse_position_m2: Vector3
 
 /// [`mse_from_euler`] from precomputed sines and cosines.
 pub fn mse_from_euler_sc(sc: &SinCos, mse_angles_rad2: Euler, mse_position_m2: Vector3<f64>) -> Mat4 {
+    mse_from_euler_sc_columns::<3>(sc, mse_angles_rad2, mse_position_m2)
+}
+
+/// [`mse_from_euler_sc`] with only the first `N` columns of the rotation's MSE formed (the rest
+/// zero) and the position's: for a caller that reads no more of it, at a fraction of the cost.
+#[inline]
+pub fn mse_from_euler_sc_columns<const N: usize>(
+    sc: &SinCos,
+    mse_angles_rad2: Euler,
+    mse_position_m2: Vector3<f64>,
+) -> Mat4 {
     let d = rotation_partials_sc(sc);
     let m = [mse_angles_rad2.roll_rad, mse_angles_rad2.pitch_rad, mse_angles_rad2.yaw_rad];
     let mut out = Mat4::zeros();
     for (i, row) in d.iter().enumerate() {
-        for (j, g) in row.iter().enumerate() {
+        for (j, g) in row.iter().enumerate().take(N) {
             out[(i, j)] = g[0] * g[0] * m[0] + g[1] * g[1] * m[1] + g[2] * g[2] * m[2];
         }
         out[(i, 3)] = mse_position_m2[i];
@@ -292,6 +318,19 @@ mod tests {
     use proptest::prelude::*;
 
     const DEG: f64 = core::f64::consts::PI / 180.0;
+
+    proptest! {
+        #[test]
+        fn euler_of_near_agrees_with_euler_of(e in angles(), d in (-0.1..0.1f64, -0.1..0.1f64, -0.1..0.1f64)) {
+            let t = spatial_from_euler(e, Vector3::zeros());
+            let near = Euler::new(e.roll_rad - d.0, e.pitch_rad - d.1, e.yaw_rad - d.2);
+            let (a, b) = (euler_of_near(&t, near, &SinCos::of(near)), euler_of(&t));
+            for (x, y) in [(a.roll_rad, b.roll_rad), (a.pitch_rad, b.pitch_rad), (a.yaw_rad, b.yaw_rad)] {
+                let diff = crate::fusion::angle_diff(x, y).abs();
+                prop_assert!(diff < 1e-14, "{e:?} near {near:?}: {a:?} vs {b:?}");
+            }
+        }
+    }
 
     fn angles() -> impl Strategy<Value = Euler> {
         (-179.9..179.9f64, -89.0..89.0f64, -179.9..179.9f64)
