@@ -30,7 +30,7 @@ use core::ops::AddAssign;
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
-use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
+use crate::estimator::{Estimator, Innovations, Nis, SensorKind, SensorSet, StepInput};
 use crate::fusion::{angle_diff, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
 use crate::math::{sin_cos, sq};
@@ -107,6 +107,8 @@ pub struct Ekf {
     field_dir_world: Vector3<f64>,
     /// Gates of the magnetometer, of landmark fixes and of the accelerometer ([`crate::gate`]).
     gates: [Gate; 3],
+    /// The innovations of the last step ([`Estimator::innovations`]).
+    innovations: Innovations,
 }
 
 /// The Euler-rate matrix `E(φ, θ)` of Eq. (72) and its partial derivatives by φ and θ.
@@ -151,6 +153,7 @@ impl Ekf {
             cov: StateCovariance::zeros(),
             field_dir_world: Vector3::new(ci * cd, ci * sd, si),
             gates: [Gate::default(); 3],
+            innovations: Innovations::default(),
         };
         s.set_pose(initial);
         for i in 0..3 {
@@ -383,6 +386,14 @@ impl Ekf {
         let s = h * pht + r;
         let Some(s_inv) = s.try_inverse() else { return false };
         let d2 = (e.transpose() * s_inv * e)[0];
+        // The magnetometer and the accelerometer measure a direction: their innovation lies in
+        // the plane across it, two degrees of freedom; a landmark fix has three.
+        let nis = Some(Nis { value: d2, dof: if g == 1 { 3 } else { 2 } });
+        match g {
+            0 => self.innovations.mag = nis,
+            1 => self.innovations.landmarks = nis,
+            _ => self.innovations.accel = nis,
+        }
         match self.gates[g].check(t_nanos, d2, threshold) {
             Verdict::Gated => false,
             Verdict::Use => {
@@ -440,6 +451,7 @@ impl Estimator for Ekf {
         let rp = self.p.robot;
         let dt = input.dt_secs;
         let mut fused = SensorSet::NONE;
+        self.innovations = Innovations::default();
         let prev_pos = Vector3::new(self.x[IDX_X], self.x[IDX_Y], self.x[IDX_Z]);
         let prev_yaw = self.x[IDX_YAW];
 
@@ -544,6 +556,12 @@ impl Estimator for Ekf {
 
     fn robot(&self) -> &RobotParams {
         &self.p.robot
+    }
+
+    /// The magnetometer's and the accelerometer's directions (2 degrees of freedom each) and a
+    /// landmark fix (3) against `S = H·P·Hᵀ + R`.
+    fn innovations(&self) -> Innovations {
+        self.innovations
     }
 
     fn set_pose(&mut self, pose: PoseMse) {

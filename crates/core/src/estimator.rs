@@ -82,6 +82,30 @@ pub struct StepOutput {
     pub fused: SensorSet,
 }
 
+/// The normalised innovation squared (NIS) of one absolute measurement: its squared
+/// innovation against the estimate, divided by the MSE the two predict for it (for several
+/// components, the Mahalanobis distance). With honest MSEs its mean is `dof`; far above, the
+/// MSEs claim too much; far below, too little (a diagnostic beyond the paper).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Nis {
+    /// The NIS (-).
+    pub value: f64,
+    /// Its degrees of freedom: its expected value when the MSEs are right.
+    pub dof: u8,
+}
+
+/// The innovations of the absolute measurements that one step tested, whether or not the gate
+/// then let them in; `None` where the step had none, or the estimator does not report them.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Innovations {
+    /// The magnetometer's.
+    pub mag: Option<Nis>,
+    /// The landmark fix's.
+    pub landmarks: Option<Nis>,
+    /// The accelerometer's.
+    pub accel: Option<Nis>,
+}
+
 /// A pose estimator driven by steps: the paper's method and the EKF implement it. `Clone`, so
 /// that a [`Stream`] can keep the state from before a step and restore it if the step would make
 /// the estimate non-finite.
@@ -109,6 +133,10 @@ pub trait Estimator: Clone {
             *self = before;
             None
         }
+    }
+    /// The innovations of the last step ([`Innovations`]); none by default.
+    fn innovations(&self) -> Innovations {
+        Innovations::default()
     }
     /// Whether the stream may withhold magnetometer samples of a disturbed field from this
     /// estimator (default yes; the paper's method as printed fuses every sample).

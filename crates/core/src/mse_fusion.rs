@@ -27,7 +27,7 @@ use nalgebra::Vector3;
 
 use crate::accel::{TiltNear, tilt_ignoring_own_accel, tilt_weighted_by_norm, tilt_with_own_accel};
 use crate::attitude::{Attitude, AttitudeParams, MagUse};
-use crate::estimator::{Estimator, SensorKind, SensorSet, StepInput};
+use crate::estimator::{Estimator, Innovations, Nis, SensorKind, SensorSet, StepInput};
 use crate::fusion::{Estimate, aged, angle_diff, fuse2, fuse2_angle, fused_mse, gain, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
 use crate::math::{atan2_near, sin_cos, sin_cos_near, sq, sqrt};
@@ -169,6 +169,8 @@ pub struct MseFusion {
     /// whether a step with odometry left it behind the fused attitude.
     stage: Attitude,
     stage_stale: bool,
+    /// The innovations of the last step ([`Estimator::innovations`]).
+    innovations: Innovations,
 }
 
 /// The gyro's body-z bias `b` (rad/s) and relative scale error `s`, `w_z = (1 + s)·ω_z + b`,
@@ -260,6 +262,7 @@ impl MseFusion {
             dist_since_fix_m: 0.0,
             stage: Attitude::new(p.attitude_params())?,
             stage_stale: true,
+            innovations: Innovations::default(),
         };
         s.set_pose(initial);
         Ok(s)
@@ -444,6 +447,13 @@ impl Estimator for MseFusion {
         &self.p.robot
     }
 
+    /// The magnetometer's heading (1 degree of freedom), the accelerometer's roll and pitch (2)
+    /// and a landmark fix's position (2) against the propagated estimate, with the MSEs of both;
+    /// the attitude stage's steps (no odometry) report none.
+    fn innovations(&self) -> Innovations {
+        self.innovations
+    }
+
     /// The paper's method as printed fuses every sample; the attitude stage, once it runs (no
     /// odometry), tests every sample itself after removing a hard-iron offset
     /// ([`crate::attitude`]), so it needs the samples that look disturbed before that.
@@ -463,6 +473,7 @@ impl MseFusion {
         let prev = self.pose;
         let dt = input.dt_secs;
         let mut fused = SensorSet::NONE;
+        let mut innovations = Innovations::default();
         let paper = p.variant == Variant::Paper;
         // The stage serves logs without odometry, once an accelerometer sample has aligned it.
         let use_stage = !paper
@@ -597,7 +608,9 @@ impl MseFusion {
             let near = TiltNear { angles: prev.attitude, sc: &self.sc };
             let (ra, pa) = accel_tilt(p, &a, input.own_accel.as_ref(), roll, pitch, near);
             let (er, ep) = (angle_diff(ra.value, roll.value), angle_diff(pa.value, pitch.value));
-            let d2 = if paper { 0.0 } else { er * er / (ra.mse + roll.mse) + ep * ep / (pa.mse + pitch.mse) };
+            let nis = er * er / (ra.mse + roll.mse) + ep * ep / (pa.mse + pitch.mse);
+            innovations.accel = Some(Nis { value: nis, dof: 2 });
+            let d2 = if paper { 0.0 } else { nis };
             let verdict =
                 self.gates[2].check(input.t_nanos, d2, gate::CHI2_2DOF * gate::TILT_MSE_UNDERESTIMATE);
             if verdict != Verdict::Gated {
@@ -636,7 +649,9 @@ impl MseFusion {
             );
             let ym = aged(ym, yaw_rate, age);
             let e = angle_diff(ym.value, yaw.value);
-            let d2 = if paper { 0.0 } else { e * e / (ym.mse + yaw.mse) };
+            let nis = e * e / (ym.mse + yaw.mse);
+            innovations.mag = Some(Nis { value: nis, dof: 1 });
+            let d2 = if paper { 0.0 } else { nis };
             match self.gates[0].check(input.t_nanos, d2, gate::CHI2_1DOF) {
                 Verdict::Gated => {}
                 v => {
@@ -661,8 +676,9 @@ impl MseFusion {
             );
             let (ex, ey) = (fx.value - pos.x, fy.value - pos.y);
             // The paper's method as printed fuses every fix: no gate.
-            let d2 =
-                if paper { 0.0 } else { ex * ex / (fx.mse + mse_pos.x) + ey * ey / (fy.mse + mse_pos.y) };
+            let nis = ex * ex / (fx.mse + mse_pos.x) + ey * ey / (fy.mse + mse_pos.y);
+            innovations.landmarks = Some(Nis { value: nis, dof: 2 });
+            let d2 = if paper { 0.0 } else { nis };
             match self.gates[1].check(input.t_nanos, d2, gate::CHI2_2DOF * gate::POSITION_MSE_UNDERESTIMATE) {
                 Verdict::Gated => {}
                 verdict => {
@@ -719,6 +735,7 @@ impl MseFusion {
         }
         self.rebuild(pose, &sc);
         self.sc_period = period;
+        self.innovations = innovations;
         Some(fused)
     }
 }
@@ -1358,6 +1375,56 @@ mod tests {
         assert_eq!(k.offer(3, 'd'), Some('c'));
         assert_eq!(k.finish(), Some('d'));
         assert_eq!(k.finish(), None);
+    }
+
+    /// The mean NIS of the magnetometer and the accelerometer of a robot at rest with white
+    /// sensor noise at the modelled RMS is about their degrees of freedom (1 and 2), a
+    /// Monte Carlo check of the MSEs the method reports; with the magnetometer's noise twice its
+    /// RMS the diagnostic shows it (about 4).
+    #[test]
+    fn the_mean_innovations_at_rest_are_their_degrees_of_freedom() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let run = |mag_noise_factor: f64| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+            let n = Normal::new(0.0, 1.0).unwrap();
+            let p = params(Variant::Consistent);
+            let (sg, sa) = (p.robot.gyro.rms_rad_per_s, p.robot.accel.rms_m_per_s2);
+            let sb = p.robot.mag.rms_ut * mag_noise_factor;
+            let mut noise =
+                |s: f64| Vector3::new(s * n.sample(&mut rng), s * n.sample(&mut rng), s * n.sample(&mut rng));
+            let truth = PoseMse { attitude: Euler::new(0.0, 0.0, 0.3), ..origin(1e-2) };
+            let mut s = stream(Variant::Consistent, SensorSet::ALL, truth);
+            let field = crate::pose::rotation_from_euler(truth.attitude).transpose()
+                * crate::mag::earth_field_ned_ut(49.0, 1.13);
+            for k in 0..12_000 {
+                let imu = Measurement::Imu {
+                    gyro_rad_per_s: Some(noise(sg)),
+                    accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G) + noise(sa)),
+                };
+                let mag = (k % 13 == 0).then(|| (1, Measurement::Mag { field_ut: field + noise(sb) }));
+                let ms =
+                    [Some((0, Measurement::Odometry { left_m: 0.0, right_m: 0.0 })), Some((0, imu)), mag];
+                for (dt, m) in ms.into_iter().flatten() {
+                    // A sample the gate refused comes back as an error: counted, not a failure.
+                    match s.push(k * 5_000_000 + dt, &m, |_| {}) {
+                        Ok(_) | Err(Rejection::Gated { .. } | Rejection::MagDisturbed { .. }) => {}
+                        Err(e) => panic!("{e}"),
+                    }
+                }
+            }
+            let c = s.counts();
+            (c[SensorKind::Mag as usize], c[SensorKind::Accel as usize])
+        };
+        let (mag, accel) = run(1.0);
+        let (m, a) = (mag.mean_nis().unwrap(), accel.mean_nis().unwrap());
+        assert!((mag.nis_dof, accel.nis_dof) == (1, 2), "{mag:?} {accel:?}");
+        assert!(mag.nis_count > 800 && accel.nis_count > 11_000, "{mag:?} {accel:?}");
+        assert!((0.8..1.25).contains(&m), "magnetometer: mean NIS {m} ({mag:?})");
+        assert!((1.8..2.2).contains(&a), "accelerometer: mean NIS {a} ({accel:?})");
+        let (noisy, _) = run(2.0);
+        let m2 = noisy.mean_nis().unwrap();
+        assert!(m2 > 2.5, "a magnetometer twice as noisy as modelled: mean NIS {m2}");
     }
 
     #[test]

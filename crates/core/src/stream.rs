@@ -475,8 +475,8 @@ pub struct Stream<E> {
     counts: [SensorCounts; 5],
 }
 
-/// What became of one sensor's samples.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// What became of one sensor's samples, and how well the estimate predicted them.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SensorCounts {
     /// Accepted by the stream (and, for the magnetometer and landmarks, fused).
     pub used: u64,
@@ -484,6 +484,21 @@ pub struct SensorCounts {
     pub gated: u64,
     /// Rejected by the stream (a [`Rejection`] other than the above).
     pub rejected: u64,
+    /// The sum of the NIS of the samples the estimator tested ([`crate::estimator::Nis`]).
+    pub nis_sum: f64,
+    /// How many samples the estimator tested.
+    pub nis_count: u64,
+    /// The degrees of freedom of their NIS (0 when none was tested).
+    pub nis_dof: u8,
+}
+
+impl SensorCounts {
+    /// The mean NIS of the tested samples, if there were any: about [`Self::nis_dof`] when the
+    /// estimator's MSEs are honest.
+    pub fn mean_nis(&self) -> Option<f64> {
+        #[expect(clippy::cast_precision_loss, reason = "a count of samples, far below 2^52")]
+        (self.nis_count > 0).then(|| self.nis_sum / self.nis_count as f64)
+    }
 }
 
 impl<E: Estimator> Stream<E> {
@@ -984,6 +999,19 @@ impl<E: Estimator> Stream<E> {
             self.refused = Some(input.t_nanos);
             return;
         };
+        let inn = self.estimator.innovations();
+        for (nis, kind) in [
+            (inn.mag, SensorKind::Mag),
+            (inn.landmarks, SensorKind::Landmarks),
+            (inn.accel, SensorKind::Accel),
+        ] {
+            if let Some(n) = nis.filter(|n| n.value.is_finite()) {
+                let c = &mut self.counts[kind as usize];
+                c.nis_sum += n.value;
+                c.nis_count += 1;
+                c.nis_dof = n.dof;
+            }
+        }
         if input.mag.is_some() && !fused.contains(SensorKind::Mag) {
             self.gated.0 = Some(input.t_nanos - secs_to_nanos(input.mag.map_or(0.0, |m| m.1)));
         }

@@ -891,8 +891,19 @@ fn report_summary(summary: &locfuse::fuse::Summary, input: &str, method: &str, o
     let per_sensor: Vec<String> = locfuse_core::SensorKind::ALL
         .iter()
         .zip(summary.counts)
-        .filter(|(k, c)| summary.sensors.contains(**k) && (c.used + c.gated + c.rejected) > 0)
-        .map(|(k, c)| format!("{k} {} used, {} gated, {} rejected", c.used, c.gated, c.rejected))
+        .filter(|(k, c)| summary.sensors.contains(**k) && (c.used + c.gated + c.rejected + c.nis_count) > 0)
+        .map(|(k, c)| {
+            // The NIS (normalised innovation squared): about its dof when the MSEs are honest.
+            let nis = c.mean_nis().map(|m| format!("mean NIS {m:.2} ({} dof)", c.nis_dof));
+            match nis {
+                // The accelerometer's samples are counted with the gyro's (one IMU sample).
+                Some(nis) if c.used + c.gated + c.rejected == 0 => format!("{k} {nis}"),
+                Some(nis) => {
+                    format!("{k} {} used, {} gated, {} rejected, {nis}", c.used, c.gated, c.rejected)
+                }
+                None => format!("{k} {} used, {} gated, {} rejected", c.used, c.gated, c.rejected),
+            }
+        })
         .collect();
     if !per_sensor.is_empty() {
         eprintln!("samples: {}", per_sensor.join("; "));

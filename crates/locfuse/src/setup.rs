@@ -80,6 +80,12 @@ impl Estimator for AnyEstimator {
             Self::Ekf(e) => e.screens_magnetometer(),
         }
     }
+    fn innovations(&self) -> locfuse_core::estimator::Innovations {
+        match self {
+            Self::Mse(e) => e.innovations(),
+            Self::Ekf(e) => e.innovations(),
+        }
+    }
 }
 
 /// The robot's geometry and sensor models from `robot.toml` (absent sections keep their
