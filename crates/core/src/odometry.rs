@@ -125,14 +125,19 @@ pub struct OdometryIncrement {
     pub sin_cos_dyaw: (f64, f64),
 }
 
-/// Geometry and error model of the odometer.
+/// Geometry and error model of the odometer. With the `serde` feature it (de)serialises as
+/// [`crate::params`] says: `robot.toml` keeps `axle_width_m` under `[robot]` and the rest under
+/// `[odometry]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct OdometryParams {
     /// Odometric axle width b (m) (distance between the wheel contact points). Default 0.053
     /// (e-puck).
     pub axle_width_m: f64,
     /// Relative error δ of each wheel distance (-), `MSE(Δs) = δ²·Δs²`, Eqs. (19)–(21).
-    /// Default 0.027 (the paper's 2.7 %).
+    /// Default 0.027 (the paper's 2.7 %). Key `relative_error`.
+    #[cfg_attr(feature = "serde", serde(rename = "relative_error"))]
     pub rel_error: f64,
     /// Threshold ε (m) on `|ΔsL − ΔsR|` below which the straight-line branch of Eqs. (15)–(16)
     /// is used. Default 1e-9 (the arc branch is evaluated without cancellation, so ε only has

@@ -6,11 +6,19 @@
 //!
 //! Every value is in SI units and radians; the defaults are the paper's robot (e-puck odometry,
 //! Tables 1–3).
+//!
+//! With the `serde` feature each struct (de)serialises under the names of `robot.toml`'s keys
+//! (`docs/log-format.md`): a key left out takes the default here, an unknown key is an error.
+//! Where a field's name differs from its key the key is given (`accel` is `accelerometer`,
+//! `GyroParams::scale_rms` is `scale_error_rms`, …); [`RobotParams::validate`] names a value by
+//! that key path.
 
 pub use crate::odometry::OdometryParams;
 
 /// The gyro's error model, Eq. (34) and beyond.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct GyroParams {
     /// RMS error per axis, bias included (rad/s), Eq. (34). Default 0.7 °/s of noise and
     /// 0.1 °/s of calibrated bias error in quadrature ≈ 0.01234 rad/s (Table 1).
@@ -24,7 +32,8 @@ pub struct GyroParams {
     /// the time. Default 0; a MEMS gyro drifts by about 1e-5.
     pub bias_walk_rad_per_s_per_sqrt_s: f64,
     /// RMS of the relative scale error of the body-z axis (-), estimated like the bias. Default 0
-    /// (known); a MEMS gyro's datasheet gives about 0.01.
+    /// (known); a MEMS gyro's datasheet gives about 0.01. Key `scale_error_rms`.
+    #[cfg_attr(feature = "serde", serde(rename = "scale_error_rms"))]
     pub scale_rms: f64,
 }
 
@@ -41,6 +50,8 @@ impl Default for GyroParams {
 
 /// The accelerometer's error model, Eqs. (40)–(44) and (65)–(66).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct AccelParams {
     /// RMS noise a_RMS (m/s²). Default 0.11 (Table 2).
     pub rms_m_per_s2: f64,
@@ -67,6 +78,8 @@ impl Default for AccelParams {
 
 /// The magnetometer's error model, Eqs. (48)–(49), and the Earth field it measures.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct MagParams {
     /// RMS noise per axis B_RMS (µT). Default 2 (Table 3).
     pub rms_ut: f64,
@@ -94,14 +107,18 @@ impl Default for MagParams {
 /// The robot's geometry and its sensors' error models: one value shared by the stream and the
 /// estimators, so that a figure set in one place is the figure every part uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct RobotParams {
     /// Odometer geometry and error.
     pub odometry: OdometryParams,
     /// The gyro.
     pub gyro: GyroParams,
-    /// The accelerometer.
+    /// The accelerometer. Key `accelerometer`.
+    #[cfg_attr(feature = "serde", serde(rename = "accelerometer"))]
     pub accel: AccelParams,
-    /// The magnetometer and the field.
+    /// The magnetometer and the field. Key `magnetometer`.
+    #[cfg_attr(feature = "serde", serde(rename = "magnetometer"))]
     pub mag: MagParams,
 }
 
@@ -109,31 +126,32 @@ impl RobotParams {
     /// Check every value once.
     ///
     /// # Errors
-    /// The first parameter out of range, by its path (`gyro.rms_rad_per_s`).
+    /// The first parameter out of range, by its key path (`gyro.rms_rad_per_s`,
+    /// `accelerometer.rms_m_per_s2`: the names of the module docs).
     pub fn validate(&self) -> Result<(), ParamError> {
         positive(self.odometry.axle_width_m, "odometry.axle_width_m")?;
-        non_negative(self.odometry.rel_error, "odometry.rel_error")?;
+        non_negative(self.odometry.rel_error, "odometry.relative_error")?;
         non_negative(self.odometry.epsilon_m, "odometry.epsilon_m")?;
         let g = &self.gyro;
         positive(g.rms_rad_per_s, "gyro.rms_rad_per_s")?;
         non_negative(g.bias_rms_rad_per_s, "gyro.bias_rms_rad_per_s")?;
         non_negative(g.bias_walk_rad_per_s_per_sqrt_s, "gyro.bias_walk_rad_per_s_per_sqrt_s")?;
-        non_negative(g.scale_rms, "gyro.scale_rms")?;
-        positive(self.accel.rms_m_per_s2, "accel.rms_m_per_s2")?;
-        non_negative(self.accel.own_accel_bound_m_per_s2, "accel.own_accel_bound_m_per_s2")?;
-        positive(self.accel.gravity_m_per_s2, "accel.gravity_m_per_s2")?;
+        non_negative(g.scale_rms, "gyro.scale_error_rms")?;
+        positive(self.accel.rms_m_per_s2, "accelerometer.rms_m_per_s2")?;
+        non_negative(self.accel.own_accel_bound_m_per_s2, "accelerometer.own_accel_bound_m_per_s2")?;
+        positive(self.accel.gravity_m_per_s2, "accelerometer.gravity_m_per_s2")?;
         let m = &self.mag;
-        positive(m.rms_ut, "mag.rms_ut")?;
+        positive(m.rms_ut, "magnetometer.rms_ut")?;
         if !m.declination_rad.is_finite() {
-            return Err(ParamError::NonFinite("mag.declination_rad"));
+            return Err(ParamError::NonFinite("magnetometer.declination_rad"));
         }
         if let Some(f) = m.field_ut {
-            positive(f, "mag.field_ut")?;
+            positive(f, "magnetometer.field_ut")?;
         }
         if let Some(i) = m.inclination_rad
             && !(i.is_finite() && i.abs() <= core::f64::consts::FRAC_PI_2)
         {
-            return Err(ParamError::OutOfRange("mag.inclination_rad", "[-pi/2, pi/2]"));
+            return Err(ParamError::OutOfRange("magnetometer.inclination_rad", "[-pi/2, pi/2]"));
         }
         Ok(())
     }
@@ -151,6 +169,15 @@ pub enum ParamError {
     NonFinite(&'static str),
     /// The named value lies outside the stated range.
     OutOfRange(&'static str, &'static str),
+}
+
+impl ParamError {
+    /// The key path of the parameter (`gyro.rms_rad_per_s`).
+    pub const fn key(&self) -> &'static str {
+        match self {
+            Self::NotPositive(n) | Self::Negative(n) | Self::NonFinite(n) | Self::OutOfRange(n, _) => n,
+        }
+    }
 }
 
 impl core::fmt::Display for ParamError {
@@ -185,13 +212,13 @@ mod tests {
         assert_eq!(RobotParams::default().validate(), Ok(()));
         let cases: [(Spoil, &str); 8] = [
             (|p| p.odometry.axle_width_m = 0.0, "odometry.axle_width_m"),
-            (|p| p.odometry.rel_error = -0.1, "odometry.rel_error"),
+            (|p| p.odometry.rel_error = -0.1, "odometry.relative_error"),
             (|p| p.gyro.rms_rad_per_s = f64::NAN, "gyro.rms_rad_per_s"),
-            (|p| p.gyro.scale_rms = -1.0, "gyro.scale_rms"),
-            (|p| p.accel.gravity_m_per_s2 = f64::INFINITY, "accel.gravity_m_per_s2"),
-            (|p| p.mag.declination_rad = f64::NAN, "mag.declination_rad"),
-            (|p| p.mag.field_ut = Some(-3.0), "mag.field_ut"),
-            (|p| p.mag.inclination_rad = Some(2.0), "mag.inclination_rad"),
+            (|p| p.gyro.scale_rms = -1.0, "gyro.scale_error_rms"),
+            (|p| p.accel.gravity_m_per_s2 = f64::INFINITY, "accelerometer.gravity_m_per_s2"),
+            (|p| p.mag.declination_rad = f64::NAN, "magnetometer.declination_rad"),
+            (|p| p.mag.field_ut = Some(-3.0), "magnetometer.field_ut"),
+            (|p| p.mag.inclination_rad = Some(2.0), "magnetometer.inclination_rad"),
         ];
         for (spoil, name) in cases {
             let mut p = RobotParams::default();
