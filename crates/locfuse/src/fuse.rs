@@ -512,15 +512,15 @@ fn align_initial_attitude(
             Measurement::Mag { field_ut } => {
                 if let Some((r, p)) = tilt {
                     let e = |v| locfuse_core::Estimate::new(v, 0.0);
-                    let decl = cfg.magnetometer.map_or(0.0, |m| m.declination_rad);
+                    let decl = cfg.magnetometer.map_or(0.0, |m| m.params.declination_rad);
                     let (sc_r, sc_p) = (locfuse_core::math::sin_cos(r), locfuse_core::math::sin_cos(p));
                     let dip = locfuse_core::mag::dip_sc(&field_ut, sc_r, sc_p);
                     let earth = cfg.magnetometer.is_none_or(|m| {
                         locfuse_core::attitude::field_matches(
                             field_ut.norm(),
                             dip,
-                            m.field_ut,
-                            Some(m.inclination_rad),
+                            m.params.field_ut,
+                            m.params.inclination_rad,
                         )
                     });
                     yaw = Some((locfuse_core::mag::heading(&field_ut, e(r), e(p), 1.0, decl).value, earth));

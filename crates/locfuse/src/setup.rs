@@ -4,7 +4,6 @@
 use locfuse_core::ekf::{Ekf, EkfParams};
 use locfuse_core::estimator::StreamParams;
 use locfuse_core::mse_fusion::{MseFusion, MseFusionParams, ParamError, Variant};
-use locfuse_core::params::{GyroParams, MagParams};
 use locfuse_core::{Estimator, Euler, PoseMse, RobotParams, SensorSet, StepInput};
 use nalgebra::Vector3;
 
@@ -82,45 +81,11 @@ impl Estimator for AnyEstimator {
     }
 }
 
-/// The robot's geometry and sensor models from `robot.toml` (absent sections keep their
-/// defaults: their sensors are not in the log): the one value that the stream and both
-/// estimators read.
-pub fn robot_params(robot: &RobotConfig) -> RobotParams {
-    let mut p = RobotParams::default();
-    if let Some(r) = robot.robot {
-        p.odometry.axle_width_m = r.axle_width_m;
-    }
-    if let Some(o) = robot.odometry {
-        p.odometry.rel_error = o.relative_error;
-    }
-    if let Some(g) = robot.gyro {
-        p.gyro = GyroParams {
-            rms_rad_per_s: g.rms_rad_per_s,
-            bias_rms_rad_per_s: g.bias_rms_rad_per_s.unwrap_or(0.0),
-            bias_walk_rad_per_s_per_sqrt_s: g.bias_walk_rad_per_s_per_sqrt_s.unwrap_or(0.0),
-            scale_rms: g.scale_error_rms.unwrap_or(0.0),
-        };
-    }
-    if let Some(a) = robot.accelerometer {
-        p.accel.rms_m_per_s2 = a.rms_m_per_s2;
-        p.accel.own_accel_bound_m_per_s2 = a.own_accel_bound_m_per_s2;
-    }
-    if let Some(m) = robot.magnetometer {
-        p.mag = MagParams {
-            rms_ut: m.rms_ut,
-            declination_rad: m.declination_rad,
-            field_ut: m.field_ut,
-            inclination_rad: Some(m.inclination_rad),
-        };
-    }
-    p
-}
-
 /// The fusion method's parameters from `robot.toml`.
 pub fn mse_params(robot: &RobotConfig, variant: Variant) -> MseFusionParams {
     let a = robot.accelerometer;
     MseFusionParams {
-        robot: robot_params(robot),
+        robot: robot.params(),
         variant,
         accel_weight_by_norm: a.and_then(|a| a.weight_by_norm).unwrap_or(true),
         accel_weight_by_innovation: a.and_then(|a| a.weight_by_innovation).unwrap_or(true),

@@ -14,6 +14,7 @@ use crate::log::robot::{
 use crate::log::write::{AtomicFile, write_text};
 use locfuse_core::Euler;
 use locfuse_core::camera::PinholeCamera;
+use locfuse_core::params::{AccelParams, GyroParams, MagParams};
 use locfuse_sim::camera::{RenderParams, Renderer};
 use nalgebra::Vector3;
 
@@ -47,26 +48,29 @@ pub fn robot_config(sim: &Simulator) -> RobotConfig {
             slip_correlation_s: Some(c.slip_correlation_s),
         }),
         gyro: Some(GyroSection {
-            rms_rad_per_s: c.gyro.rms_error(),
+            params: GyroParams {
+                rms_rad_per_s: c.gyro.rms_error(),
+                // Uniform in ±b has the RMS b/√3; the simulated bias is constant.
+                bias_rms_rad_per_s: c.gyro.bias_max / 3f64.sqrt(),
+                bias_walk_rad_per_s_per_sqrt_s: 0.0,
+                scale_rms: c.gyro.sensitivity_error_max / 3f64.sqrt(),
+            },
             bias_rad_per_s: None,
             rest_calibration_s: None,
             range_rad_per_s: Some(c.gyro.range),
-            // Uniform in ±b has the RMS b/√3; the simulated bias is constant.
-            bias_rms_rad_per_s: Some(c.gyro.bias_max / 3f64.sqrt()),
-            bias_walk_rad_per_s_per_sqrt_s: Some(0.0),
-            scale_error_rms: Some(c.gyro.sensitivity_error_max / 3f64.sqrt()),
         }),
         accelerometer: Some(AccelSection {
-            rms_m_per_s2: c.accel.rms_error(),
-            own_accel_bound_m_per_s2: locfuse_core::params::DEFAULT_OWN_ACCEL_BOUND_M_PER_S2,
+            params: AccelParams { rms_m_per_s2: c.accel.rms_error(), ..AccelParams::default() },
             weight_by_norm: None,
             weight_by_innovation: None,
         }),
         magnetometer: Some(MagSection {
-            rms_ut: c.mag.rms_error(),
-            inclination_rad: c.field_inclination_rad,
-            declination_rad: c.field_declination_rad,
-            field_ut: Some(c.field_total_ut),
+            params: MagParams {
+                rms_ut: c.mag.rms_error(),
+                inclination_rad: Some(c.field_inclination_rad),
+                declination_rad: c.field_declination_rad,
+                field_ut: Some(c.field_total_ut),
+            },
             hard_iron_ut: None,
             soft_iron: None,
         }),

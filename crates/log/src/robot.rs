@@ -1,23 +1,29 @@
 //! `robot.toml`: the robot's geometry, its sensors' noise, the Earth field, the camera and its
 //! mark map, and the initial pose. See `docs/log-format.md`.
 
+use std::ops::Range;
 use std::path::Path;
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use toml::Spanned;
+use toml::de::{DeTable, DeValue, ValueDeserializer};
 
 use locfuse_core::camera::PinholeCamera;
 use locfuse_core::landmark::CameraParams;
+use locfuse_core::params::{AccelParams, GyroParams, MagParams, OdometryParams, ParamError, RobotParams};
 use locfuse_core::pose::Euler;
 
 use super::{LogError, limits};
 
-/// `[robot]`: odometer geometry.
+/// `[robot]`: odometer geometry. `axle_width_m` is the core's [`OdometryParams::axle_width_m`]
+/// (the rest converts encoder counts and filters glitches before the core).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotSection {
     /// Wheel radius (m), > 0.
     pub wheel_radius_m: f64,
-    /// Odometric axle width b (m), > 0.
+    /// Odometric axle width b (m): [`OdometryParams::axle_width_m`].
     pub axle_width_m: f64,
     /// Encoder counts per wheel turn, N_odo of Eq. (69), > 0.
     pub ticks_per_turn: f64,
@@ -50,11 +56,12 @@ impl RobotSection {
     }
 }
 
-/// `[odometry]`.
+/// `[odometry]`: `relative_error` is the core's [`OdometryParams::rel_error`]; the rest are the
+/// stream's settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OdometrySection {
-    /// Relative error δ of each wheel distance, Eqs. (19)–(21) (-), in [0, 1).
+    /// Relative error δ of each wheel distance (-): [`OdometryParams::rel_error`].
     pub relative_error: f64,
     /// Averaging window N of Eqs. (61)–(63) (odometry samples, 1–32). Optional, default 3.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -71,12 +78,15 @@ pub struct OdometrySection {
     pub slip_correlation_s: Option<f64>,
 }
 
-/// `[gyro]`.
+/// `[gyro]`: the core's error model, [`GyroParams`] (`rms_rad_per_s`, `bias_rms_rad_per_s`,
+/// `bias_walk_rad_per_s_per_sqrt_s`, `scale_error_rms`: units and defaults there), beside the
+/// corrections that `fuse` applies to the samples.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GyroSection {
-    /// RMS error per axis, bias included, ω_RMS of Eq. (34) (rad/s), > 0.
-    pub rms_rad_per_s: f64,
+    /// The error model the estimators use.
+    #[serde(flatten)]
+    pub params: GyroParams,
     /// A known bias, subtracted from every sample (rad/s). Optional, default `[0, 0, 0]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bias_rad_per_s: Option<[f64; 3]>,
@@ -88,30 +98,16 @@ pub struct GyroSection {
     /// default none (no check).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub range_rad_per_s: Option<f64>,
-    /// RMS of the residual bias per axis that the estimators learn (rad/s), 0–1: the initial
-    /// standard deviation of their bias estimates. Optional, default 0 (the paper's EKF).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bias_rms_rad_per_s: Option<f64>,
-    /// Random-walk density of the bias (rad/s per √s), 0–0.1. Optional, default 0.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bias_walk_rad_per_s_per_sqrt_s: Option<f64>,
-    /// RMS of the z axis's relative scale error that the estimators learn (-), 0–0.5. Optional,
-    /// default 0.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub scale_error_rms: Option<f64>,
 }
 
-/// `[accelerometer]`.
+/// `[accelerometer]`: the core's error model, [`AccelParams`] (`rms_m_per_s2`,
+/// `own_accel_bound_m_per_s2`, `gravity_m_per_s2`), beside the weightings of the estimators.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AccelSection {
-    /// RMS noise per axis, a_RMS of Eqs. (40)–(44) (m/s²), > 0.
-    pub rms_m_per_s2: f64,
-    /// Bound on the own acceleration assumed when no odometry removes it, a_fwd and a_rad of
-    /// Eqs. (40)–(41) (m/s²), ≥ 0. Optional, default
-    /// [`locfuse_core::params::DEFAULT_OWN_ACCEL_BOUND_M_PER_S2`] (0.5).
-    #[serde(default = "default_own_accel", skip_serializing_if = "is_default_own_accel")]
-    pub own_accel_bound_m_per_s2: f64,
+    /// The error model the estimators use.
+    #[serde(flatten)]
+    pub params: AccelParams,
     /// Without odometry, also weigh each sample by how far its norm is from gravity
     /// (docs/real-data.md). Optional, default true.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -122,35 +118,15 @@ pub struct AccelSection {
     pub weight_by_innovation: Option<bool>,
 }
 
-fn default_own_accel() -> f64 {
-    locfuse_core::params::DEFAULT_OWN_ACCEL_BOUND_M_PER_S2
-}
-#[expect(
-    clippy::trivially_copy_pass_by_ref,
-    clippy::float_cmp,
-    reason = "serde's skip_serializing_if signature"
-)]
-fn is_default_own_accel(v: &f64) -> bool {
-    *v == default_own_accel()
-}
-
-/// `[magnetometer]`.
+/// `[magnetometer]`: the core's error model and Earth field, [`MagParams`] (`rms_ut`,
+/// `declination_rad`, `field_ut`, `inclination_rad`), beside the sensor's calibration, which
+/// `fuse` applies to the samples.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MagSection {
-    /// RMS noise per axis, B_RMS of Eqs. (48)–(49) (µT), > 0.
-    pub rms_ut: f64,
-    /// Inclination (dip) of the Earth field, positive down (rad), in [−π/2, π/2]; used by the
-    /// EKF, Eq. (74).
-    pub inclination_rad: f64,
-    /// Declination: magnetic north east of the map's north (rad).
-    pub declination_rad: f64,
-    /// Total intensity of the undisturbed Earth field at the site (µT): `fuse` does not use a
-    /// sample far from it (a disturbed field), `locfuse check` compares the measured norm with
-    /// it. Optional, default: `fuse` learns it from the first 20 samples, `check` asks for
-    /// 20–70 µT.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub field_ut: Option<f64>,
+    /// The error model and the field the estimators use.
+    #[serde(flatten)]
+    pub params: MagParams,
     /// Hard-iron offset in the sensor frame (µT), subtracted from every sample. Optional,
     /// default `[0, 0, 0]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -584,6 +560,125 @@ fn validate_camera(cam: &CameraSection, c: &Check<'_>) -> Result<(), LogError> {
     Ok(())
 }
 
+/// The sections that flatten a core parameter struct beside the file's own keys: how to read
+/// the core's keys, and those of them that `robot.toml` requires (`docs/log-format.md`; the
+/// others take the core's defaults).
+const CORE_SECTIONS: [(&str, ReadKeys, &[&str]); 3] = [
+    ("gyro", read_keys::<GyroParams>, &["rms_rad_per_s"]),
+    ("accelerometer", read_keys::<AccelParams>, &["rms_m_per_s2"]),
+    ("magnetometer", read_keys::<MagParams>, &["rms_ut", "inclination_rad", "declination_rad"]),
+];
+
+type ReadKeys = fn(&DeTable<'_>, Range<usize>) -> Result<(), toml::de::Error>;
+
+/// The required core keys of [`CORE_SECTIONS`] are there, and each core key reads. serde's
+/// `flatten` hands the core's keys over from a buffer that has lost where they stood, so a value
+/// of the wrong type would be reported at its section's header, without its key; read here on
+/// their own, with their places, an error names the key and its line. A syntax error is left to
+/// the full parse.
+fn check_core_keys(text: &str, path: &Path) -> Result<(), LogError> {
+    let Ok(doc) = DeTable::parse(text) else { return Ok(()) };
+    for (section, read, required) in CORE_SECTIONS {
+        let Some(value) = doc.get_ref().get(section) else { continue };
+        let DeValue::Table(table) = value.get_ref() else { continue };
+        if let Some(key) = required.iter().find(|k| table.get(**k).is_none()) {
+            return Err(LogError::Config {
+                path: path.to_path_buf(),
+                line: Some(line_of(text, value.span().start)),
+                key: format!("{section}.{key}"),
+                reason: format!("missing field `{key}`"),
+            });
+        }
+        read(table, value.span()).map_err(|e| toml_error(&e, text, path))?;
+    }
+    Ok(())
+}
+
+/// Read the keys of `table` that `P` has into `P` (the rest are the file's own).
+fn read_keys<P: DeserializeOwned>(table: &DeTable<'_>, span: Range<usize>) -> Result<(), toml::de::Error> {
+    let keys = serde_keys::<P>();
+    let mut own = DeTable::new();
+    for (k, v) in table.iter().filter(|(k, _)| keys.contains(&k.get_ref().as_ref())) {
+        own.insert(k.clone(), v.clone());
+    }
+    P::deserialize(ValueDeserializer::from(Spanned::new(span, DeValue::Table(own)))).map(drop)
+}
+
+/// The keys of a struct with derived `Deserialize`: the field names it asks the deserializer
+/// for (empty for anything else).
+fn serde_keys<P: DeserializeOwned>() -> &'static [&'static str] {
+    use serde::de::Visitor;
+    #[derive(Debug)]
+    struct Keys(&'static [&'static str]);
+    impl std::fmt::Display for Keys {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("only the keys are asked for")
+        }
+    }
+    impl std::error::Error for Keys {}
+    impl serde::de::Error for Keys {
+        fn custom<T: std::fmt::Display>(_: T) -> Self {
+            Self(&[])
+        }
+    }
+    struct Probe;
+    impl<'de> serde::Deserializer<'de> for Probe {
+        type Error = Keys;
+        fn deserialize_any<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Keys> {
+            Err(Keys(&[]))
+        }
+        fn deserialize_struct<V: Visitor<'de>>(
+            self,
+            _: &'static str,
+            fields: &'static [&'static str],
+            _: V,
+        ) -> Result<V::Value, Keys> {
+            Err(Keys(fields))
+        }
+        serde::forward_to_deserialize_any! {
+            bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes byte_buf
+            option unit unit_struct newtype_struct seq tuple tuple_struct map enum identifier
+            ignored_any
+        }
+    }
+    P::deserialize(Probe).err().map_or(&[], |k| k.0)
+}
+
+/// The 1-based line of byte `offset` of `text`.
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+/// A TOML error, with the key at its line. serde's `flatten` reports an unknown key at its
+/// section's header: that key's own line is looked up.
+fn toml_error(e: &toml::de::Error, text: &str, path: &Path) -> LogError {
+    let mut line = e.span().map(|s| line_of(text, s.start));
+    let mut key = line.map(|l| key_at_line(text, l)).unwrap_or_default();
+    let unknown = e.message().strip_prefix("unknown field `").and_then(|m| m.split('`').next());
+    if key.is_empty()
+        && let (Some(l), Some(name)) = (line, unknown)
+        && let Some(header) = text.lines().nth(l - 1).filter(|h| h.trim_start().starts_with('['))
+    {
+        let section = header.trim().trim_matches(|c| c == '[' || c == ']').trim();
+        if let Some(at) = find_key_line(text, section, name) {
+            line = Some(at);
+            key = format!("{section}.{name}");
+        }
+    }
+    LogError::Config { path: path.to_path_buf(), line, key, reason: e.message().to_owned() }
+}
+
+/// An error of [`RobotParams::validate`] at its key and line (the axle width is `[robot]`'s).
+fn core_error(e: ParamError, c: &Check<'_>) -> LogError {
+    let (section, key) = match e.key() {
+        "odometry.axle_width_m" => ("robot", "axle_width_m"),
+        k => k.split_once('.').unwrap_or(("", k)),
+    };
+    let text = e.to_string();
+    let reason = text.strip_prefix(e.key()).unwrap_or(&text).trim_start();
+    c.err(section, key, reason.to_owned())
+}
+
 /// The 1-based line of the header of the `k`-th (0-based) `[[section]]` entry.
 fn find_nth_entry_line(text: &str, section: &str, k: usize) -> Option<usize> {
     let header = format!("[[{section}]]");
@@ -640,13 +735,31 @@ impl RobotConfig {
     /// # Errors
     /// As [`RobotConfig::load`].
     pub fn parse(text: &str, path: &Path) -> Result<Self, LogError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| {
-            let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-            let key = line.map(|l| key_at_line(text, l)).unwrap_or_default();
-            LogError::Config { path: path.to_path_buf(), line, key, reason: e.message().to_owned() }
-        })?;
-        cfg.validate(&Check { path, text })?;
+        check_core_keys(text, path)?;
+        let cfg: Self = toml::from_str(text).map_err(|e| toml_error(&e, text, path))?;
+        let c = Check { path, text };
+        cfg.validate(&c)?;
+        cfg.params().validate().map_err(|e| core_error(e, &c))?;
         Ok(cfg)
+    }
+
+    /// The robot's geometry and its sensors' error models, the one value that the stream and
+    /// both estimators read: each section's core part. A section left out keeps the core's
+    /// defaults (its sensor is not in the log).
+    pub fn params(&self) -> RobotParams {
+        let d = RobotParams::default();
+        RobotParams {
+            // robot.toml splits the odometer: its geometry under [robot], its error under
+            // [odometry]; `epsilon_m` is not a key.
+            odometry: OdometryParams {
+                axle_width_m: self.robot.map_or(d.odometry.axle_width_m, |r| r.axle_width_m),
+                rel_error: self.odometry.map_or(d.odometry.rel_error, |o| o.relative_error),
+                ..d.odometry
+            },
+            gyro: self.gyro.map_or(d.gyro, |g| g.params),
+            accel: self.accelerometer.map_or(d.accel, |a| a.params),
+            mag: self.magnetometer.map_or(d.mag, |m| m.params),
+        }
     }
 
     /// The mounts' angles against their range.
@@ -705,7 +818,8 @@ impl RobotConfig {
             )?;
         }
         if let Some(g) = &self.gyro {
-            c.within("gyro", "rms_rad_per_s", g.rms_rad_per_s, r::GYRO_RMS_RAD_PER_S)?;
+            let p = &g.params;
+            c.within("gyro", "rms_rad_per_s", p.rms_rad_per_s, r::GYRO_RMS_RAD_PER_S)?;
             for b in g.bias_rad_per_s.unwrap_or_default() {
                 c.within("gyro", "bias_rad_per_s", b, r::GYRO_BIAS_RAD_PER_S)?;
             }
@@ -713,31 +827,26 @@ impl RobotConfig {
             if let Some(v) = g.range_rad_per_s {
                 c.within("gyro", "range_rad_per_s", v, r::GYRO_RANGE_RAD_PER_S)?;
             }
-            if let Some(v) = g.bias_rms_rad_per_s {
-                c.within("gyro", "bias_rms_rad_per_s", v, r::GYRO_BIAS_RMS_RAD_PER_S)?;
-            }
-            if let Some(v) = g.bias_walk_rad_per_s_per_sqrt_s {
-                c.within("gyro", "bias_walk_rad_per_s_per_sqrt_s", v, r::GYRO_BIAS_WALK)?;
-            }
-            if let Some(v) = g.scale_error_rms {
-                c.within("gyro", "scale_error_rms", v, r::GYRO_SCALE_RMS)?;
-            }
+            c.within("gyro", "bias_rms_rad_per_s", p.bias_rms_rad_per_s, r::GYRO_BIAS_RMS_RAD_PER_S)?;
+            let walk = p.bias_walk_rad_per_s_per_sqrt_s;
+            c.within("gyro", "bias_walk_rad_per_s_per_sqrt_s", walk, r::GYRO_BIAS_WALK)?;
+            c.within("gyro", "scale_error_rms", p.scale_rms, r::GYRO_SCALE_RMS)?;
         }
         if let Some(a) = &self.accelerometer {
-            c.within("accelerometer", "rms_m_per_s2", a.rms_m_per_s2, r::ACCEL_RMS_M_PER_S2)?;
-            c.within(
-                "accelerometer",
-                "own_accel_bound_m_per_s2",
-                a.own_accel_bound_m_per_s2,
-                r::OWN_ACCEL_M_PER_S2,
-            )?;
+            let p = &a.params;
+            c.within("accelerometer", "rms_m_per_s2", p.rms_m_per_s2, r::ACCEL_RMS_M_PER_S2)?;
+            let bound = p.own_accel_bound_m_per_s2;
+            c.within("accelerometer", "own_accel_bound_m_per_s2", bound, r::OWN_ACCEL_M_PER_S2)?;
         }
         if let Some(m) = &self.magnetometer {
-            c.within("magnetometer", "rms_ut", m.rms_ut, r::MAG_RMS_UT)?;
-            let half = std::f64::consts::FRAC_PI_2;
-            c.within("magnetometer", "inclination_rad", m.inclination_rad, (-half, half))?;
-            c.within("magnetometer", "declination_rad", m.declination_rad, r::ANGLE_RAD)?;
-            if let Some(v) = m.field_ut {
+            let p = &m.params;
+            c.within("magnetometer", "rms_ut", p.rms_ut, r::MAG_RMS_UT)?;
+            if let Some(v) = p.inclination_rad {
+                let half = std::f64::consts::FRAC_PI_2;
+                c.within("magnetometer", "inclination_rad", v, (-half, half))?;
+            }
+            c.within("magnetometer", "declination_rad", p.declination_rad, r::ANGLE_RAD)?;
+            if let Some(v) = p.field_ut {
                 c.within("magnetometer", "field_ut", v, r::FIELD_UT)?;
             }
             for h in m.hard_iron_ut.unwrap_or_default() {
@@ -813,5 +922,129 @@ impl RobotConfig {
     /// Never for a valid config (serialisation of plain numbers).
     pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
         toml::to_string(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const INITIAL: &str =
+        "[initial]\nx_m = 0.0\ny_m = 0.0\nz_m = 0.0\nroll_rad = 0.0\npitch_rad = 0.0\nyaw_rad = 0.0\n";
+
+    fn parse(text: &str) -> Result<RobotConfig, String> {
+        RobotConfig::parse(text, Path::new("robot.toml")).map_err(|e| e.to_string())
+    }
+
+    /// Every key that reaches the core, none at its default.
+    const EVERY_KEY: &str = "[robot]\nwheel_radius_m = 0.03\naxle_width_m = 0.061\nticks_per_turn = 2048\n\
+        [odometry]\nrelative_error = 0.031\n\
+        [gyro]\nrms_rad_per_s = 0.02\nbias_rms_rad_per_s = 0.004\nbias_walk_rad_per_s_per_sqrt_s = 2e-5\n\
+        scale_error_rms = 0.015\nbias_rad_per_s = [0.001, -0.002, 0.003]\n\
+        [accelerometer]\nrms_m_per_s2 = 0.2\nown_accel_bound_m_per_s2 = 0.7\ngravity_m_per_s2 = 9.80665\n\
+        weight_by_norm = false\n\
+        [magnetometer]\nrms_ut = 1.5\ninclination_rad = 1.1\ndeclination_rad = 0.05\nfield_ut = 48.5\n\
+        hard_iron_ut = [1.0, 2.0, 3.0]\n";
+
+    #[test]
+    fn every_key_reads_into_the_core_parameters() {
+        let cfg = parse(&format!("{EVERY_KEY}{INITIAL}")).unwrap();
+        let want = RobotParams {
+            odometry: OdometryParams { axle_width_m: 0.061, rel_error: 0.031, epsilon_m: 1e-9 },
+            gyro: GyroParams {
+                rms_rad_per_s: 0.02,
+                bias_rms_rad_per_s: 0.004,
+                bias_walk_rad_per_s_per_sqrt_s: 2e-5,
+                scale_rms: 0.015,
+            },
+            accel: AccelParams {
+                rms_m_per_s2: 0.2,
+                own_accel_bound_m_per_s2: 0.7,
+                gravity_m_per_s2: 9.80665,
+            },
+            mag: MagParams {
+                rms_ut: 1.5,
+                declination_rad: 0.05,
+                field_ut: Some(48.5),
+                inclination_rad: Some(1.1),
+            },
+        };
+        assert_eq!(cfg.params(), want);
+        // The file's own keys beside them.
+        assert_eq!(cfg.gyro.unwrap().bias_rad_per_s, Some([0.001, -0.002, 0.003]));
+        assert_eq!(cfg.accelerometer.unwrap().weight_by_norm, Some(false));
+        assert_eq!(cfg.magnetometer.unwrap().hard_iron_ut, Some([1.0, 2.0, 3.0]));
+        // Written and read again: the same.
+        let again = parse(&cfg.to_toml().unwrap()).unwrap();
+        assert_eq!(again, cfg);
+    }
+
+    #[test]
+    fn left_out_sections_and_optional_keys_take_the_core_defaults() {
+        assert_eq!(parse(INITIAL).unwrap().params(), RobotParams::default());
+        let text = format!(
+            "[gyro]\nrms_rad_per_s = 0.02\n[accelerometer]\nrms_m_per_s2 = 0.2\n\
+             [magnetometer]\nrms_ut = 1.5\ninclination_rad = 1.1\ndeclination_rad = 0.0\n{INITIAL}"
+        );
+        let p = parse(&text).unwrap().params();
+        assert_eq!(
+            p.gyro,
+            GyroParams {
+                rms_rad_per_s: 0.02,
+                bias_rms_rad_per_s: 0.0,
+                bias_walk_rad_per_s_per_sqrt_s: 0.0,
+                scale_rms: 0.0
+            }
+        );
+        assert_eq!(
+            p.accel,
+            AccelParams { rms_m_per_s2: 0.2, own_accel_bound_m_per_s2: 0.5, gravity_m_per_s2: 9.81 }
+        );
+        assert_eq!(p.mag.field_ut, None);
+        assert_eq!(p.odometry, OdometryParams { axle_width_m: 0.053, rel_error: 0.027, epsilon_m: 1e-9 });
+    }
+
+    #[test]
+    fn bad_keys_are_errors_naming_file_key_and_line() {
+        let cases = [
+            // An unknown key beside the core's.
+            (
+                "[gyro]\nrms_rad_per_s = 0.02\nbias_rms = 0.1\n",
+                "robot.toml:3: key `gyro.bias_rms`: unknown field `bias_rms`",
+            ),
+            // A wrong type in a core key.
+            (
+                "[accelerometer]\nrms_m_per_s2 = 0.2\ngravity_m_per_s2 = \"g\"\n",
+                "robot.toml:3: key `accelerometer.gravity_m_per_s2`: invalid type",
+            ),
+            // A negative RMS.
+            (
+                "[gyro]\nrms_rad_per_s = -0.02\n",
+                "robot.toml:2: key `gyro.rms_rad_per_s`: -0.02 is out of range",
+            ),
+            // The core's own check: no range of the file's covers gravity.
+            (
+                "[accelerometer]\nrms_m_per_s2 = 0.2\ngravity_m_per_s2 = -9.81\n",
+                "robot.toml:3: key `accelerometer.gravity_m_per_s2`: must be a finite number > 0",
+            ),
+            // A key the file requires.
+            (
+                "[magnetometer]\nrms_ut = 1.5\ndeclination_rad = 0.0\n",
+                "robot.toml:1: key `magnetometer.inclination_rad`: missing field `inclination_rad`",
+            ),
+        ];
+        for (section, want) in cases {
+            let err = parse(&format!("{section}{INITIAL}")).unwrap_err();
+            assert!(err.starts_with(want), "{err}\nwanted: {want}");
+        }
+    }
+
+    #[test]
+    fn the_core_keys_are_the_serde_names() {
+        assert_eq!(
+            serde_keys::<GyroParams>(),
+            ["rms_rad_per_s", "bias_rms_rad_per_s", "bias_walk_rad_per_s_per_sqrt_s", "scale_error_rms"]
+        );
+        assert!(serde_keys::<f64>().is_empty());
     }
 }

@@ -792,7 +792,7 @@ fn geometry(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>, tau: f64) {
     r.estimate("geometry.axle_width_m", est(b_eff, b_se, "m"));
     r.estimate("geometry.right_scale", est(ratio, ratio_se, "-"));
     r.estimate("gyro.bias_z_from_turns_rad_per_s", est(f.beta[2], f.se(2), "rad/s"));
-    let rms = d.robot.gyro.map_or(0.01, |g| g.rms_rad_per_s);
+    let rms = d.robot.gyro.map_or(0.01, |g| g.params.rms_rad_per_s);
     let (c, c_se) = (f.beta[2], f.se(2));
     if c.abs() > SIGNIFICANCE * c_se && c.abs() > 0.5 * rms {
         let old = d.robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default();
@@ -886,7 +886,7 @@ fn gyro_bias_at_rest(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) {
         json!({"value": [num(mean.x), num(mean.y), num(mean.z)], "se": [num(se.x), num(se.y), num(se.z)],
                "unit": "rad/s", "rest_s": num(rest_s), "samples": samples.len()}),
     );
-    let rms = d.robot.gyro.map_or(0.01, |g| g.rms_rad_per_s);
+    let rms = d.robot.gyro.map_or(0.01, |g| g.params.rms_rad_per_s);
     let big = (0..3).any(|i| mean[i].abs() > SIGNIFICANCE * se[i] && mean[i].abs() > 0.5 * rms);
     if big {
         let old = d.robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default();
@@ -1329,7 +1329,7 @@ fn mag_field(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>, gra
         json!({"value": num(mean_n), "se": num(se_n), "median": num(norm), "unit": "uT"}),
     );
     let cfg = d.robot.magnetometer;
-    let expected = cfg.and_then(|c| c.field_ut);
+    let expected = cfg.and_then(|c| c.params.field_ut);
     // The Earth field is 22–67 µT everywhere (IGRF); a unit mistake is a factor of 100 (gauss),
     // 1000 (nT), 10⁶ (T) or 10 (mG).
     let lo_hi = expected.map_or((20.0, 70.0), |e| (0.5 * e, 1.5 * e));
@@ -1401,10 +1401,10 @@ fn mag_field(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>, gra
     let lag = lag.clamp(1.0, 200.0) as usize;
     let Some((dip, dip_se)) = stats::mean_hac(&dips, lag) else { return };
     r.estimate("magnetometer.dip_rad", est(dip, dip_se, "rad"));
-    if let Some(c) = cfg {
-        let diff = dip - c.inclination_rad;
+    if let Some(inclination_rad) = cfg.and_then(|c| c.params.inclination_rad) {
+        let diff = dip - inclination_rad;
         if diff.abs() > 5f64.to_radians() && diff.abs() > SIGNIFICANCE * dip_se {
-            let flipped = (dip + c.inclination_rad).abs() < 5f64.to_radians();
+            let flipped = (dip + inclination_rad).abs() < 5f64.to_radians();
             let cause = if flipped {
                 "the opposite sign: the magnetometer's z axis is negated (or the inclination's sign: positive is down, the northern hemisphere)"
             } else {
@@ -1418,9 +1418,9 @@ fn mag_field(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>, gra
                     "the field dips {:.1}° ± {:.1}° below the horizontal, [magnetometer] inclination_rad says {:.1}°: {cause}",
                     dip.to_degrees(),
                     dip_se.to_degrees(),
-                    c.inclination_rad.to_degrees()
+                    inclination_rad.to_degrees()
                 ),
-                json!({"dip_rad": dip, "se": dip_se, "inclination_rad": c.inclination_rad}),
+                json!({"dip_rad": dip, "se": dip_se, "inclination_rad": inclination_rad}),
                 if flipped {
                     "negate the column mz".into()
                 } else {
@@ -1483,7 +1483,7 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
     // noise alone fills when the robot stands still: then the radius must exceed the noise).
     let centre0 = pts.iter().sum::<Vector2<f64>>() / pts.len() as f64;
     let spread = (pts.iter().map(|p| (p - centre0).norm_squared()).sum::<f64>() / pts.len() as f64).sqrt();
-    let rms = d.robot.magnetometer.map_or(2.0, |c| c.rms_ut);
+    let rms = d.robot.magnetometer.map_or(2.0, |c| c.params.rms_ut);
     let mut bins = [0usize; 12];
     let mut bin_of: Vec<Option<usize>> = vec![None; pts.len()];
     for (j, p) in pts.iter().enumerate() {
@@ -1579,7 +1579,7 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
     );
     }
     let cfg = d.robot.magnetometer;
-    let rms = cfg.map_or(2.0, |c| c.rms_ut);
+    let rms = cfg.map_or(2.0, |c| c.params.rms_ut);
     let old_h = cfg.and_then(|c| c.hard_iron_ut).unwrap_or_default();
     let old_s = cfg
         .and_then(|c| c.soft_iron)
