@@ -36,7 +36,7 @@ pub use crate::params::ParamError;
 use crate::params::RobotParams;
 use crate::pose::{
     AngleEntries, Euler, Mat4, PoseMse, SinCos, euler_mse_from_entries, euler_of, euler_of_near,
-    mse_from_euler_sc, mse_from_euler_sc_columns, position_of, rotation_sc, spatial_from_rotation,
+    mse_from_euler_sc, mse_from_euler_sc_xy, position_of, rotation_sc, spatial_from_rotation,
 };
 use crate::{gyro, mag};
 
@@ -298,7 +298,8 @@ impl MseFusion {
         let ma = pose.mse_attitude_rad2;
         self.pose = pose;
         self.sc = *sc;
-        self.t = spatial_from_rotation(&rotation_sc(sc), pose.position_m);
+        let r = rotation_sc(sc);
+        self.t = spatial_from_rotation(&r, pose.position_m);
         self.t2 = self.t.component_mul(&self.t);
         let (ma, mp) =
             (Euler::new(cap(ma.roll_rad), cap(ma.pitch_rad), cap(ma.yaw_rad)), pose.mse_position_m2.map(cap));
@@ -307,7 +308,7 @@ impl MseFusion {
         self.m = if self.p.variant == Variant::Paper {
             mse_from_euler_sc(sc, ma, mp)
         } else {
-            mse_from_euler_sc_columns::<2>(sc, ma, mp)
+            mse_from_euler_sc_xy(&r, sc, ma, mp)
         };
     }
 }

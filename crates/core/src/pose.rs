@@ -224,7 +224,6 @@ pub fn rotation_partials(e: Euler) -> [[[f64; 3]; 3]; 3] {
 
 /// [`rotation_partials`] from precomputed sines and cosines.
 #[rustfmt::skip]
-#[inline]
 pub fn rotation_partials_sc(sc: &SinCos) -> [[[f64; 3]; 3]; 3] {
     let ((sa, ca), (sb, cb), (sg, cg)) = (sc.roll, sc.pitch, sc.yaw);
     [
@@ -255,27 +254,41 @@ pub fn mse_from_euler(e: Euler, mse_angles_rad2: Euler, mse_position_m2: Vector3
 
 /// [`mse_from_euler`] from precomputed sines and cosines.
 pub fn mse_from_euler_sc(sc: &SinCos, mse_angles_rad2: Euler, mse_position_m2: Vector3<f64>) -> Mat4 {
-    mse_from_euler_sc_columns::<3>(sc, mse_angles_rad2, mse_position_m2)
-}
-
-/// [`mse_from_euler_sc`] with only the first `N` columns of the rotation's MSE formed (the rest
-/// zero) and the position's: for a caller that reads no more of it, at a fraction of the cost.
-#[inline]
-pub fn mse_from_euler_sc_columns<const N: usize>(
-    sc: &SinCos,
-    mse_angles_rad2: Euler,
-    mse_position_m2: Vector3<f64>,
-) -> Mat4 {
     let d = rotation_partials_sc(sc);
     let m = [mse_angles_rad2.roll_rad, mse_angles_rad2.pitch_rad, mse_angles_rad2.yaw_rad];
     let mut out = Mat4::zeros();
     for (i, row) in d.iter().enumerate() {
-        for (j, g) in row.iter().enumerate().take(N) {
+        for (j, g) in row.iter().enumerate() {
             out[(i, j)] = g[0] * g[0] * m[0] + g[1] * g[1] * m[1] + g[2] * g[2] * m[2];
         }
         out[(i, 3)] = mse_position_m2[i];
     }
     out
+}
+
+/// The first two columns of [`mse_from_euler_sc`]'s rotation part and its position column (the
+/// third rotation column zero), given `R` of Eq. (1) from the same `sc`: the partials of
+/// those six entries are entries of `R` or short products (`∂R₁₂/∂α = R₁₃`, `∂R₁₂/∂γ = −R₂₂`,
+/// …), for a caller that reads no more of `MSE(T)`. Equal to those entries of
+/// [`mse_from_euler_sc`] to rounding.
+#[rustfmt::skip]
+pub fn mse_from_euler_sc_xy(
+    r: &Matrix3<f64>,
+    sc: &SinCos,
+    mse_angles_rad2: Euler,
+    mse_position_m2: Vector3<f64>,
+) -> Mat4 {
+    let ((sa, _), (sb, cb), (sg, cg)) = (sc.roll, sc.pitch, sc.yaw);
+    let (ma, mb, mg) = (mse_angles_rad2.roll_rad, mse_angles_rad2.pitch_rad, mse_angles_rad2.yaw_rad);
+    let sq = |x: f64| x * x;
+    let (sbcg, sbsg, sacb) = (sb * cg, sb * sg, sa * cb);
+    let mp = mse_position_m2;
+    Mat4::new(
+        sq(sbcg) * mb + sq(r[(1, 0)]) * mg, sq(r[(0, 2)]) * ma + sq(sacb * cg) * mb + sq(r[(1, 1)]) * mg, 0.0, mp.x,
+        sq(sbsg) * mb + sq(r[(0, 0)]) * mg, sq(r[(1, 2)]) * ma + sq(sacb * sg) * mb + sq(r[(0, 1)]) * mg, 0.0, mp.y,
+        sq(cb) * mb,                        sq(r[(2, 2)]) * ma + sq(sa * sb) * mb,                          0.0, mp.z,
+        0.0,                                0.0,                                                             0.0, 0.0,
+    )
 }
 
 /// A pose `T = world_from_body` with the MSEs of its six parameters, the form in which the
@@ -295,11 +308,17 @@ pub struct PoseMse {
 impl PoseMse {
     /// Whether every value and every MSE is finite.
     pub fn is_finite(&self) -> bool {
-        let (a, m) = (self.attitude, self.mse_attitude_rad2);
-        self.position_m.iter().chain(self.mse_position_m2.iter()).all(|v| v.is_finite())
-            && [a.roll_rad, a.pitch_rad, a.yaw_rad, m.roll_rad, m.pitch_rad, m.yaw_rad]
-                .iter()
-                .all(|v| v.is_finite())
+        let (p, q, a, m) = (self.position_m, self.mse_position_m2, self.attitude, self.mse_attitude_rad2);
+        // A sum is finite only if every term is, unless finite terms overflow: then the terms
+        // are checked one by one (rare; no false verdict either way).
+        let sum = p.x + p.y + p.z + q.x + q.y + q.z;
+        let angles = a.roll_rad + a.pitch_rad + a.yaw_rad + m.roll_rad + m.pitch_rad + m.yaw_rad;
+        if (sum + angles).is_finite() {
+            return true;
+        }
+        [p.x, p.y, p.z, q.x, q.y, q.z, a.roll_rad, a.pitch_rad, a.yaw_rad, m.roll_rad, m.pitch_rad, m.yaw_rad]
+            .iter()
+            .all(|v| v.is_finite())
     }
 
     /// The spatial matrix of Eq. (1).
@@ -321,6 +340,26 @@ mod tests {
 
     proptest! {
         #[test]
+        fn the_first_two_columns_of_the_mse_are_those_of_the_whole(
+            e in angles(), m in (0.0..1.0f64, 0.0..1.0f64, 0.0..1.0f64), p in (0.0..1.0f64, 0.0..1.0f64, 0.0..1.0f64),
+        ) {
+            let (ma, mp) = (Euler::new(m.0, m.1, m.2), Vector3::new(p.0, p.1, p.2));
+            let sc = SinCos::of(e);
+            let (xy, whole) = (mse_from_euler_sc_xy(&rotation_sc(&sc), &sc, ma, mp), mse_from_euler_sc(&sc, ma, mp));
+            for (i, j) in [(0, 0), (1, 0), (2, 0), (0, 1), (1, 1), (2, 1), (0, 3), (1, 3), (2, 3)] {
+                prop_assert!((xy[(i, j)] - whole[(i, j)]).abs() <= 1e-15, "({i}, {j}): {xy} vs {whole}");
+            }
+        }
+
+        #[test]
+        fn a_pose_is_finite_only_if_every_value_is(k in 0usize..12, bad in prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)]) {
+            let mut v = [1e308; 12];
+            prop_assert!(pose_of(&v).is_finite(), "huge finite values overflow their sum, not the test");
+            v[k] = bad;
+            prop_assert!(!pose_of(&v).is_finite());
+        }
+
+        #[test]
         fn euler_of_near_agrees_with_euler_of(e in angles(), d in (-0.1..0.1f64, -0.1..0.1f64, -0.1..0.1f64)) {
             let t = spatial_from_euler(e, Vector3::zeros());
             let near = Euler::new(e.roll_rad - d.0, e.pitch_rad - d.1, e.yaw_rad - d.2);
@@ -329,6 +368,15 @@ mod tests {
                 let diff = crate::fusion::angle_diff(x, y).abs();
                 prop_assert!(diff < 1e-14, "{e:?} near {near:?}: {a:?} vs {b:?}");
             }
+        }
+    }
+
+    fn pose_of(v: &[f64; 12]) -> PoseMse {
+        PoseMse {
+            position_m: Vector3::new(v[0], v[1], v[2]),
+            mse_position_m2: Vector3::new(v[3], v[4], v[5]),
+            attitude: Euler::new(v[6], v[7], v[8]),
+            mse_attitude_rad2: Euler::new(v[9], v[10], v[11]),
         }
     }
 
