@@ -14,8 +14,8 @@ use crate::pose::PoseMse;
 
 pub use crate::measurement::{Measurement, SensorKind, SensorSet};
 pub use crate::stream::{
-    IMU_QUEUE_LEN, LastPerStamp, MAG_LEARN_SAMPLES, Outcome, PENDING_LEN, Rejection, Secs, SensorCounts,
-    Stream, StreamParams,
+    IMU_QUEUE_LEN, MAG_LEARN_SAMPLES, Outcome, Outputs, PENDING_LEN, Rejection, Secs, SensorCounts, Stream,
+    StreamParams,
 };
 
 /// Wheel distances travelled during one step (m).

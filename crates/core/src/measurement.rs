@@ -74,6 +74,11 @@ impl SensorSet {
     pub const fn without(self, kind: SensorKind) -> Self {
         Self(self.0 & !kind.bit())
     }
+    /// The sensors of `self` and of `other`.
+    #[must_use]
+    pub const fn union(self, other: Self) -> Self {
+        Self(self.0 | other.0)
+    }
     /// Whether `kind` is in the set.
     pub const fn contains(self, kind: SensorKind) -> bool {
         self.0 & kind.bit() != 0

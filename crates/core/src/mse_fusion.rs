@@ -769,6 +769,14 @@ mod tests {
         )
     }
 
+    /// [`stream`] giving every step's output, for the tests of the steps themselves.
+    fn stream_per_step(variant: Variant, sensors: SensorSet, initial: PoseMse) -> Stream<MseFusion> {
+        Stream::new(
+            MseFusion::new(params(variant), initial).unwrap(),
+            StreamParams { sensors, outputs: crate::estimator::Outputs::PerStep, ..stream_params() },
+        )
+    }
+
     fn push_all(s: &mut Stream<MseFusion>, t: i64, ms: &[Measurement]) -> usize {
         let mut n = 0;
         for m in ms {
@@ -952,7 +960,7 @@ mod tests {
         // are fused (two outputs at the step's stamp) and the heading moves twice.
         let ms = 1_000_000;
         let b = Vector3::new(20.0 * 30f64.to_radians().cos(), -20.0 * 30f64.to_radians().sin(), 40.0);
-        let mut s = stream(
+        let mut s = stream_per_step(
             Variant::Consistent,
             SensorSet::NONE.with(SensorKind::Gyro).with(SensorKind::Mag),
             origin(1e-2),
@@ -1214,7 +1222,7 @@ mod tests {
     #[test]
     fn output_at_the_imu_rate_with_slower_jittery_odometry() {
         // IMU at 200 Hz, odometry at ~50 Hz with jitter, driving straight at 0.1 m/s.
-        let mut s = stream(Variant::Consistent, SensorSet::cumulative(3), origin(1e-6));
+        let mut s = stream_per_step(Variant::Consistent, SensorSet::cumulative(3), origin(1e-6));
         let mut out: std::vec::Vec<(i64, f64)> = std::vec::Vec::new();
         let mut last_odo = 0;
         for k in 0..400i64 {
@@ -1270,7 +1278,7 @@ mod tests {
 
     #[test]
     fn late_magnetometer_and_landmark_are_aged_and_fused() {
-        let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-2));
+        let mut s = stream_per_step(Variant::Consistent, SensorSet::ALL, origin(1e-2));
         push_all(&mut s, 10_000_000, &[Measurement::Odometry { left_m: 0.0, right_m: 0.0 }]);
         push_all(&mut s, 20_000_000, &[Measurement::Odometry { left_m: 0.0, right_m: 0.0 }]);
         // A fix stamped 15 ms before the state's time, 0.1 m north of the estimate.
@@ -1366,16 +1374,48 @@ mod tests {
         assert!(s.pose().attitude.yaw_rad.abs() < 1e-12);
     }
 
+    /// With one output per stamp (the default), an odometry sample and an IMU sample of the
+    /// same stamp give one output, the IMU's refinement, with both sensors; the last stamp's
+    /// comes with `flush`. Every step's output is the other choice.
     #[test]
-    fn last_per_stamp_keeps_the_last_output_of_each_stamp() {
-        use crate::estimator::LastPerStamp;
-        let mut k = LastPerStamp::default();
-        assert_eq!(k.offer(1, 'a'), None);
-        assert_eq!(k.offer(1, 'b'), None);
-        assert_eq!(k.offer(2, 'c'), Some('b'));
-        assert_eq!(k.offer(3, 'd'), Some('c'));
-        assert_eq!(k.finish(), Some('d'));
-        assert_eq!(k.finish(), None);
+    fn one_output_per_stamp_or_one_per_step() {
+        use crate::estimator::Outputs;
+        let run = |outputs: Outputs| {
+            let mut s = Stream::new(
+                MseFusion::new(params(Variant::Consistent), origin(1e-4)).unwrap(),
+                StreamParams { outputs, ..stream_params() },
+            );
+            let mut got = std::vec::Vec::new();
+            for k in 0..5 {
+                let t = k * 5_000_000;
+                for m in [
+                    Measurement::Odometry { left_m: 0.001 * k as f64, right_m: 0.001 * k as f64 },
+                    Measurement::Imu {
+                        gyro_rad_per_s: Some(Vector3::zeros()),
+                        accel_m_per_s2: Some(Vector3::new(0.0, 0.0, -G)),
+                    },
+                ] {
+                    s.push(t, &m, |o| got.push(*o)).unwrap();
+                }
+            }
+            let before_flush = got.len();
+            s.flush(|o| got.push(*o));
+            (got, before_flush, s.pose())
+        };
+        let (per_stamp, before_flush, pose) = run(Outputs::PerStamp);
+        let stamps: std::vec::Vec<i64> = per_stamp.iter().map(|o| o.t_nanos).collect();
+        assert_eq!(stamps, [0, 5_000_000, 10_000_000, 15_000_000, 20_000_000], "{per_stamp:?}");
+        assert_eq!(before_flush, 4, "the last stamp's output waits for flush");
+        assert_eq!(per_stamp.last().map(|o| o.pose), Some(pose));
+        let (per_step, _, _) = run(Outputs::PerStep);
+        assert!(per_step.len() > per_stamp.len(), "{} steps, {} stamps", per_step.len(), per_stamp.len());
+        // The last step of each stamp is that stamp's output, with the sensors of all its steps.
+        for o in &per_stamp {
+            let steps: std::vec::Vec<_> = per_step.iter().filter(|p| p.t_nanos == o.t_nanos).collect();
+            assert_eq!(steps.last().map(|p| p.pose), Some(o.pose));
+            let all = steps.iter().fold(SensorSet::NONE, |a, p| a.union(p.fused));
+            assert_eq!(o.fused, all);
+        }
     }
 
     /// The mean NIS of the magnetometer and the accelerometer of a robot at rest with white

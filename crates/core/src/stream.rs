@@ -302,6 +302,22 @@ impl core::fmt::Display for Secs {
     }
 }
 
+/// Which of its steps' outputs a [`Stream`] gives.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Outputs {
+    /// One per stamp (the default): a stamp can see more than one step (an odometry sample
+    /// that arrives before the IMU sample of the same instant makes a step of its own, the IMU
+    /// sample then refines it with `dt = 0`; extra magnetometer samples or fixes step with
+    /// `dt = 0`). The stream holds a stamp's output until a step of a later stamp, or
+    /// [`Stream::release`] or [`Stream::flush`], and gives the last one, with the sensors of all
+    /// of the stamp's steps: the estimate of that instant.
+    #[default]
+    PerStamp,
+    /// Every step's output as soon as it is computed, at times several per stamp (a live
+    /// consumer that cannot wait for the next stamp).
+    PerStep,
+}
+
 /// Settings of a [`Stream`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StreamParams {
@@ -351,6 +367,8 @@ pub struct StreamParams {
     /// Turn sightings into fixes as if the robot were level (roll and pitch 0): the paper's
     /// vertical-camera assumption, for comparison. Default false.
     pub assume_level_camera: bool,
+    /// One output per stamp, or one per step. Default [`Outputs::PerStamp`].
+    pub outputs: Outputs,
 }
 
 impl Default for StreamParams {
@@ -371,6 +389,7 @@ impl Default for StreamParams {
             gyro_range_rad_per_s: f64::INFINITY,
             camera: None,
             assume_level_camera: false,
+            outputs: Outputs::PerStamp,
         }
     }
 }
@@ -473,6 +492,8 @@ pub struct Stream<E> {
     gated: (Option<i64>, Option<i64>, Option<i64>),
     /// Per sensor (in [`SensorKind::ALL`]'s order): samples used, gated, rejected.
     counts: [SensorCounts; 5],
+    /// The output of the latest stamp, held until a later stamp ([`Outputs::PerStamp`]).
+    held: Option<StepOutput>,
 }
 
 /// What became of one sensor's samples, and how well the estimate predicted them.
@@ -526,6 +547,7 @@ impl<E: Estimator> Stream<E> {
             mag_learn: (0.0, 0),
             gated: (None, None, None),
             counts: [SensorCounts::default(); 5],
+            held: None,
         }
     }
 
@@ -745,6 +767,16 @@ impl<E: Estimator> Stream<E> {
         while let Some(s) = self.pop() {
             let wheels = self.wheels_to(s.t_nanos);
             self.emit(s.t_nanos, wheels, s.gyro, s.accel, &mut on_step);
+        }
+        self.release(on_step);
+    }
+
+    /// Give the output held for the latest stamp ([`Outputs::PerStamp`]) now, for a consumer
+    /// that knows no more samples of that stamp will come (at the end of its input, or when its
+    /// input is idle). A later step at the same stamp then gives a second output for it.
+    pub fn release(&mut self, mut on_step: impl FnMut(&StepOutput)) {
+        if let Some(o) = self.held.take() {
+            on_step(&o);
         }
     }
 
@@ -1023,37 +1055,19 @@ impl<E: Estimator> Stream<E> {
         }
         let pose = self.estimator.pose();
         self.t_state = Some(input.t_nanos.max(self.t_state.unwrap_or(i64::MIN)));
-        on_step(&StepOutput { t_nanos: input.t_nanos, pose, fused });
-    }
-}
-
-/// Keeps, of the outputs of a [`Stream`], the last one of each stamp. A stamp can see more than
-/// one step (an odometry sample that arrives before the IMU sample of the same instant makes a
-/// step of its own; the IMU sample then refines it with `dt = 0`): the last is the estimate of
-/// that instant.
-#[derive(Clone, Copy, Debug)]
-pub struct LastPerStamp<T: Copy> {
-    held: Option<(i64, T)>,
-}
-
-impl<T: Copy> Default for LastPerStamp<T> {
-    fn default() -> Self {
-        Self { held: None }
-    }
-}
-
-impl<T: Copy> LastPerStamp<T> {
-    /// Offer the output `v` of stamp `t_nanos`; returns the previous stamp's last output once a
-    /// later stamp arrives.
-    pub fn offer(&mut self, t_nanos: i64, v: T) -> Option<T> {
-        let done = self.held.filter(|(t, _)| *t != t_nanos).map(|(_, p)| p);
-        self.held = Some((t_nanos, v));
-        done
-    }
-
-    /// The last output held, at the end of the stream.
-    pub fn finish(&mut self) -> Option<T> {
-        self.held.take().map(|(_, v)| v)
+        let out = StepOutput { t_nanos: input.t_nanos, pose, fused };
+        match (self.params.outputs, self.held) {
+            (Outputs::PerStep, _) => on_step(&out),
+            (Outputs::PerStamp, Some(h)) if h.t_nanos == out.t_nanos => {
+                self.held = Some(StepOutput { fused: h.fused.union(fused), ..out });
+            }
+            (Outputs::PerStamp, h) => {
+                if let Some(h) = h {
+                    on_step(&h);
+                }
+                self.held = Some(out);
+            }
+        }
     }
 }
 

@@ -6,7 +6,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use locfuse_core::estimator::Secs;
-use locfuse_core::estimator::{LastPerStamp, StreamParams};
+use locfuse_core::estimator::{Outputs, StreamParams};
 use locfuse_core::{Measurement, Rejection, SensorKind, SensorSet, StepOutput, Stream};
 
 use crate::log::write::{AtomicFile, push_secs, secs_text};
@@ -117,13 +117,10 @@ fn file_of(k: SensorKind) -> &'static str {
     }
 }
 
-/// The estimate's rows: the last output of each stamp, formatted and written; the first write
-/// error is kept (and ends the run).
+/// The estimate's rows: the stream's outputs (one per stamp, or every step's when live),
+/// formatted and written; the first write error is kept (and ends the run).
 struct Output {
     rows: RowWriter,
-    last: LastPerStamp<StepOutput>,
-    /// Write every output as it comes (live), not only the last of each stamp.
-    immediate: bool,
     written: u64,
     err: Option<std::io::Error>,
 }
@@ -142,20 +139,6 @@ impl Output {
                 Ok(()) => self.written += 1,
                 Err(e) => self.err = Some(e),
             }
-        }
-    }
-    /// A stream output; writes the previous stamp's last output once a later stamp arrives.
-    fn offer(&mut self, sink: &mut dyn Write, o: &StepOutput) {
-        if self.immediate {
-            self.write(sink, o);
-        } else if let Some(prev) = self.last.offer(o.t_nanos, *o) {
-            self.write(sink, &prev);
-        }
-    }
-    /// Write the last output held.
-    fn finish(&mut self, sink: &mut dyn Write) {
-        if let Some(prev) = self.last.finish() {
-            self.write(sink, &prev);
         }
     }
 }
@@ -348,6 +331,9 @@ impl Fusion {
             imu_timeout_secs: opts.gap_limit_s,
             odometry_latency_secs: opts.odometry_latency_s,
             assume_level_camera: opts.level_camera,
+            // Live, each step's pose is written as soon as it is computed; a batch run writes
+            // the estimate of each stamp once.
+            outputs: if immediate { Outputs::PerStep } else { Outputs::PerStamp },
             ..stream_params(robot, sensors)
         };
         let attitude_only = !sensors.contains(SensorKind::Odometry);
@@ -369,8 +355,6 @@ impl Fusion {
                     line: String::new(),
                     buf: ryu::Buffer::new(),
                 },
-                last: LastPerStamp::default(),
-                immediate,
                 written: 0,
                 err: None,
             },
@@ -408,7 +392,7 @@ impl Fusion {
             push_warning(&mut self.summary, "gap", w);
         }
         let out = &mut self.out;
-        let r = self.stream.push(t, m, |o| out.offer(sink, o));
+        let r = self.stream.push(t, m, |o| out.write(sink, o));
         if let Some(e) = self.out.err.take() {
             return Err(e.into());
         }
@@ -445,8 +429,7 @@ impl Fusion {
     /// Writing failed, or an estimate was not finite.
     pub(crate) fn finish(mut self, sink: &mut dyn Write) -> Result<Summary, FuseError> {
         let out = &mut self.out;
-        self.stream.flush(|o| out.offer(sink, o));
-        self.out.finish(sink);
+        self.stream.flush(|o| out.write(sink, o));
         if let Some(e) = self.out.err.take() {
             return Err(e.into());
         }

@@ -126,7 +126,8 @@ fn wanted(stem: &str, sensors: SensorSet) -> bool {
 /// Fuse the live stream `input` with the robot of `robot_path`, writing each row to `out` as
 /// soon as it is computed and flushing after it; `warn` gets the lines skipped with
 /// `skip_bad`. With `record_latency` each row's latency is kept for
-/// [`LiveSummary::latency_ns`] (8 bytes a line; without it a run of any length keeps nothing). Every output step is written (a batch run writes only the last of each stamp:
+/// [`LiveSummary::latency_ns`] (8 bytes a line; without it a run of any length keeps nothing).
+/// Every step's output is written (`Outputs::PerStep`; a batch run writes one per stamp:
 /// where one stamp gives several outputs, the later row supersedes the earlier).
 ///
 /// # Errors

@@ -1,7 +1,7 @@
 //! Running an estimator on a simulation in memory, with the errors against the truth: what the
 //! reproduction, the benchmarks and the consistency tests share.
 
-use locfuse_core::estimator::LastPerStamp;
+use locfuse_core::estimator::{Outputs, StreamParams};
 use locfuse_core::fusion::angle_diff;
 use locfuse_core::landmark::fix_from_detection;
 use locfuse_core::{Measurement, Outcome, Rejection, SensorSet, StepOutput, Stream};
@@ -162,7 +162,7 @@ pub fn run_sim(
         .iter()
         .map(|&m| {
             let e = estimator(&robot, m).unwrap_or_else(|e| panic!("simulator parameters out of range: {e}"));
-            Stream::new(e, stream_params(&robot, sensors))
+            Stream::new(e, per_step(stream_params(&robot, sensors)))
         })
         .collect();
     let mut sums = vec![ErrorSums::default(); methods.len()];
@@ -195,6 +195,40 @@ pub fn run_sim(
         }
     }
     sums
+}
+
+/// The simulated runs pair each step's output with the truth sample current when the step is
+/// computed, so they take every step's output ([`Outputs::PerStep`]) and keep the last one of
+/// each stamp here (what the stream's [`Outputs::PerStamp`] gives other consumers).
+fn per_step(p: StreamParams) -> StreamParams {
+    StreamParams { outputs: Outputs::PerStep, ..p }
+}
+
+/// Keeps the last of the values offered at each stamp.
+#[derive(Clone, Copy, Debug)]
+struct LastPerStamp<T: Copy> {
+    held: Option<(i64, T)>,
+}
+
+impl<T: Copy> Default for LastPerStamp<T> {
+    fn default() -> Self {
+        Self { held: None }
+    }
+}
+
+impl<T: Copy> LastPerStamp<T> {
+    /// Offer the output `v` of stamp `t_nanos`; returns the previous stamp's last output once a
+    /// later stamp arrives.
+    fn offer(&mut self, t_nanos: i64, v: T) -> Option<T> {
+        let done = self.held.filter(|(t, _)| *t != t_nanos).map(|(_, p)| p);
+        self.held = Some((t_nanos, v));
+        done
+    }
+
+    /// The last output held, at the end of the stream.
+    fn finish(&mut self) -> Option<T> {
+        self.held.take().map(|(_, v)| v)
+    }
 }
 
 /// In a simulated run the only rejections are the estimators' own verdicts on a sample (a gate,
@@ -243,7 +277,7 @@ mod tests {
             let robot = robot_config(&sim);
             let mut s = Stream::new(
                 Ekf::new(ekf_params(&robot), initial_pose(&robot)).unwrap(),
-                stream_params(&robot, sensors),
+                per_step(stream_params(&robot, sensors)),
             );
             let mut truth = None;
             while let Some(e) = sim.next_event() {
