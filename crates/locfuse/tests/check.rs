@@ -259,6 +259,53 @@ fn mistakes() -> Vec<Mistake> {
             true,
         ),
         ("gyro bias 0.05 rad/s on z", |d| cols(d, "imu.csv", &["gz"], |x| x + 0.05), "gyro_bias", false),
+        // Mistakes beyond the list: the same physics, other units, signs and axes.
+        (
+            "IMU pitched over (180° about y), magnetometer apart",
+            |d| cols(d, "imu.csv", &["gx", "gz", "ax", "az"], |x| -x),
+            "gravity_direction",
+            false,
+        ),
+        ("gyro in mrad/s", |d| cols(d, "imu.csv", &["gx", "gy", "gz"], |x| x * 1000.0), "gyro_units", false),
+        (
+            "gyro in rev/s",
+            |d| cols(d, "imu.csv", &["gx", "gy", "gz"], |x| x / std::f64::consts::TAU),
+            "gyro_units",
+            false,
+        ),
+        (
+            "odometry in cm",
+            |d| cols(d, "odometry.csv", &["left", "right"], |x| x * 100.0),
+            "odometry_units",
+            false,
+        ),
+        ("left wheel negated", |d| cols(d, "odometry.csv", &["left"], |x| -x), "wheel_sign", false),
+        ("right wheel negated", |d| cols(d, "odometry.csv", &["right"], |x| -x), "wheel_sign", false),
+        ("gyro bias 0.05 rad/s on x", |d| cols(d, "imu.csv", &["gx"], |x| x + 0.05), "gyro_bias", false),
+        (
+            "accelerometer bias 0.5 m/s² on x",
+            |d| cols(d, "imu.csv", &["ax"], |x| x + 0.5),
+            "accel_bias",
+            false,
+        ),
+        (
+            "accelerometer bias 0.5 m/s² on y",
+            |d| cols(d, "imu.csv", &["ay"], |x| x + 0.5),
+            "accel_bias",
+            false,
+        ),
+        (
+            "the IMU file stops half way",
+            |d| {
+                let p = d.join("imu.csv");
+                let l: Vec<String> =
+                    std::fs::read_to_string(&p).unwrap().lines().map(str::to_owned).collect();
+                std::fs::write(&p, l[..l.len() / 2].join("\n") + "\n").unwrap();
+            },
+            "coverage",
+            false,
+        ),
+        ("landmarks 0.3 s late", |d| cols(d, "landmarks.csv", &["t"], |x| x + 0.3), "clock_offset", true),
         (
             "duplicate IMU stamps",
             |d| {
@@ -312,7 +359,19 @@ fn every_injected_mistake_is_found_in_every_scenario() {
                         && (f.check == "odometry_sign"
                             || (sc != Scenario::Flat && f.check == "yaw_sign" && f.file.ends_with("odometry.csv")))))
             });
-            if !hit {
+            // The file named, where the mistake is in one file only.
+            let file = [
+                ("left wheel negated", "odometry.csv"),
+                ("right wheel negated", "odometry.csv"),
+                ("odometry in cm", "odometry.csv"),
+                ("landmarks 0.3 s late", "landmarks.csv"),
+            ]
+            .into_iter()
+            .find(|(k, _)| name == *k)
+            .map_or("", |(_, f)| f);
+            let named =
+                file.is_empty() || r.findings.iter().any(|f| f.check == expect && f.file.ends_with(file));
+            if !hit || !named {
                 missed.push(format!("{sc:?} / {name}: expected {expect}, got {:?}", problems(&r)));
             }
         }
@@ -354,11 +413,17 @@ fn estimates_match_the_simulators_truth_within_their_uncertainty() {
         edit_robot(dir.path(), |s| s.replace("axle_width_m = 0.053", "axle_width_m = 0.07"));
         cols(dir.path(), "odometry.csv", &["right"], |x| x * 1.05);
         cols(dir.path(), "odometry.csv", &["t"], |x| x + 0.3);
+        cols(dir.path(), "landmarks.csv", &["t"], |x| x + 0.25);
         rewrite(dir.path(), "magnetometer.csv", None, |_, v| {
             v[1] += 8.0;
             v[2] -= 5.0;
         });
         let r = run(dir.path(), false);
+        // The landmarks' clock against the IMU's (with the odometry's offset taken out).
+        let (tau, tau_se) = scalar(&r, "time_offsets.landmarks_s");
+        assert!((tau + 0.25).abs() < 4.0 * tau_se, "{sc:?} landmark offset {tau} ± {tau_se}");
+        let lm = r.findings.iter().any(|f| f.check == "clock_offset" && f.file.ends_with("landmarks.csv"));
+        assert!(lm, "{sc:?}: {:#?}", problems(&r));
         let (b, b_se) = scalar(&r, "geometry.axle_width_m");
         let b_true = 0.053 / (1.0 + gyro_scale_z);
         assert!((b - b_true).abs() < 4.0 * b_se, "{sc:?} axle {b} ± {b_se} vs {b_true}");
@@ -431,11 +496,13 @@ fn the_suggested_robot_toml_fixes_the_calibration_findings() {
         edit_robot(dir.path(), |s| s.replace("axle_width_m = 0.053", "axle_width_m = 0.07"));
         cols(dir.path(), "odometry.csv", &["right"], |x| x * 1.05);
         cols(dir.path(), "odometry.csv", &["t"], |x| x + 0.3);
+        cols(dir.path(), "landmarks.csv", &["t"], |x| x - 0.2);
         rewrite(dir.path(), "magnetometer.csv", None, |_, v| {
             v[1] += 8.0;
             v[2] -= 5.0;
         });
         let r = run(dir.path(), false);
+        assert!(r.suggested_toml().contains("landmarks_s"), "{sc:?}: {}", r.suggested_toml());
         let found: Vec<&str> = r.findings.iter().map(|f| f.check.as_str()).collect();
         for c in ["axle_width", "wheel_ratio", "clock_offset", "magnetometer_iron"] {
             assert!(found.contains(&c), "{sc:?}: {c} missing from {found:?}");
@@ -443,6 +510,58 @@ fn the_suggested_robot_toml_fixes_the_calibration_findings() {
         apply_suggestion(dir.path(), &r);
         let r = run(dir.path(), false);
         assert!(problems(&r).is_empty(), "{sc:?} after the suggestion: {:#?}", problems(&r));
+    }
+}
+
+#[test]
+fn an_imu_turned_over_is_told_from_a_mirror_and_its_mount_fixes_it() {
+    // On level ground the forward (`ax ≈ v̇`) and lateral (`ay ≈ v·ω`) accelerations tell a
+    // roll from a pitch; the magnetometer tells whether it sits in the IMU.
+    let clean = sim(Scenario::Flat, 30.0, 111, |_| ());
+    // (what, the mistake, the [imu_mount] key due, whether [magnetometer_mount] is due too)
+    let cases: [Mistake; 3] = [
+        (
+            "rolled over, magnetometer in the IMU",
+            |d| {
+                cols(d, "imu.csv", &["gy", "gz", "ay", "az"], |x| -x);
+                cols(d, "magnetometer.csv", &["my", "mz"], |x| -x);
+            },
+            "roll_rad",
+            false,
+        ),
+        (
+            "pitched over, magnetometer apart",
+            |d| cols(d, "imu.csv", &["gx", "gz", "ax", "az"], |x| -x),
+            "pitch_rad",
+            true,
+        ),
+        ("az alone negated", |d| cols(d, "imu.csv", &["az"], |x| -x), "", false),
+    ];
+    for (name, inject, key, also) in cases {
+        let dir = copy(clean.path());
+        inject(dir.path());
+        let r = run(dir.path(), false);
+        let f = r
+            .findings
+            .iter()
+            .find(|f| f.check == "gravity_direction")
+            .unwrap_or_else(|| panic!("{name}: {:#?}", problems(&r)));
+        assert_eq!(f.severity, Severity::Error, "{name}");
+        let mount = r.suggest.get("imu_mount");
+        if key.is_empty() {
+            // A mirror is no rotation: no mount to suggest, the column to negate.
+            assert!(
+                mount.is_none() && f.suggestion.contains("negate the column az"),
+                "{name}: {}",
+                f.suggestion
+            );
+            continue;
+        }
+        assert!(mount.is_some_and(|m| m.contains_key(key)), "{name}: {}", r.suggested_toml());
+        assert_eq!(r.suggest.contains_key("magnetometer_mount"), also, "{name}: {}", r.suggested_toml());
+        apply_suggestion(dir.path(), &r);
+        let r = run(dir.path(), false);
+        assert!(problems(&r).is_empty(), "{name} after the suggestion: {:#?}", problems(&r));
     }
 }
 
@@ -474,6 +593,11 @@ fn fuse_applies_the_calibration_keys() {
     cols(d.path(), "odometry.csv", &["t"], |x| x + 0.25);
     edit_robot(d.path(), |s| s + "\n[time_offsets]\nodometry_s = -0.25\n");
     close(&fused(d.path()), "time_offsets");
+    // Late landmark fixes, undone by [time_offsets] landmarks_s.
+    let d = copy(clean.path());
+    cols(d.path(), "landmarks.csv", &["t"], |x| x + 0.25);
+    edit_robot(d.path(), |s| s + "\n[time_offsets]\nlandmarks_s = -0.25\n");
+    close(&fused(d.path()), "time_offsets landmarks_s");
     // Hard and soft iron, undone by [magnetometer].
     let d = copy(clean.path());
     rewrite(d.path(), "magnetometer.csv", None, |_, v| {

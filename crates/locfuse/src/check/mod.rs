@@ -10,6 +10,8 @@
 //! finding of severity warning or error is raised only when the evidence is many standard
 //! errors away from a correct log and the deviation matters.
 
+mod bias;
+mod landmarks;
 pub mod stats;
 
 use std::collections::BTreeMap;
@@ -65,6 +67,9 @@ pub struct Report {
     /// `robot.toml` keys to change: `section` → `key` → TOML value text.
     #[serde(skip)]
     pub suggest: BTreeMap<String, BTreeMap<String, String>>,
+    /// The gyro bias per axis that the findings so far measured (added to the configured one).
+    #[serde(skip)]
+    gyro_bias: [Option<f64>; 3],
 }
 
 impl Report {
@@ -111,6 +116,23 @@ impl Report {
 
     fn key(&mut self, section: &str, key: &str, value: String) {
         self.suggest.entry(section.into()).or_default().insert(key.into(), value);
+    }
+
+    /// Record a measured gyro bias on some axes (the later finding wins on an axis) and write
+    /// `[gyro] bias_rad_per_s` from the configured one and every axis measured so far; the
+    /// suggestion's text.
+    fn gyro_bias_key(&mut self, d: &Data, delta: [Option<f64>; 3]) -> String {
+        for (b, x) in self.gyro_bias.iter_mut().zip(delta) {
+            if x.is_some() {
+                *b = x;
+            }
+        }
+        let old = d.robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default();
+        let new: Vec<String> =
+            (0..3).map(|j| format!("{:.6}", old[j] + self.gyro_bias[j].unwrap_or(0.0))).collect();
+        let v = format!("[{}]", new.join(", "));
+        self.key("gyro", "bias_rad_per_s", v.clone());
+        format!("[gyro] bias_rad_per_s = {v} (or rest_calibration_s)")
     }
 }
 
@@ -174,7 +196,10 @@ struct Data {
     odo_raw: Vec<[f64; 2]>,
     imu: Option<Series<6>>,
     mag: Option<Series<3>>,
-    landmarks: Option<Series<1>>,
+    /// `landmarks.csv` (x, y, yaw), or `markers.csv` (id, u, v: not poses).
+    landmarks: Option<Series<3>>,
+    /// Whether `landmarks` holds pose fixes (`landmarks.csv`).
+    landmark_fixes: bool,
 }
 
 fn read_series<const N: usize>(
@@ -232,11 +257,14 @@ impl Data {
         }
         let mut imu =
             read_series::<6>(dir, "imu.csv", &[columns::IMU], off.nanos_for("imu.csv"), max)?.map(|s| s.0);
-        if let (Some(i), Some(b)) = (imu.as_mut(), robot.gyro.and_then(|g| g.bias_rad_per_s)) {
+        if let Some(i) = imu.as_mut() {
+            // Into the body as fuse does: `[imu_mount]`, then the bias (in body axes).
+            let rot = robot.body_from_imu();
+            let b = Vector3::from(robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default());
             for v in &mut i.v {
-                for j in 0..3 {
-                    v[j] -= b[j];
-                }
+                let g = rot * Vector3::new(v[0], v[1], v[2]) - b;
+                let a = rot * Vector3::new(v[3], v[4], v[5]);
+                *v = [g.x, g.y, g.z, a.x, a.y, a.z];
             }
         }
         let mut mag = read_series::<3>(
@@ -247,16 +275,21 @@ impl Data {
             max,
         )?
         .map(|s| s.0);
-        if let (Some(m), Some(c)) = (mag.as_mut(), robot.magnetometer) {
+        if let Some(m) = mag.as_mut() {
+            // Calibrated in the sensor frame, then into the body (`[magnetometer_mount]`).
+            let rot = robot.body_from_magnetometer();
             for v in &mut m.v {
-                let b = c.calibrate(Vector3::from(*v));
+                let raw = Vector3::from(*v);
+                let b = rot * robot.magnetometer.map_or(raw, |c| c.calibrate(raw));
                 *v = [b.x, b.y, b.z];
             }
         }
         let lm_off = off.nanos_for("landmarks.csv");
-        let landmarks = match read_series::<1>(dir, "landmarks.csv", &[columns::LANDMARKS], lm_off, max)? {
+        let fixes = read_series::<3>(dir, "landmarks.csv", &[columns::LANDMARKS], lm_off, max)?;
+        let landmark_fixes = fixes.is_some();
+        let landmarks = match fixes {
             Some(s) => Some(s.0),
-            None => read_series::<1>(
+            None => read_series::<3>(
                 dir,
                 "markers.csv",
                 &[columns::MARKERS, columns::MARKERS_CORNERS],
@@ -265,7 +298,7 @@ impl Data {
             )?
             .map(|s| s.0),
         };
-        let mut d = Self { robot, robot_path, odo, odo_ticks, odo_raw, imu, mag, landmarks };
+        let mut d = Self { robot, robot_path, odo, odo_ticks, odo_raw, imu, mag, landmarks, landmark_fixes };
         // One time origin for all files, so seconds stay precise.
         let t0 = [
             d.odo.as_ref().and_then(|s| s.t_nanos.first()),
@@ -326,30 +359,51 @@ pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
         odometry_units(&mut r, &d, o);
     }
     let gravity = imu.as_ref().and_then(|i| gravity(&mut r, &d, i));
+    let g_ok = gravity.as_ref().is_some_and(|g| g.ok);
+    // The cross-sensor evidence that names a culprit: the magnetometer's rotation against the
+    // gyro, the accelerometer's against the odometry.
+    let mag_rot = match (&imu, &d.mag) {
+        (Some(i), Some(m)) => mag_rotation(&mut r, &d, i, m),
+        _ => None,
+    };
+    let centripetal = match (&imu, &odo) {
+        (Some(i), Some(o)) if gravity.as_ref().is_some_and(|g| g.norm_ok) => accel_vs_odometry(&mut r, i, o),
+        _ => None,
+    };
     let mut turn = None;
-    if let (Some(i), Some(o)) = (&imu, &odo) {
-        turn = turn_rate(&mut r, &d, i, o);
+    let mut odo_offset = 0.0;
+    if let (Some(i), Some(o)) = (&imu, &odo)
+        && !wheel_signs(&mut r, i, o)
+    {
+        turn = turn_rate(&mut r, &d, i, o, mag_rot, centripetal.as_ref());
         gyro_bias_at_rest(&mut r, &d, i, o);
         let tau = if opts.quick { None } else { clock_offset_odometry(&mut r, &d, i, o, turn.as_ref()) };
+        odo_offset = tau.unwrap_or(0.0);
         if turn.as_ref().is_some_and(|t| t.column == 2 && (0.5..2.0).contains(&t.k.abs())) {
-            geometry(&mut r, &d, i, o, tau.unwrap_or(0.0));
+            geometry(&mut r, &d, i, o, odo_offset);
         }
     }
-    let mut mag_rot = None;
     let mut acc_rot = None;
-    let mut centripetal = None;
     if let Some(i) = &imu {
-        if gravity.as_ref().is_some_and(|g| g.ok) {
+        if g_ok {
             acc_rot = accel_rotation(&mut r, &d, i, odo.as_ref());
-            if let Some(o) = &odo {
-                centripetal = accel_vs_odometry(&mut r, i, o);
+            // The fit trusts the gyro's and the odometry's units and signs: not after an error.
+            if let Some(o) = &odo
+                && vote(acc_rot) >= 0
+                && !r.findings.iter().any(|f| f.severity == Severity::Error)
+            {
+                bias::rotation_biases(&mut r, &d, i, o);
             }
         }
-        if let Some(m) = &d.mag {
-            mag_rot = mag_rotation(&mut r, &d, i, m);
-            if !opts.quick {
-                clock_offset_mag(&mut r, &d, i, m);
-            }
+        if let Some(m) = &d.mag
+            && !opts.quick
+        {
+            clock_offset_mag(&mut r, &d, i, m);
+        }
+        if let (Some(o), Some(l)) = (&odo, &d.landmarks)
+            && !opts.quick
+        {
+            landmarks::clock_offset_landmarks(&mut r, &d, i, o, odo_offset, l);
         }
     }
     if let Some(m) = &d.mag {
@@ -358,6 +412,12 @@ pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
             mag_iron(&mut r, &d, m, imu.as_ref());
         }
     }
+    if let Some(g) = gravity.as_ref().filter(|g| g.z_up.is_some()) {
+        turned_over(&mut r, &d, g, turn.as_ref(), mag_rot, centripetal.as_ref());
+        sort(&mut r);
+        return Ok(r);
+    }
+    let centripetal = centripetal.filter(|_| g_ok);
     handedness(&mut r, &d, turn.as_ref(), mag_rot, acc_rot, centripetal.as_ref());
     sort(&mut r);
     Ok(r)
@@ -473,6 +533,7 @@ fn spans(r: &mut Report, d: &Data) -> bool {
         return true;
     };
     let mut ok = true;
+    coverage(r, &files);
     for &(p, b0, b1) in &files {
         if p == ref_path {
             continue;
@@ -509,6 +570,36 @@ fn spans(r: &mut Report, d: &Data) -> bool {
         }
     }
     ok
+}
+
+/// A file that starts late or stops early against the others (`(path, start, end)`, s): a
+/// truncated file, or a sensor that failed. More than 10 % of the log's span and 2 s missing.
+fn coverage(r: &mut Report, files: &[(&Path, f64, f64)]) {
+    let (Some(start), Some(end)) =
+        (files.iter().map(|f| f.1).min_by(f64::total_cmp), files.iter().map(|f| f.2).max_by(f64::total_cmp))
+    else {
+        return;
+    };
+    for &(p, b0, b1) in files {
+        let missing = (b0 - start) + (end - b1);
+        if missing > 0.1 * (end - start) && missing > 2.0 && b1 > b0 {
+            r.add(
+                "coverage",
+                Severity::Warning,
+                p,
+                format!(
+                    "the samples cover [{:.3}, {:.3}] s of the log's [{:.3}, {:.3}] s ({:.0} % missing): the file is truncated or the sensor stopped; fuse runs without it there",
+                    b0 - start,
+                    b1 - start,
+                    0.0,
+                    end - start,
+                    100.0 * missing / (end - start)
+                ),
+                json!({"start_s": b0 - start, "end_s": b1 - start, "log_span_s": end - start}),
+                "log the whole run (a file cut off when the logger stopped?), or trim the other files to the common span".into(),
+            );
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -595,6 +686,10 @@ impl<'a> Odo<'a> {
 struct Gravity {
     /// The mean specific force is near −z with a plausible norm.
     ok: bool,
+    /// The norm is g (the unit is right; the direction may not be).
+    norm_ok: bool,
+    /// Gravity reads along +z (the mean specific force, m/s²): an IMU with z up.
+    z_up: Option<Vector3<f64>>,
 }
 
 const AXES: [&str; 3] = ["x", "y", "z"];
@@ -625,7 +720,7 @@ fn gravity(r: &mut Report, d: &Data, imu: &Imu<'_>) -> Option<Gravity> {
                 json!({"median_norm": norm}),
                 format!("multiply the columns ax, ay, az by {factor}"),
             );
-            return Some(Gravity { ok: false });
+            return Some(Gravity { ok: false, norm_ok: false, z_up: None });
         }
     }
     if !(0.85 * g..1.15 * g).contains(&norm) {
@@ -641,7 +736,7 @@ fn gravity(r: &mut Report, d: &Data, imu: &Imu<'_>) -> Option<Gravity> {
                 "the accelerometer reads (almost) nothing: check that it is logged into ax, ay, az".into()
             },
         );
-        return Some(Gravity { ok: false });
+        return Some(Gravity { ok: false, norm_ok: false, z_up: None });
     }
     // Direction: at rest the specific force is −Rᵀ·[0, 0, g]; on any drivable slope (< 60°) the
     // mean points along −z of FRD.
@@ -649,36 +744,119 @@ fn gravity(r: &mut Report, d: &Data, imu: &Imu<'_>) -> Option<Gravity> {
     let tilt = (-mean.z / mean.norm()).clamp(-1.0, 1.0).acos();
     r.estimate("accel.mean_tilt_rad", est(tilt, f64::NAN, "rad"));
     if j == 2 && big < 0.0 && tilt < 60f64.to_radians() {
-        return Some(Gravity { ok: true });
+        return Some(Gravity { ok: true, norm_ok: true, z_up: None });
     }
+    if j == 2 && big > 0.0 {
+        // Turned over or mirrored: the gyro and the odometry tell which (`turned_over`).
+        return Some(Gravity { ok: false, norm_ok: true, z_up: Some(mean) });
+    }
+    // Another axis than z carries gravity: the axes are permuted.
     let sign = if big > 0.0 { "+" } else { "−" };
     let col = ["ax", "ay", "az"][j];
-    let cause = if j == 2 {
-        "the accelerometer's z axis points up (an ENU/FLU frame), or the log holds acceleration = gravity instead of specific force (negate all three)"
-            .to_owned()
-    } else {
-        format!("the IMU's axes are permuted: the body's down axis is the sensor's {sign}{} axis", AXES[j])
-    };
     let _ = d;
     r.add(
         "gravity_direction",
         Severity::Error,
         path,
         format!(
-            "the mean specific force is [{:.2}, {:.2}, {:.2}] m/s²: gravity reads along {sign}{} ({col} ≈ {big:.2}); FRD at rest reads az ≈ −9.81. Likely: {cause}",
+            "the mean specific force is [{:.2}, {:.2}, {:.2}] m/s²: gravity reads along {sign}{} ({col} ≈ {big:.2}); FRD at rest reads az ≈ −9.81. Likely: the IMU's axes are permuted: the body's down axis is the sensor's {sign}{} axis",
             mean.x,
             mean.y,
             mean.z,
+            AXES[j],
             AXES[j]
         ),
         json!({"mean_m_per_s2": [mean.x, mean.y, mean.z], "tilt_from_down_rad": tilt}),
-        if j == 2 {
-            "negate the column az (and ay, gy, gz if the IMU is FLU: see gyro_yaw_sign)".into()
-        } else {
-            format!("reorder the IMU columns so that az = {sign}{col} of the sensor, negated to read −9.81 at rest")
-        },
+        format!("reorder the IMU columns so that az = {sign}{col} of the sensor, negated to read −9.81 at rest"),
     );
-    Some(Gravity { ok: false })
+    Some(Gravity { ok: false, norm_ok: true, z_up: None })
+}
+
+/// Gravity reads along +z. A proper rotation of the whole IMU by 180° about a horizontal axis
+/// (mounted upside down) also turns the gyro's z against the odometry, and one of x (pitched
+/// over) or y (rolled over) with it; a mirror (az alone, or acceleration logged instead of
+/// specific force) leaves the gyro agreeing with the odometry.
+fn turned_over(
+    r: &mut Report,
+    d: &Data,
+    g: &Gravity,
+    turn: Option<&Turn>,
+    mag_rot: Option<(f64, f64)>,
+    cen: Option<&Centripetal>,
+) {
+    let Some(mean) = g.z_up else { return };
+    let path = d.imu.as_ref().map(|s| s.path.clone()).unwrap_or_default();
+    let go = turn.filter(|t| t.column == 2).map_or(0, |t| vote(Some((t.k, t.k_se))));
+    let gm = vote(mag_rot);
+    // Which horizontal axis turned with z: `ay ≈ v·ω` (lateral) or `ax ≈ v̇` (forward) has the
+    // wrong sign (a slope far from ±1 is gravity leaking in on a slope: no vote).
+    let fit = |s: (f64, f64)| if s.0.abs() < 3.0 { vote(Some(s)) } else { 0 };
+    let lat = cen.map_or(0, |c| fit(c.lat_odo));
+    let fwd = cen.and_then(|c| c.forward).filter(|f| f.0 == 0).map_or(0, |f| fit((f.1, f.2)));
+    let evidence = json!({
+        "mean_m_per_s2": [mean.x, mean.y, mean.z],
+        "gyro_vs_odometry": turn.map(|t| vec![num(t.k), num(t.k_se)]),
+        "magnetometer_vs_gyro": mag_rot.map(|(a, b)| vec![num(a), num(b)]),
+        "accel_lateral_vs_odometry": cen.map(|c| vec![num(c.lat_odo.0), num(c.lat_odo.1)]),
+        "accel_forward": cen.and_then(|c| c.forward).map(|f| vec![num(f.1), num(f.2)]),
+    });
+    let head = format!(
+        "the mean specific force is [{:.2}, {:.2}, {:.2}] m/s²: gravity reads along +z; FRD at rest reads az ≈ −9.81",
+        mean.x, mean.y, mean.z
+    );
+    if go < 0 {
+        let pi = std::f64::consts::PI;
+        let (axis, key, cols) = match (lat, fwd) {
+            (l, f) if l < 0 && f >= 0 => {
+                ("rolled over (180° about x: y and z negated)", Some("roll_rad"), "gy, gz, ay, az")
+            }
+            (l, f) if f < 0 && l >= 0 => {
+                ("pitched over (180° about y: x and z negated)", Some("pitch_rad"), "gx, gz, ax, az")
+            }
+            // On slopes gravity's leak hides the forward and lateral accelerations.
+            _ => (
+                "rolled or pitched over (180° about x or y; braking from a straight run makes ax negative in FRD: that tells which)",
+                None,
+                "gy, gz, ay, az (rolled) or gx, gz, ax, az (pitched)",
+            ),
+        };
+        // The magnetometer turned with the gyro: it sits in the IMU and `[magnetometer_mount]`
+        // (default `[imu_mount]`) follows; against it: a separate magnetometer, left as it is.
+        let mag = match gm {
+            1 => " The magnetometer turns with the gyro: it is in the IMU, and the mount applies to it too.",
+            -1 => {
+                " The magnetometer does not turn with the gyro: it is mounted apart; keep its axes with [magnetometer_mount] = identity."
+            }
+            _ => "",
+        };
+        r.add(
+            "gravity_direction",
+            Severity::Error,
+            &path,
+            format!(
+                "{head}, and gz runs against the odometry's turn rate: the IMU is mounted upside down, {axis}; a rotation, not a mirror.{mag}"
+            ),
+            evidence,
+            format!("[imu_mount] {} = {pi} (or negate the columns {cols})", key.unwrap_or("roll_rad or pitch_rad")),
+        );
+        if let Some(key) = key {
+            r.key("imu_mount", key, format!("{pi}"));
+            if gm < 0 {
+                r.key("magnetometer_mount", "roll_rad", "0.0".into());
+            }
+        }
+    } else {
+        r.add(
+            "gravity_direction",
+            Severity::Error,
+            &path,
+            format!(
+                "{head}, while gz agrees with the odometry: the accelerometer's z axis alone is mirrored, or the log holds acceleration = gravity instead of specific force"
+            ),
+            evidence,
+            "negate the column az (or all three of ax, ay, az if the log holds gravity instead of specific force)".into(),
+        );
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -692,7 +870,14 @@ struct Turn {
     k_se: f64,
 }
 
-fn turn_rate(r: &mut Report, _d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) -> Option<Turn> {
+fn turn_rate(
+    r: &mut Report,
+    _d: &Data,
+    imu: &Imu<'_>,
+    odo: &Odo<'_>,
+    mag_rot: Option<(f64, f64)>,
+    cen: Option<&Centripetal>,
+) -> Option<Turn> {
     if odo.turn_rms() < 0.05 || odo.iv.len() < 40 {
         r.estimate("gyro.turn_slope", none("the odometry does not turn enough (RMS turn rate < 0.05 rad/s)"));
         return None;
@@ -734,35 +919,129 @@ fn turn_rate(r: &mut Report, _d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) -> Option<
         );
     }
     let a = k.abs();
-    let deg = 180.0 / std::f64::consts::PI;
-    if (a / deg - 1.0).abs() < 0.2 {
-        r.add(
-            "gyro_units",
-            Severity::Error,
-            path,
-            format!(
-                "the gyro reads {a:.2} ± {k_se:.2} times the odometry's turn rate: it is in °/s, not rad/s"
-            ),
-            json!({"ratio": a, "se": k_se}),
-            format!("multiply the columns gx, gy, gz by {:.9}", 1.0 / deg),
-        );
-        return Some(Turn { column, k, k_se });
-    }
-    if column == 2 && (0.5..2.0).contains(&a) {
-        // The geometry is fitted once the clock offset is known (see `check`).
-    } else if column == 2 && !(0.5..2.0).contains(&a) {
-        r.add(
-            "turn_scale",
-            Severity::Error,
-            path,
-            format!(
-                "the gyro reads {a:.4} ± {k_se:.4} times the odometry's turn rate: a unit mistake in the gyro or the wheel distances (see odometry_units)"
-            ),
-            json!({"ratio": a, "se": k_se}),
-            "check the gyro's unit (rad/s) and the odometry's (metres, or ticks with [robot] ticks_per_turn and wheel_radius_m)".into(),
-        );
+    if column == 2 && !(0.5..2.0).contains(&a) {
+        turn_units(r, imu, odo, a, k_se, mag_rot, cen);
     }
     Some(Turn { column, k, k_se })
+}
+
+/// The gyro reads `a` times the odometry's turn rate, far from 1: which sensor's unit? A gyro
+/// scaled by `f` turns the magnetometer's rotation slope into `1/f` and leaves the
+/// accelerometer's `ax ≈ v̇` alone; distances scaled by `f` do the opposite. The factor then
+/// names the unit.
+fn turn_units(
+    r: &mut Report,
+    imu: &Imu<'_>,
+    odo: &Odo<'_>,
+    a: f64,
+    a_se: f64,
+    mag_rot: Option<(f64, f64)>,
+    cen: Option<&Centripetal>,
+) {
+    let pi = std::f64::consts::PI;
+    // (the gyro's or the odometry's factor against the right unit, the unit)
+    let gyro_units = [
+        (180.0 / pi, "°/s"),
+        (1000.0, "mrad/s"),
+        (1.0 / (2.0 * pi), "rev/s"),
+        (60.0 / (2.0 * pi), "rpm"),
+        (180_000.0 / pi, "m°/s"),
+    ];
+    let odo_units = [(100.0, "cm"), (1000.0, "mm"), (1.0 / 0.0254, "inches")];
+    // Votes from a slope `s` that is 1 for a right gyro and `1/a` for a scaled one (the
+    // magnetometer's rotation), or 1 for right distances and `a` for scaled ones (`ax ≈ v̇`,
+    // whose right value is below 1 where the IMU filters).
+    let near = |s: (f64, f64), scaled: f64| -> Option<bool> {
+        (s.0 > 0.0 && s.0 > SIGNIFICANCE * s.1).then(|| (s.0 / scaled).ln().abs() < s.0.ln().abs())
+    };
+    let gyro_by_mag = mag_rot.and_then(|s| near(s, 1.0 / a));
+    let odo_by_accel = cen.and_then(|c| c.forward).filter(|f| f.0 == 0).and_then(|f| near((f.1, f.2), a));
+    let gyro_says = match (gyro_by_mag, odo_by_accel) {
+        (Some(true), Some(false) | None) | (None, Some(false)) => Some(true),
+        (Some(false) | None, Some(true)) | (Some(false), None) => Some(false),
+        _ => None,
+    };
+    let within = |f: f64, x: f64| (x / f - 1.0).abs() < 0.2;
+    let gyro_unit = gyro_units.iter().find(|(f, _)| within(*f, a));
+    let odo_unit = odo_units.iter().find(|(f, _)| within(*f, 1.0 / a));
+    let evidence = json!({"ratio": a, "se": a_se,
+        "magnetometer_rotation_slope": mag_rot.map(|(s, e)| vec![num(s), num(e)]),
+        "accel_forward_slope": cen.and_then(|c| c.forward).map(|f| vec![num(f.1), num(f.2)])});
+    match (gyro_says, gyro_unit, odo_unit) {
+        (Some(true) | None, Some((f, u)), None) | (Some(true), Some((f, u)), Some(_)) => r.add(
+            "gyro_units",
+            Severity::Error,
+            &imu.s.path,
+            format!(
+                "the gyro reads {a:.4} ± {a_se:.4} times the odometry's turn rate{}: it is in {u}, not rad/s",
+                if gyro_says == Some(true) { " (and the other sensors agree with the odometry)" } else { "" }
+            ),
+            evidence,
+            format!("multiply the columns gx, gy, gz by {:.9}", 1.0 / f),
+        ),
+        (Some(false) | None, None, Some((f, u))) | (Some(false), Some(_), Some((f, u))) => r.add(
+            "odometry_units",
+            Severity::Error,
+            &odo.s.path,
+            format!(
+                "the gyro reads {a:.4} ± {a_se:.4} times the odometry's turn rate{}: the distances are in {u}, not metres",
+                if gyro_says == Some(false) { " (and the other sensors agree with the gyro)" } else { "" }
+            ),
+            evidence,
+            format!("multiply the columns left, right by {:e}", 1.0 / f),
+        ),
+        _ => {
+            let (who, path) = match gyro_says {
+                Some(true) => ("the gyro's (the other sensors agree with the odometry)", &imu.s.path),
+                Some(false) => ("the odometry's (the other sensors agree with the gyro)", &odo.s.path),
+                None => ("the gyro's or the wheel distances'", &imu.s.path),
+            };
+            r.add(
+                "turn_scale",
+                Severity::Error,
+                path,
+                format!(
+                    "the gyro reads {a:.4} ± {a_se:.4} times the odometry's turn rate: a unit mistake in {who}, by no common unit"
+                ),
+                evidence,
+                "check the gyro's unit (rad/s) and the odometry's (metres, or ticks with [robot] ticks_per_turn and wheel_radius_m)".into(),
+            );
+        }
+    }
+}
+
+/// One wheel's distance negated: the gyro's yaw `∫gz = α·Δs_L + β·Δs_R + c·Δt` needs `α > 0 >
+/// β` (Eq. (13)); both of one sign, each significant, is one wheel running backwards (both
+/// negative: the left; both positive: the right). `true` when found (the turn checks are
+/// skipped then: the odometry's turn rate is its speed).
+fn wheel_signs(r: &mut Report, imu: &Imu<'_>, odo: &Odo<'_>) -> bool {
+    let rows: Vec<(Vec<f64>, f64)> = odo
+        .iv
+        .iter()
+        .filter_map(|&(a, b, l, rr)| Some((vec![l, rr, b - a], imu.gyro_cum.delta(a, b)?.z)))
+        .collect();
+    let Some(f) = ols(&rows, HAC_LAG) else { return false };
+    let (al, be) = (f.beta[0], f.beta[1]);
+    let sig = f.t(0).abs() > SIGNIFICANCE && f.t(1).abs() > SIGNIFICANCE;
+    // The two coefficients are ±1/b each: of one size within a factor of 2.
+    if !(sig && al * be > 0.0 && (0.5..2.0).contains(&(al / be).abs())) {
+        return false;
+    }
+    let (wheel, col) =
+        if al < 0.0 { ("left", "left (ticks_left)") } else { ("right", "right (ticks_right)") };
+    r.add(
+        "wheel_sign",
+        Severity::Error,
+        &odo.s.path,
+        format!(
+            "the gyro's yaw follows {al:.2} ± {:.2} times the left wheel's distance and {be:.2} ± {:.2} times the right's; Eq. (13) needs +1/b and −1/b: the {wheel} wheel's distance is negated (it shrinks when the wheel rolls forward)",
+            f.se(0),
+            f.se(1)
+        ),
+        json!({"left_coefficient": al, "left_se": f.se(0), "right_coefficient": be, "right_se": f.se(1)}),
+        format!("negate the column {col} of odometry.csv"),
+    );
+    true
 }
 
 /// Effective axle width and right/left wheel scale: `∫gz = α·Δs_L − β·Δs_R + c·Δt` over the
@@ -795,7 +1074,7 @@ fn geometry(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>, tau: f64) {
     let rms = d.robot.gyro.map_or(0.01, |g| g.rms_rad_per_s);
     let (c, c_se) = (f.beta[2], f.se(2));
     if c.abs() > SIGNIFICANCE * c_se && c.abs() > 0.5 * rms {
-        let old = d.robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default();
+        let fix = r.gyro_bias_key(d, [None, None, Some(c)]);
         r.add(
             "gyro_bias",
             Severity::Warning,
@@ -804,9 +1083,8 @@ fn geometry(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>, tau: f64) {
                 "gz reads {c:.5} ± {c_se:.5} rad/s more than the odometry's turn rate explains (the intercept of the fit), more than half its configured RMS {rms} rad/s: a gyro bias"
             ),
             json!({"bias_z_rad_per_s": c, "se": c_se}),
-            format!("[gyro] bias_rad_per_s = [{:.6}, {:.6}, {:.6}] (or rest_calibration_s)", old[0], old[1], old[2] + c),
+            fix,
         );
-        r.key("gyro", "bias_rad_per_s", format!("[{:.6}, {:.6}, {:.6}]", old[0], old[1], old[2] + c));
     }
     let b = odo.axle_m;
     if ((b_eff - b) / b).abs() > 0.03 && ((b_eff - b) / b_se).abs() > SIGNIFICANCE {
@@ -889,8 +1167,7 @@ fn gyro_bias_at_rest(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) {
     let rms = d.robot.gyro.map_or(0.01, |g| g.rms_rad_per_s);
     let big = (0..3).any(|i| mean[i].abs() > SIGNIFICANCE * se[i] && mean[i].abs() > 0.5 * rms);
     if big {
-        let old = d.robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default();
-        let new = [old[0] + mean.x, old[1] + mean.y, old[2] + mean.z];
+        let fix = r.gyro_bias_key(d, [Some(mean.x), Some(mean.y), Some(mean.z)]);
         r.add(
             "gyro_bias",
             Severity::Warning,
@@ -900,9 +1177,8 @@ fn gyro_bias_at_rest(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) {
                 mean.x, mean.y, mean.z, se.x, se.y, se.z
             ),
             json!({"bias_rad_per_s": [mean.x, mean.y, mean.z], "se": [se.x, se.y, se.z], "rest_s": rest_s}),
-            format!("[gyro] bias_rad_per_s = [{:.6}, {:.6}, {:.6}] (or rest_calibration_s)", new[0], new[1], new[2]),
+            fix,
         );
-        r.key("gyro", "bias_rad_per_s", format!("[{:.6}, {:.6}, {:.6}]", new[0], new[1], new[2]));
     }
 }
 
@@ -985,23 +1261,41 @@ fn clock_offset_odometry(
     r.estimate("time_offsets.odometry_s", est(tau, se, "s"));
     let old = d.robot.time_offsets.and_then(|o| o.odometry_s).unwrap_or(0.0);
     if tau.abs() > 0.02 && tau.abs() > SIGNIFICANCE * se {
-        r.add(
-            "clock_offset",
-            Severity::Warning,
-            &odo.s.path,
-            format!(
-                "the odometry's turns match the gyro's {:.3} ± {:.3} s {}: its stamps are offset from the IMU's",
-                tau.abs(),
-                se,
-                if tau > 0.0 { "later" } else { "earlier" }
-            ),
-            json!({"offset_s": tau, "se": se}),
-            format!("[time_offsets] odometry_s = {:.4}", old + tau),
-        );
-        r.key("time_offsets", "odometry_s", format!("{:.4}", old + tau));
+        let what = "the odometry's turns match the gyro's";
+        clock_finding(r, &odo.s.path, "odometry_s", what, (tau, se, old), json!({}));
         return Some(tau);
     }
     Some(0.0)
+}
+
+/// A `clock_offset` finding: `what` matches the IMU `tau ± se` s later (or earlier); the
+/// suggestion `[time_offsets] key = old + tau`. `extra`: more evidence (an object).
+fn clock_finding(
+    r: &mut Report,
+    path: &Path,
+    key: &str,
+    what: &str,
+    (tau, se, old): (f64, f64, f64),
+    extra: Value,
+) {
+    let mut evidence = json!({"offset_s": tau, "se": se});
+    if let (Some(e), Value::Object(x)) = (evidence.as_object_mut(), extra) {
+        e.extend(x);
+    }
+    r.add(
+        "clock_offset",
+        Severity::Warning,
+        path,
+        format!(
+            "{what} {:.3} ± {se:.3} s {}: the stamps of {} are offset from the IMU's",
+            tau.abs(),
+            if tau > 0.0 { "later" } else { "earlier" },
+            path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+        ),
+        evidence,
+        format!("[time_offsets] {key} = {:.4}", old + tau),
+    );
+    r.key("time_offsets", key, format!("{:.4}", old + tau));
 }
 
 /// Intervals between consecutive magnetometer samples: `(t0, t1, Δm, m̄)`.
@@ -1053,20 +1347,9 @@ fn clock_offset_mag(r: &mut Report, d: &Data, imu: &Imu<'_>, m: &Series<3>) {
     r.estimate("time_offsets.magnetometer_s", est(tau, se, "s"));
     let old = d.robot.time_offsets.and_then(|o| o.magnetometer_s).unwrap_or(0.0);
     if tau.abs() > 0.05 && tau.abs() > SIGNIFICANCE * se {
-        r.add(
-            "clock_offset",
-            Severity::Warning,
-            &m.path,
-            format!(
-                "the magnetometer's rotation matches the gyro's {:.3} ± {:.3} s {}: its stamps are offset from the IMU's",
-                tau.abs(),
-                se,
-                if tau > 0.0 { "later" } else { "earlier" }
-            ),
-            json!({"offset_s": tau, "se": se, "residual_at_0": r0, "residual_at_offset": rt}),
-            format!("[time_offsets] magnetometer_s = {:.4}", old + tau),
-        );
-        r.key("time_offsets", "magnetometer_s", format!("{:.4}", old + tau));
+        let what = "the magnetometer's rotation matches the gyro's";
+        let extra = json!({"residual_at_0": r0, "residual_at_offset": rt});
+        clock_finding(r, &m.path, "magnetometer_s", what, (tau, se, old), extra);
     }
 }
 
@@ -1088,39 +1371,78 @@ fn mag_rotation(r: &mut Report, _d: &Data, imu: &Imu<'_>, m: &Series<3>) -> Opti
     res
 }
 
-fn accel_rotation(r: &mut Report, _d: &Data, imu: &Imu<'_>, odo: Option<&Odo<'_>>) -> Option<(f64, f64)> {
-    // Means over 0.1 s blocks smooth the noise; the gravity part rotates like any fixed vector.
-    // The own acceleration `[v̇, v·ω, 0]` of the odometry is taken out first where there is one.
+/// The gravity part of the specific force over a block `[a, a + BLOCK_S]` where the IMU was
+/// quasi-static, with the own acceleration `[v̇, v·ω, 0]` of the odometry taken out where
+/// there is one.
+struct GravityProbe<'a, 'b> {
+    imu: &'a Imu<'b>,
+    /// Cumulative `[s, ψ, 0]` of the odometry: distance and turn.
+    wheels: Option<Cumulative>,
+}
+
+impl<'a, 'b> GravityProbe<'a, 'b> {
+    fn new(imu: &'a Imu<'b>, odo: Option<&Odo<'_>>) -> Self {
+        let wheels = odo.map(|o| {
+            let cum =
+                o.s.v
+                    .iter()
+                    .map(|v| Vector3::new(0.5 * (v[0] + v[1]), (v[0] - v[1]) / o.axle_m, 0.0))
+                    .collect();
+            Cumulative::from_cumulative(&o.s.t_s, cum)
+        });
+        Self { imu, wheels }
+    }
+
+    fn at(&self, a: f64) -> Option<Vector3<f64>> {
+        let w = BLOCK_S;
+        let own = match &self.wheels {
+            None => Vector3::zeros(),
+            Some(c) => {
+                let (p, m, n) =
+                    (c.delta(a - w, a)? / w, c.delta(a, a + w)? / w, c.delta(a + w, a + 2.0 * w)? / w);
+                Vector3::new((n.x - p.x) / (2.0 * w), m.x * m.y, 0.0)
+            }
+        };
+        Some(self.imu.quasi_static(a, a + w)? - own)
+    }
+}
+
+/// Consecutive [`BLOCK_S`] blocks where the IMU was quasi-static: the gravity part of the
+/// specific force at the start and the end, `(f0, f1)` ([`GravityProbe`]), and the gyro's
+/// rotation `θ` between the blocks' centres.
+fn gravity_blocks(imu: &Imu<'_>, odo: Option<&Odo<'_>>) -> Vec<(Vector3<f64>, Vector3<f64>, Vector3<f64>)> {
     let t = &imu.s.t_s;
-    let (t0, t1) = (*t.first()?, *t.last()?);
-    let w = 0.1;
-    let wheels = odo.map(|o| {
-        let cum =
-            o.s.v.iter().map(|v| Vector3::new(0.5 * (v[0] + v[1]), (v[0] - v[1]) / o.axle_m, 0.0)).collect();
-        Cumulative::from_cumulative(&o.s.t_s, cum)
-    });
-    let own = |a: f64| -> Option<Vector3<f64>> {
-        let Some(c) = &wheels else { return Some(Vector3::zeros()) };
-        let (p, m, n) = (c.delta(a - w, a)? / w, c.delta(a, a + w)? / w, c.delta(a + w, a + 2.0 * w)? / w);
-        Some(Vector3::new((n.x - p.x) / (2.0 * w), m.x * m.y, 0.0))
-    };
-    let gravity = |a: f64| -> Option<Vector3<f64>> { Some(imu.quasi_static(a, a + w)? - own(a)?) };
-    // Only where gravity has a horizontal part: on level ground what remains of the own
-    // acceleration, which is not fixed in the world, would dominate.
-    let min_xy = if wheels.is_some() { 0.5 } else { 1.5 };
-    let mut obs = Vec::new();
+    let (Some(&t0), Some(&t1)) = (t.first(), t.last()) else { return Vec::new() };
+    let w = BLOCK_S;
+    let probe = GravityProbe::new(imu, odo);
+    let mut out = Vec::new();
     let mut a = t0 + w;
     while a + 3.0 * w <= t1 {
         if let (Some(f0), Some(f1), Some(th)) =
-            (gravity(a), gravity(a + w), imu.gyro_cum.delta(a + 0.5 * w, a + 1.5 * w))
+            (probe.at(a), probe.at(a + w), imu.gyro_cum.delta(a + 0.5 * w, a + 1.5 * w))
         {
-            let f = 0.5 * (f0 + f1);
-            if f.xy().norm() > min_xy {
-                obs.push((f1 - f0, f.cross(&th)));
-            }
+            out.push((f0, f1, th));
         }
         a += w;
     }
+    out
+}
+
+/// The length of [`gravity_blocks`]' blocks (s).
+const BLOCK_S: f64 = 0.1;
+
+fn accel_rotation(r: &mut Report, _d: &Data, imu: &Imu<'_>, odo: Option<&Odo<'_>>) -> Option<(f64, f64)> {
+    // Means over 0.1 s blocks smooth the noise; the gravity part rotates like any fixed vector.
+    // Only where gravity has a horizontal part: on level ground what remains of the own
+    // acceleration, which is not fixed in the world, would dominate.
+    let min_xy = if odo.is_some() { 0.5 } else { 1.5 };
+    let obs: Vec<(Vector3<f64>, Vector3<f64>)> = gravity_blocks(imu, odo)
+        .into_iter()
+        .filter_map(|(f0, f1, th)| {
+            let f = 0.5 * (f0 + f1);
+            (f.xy().norm() > min_xy).then(|| (f1 - f0, f.cross(&th)))
+        })
+        .collect();
     let res = vector_slope(&obs, HAC_LAG);
     r.estimate(
         "accel.rotation_slope",
