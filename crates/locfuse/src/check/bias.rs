@@ -52,7 +52,7 @@ pub(super) fn rotation_biases(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo
     let significant = |x: (f64, f64), size: f64| x.0.abs() > SIGNIFICANCE * x.1 && x.0.abs() > size;
     // The configured RMS includes the residual bias: half of it is the bias it promises (the
     // same rule as the gyro's bias at rest).
-    let g_rms = d.robot.gyro.map_or(0.01, |g| g.rms_rad_per_s);
+    let g_rms = d.robot.params().gyro.rms_rad_per_s;
     let gyro_axes: Vec<usize> = (0..2).filter(|&j| significant(gyr[j], 0.5 * g_rms)).collect();
     if !gyro_axes.is_empty() {
         let mut delta = [None; 3];
@@ -72,7 +72,7 @@ pub(super) fn rotation_biases(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo
             fix,
         );
     }
-    let a_rms = d.robot.accelerometer.map_or(0.1, |a| a.rms_m_per_s2);
+    let a_rms = d.robot.params().accel.rms_m_per_s2;
     let acc_axes: Vec<usize> = (0..2).filter(|&j| significant(acc[j], 0.5 * a_rms)).collect();
     if !acc_axes.is_empty() {
         let cols: Vec<String> = acc_axes

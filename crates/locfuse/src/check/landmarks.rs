@@ -91,7 +91,7 @@ pub(super) fn clock_offset_landmarks(
     let (yaw, path) = dead_reckoning(imu, odo, odo_offset_s);
     let (sp2, sh2) =
         d.robot.landmarks.map_or((2.5e-5, 0.01), |l| (l.position_rms_m.powi(2), l.heading_rms_rad.powi(2)));
-    let delta = d.robot.odometry.map_or(0.03, |o| o.relative_error);
+    let delta = d.robot.params().odometry.rel_error;
     let fix = |i: usize| Vector2::new(lm.v[i][0], lm.v[i][1]);
     let resid = |tau: f64, seg: (f64, f64)| -> Option<f64> {
         let inside: Vec<usize> = (0..n).filter(|&i| lm.t_s[i] >= seg.0 && lm.t_s[i] <= seg.1).collect();

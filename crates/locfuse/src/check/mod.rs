@@ -1071,7 +1071,7 @@ fn geometry(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>, tau: f64) {
     r.estimate("geometry.axle_width_m", est(b_eff, b_se, "m"));
     r.estimate("geometry.right_scale", est(ratio, ratio_se, "-"));
     r.estimate("gyro.bias_z_from_turns_rad_per_s", est(f.beta[2], f.se(2), "rad/s"));
-    let rms = d.robot.gyro.map_or(0.01, |g| g.params.rms_rad_per_s);
+    let rms = d.robot.params().gyro.rms_rad_per_s;
     let (c, c_se) = (f.beta[2], f.se(2));
     if c.abs() > SIGNIFICANCE * c_se && c.abs() > 0.5 * rms {
         let fix = r.gyro_bias_key(d, [None, None, Some(c)]);
@@ -1164,7 +1164,7 @@ fn gyro_bias_at_rest(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) {
         json!({"value": [num(mean.x), num(mean.y), num(mean.z)], "se": [num(se.x), num(se.y), num(se.z)],
                "unit": "rad/s", "rest_s": num(rest_s), "samples": samples.len()}),
     );
-    let rms = d.robot.gyro.map_or(0.01, |g| g.params.rms_rad_per_s);
+    let rms = d.robot.params().gyro.rms_rad_per_s;
     let big = (0..3).any(|i| mean[i].abs() > SIGNIFICANCE * se[i] && mean[i].abs() > 0.5 * rms);
     if big {
         let fix = r.gyro_bias_key(d, [Some(mean.x), Some(mean.y), Some(mean.z)]);
@@ -1805,7 +1805,7 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
     // noise alone fills when the robot stands still: then the radius must exceed the noise).
     let centre0 = pts.iter().sum::<Vector2<f64>>() / pts.len() as f64;
     let spread = (pts.iter().map(|p| (p - centre0).norm_squared()).sum::<f64>() / pts.len() as f64).sqrt();
-    let rms = d.robot.magnetometer.map_or(2.0, |c| c.params.rms_ut);
+    let rms = d.robot.params().mag.rms_ut;
     let mut bins = [0usize; 12];
     let mut bin_of: Vec<Option<usize>> = vec![None; pts.len()];
     for (j, p) in pts.iter().enumerate() {
@@ -1901,7 +1901,7 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
     );
     }
     let cfg = d.robot.magnetometer;
-    let rms = cfg.map_or(2.0, |c| c.params.rms_ut);
+    let rms = d.robot.params().mag.rms_ut;
     let old_h = cfg.and_then(|c| c.hard_iron_ut).unwrap_or_default();
     let old_s = cfg
         .and_then(|c| c.soft_iron)
