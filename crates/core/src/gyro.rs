@@ -3,7 +3,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::math::{sin_cos, sqrt};
-use crate::pose::{AngleEntries, Mat4, mse_of_product};
+use crate::pose::{AngleEntries, ElementMse, Mat4, Squared, mse_of_product};
 
 /// `T_gyro` of Eq. (33): the first-order rotation by the body rates `ω'` (rad/s) over `dt_secs`.
 #[rustfmt::skip]
@@ -20,21 +20,21 @@ pub fn t_gyro(rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
 /// The element-wise MSE of `T_gyro`, the last factor of Eq. (34):
 /// `[[0,1,1,0],[1,0,1,0],[1,1,0,0],[0,0,0,0]]·ω_RMS²·Δt²`.
 #[rustfmt::skip]
-pub fn m_gyro(rms_rad_per_s: f64, dt_secs: f64) -> Mat4 {
+pub fn m_gyro(rms_rad_per_s: f64, dt_secs: f64) -> ElementMse {
     let q = rms_rad_per_s * rms_rad_per_s * dt_secs * dt_secs;
-    Mat4::new(
+    ElementMse(Mat4::new(
         0.0, q,   q,   0.0,
         q,   0.0, q,   0.0,
         q,   q,   0.0, 0.0,
         0.0, 0.0, 0.0, 0.0,
-    )
+    ))
 }
 
 /// The five entries of the step's term `T∘2·M_gyro` of Eq. (34) that Eqs. (9)–(11) read
 /// ([`AngleEntries`]), from the structure of `M_gyro`: `q = (σΔt)²` off the diagonal of its
-/// rotation block, zero elsewhere. Equal to `AngleEntries::of_product(t2, &m_gyro(..))` at a
+/// rotation block, zero elsewhere. Equal to `AngleEntries::of_step_term(t2, &m_gyro(..))` at a
 /// fraction of its cost.
-pub fn increment_angle_entries(t2: &Mat4, rms_rad_per_s: f64, dt_secs: f64) -> AngleEntries {
+pub fn increment_angle_entries(t2: &Squared, rms_rad_per_s: f64, dt_secs: f64) -> AngleEntries {
     let q = rms_rad_per_s * rms_rad_per_s * dt_secs * dt_secs;
     AngleEntries([
         q * (t2[(0, 1)] + t2[(0, 2)]),
@@ -53,11 +53,11 @@ pub fn increment_angle_entries(t2: &Mat4, rms_rad_per_s: f64, dt_secs: f64) -> A
 /// re-orthonormalise with [`orthonormalize`].
 pub fn propagate(
     t: &Mat4,
-    mse: &Mat4,
+    mse: &ElementMse,
     rate_rad_per_s: &Vector3<f64>,
     dt_secs: f64,
     rms_rad_per_s: f64,
-) -> (Mat4, Mat4) {
+) -> (Mat4, ElementMse) {
     let tg = t_gyro(rate_rad_per_s, dt_secs);
     (apply(t, rate_rad_per_s, dt_secs), mse_of_product(t, mse, &tg, &m_gyro(rms_rad_per_s, dt_secs)))
 }
@@ -175,10 +175,10 @@ mod tests {
     #[test]
     fn the_increments_entries_are_those_of_the_whole_product() {
         let t = spatial_from_euler(Euler::new(0.3, -0.5, 2.0), Vector3::new(1.0, 2.0, 3.0));
-        let t2 = t.component_mul(&t);
+        let t2 = Squared::of(&t);
         let (fast, full) = (
             increment_angle_entries(&t2, 0.012, 0.005),
-            AngleEntries::of_product(&t2, &m_gyro(0.012, 0.005)),
+            AngleEntries::of_step_term(&t2, &m_gyro(0.012, 0.005)),
         );
         for (a, b) in fast.0.iter().zip(full.0) {
             assert!((a - b).abs() <= 1e-15 * b.abs(), "{fast:?} vs {full:?}");
@@ -207,7 +207,7 @@ mod tests {
         let (rms, dt, steps) = (0.0122, 0.005, 100);
         let w = Vector3::new(0.1, -0.2, 0.4);
         let t0 = spatial_from_euler(Euler::new(0.1, -0.2, 0.6), Vector3::zeros());
-        let (mut t, mut m) = (t0, Mat4::zeros());
+        let (mut t, mut m) = (t0, ElementMse::zeros());
         for _ in 0..steps {
             (t, m) = propagate(&t, &m, &w, dt, rms);
         }

@@ -35,8 +35,8 @@ use crate::odometry;
 pub use crate::params::ParamError;
 use crate::params::RobotParams;
 use crate::pose::{
-    AngleEntries, Euler, Mat4, PoseMse, SinCos, euler_mse_from_entries, euler_of, euler_of_near,
-    mse_from_euler_sc, mse_from_euler_sc_xy, position_of, rotation_sc, spatial_from_rotation,
+    AngleEntries, ElementMse, Euler, Mat4, PoseMse, SinCos, Squared, euler_mse_from_entries, euler_of,
+    euler_of_near, mse_from_euler_sc, mse_from_euler_sc_xy, position_of, rotation_sc, spatial_from_rotation,
 };
 use crate::{gyro, mag};
 
@@ -145,10 +145,10 @@ pub struct MseFusion {
     /// `T` of the state, Eq. (1), kept with the pose to avoid rebuilding it.
     t: Mat4,
     /// `T∘2`, used by every propagation (Eqs. (24), (34)).
-    t2: Mat4,
+    t2: Squared,
     /// `MSE(T)`, rebuilt after every step by Eq. (8) on Eq. (1); in the consistent reading only
     /// the columns that it reads (the first two and the position's), the third is zero.
-    m: Mat4,
+    m: ElementMse,
     /// The sines and cosines of the pose's angles: the next step reads its angles as small
     /// differences from them ([`crate::math::atan2_near`]) and takes its own sines and cosines
     /// from them ([`crate::math::sin_cos_near`]), and `libm` refreshes them in the first step
@@ -244,8 +244,8 @@ impl MseFusion {
             p,
             pose: initial,
             t: Mat4::identity(),
-            t2: Mat4::identity(),
-            m: Mat4::zeros(),
+            t2: Squared(Mat4::identity()),
+            m: ElementMse::zeros(),
             sc: SinCos::of(initial.attitude),
             sc_period: i64::MIN,
             gates: [Gate::default(); 3],
@@ -300,7 +300,7 @@ impl MseFusion {
         self.sc = *sc;
         let r = rotation_sc(sc);
         self.t = spatial_from_rotation(&r, pose.position_m);
-        self.t2 = self.t.component_mul(&self.t);
+        self.t2 = Squared::of(&self.t);
         let (ma, mp) =
             (Euler::new(cap(ma.roll_rad), cap(ma.pitch_rad), cap(ma.yaw_rad)), pose.mse_position_m2.map(cap));
         // The consistent reading reads only the first two columns and the position's
@@ -406,9 +406,9 @@ struct Propagated {
 impl Propagated {
     /// The paper's reading: `t` = `T·T_step`; `t2_prev` = `T∘2`; the step's `T_step` and
     /// `M_step`; the whole propagated `MSE(T)` read by (9)–(11).
-    fn new(t: Mat4, t2_prev: &Mat4, m_prev: &Mat4, t_step: &Mat4, m_step: &Mat4) -> Self {
-        let inc = AngleEntries::of_product(t2_prev, m_step);
-        let carried = AngleEntries::of_product(m_prev, &t_step.component_mul(t_step));
+    fn new(t: Mat4, t2_prev: &Squared, m_prev: &ElementMse, t_step: &Mat4, m_step: &ElementMse) -> Self {
+        let inc = AngleEntries::of_step_term(t2_prev, m_step);
+        let carried = AngleEntries::of_carried_term(m_prev, &Squared::of(t_step));
         let full =
             euler_mse_from_entries(&t, &AngleEntries(core::array::from_fn(|k| carried.0[k] + inc.0[k])));
         Self { t, full, increment: euler_mse_from_entries(&t, &inc) }

@@ -8,7 +8,7 @@
 use nalgebra::Vector3;
 
 use crate::math::{TAU, abs, sin_cos};
-use crate::pose::{AngleEntries, Mat4, mse_of_product};
+use crate::pose::{AngleEntries, ElementMse, Mat4, Squared, mse_of_product};
 
 /// Distance travelled by a wheel for a count of encoder steps, Eqs. (12) and (69):
 /// `Δs = R_wheel·Δφ` with `Δφ = 2π·ticks/N_odo`.
@@ -199,21 +199,21 @@ pub fn t_odo(inc: &OdometryIncrement) -> Mat4 {
 /// `M_odo` of Eq. (24): the element-wise MSE of `T_odo`, with MSE(sin Δγ) and MSE(cos Δγ) bounded
 /// by Eqs. (22)–(23).
 #[rustfmt::skip]
-pub fn m_odo(inc: &OdometryIncrement) -> Mat4 {
+pub fn m_odo(inc: &OdometryIncrement) -> ElementMse {
     let mg = inc.mse_dyaw_rad2;
     let mc = inc.dyaw_rad * inc.dyaw_rad * mg; // Eq. (23)
-    Mat4::new(
+    ElementMse(Mat4::new(
         mc,  mg,  0.0, inc.mse_dx_m2,
         mg,  mc,  0.0, inc.mse_dy_m2,
         0.0, 0.0, 0.0, 0.0,
         0.0, 0.0, 0.0, 0.0,
-    )
+    ))
 }
 
 /// The five entries of the step's term `T∘2·M_odo` of Eq. (24) that Eqs. (9)–(11) read
 /// ([`AngleEntries`]), from the structure of `M_odo`: only its upper-left 2×2 block enters
-/// them. Equal to `AngleEntries::of_product(t2, &m_odo(inc))` at a fraction of its cost.
-pub fn increment_angle_entries(t2: &Mat4, inc: &OdometryIncrement) -> AngleEntries {
+/// them. Equal to `AngleEntries::of_step_term(t2, &m_odo(inc))` at a fraction of its cost.
+pub fn increment_angle_entries(t2: &Squared, inc: &OdometryIncrement) -> AngleEntries {
     let mg = inc.mse_dyaw_rad2;
     let mc = inc.dyaw_rad * inc.dyaw_rad * mg; // Eq. (23)
     AngleEntries([
@@ -227,7 +227,7 @@ pub fn increment_angle_entries(t2: &Mat4, inc: &OdometryIncrement) -> AngleEntri
 
 /// The position's MSE after the step, column 4 of Eq. (24): `MSE(T)·T_odo∘2 + T∘2·M_odo`
 /// read at `[x, y, z]`, from the structure of `T_odo` (its displacement has no z) and `M_odo`.
-pub fn position_mse(t2: &Mat4, mse: &Mat4, inc: &OdometryIncrement) -> Vector3<f64> {
+pub fn position_mse(t2: &Squared, mse: &ElementMse, inc: &OdometryIncrement) -> Vector3<f64> {
     let (dx2, dy2) = (inc.dx_m * inc.dx_m, inc.dy_m * inc.dy_m);
     Vector3::from_fn(|i, _| {
         mse[(i, 0)] * dx2
@@ -240,7 +240,7 @@ pub fn position_mse(t2: &Mat4, mse: &Mat4, inc: &OdometryIncrement) -> Vector3<f
 
 /// Propagate a pose and its MSE by one odometry step, Eqs. (17) and (24):
 /// `T ← T·T_odo`, `MSE(T) ← MSE(T)·T_odo∘2 + T∘2·M_odo`.
-pub fn propagate(t: &Mat4, mse: &Mat4, inc: &OdometryIncrement) -> (Mat4, Mat4) {
+pub fn propagate(t: &Mat4, mse: &ElementMse, inc: &OdometryIncrement) -> (Mat4, ElementMse) {
     let to = t_odo(inc);
     (apply(t, inc), mse_of_product(t, mse, &to, &m_odo(inc)))
 }
@@ -395,9 +395,9 @@ mod tests {
             Euler::new(1e-3, 2e-3, 3e-3),
             nalgebra::Vector3::new(1e-2, 2e-2, 3e-2),
         );
-        let t2 = t.component_mul(&t);
+        let t2 = Squared::of(&t);
         let inc = increment(0.012, 0.009, &P);
-        let full = AngleEntries::of_product(&t2, &m_odo(&inc));
+        let full = AngleEntries::of_step_term(&t2, &m_odo(&inc));
         let fast = increment_angle_entries(&t2, &inc);
         for (a, b) in fast.0.iter().zip(full.0) {
             assert!((a - b).abs() <= 1e-15 * b.abs(), "{fast:?} vs {full:?}");
@@ -559,7 +559,7 @@ mod tests {
         let (l, r) = (0.0012, 0.0010);
         let t0 = spatial_from_euler(Euler::new(0.0, 0.0, yaw0), Vector3::zeros());
         let inc = increment(l, r, &P);
-        let (mut t, mut m) = (t0, Mat4::zeros());
+        let (mut t, mut m) = (t0, ElementMse::zeros());
         for _ in 0..steps {
             (t, m) = propagate(&t, &m, &inc);
         }

@@ -17,8 +17,54 @@ use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 
 use crate::math::{asin_clamped, atan2, atan2_near, sin_cos, sqrt};
 
-/// A 4×4 matrix of `f64`: a spatial matrix, or the element-wise MSE of one.
+/// A 4×4 matrix of `f64`: a spatial matrix `T` (its element-wise MSE is an [`ElementMse`], its
+/// element-wise square a [`Squared`]).
 pub type Mat4 = Matrix4<f64>;
+
+/// The element-wise MSE of a spatial matrix: entry (i, j) is the MSE of `T`'s entry (i, j),
+/// dimensionless in the rotation, m² in the position column (Eq. (8)). Not a transform: a type
+/// of its own, so that it cannot stand where a `T` (or a `T∘2`) is meant. `.0` is the matrix.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ElementMse(pub Mat4);
+
+/// The element-wise square `T∘2` of a spatial matrix, the weight of an MSE in a product
+/// (Eq. (8)). `.0` is the matrix.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Squared(pub Mat4);
+
+impl ElementMse {
+    /// All zero: an exactly known `T`.
+    pub fn zeros() -> Self {
+        Self(Mat4::zeros())
+    }
+}
+
+impl Squared {
+    /// `t∘2`.
+    pub fn of(t: &Mat4) -> Self {
+        Self(t.component_mul(t))
+    }
+}
+
+impl core::ops::Index<(usize, usize)> for ElementMse {
+    type Output = f64;
+    fn index(&self, ij: (usize, usize)) -> &f64 {
+        &self.0[ij]
+    }
+}
+
+impl core::ops::Index<(usize, usize)> for Squared {
+    type Output = f64;
+    fn index(&self, ij: (usize, usize)) -> &f64 {
+        &self.0[ij]
+    }
+}
+
+impl core::fmt::Display for ElementMse {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        core::fmt::Display::fmt(&self.0, f)
+    }
+}
 
 /// Floor of `cos²β` in the denominators of Eqs. (9)–(11): `cos²(89.99°) ≈ 3.0e-8`.
 pub const COS2_PITCH_FLOOR: f64 = 3.0e-8;
@@ -156,8 +202,8 @@ pub fn inverse_rigid(t: &Mat4) -> Mat4 {
 
 /// The MSE of a product of independent matrices, the rule of Eq. (8) used by (24) and (34):
 /// `MSE(AB) = MSE(A)·B∘2 + A∘2·MSE(B)`.
-pub fn mse_of_product(a: &Mat4, mse_a: &Mat4, b: &Mat4, mse_b: &Mat4) -> Mat4 {
-    mse_a * b.component_mul(b) + a.component_mul(a) * mse_b
+pub fn mse_of_product(a: &Mat4, mse_a: &ElementMse, b: &Mat4, mse_b: &ElementMse) -> ElementMse {
+    ElementMse(mse_a.0 * Squared::of(b).0 + Squared::of(a).0 * mse_b.0)
 }
 
 /// `(a²·m_b + b²·m_a)/(a² + b²)²`, the common form of Eqs. (9) and (11) for `atan2(b, a)`,
@@ -172,7 +218,7 @@ fn atan2_mse(a: f64, b: f64, mse_a: f64, mse_b: f64) -> f64 {
 
 /// The MSE of the Euler angles of `t` from the element-wise MSE of `t`, Eqs. (9)–(11), in rad².
 /// Finite for finite input, also near |β| = 90° (module docs).
-pub fn euler_mse_of(t: &Mat4, mse: &Mat4) -> Euler {
+pub fn euler_mse_of(t: &Mat4, mse: &ElementMse) -> Euler {
     euler_mse_from_entries(t, &AngleEntries::of(mse))
 }
 
@@ -184,22 +230,34 @@ impl AngleEntries {
     const IDX: [(usize, usize); 5] = [(0, 0), (1, 0), (2, 0), (2, 1), (2, 2)];
 
     /// The entries of `m`.
-    pub fn of(m: &Mat4) -> Self {
+    pub fn of(m: &ElementMse) -> Self {
         Self(Self::IDX.map(|(i, j)| m[(i, j)]))
     }
 
     /// The entries of the product `a·b`, without forming the whole product.
-    pub fn of_product(a: &Mat4, b: &Mat4) -> Self {
+    fn of_product(a: &Mat4, b: &Mat4) -> Self {
         let e = |i: usize, j: usize| {
             a[(i, 0)] * b[(0, j)] + a[(i, 1)] * b[(1, j)] + a[(i, 2)] * b[(2, j)] + a[(i, 3)] * b[(3, j)]
         };
         Self([e(0, 0), e(1, 0), e(2, 0), e(2, 1), e(2, 2)])
     }
 
+    /// The entries of the step's term `A∘2·MSE(B)` of Eq. (8): what a step `B` of MSE `mse_b`
+    /// adds to a pose `A`.
+    pub fn of_step_term(a2: &Squared, mse_b: &ElementMse) -> Self {
+        Self::of_product(&a2.0, &mse_b.0)
+    }
+
+    /// The entries of the carried term `MSE(A)·B∘2` of Eq. (8): the pose's own MSE turned by the
+    /// step `B`.
+    pub fn of_carried_term(mse_a: &ElementMse, b2: &Squared) -> Self {
+        Self::of_product(&mse_a.0, &b2.0)
+    }
+
     /// The entries of `MSE(A·B)` by Eq. (8), `MSE(A)·B∘2 + A∘2·MSE(B)`, given `A∘2` and `B∘2`;
     /// the arguments in the order of [`mse_of_product`]: `A∘2, MSE(A), B∘2, MSE(B)`.
-    pub fn of_mse_product(a2: &Mat4, mse_a: &Mat4, b2: &Mat4, mse_b: &Mat4) -> Self {
-        let (p, q) = (Self::of_product(mse_a, b2), Self::of_product(a2, mse_b));
+    pub fn of_mse_product(a2: &Squared, mse_a: &ElementMse, b2: &Squared, mse_b: &ElementMse) -> Self {
+        let (p, q) = (Self::of_carried_term(mse_a, b2), Self::of_step_term(a2, mse_b));
         Self(core::array::from_fn(|k| p.0[k] + q.0[k]))
     }
 }
@@ -248,12 +306,12 @@ pub fn rotation_partials_sc(sc: &SinCos) -> [[[f64; 3]; 3]; 3] {
 /// The element-wise MSE of the spatial matrix of Eq. (1), rebuilt from the MSEs of the Euler
 /// angles (rad²) and of the position (m²) by Eq. (8) (angles and position independent).
 /// This is how the fusion method rebuilds `MSE(T)` after its step 6.
-pub fn mse_from_euler(e: Euler, mse_angles_rad2: Euler, mse_position_m2: Vector3<f64>) -> Mat4 {
+pub fn mse_from_euler(e: Euler, mse_angles_rad2: Euler, mse_position_m2: Vector3<f64>) -> ElementMse {
     mse_from_euler_sc(&SinCos::of(e), mse_angles_rad2, mse_position_m2)
 }
 
 /// [`mse_from_euler`] from precomputed sines and cosines.
-pub fn mse_from_euler_sc(sc: &SinCos, mse_angles_rad2: Euler, mse_position_m2: Vector3<f64>) -> Mat4 {
+pub fn mse_from_euler_sc(sc: &SinCos, mse_angles_rad2: Euler, mse_position_m2: Vector3<f64>) -> ElementMse {
     let d = rotation_partials_sc(sc);
     let m = [mse_angles_rad2.roll_rad, mse_angles_rad2.pitch_rad, mse_angles_rad2.yaw_rad];
     let mut out = Mat4::zeros();
@@ -263,7 +321,7 @@ pub fn mse_from_euler_sc(sc: &SinCos, mse_angles_rad2: Euler, mse_position_m2: V
         }
         out[(i, 3)] = mse_position_m2[i];
     }
-    out
+    ElementMse(out)
 }
 
 /// The first two columns of [`mse_from_euler_sc`]'s rotation part and its position column (the
@@ -277,18 +335,18 @@ pub fn mse_from_euler_sc_xy(
     sc: &SinCos,
     mse_angles_rad2: Euler,
     mse_position_m2: Vector3<f64>,
-) -> Mat4 {
+) -> ElementMse {
     let ((sa, _), (sb, cb), (sg, cg)) = (sc.roll, sc.pitch, sc.yaw);
     let (ma, mb, mg) = (mse_angles_rad2.roll_rad, mse_angles_rad2.pitch_rad, mse_angles_rad2.yaw_rad);
     let sq = |x: f64| x * x;
     let (sbcg, sbsg, sacb) = (sb * cg, sb * sg, sa * cb);
     let mp = mse_position_m2;
-    Mat4::new(
+    ElementMse(Mat4::new(
         sq(sbcg) * mb + sq(r[(1, 0)]) * mg, sq(r[(0, 2)]) * ma + sq(sacb * cg) * mb + sq(r[(1, 1)]) * mg, 0.0, mp.x,
         sq(sbsg) * mb + sq(r[(0, 0)]) * mg, sq(r[(1, 2)]) * ma + sq(sacb * sg) * mb + sq(r[(0, 1)]) * mg, 0.0, mp.y,
         sq(cb) * mb,                        sq(r[(2, 2)]) * ma + sq(sa * sb) * mb,                          0.0, mp.z,
         0.0,                                0.0,                                                             0.0, 0.0,
-    )
+    ))
 }
 
 /// A pose `T = world_from_body` with the MSEs of its six parameters, the form in which the
@@ -326,7 +384,7 @@ impl PoseMse {
         spatial_from_euler(self.attitude, self.position_m)
     }
     /// The element-wise MSE of [`Self::world_from_body`], rebuilt by Eq. (8).
-    pub fn mse_matrix(&self) -> Mat4 {
+    pub fn mse_matrix(&self) -> ElementMse {
         mse_from_euler(self.attitude, self.mse_attitude_rad2, self.mse_position_m2)
     }
 }
@@ -463,7 +521,7 @@ mod tests {
             // Rounding may push |T31| just beyond 1.
             t[(2, 0)] *= 1.0 + 1e-15;
             let back = euler_of(&t);
-            let mse = euler_mse_of(&t, &Mat4::from_element(1e-6));
+            let mse = euler_mse_of(&t, &ElementMse(Mat4::from_element(1e-6)));
             for v in [back.roll_rad, back.pitch_rad, back.yaw_rad, mse.roll_rad, mse.pitch_rad, mse.yaw_rad] {
                 assert!(v.is_finite(), "β = {b}°: {back:?} {mse:?}");
             }
@@ -476,7 +534,7 @@ mod tests {
     #[test]
     fn zero_mse_gives_zero_angle_mse() {
         let t = spatial_from_euler(Euler::new(0.1, 0.2, 0.3), Vector3::zeros());
-        let m = euler_mse_of(&t, &Mat4::zeros());
+        let m = euler_mse_of(&t, &ElementMse::zeros());
         assert_eq!((m.roll_rad, m.pitch_rad, m.yaw_rad), (0.0, 0.0, 0.0));
     }
 
@@ -499,7 +557,7 @@ mod tests {
                     mse[(i, j)] = (1e-3 * (1.0 + (i * 3 + j) as f64 * 0.3)).powi(2);
                 }
             }
-            let pred = euler_mse_of(&t, &mse);
+            let pred = euler_mse_of(&t, &ElementMse(mse));
             let n = 100_000;
             let (mut sa, mut sb, mut sg) = (0.0, 0.0, 0.0);
             for _ in 0..n {
@@ -530,10 +588,10 @@ mod tests {
         let normal = Normal::new(0.0, 1.0).unwrap();
         let a = spatial_from_euler(Euler::new(0.3, -0.2, 1.0), Vector3::new(1.0, -2.0, 0.5));
         let b = spatial_from_euler(Euler::new(-0.1, 0.4, -2.0), Vector3::new(0.2, 0.1, 0.0));
-        let ma = Mat4::from_fn(|i, j| if i < 3 { 1e-4 * (1 + i + j) as f64 } else { 0.0 });
-        let mb = Mat4::from_fn(|i, j| if i < 3 { 2e-4 * (1 + 2 * i + j) as f64 } else { 0.0 });
+        let ma = ElementMse(Mat4::from_fn(|i, j| if i < 3 { 1e-4 * (1 + i + j) as f64 } else { 0.0 }));
+        let mb = ElementMse(Mat4::from_fn(|i, j| if i < 3 { 2e-4 * (1 + 2 * i + j) as f64 } else { 0.0 }));
         let pred = mse_of_product(&a, &ma, &b, &mb);
-        let entries = AngleEntries::of_mse_product(&a.component_mul(&a), &ma, &b.component_mul(&b), &mb);
+        let entries = AngleEntries::of_mse_product(&Squared::of(&a), &ma, &Squared::of(&b), &mb);
         for (x, y) in entries.0.iter().zip(AngleEntries::of(&pred).0) {
             assert!((x - y).abs() <= 1e-15 * y.abs(), "{x} against {y}");
         }
