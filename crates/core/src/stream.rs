@@ -605,6 +605,9 @@ impl<E: Estimator> Stream<E> {
         }
         // Samples an estimator gated in the steps this push completed (they were counted as
         // used when they arrived).
+        if self.gated == (None, None, None) {
+            return r.map(|()| Outcome::Accepted);
+        }
         let (gm, gl, ga) = (self.gated.0.take(), self.gated.1.take(), self.gated.2.take());
         for (g, k) in [(gm, SensorKind::Mag), (gl, SensorKind::Landmarks), (ga, SensorKind::Accel)] {
             if g.is_some() {
@@ -671,7 +674,8 @@ impl<E: Estimator> Stream<E> {
             Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
                 self.last[slot] = Some(t_nanos);
                 let limit = 0.995 * self.params.gyro_range_rad_per_s;
-                let saturated = gyro_rad_per_s.is_some_and(|w| w.iter().any(|c| c.abs() >= limit));
+                let saturated = limit.is_finite()
+                    && gyro_rad_per_s.is_some_and(|w| w.x.abs().max(w.y.abs()).max(w.z.abs()) >= limit);
                 let gyro = gyro_rad_per_s.filter(|_| !saturated);
                 self.on_imu(ImuSample { t_nanos, gyro, accel: accel_m_per_s2 }, &mut on_step);
                 if saturated {
