@@ -92,6 +92,9 @@ impl Default for EkfParams {
 
 /// The state (70) and the gyro bias.
 pub type StateVector = SVector<f64, STATE_DIM>;
+/// The states a direction measurement depends on (its Jacobian's non-zero columns).
+const ANGLES: [usize; 3] = [IDX_ROLL, IDX_PITCH, IDX_YAW];
+
 /// The state's covariance P.
 pub type StateCovariance = SMatrix<f64, STATE_DIM, STATE_DIM>;
 type Mat9x5 = SMatrix<f64, STATE_DIM, 5>;
@@ -313,11 +316,10 @@ impl Ekf {
         (rot.transpose() * v_world, h)
     }
 
-    /// One update (77)–(81) in Joseph form; `wrap_last` wraps the third innovation component
-    /// (a heading) by (58). Skipped (false) when S is not invertible.
-    fn update(&mut self, innovation: &Vector3<f64>, h: &Mat3x9, r: &Matrix3<f64>) -> bool {
-        let pht: Mat9x3 = self.cov * h.transpose();
-        let s = h * pht + r; // (78)
+    /// One update (77)–(81) with an `h` whose only non-zero columns are `cols`. Skipped
+    /// (false) when S is not invertible.
+    fn update(&mut self, innovation: &Vector3<f64>, h: &Mat3x9, cols: [usize; 3], r: &Matrix3<f64>) -> bool {
+        let (pht, s) = innovation_covariance(&self.cov, h, cols, r);
         let Some(s_inv) = s.try_inverse() else { return false };
         self.update_with(innovation, &pht, &s_inv);
         true
@@ -335,6 +337,21 @@ impl Ekf {
         self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
         self.x[IDX_YAW] = wrap_angle(self.x[IDX_YAW]);
     }
+}
+
+/// `P·Hᵀ` and `S = H·P·Hᵀ + R` (78) for an `h` whose only non-zero columns are `cols` (each
+/// measurement here sees three states: a direction the three angles, a fix x, y and the
+/// heading): a tenth of the dense products' multiplications, the same sums (the dense ones add
+/// only zeros beside these terms, in the same order).
+fn innovation_covariance(
+    p: &StateCovariance,
+    h: &Mat3x9,
+    cols: [usize; 3],
+    r: &Matrix3<f64>,
+) -> (Mat9x3, Matrix3<f64>) {
+    let pht = Mat9x3::from_fn(|row, i| cols.iter().fold(0.0, |acc, &c| acc + p[(row, c)] * h[(i, c)]));
+    let s = Matrix3::from_fn(|i, j| cols.iter().fold(0.0, |acc, &c| acc + h[(i, c)] * pht[(c, j)])) + r;
+    (pht, s)
 }
 
 /// `F·P·Fᵀ + G·diag(u)·Gᵀ` of (76) for the F and G of [`Ekf::predict_model`]: F is the identity
@@ -378,12 +395,11 @@ impl Ekf {
         g: usize,
         t_nanos: i64,
         e: &Vector3<f64>,
-        h: &Mat3x9,
+        (h, cols): (&Mat3x9, [usize; 3]),
         r: &Matrix3<f64>,
         threshold: f64,
     ) -> bool {
-        let pht: Mat9x3 = self.cov * h.transpose();
-        let s = h * pht + r;
+        let (pht, s) = innovation_covariance(&self.cov, h, cols, r);
         let Some(s_inv) = s.try_inverse() else { return false };
         let d2 = (e.transpose() * s_inv * e)[0];
         // The magnetometer and the accelerometer measure a direction: their innovation lies in
@@ -405,7 +421,7 @@ impl Ekf {
                 // (H's rows are unit or direction rows here, so this adds e² along each).
                 let inflate = h.transpose() * Matrix3::from_diagonal(&e.component_mul(e)) * h;
                 self.cov += (inflate + inflate.transpose()) * 0.5;
-                self.update(e, h, r)
+                self.update(e, h, cols, r)
             }
         }
     }
@@ -442,7 +458,7 @@ impl Ekf {
             Vector3::zeros()
         };
         let r = Matrix3::from_diagonal(&(r0 + robust));
-        self.gated_update(2, t_nanos, &e, &h, &r, gate::CHI2_3DOF * gate::TILT_MSE_UNDERESTIMATE)
+        self.gated_update(2, t_nanos, &e, (&h, ANGLES), &r, gate::CHI2_3DOF * gate::TILT_MSE_UNDERESTIMATE)
     }
 }
 
@@ -520,7 +536,7 @@ impl Estimator for Ekf {
                 let (h_x, h) = Self::direction_model(&self.x, &self.field_dir_world);
                 let s2 = sq(rp.mag.rms_ut / n) + sq(yaw_rate * age);
                 let (e, r) = (b / n - h_x, Matrix3::from_diagonal_element(s2));
-                if self.gated_update(0, input.t_nanos, &e, &h, &r, gate::CHI2_3DOF) {
+                if self.gated_update(0, input.t_nanos, &e, (&h, ANGLES), &r, gate::CHI2_3DOF) {
                     fused = fused.with(SensorKind::Mag);
                 }
             }
@@ -547,7 +563,7 @@ impl Estimator for Ekf {
                 fix.mse_y_m2 + sq(v.y * age),
                 fix.mse_yaw_rad2 + sq(yaw_rate * age),
             ));
-            if self.gated_update(1, input.t_nanos, &e, &h, &r, gate::CHI2_3DOF) {
+            if self.gated_update(1, input.t_nanos, &e, (&h, [IDX_X, IDX_Y, IDX_YAW]), &r, gate::CHI2_3DOF) {
                 fused = fused.with(SensorKind::Landmarks);
             }
         }
