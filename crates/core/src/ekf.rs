@@ -26,8 +26,6 @@
 //!
 //! A sample stamped before the step's end gets its noise aged by Eq. (51), as in the fusion method.
 
-use core::ops::AddAssign;
-
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use crate::estimator::{Estimator, Innovations, Nis, SensorKind, SensorSet, StepInput};
@@ -339,6 +337,19 @@ impl Ekf {
     }
 }
 
+/// `(p + pᵀ)/2`, entry by entry on one triangle.
+fn symmetrised(p: &StateCovariance) -> StateCovariance {
+    let mut out = *p;
+    for i in 0..STATE_DIM {
+        for j in i + 1..STATE_DIM {
+            let v = (p[(i, j)] + p[(j, i)]) * 0.5;
+            out[(i, j)] = v;
+            out[(j, i)] = v;
+        }
+    }
+    out
+}
+
 /// `P·Hᵀ` and `S = H·P·Hᵀ + R` (78) for an `h` whose only non-zero columns are `cols` (each
 /// measurement here sees three states: a direction the three angles, a fix x, y and the
 /// heading): a tenth of the dense products' multiplications, the same sums (the dense ones add
@@ -349,8 +360,13 @@ fn innovation_covariance(
     cols: [usize; 3],
     r: &Matrix3<f64>,
 ) -> (Mat9x3, Matrix3<f64>) {
-    let pht = Mat9x3::from_fn(|row, i| cols.iter().fold(0.0, |acc, &c| acc + p[(row, c)] * h[(i, c)]));
-    let s = Matrix3::from_fn(|i, j| cols.iter().fold(0.0, |acc, &c| acc + h[(i, c)] * pht[(c, j)])) + r;
+    let [c0, c1, c2] = cols;
+    let pht = Mat9x3::from_fn(|row, i| {
+        p[(row, c0)] * h[(i, c0)] + p[(row, c1)] * h[(i, c1)] + p[(row, c2)] * h[(i, c2)]
+    });
+    let s = Matrix3::from_fn(|i, j| {
+        h[(i, c0)] * pht[(c0, j)] + h[(i, c1)] * pht[(c1, j)] + h[(i, c2)] * pht[(c2, j)]
+    }) + r;
     (pht, s)
 }
 
@@ -363,25 +379,48 @@ fn propagate_covariance(
     g: &Mat9x5,
     u: &[f64; 5],
 ) -> StateCovariance {
-    // A = F − I on its non-zero block.
-    let mut a: SMatrix<f64, 6, 7> = f.fixed_view::<6, 7>(0, 3).into_owned();
-    for i in 0..3 {
-        a[(3 + i, i)] -= 1.0;
-    }
+    // A = F − I on its non-zero block, rows 0–5 and columns 3–9; the position's rows depend on
+    // the angles only (A's first three columns), and so does G's on the wheels only (its first
+    // two): the sums below skip the terms that are zero, in the order of the dense products.
+    let a = |i: usize, k: usize| f[(i, 3 + k)] - if i == 3 + k { 1.0 } else { 0.0 };
+    let width = |i: usize| if i < 3 { 3 } else { 7 };
     // M = F·P = P + A·P, then F·P·Fᵀ = M + M·Aᵀ.
     let mut m = *p;
-    let ap = a * p.fixed_rows::<7>(3);
-    m.fixed_rows_mut::<6>(0).add_assign(&ap);
-    let mat = m.fixed_columns::<7>(3) * a.transpose();
-    m.fixed_columns_mut::<6>(0).add_assign(&mat);
-    // G·diag(u)·Gᵀ on rows and columns 0–5.
-    let g6 = g.fixed_rows::<6>(0);
-    let mut gu = g6.into_owned();
-    for (k, uk) in u.iter().enumerate() {
-        gu.column_mut(k).scale_mut(*uk);
+    for i in 0..6 {
+        for j in 0..STATE_DIM {
+            let mut ap = a(i, 0) * p[(3, j)];
+            for k in 1..width(i) {
+                ap += a(i, k) * p[(3 + k, j)];
+            }
+            m[(i, j)] += ap;
+        }
     }
-    let q = gu * g6.transpose();
-    m.fixed_view_mut::<6, 6>(0, 0).add_assign(&q);
+    let mut mat = SMatrix::<f64, STATE_DIM, 6>::zeros();
+    for i in 0..STATE_DIM {
+        for l in 0..6 {
+            let mut v = m[(i, 3)] * a(l, 0);
+            for k in 1..width(l) {
+                v += m[(i, 3 + k)] * a(l, k);
+            }
+            mat[(i, l)] = v;
+        }
+    }
+    for i in 0..STATE_DIM {
+        for l in 0..6 {
+            m[(i, l)] += mat[(i, l)];
+        }
+    }
+    // G·diag(u)·Gᵀ on rows and columns 0–5.
+    let g_width = |i: usize| if i < 3 { 2 } else { 5 };
+    for i in 0..6 {
+        for l in 0..6 {
+            let mut q = g[(i, 0)] * u[0] * g[(l, 0)];
+            for k in 1..g_width(i).min(g_width(l)) {
+                q += g[(i, k)] * u[k] * g[(l, k)];
+            }
+            m[(i, l)] += q;
+        }
+    }
     m
 }
 
@@ -498,7 +537,7 @@ impl Estimator for Ekf {
             for i in IDX_BIAS..STATE_DIM {
                 pc[(i, i)] += walk;
             }
-            self.cov = (pc + pc.transpose()) * 0.5;
+            self.cov = symmetrised(&pc);
             self.x = x_new;
             self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
             self.x[IDX_YAW] = wrap_angle(self.x[IDX_YAW]);
