@@ -193,6 +193,13 @@ impl Ekf {
         &self.cov
     }
 
+    /// The covariance of the pose's six parameters, `[x, y, z, roll, pitch, yaw]` (m, rad), with
+    /// their correlations: the block of [`Self::covariance`] that [`Estimator::pose`]'s MSEs are
+    /// the diagonal of.
+    pub fn pose_covariance(&self) -> nalgebra::Matrix6<f64> {
+        self.cov.fixed_view::<6, 6>(IDX_X, IDX_X).into_owned()
+    }
+
     /// The state vector: (70) and the gyro bias.
     pub fn state(&self) -> &StateVector {
         &self.x
@@ -841,6 +848,28 @@ mod tests {
     /// A constant gyro bias of 0.3°/s on z: the 6-state filter of the paper holds the heading
     /// off by the bias times the magnetometer's time constant, beyond its reported 3σ; the bias
     /// states learn it and the heading error falls within the reported uncertainty.
+    #[test]
+    #[expect(clippy::float_cmp, reason = "the same numbers read from the same matrix")]
+    fn the_pose_covariance_is_the_pose_block_with_the_pose_mses_on_its_diagonal() {
+        let mut e = Ekf::new(params(), pose0(1e-3)).unwrap();
+        let input = StepInput {
+            dt_secs: 0.01,
+            wheels: Some(crate::estimator::WheelStep::new(0.001, 0.0012)),
+            gyro_rad_per_s: Some(Vector3::new(0.01, 0.0, 0.2)),
+            ..StepInput::default()
+        };
+        for _ in 0..50 {
+            e.step(&input);
+        }
+        let (c, p) = (e.pose_covariance(), e.pose());
+        let m = p.mse_position_m2;
+        let a = p.mse_attitude_rad2;
+        assert_eq!([c[(0, 0)], c[(1, 1)], c[(2, 2)]], [m.x, m.y, m.z]);
+        assert_eq!([c[(3, 3)], c[(4, 4)], c[(5, 5)]], [a.roll_rad, a.pitch_rad, a.yaw_rad]);
+        // Driving turns heading error into position error: x and y are correlated with yaw.
+        assert!(c[(1, 5)].abs() > 0.0 && c[(1, 5)] == c[(5, 1)], "{c}");
+    }
+
     #[test]
     fn a_constant_gyro_bias_is_learned() {
         let b = 0.3f64.to_radians();

@@ -300,8 +300,9 @@ mod tests {
                         x[IDX_Y] - tr.position_m.y,
                         angle_diff(x[IDX_YAW], tr.attitude.yaw_rad),
                     );
-                    let idx = [IDX_X, IDX_Y, IDX_YAW];
-                    let p = Matrix3::from_fn(|i, j| ekf.covariance()[(idx[i], idx[j])]);
+                    // x, y and yaw of the pose's covariance ([x, y, z, roll, pitch, yaw]).
+                    let (c, idx) = (ekf.pose_covariance(), [0, 1, 5]);
+                    let p = Matrix3::from_fn(|i, j| c[(idx[i], idx[j])]);
                     sum += (e.transpose() * p.try_inverse().unwrap() * e)[0];
                     n += 1.0;
                 }
