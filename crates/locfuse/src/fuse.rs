@@ -9,7 +9,7 @@ use locfuse_core::estimator::Secs;
 use locfuse_core::estimator::{LastPerStamp, StreamParams};
 use locfuse_core::{Measurement, Rejection, SensorKind, SensorSet, StepOutput, Stream};
 
-use crate::log::write::{AtomicFile, push_secs, secs_text};
+use crate::log::write::{AtomicFile, push_f64, push_secs, secs_text};
 use crate::log::{LogDir, LogError, columns};
 use crate::setup::{AnyEstimator, Method, estimator, stream_params};
 
@@ -165,14 +165,13 @@ struct RowWriter {
     format: Format,
     attitude_only: bool,
     line: String,
-    buf: ryu::Buffer,
+    buf: zmij::Buffer,
 }
 
 impl RowWriter {
     fn num(&mut self, sep: char, v: f64) {
         self.line.push(sep);
-        // `+ 0.0` turns −0 into 0.
-        self.line.push_str(self.buf.format(v + 0.0));
+        push_f64(&mut self.line, &mut self.buf, v);
     }
 
     /// Three position (or position-MSE) columns, empty when only the attitude is estimated.
@@ -367,7 +366,7 @@ impl Fusion {
                     format: opts.format,
                     attitude_only,
                     line: String::new(),
-                    buf: ryu::Buffer::new(),
+                    buf: zmij::Buffer::new(),
                 },
                 last: LastPerStamp::default(),
                 immediate,

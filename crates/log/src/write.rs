@@ -38,16 +38,41 @@ pub fn push_secs(s: &mut String, t_nanos: i64) {
     s.push_str(std::str::from_utf8(&digits).unwrap_or("000000000"));
 }
 
-/// `line` := the stamp then the values, each value as the shortest text that reads back as the
-/// same `f64` (ryu), separated by `sep` (no line end).
+/// Append `v` as the shortest text that reads back as the same `f64`, in the format of the `ryu`
+/// crate (`0.0`, `-2.5`, `0.00004`, `1.5e-6`, `1e16`; `NaN`, `inf`, `-inf`): the same text on
+/// every machine. `−0` is written as `0.0`.
+///
+/// The digits come from `zmij` (the `ryu` crate's successor by the same author, about twice as
+/// fast), which writes the same text but for a `+` in positive exponents (`1e+16`), dropped
+/// here; `zmij` writes an exponent only from 1e16 up, so below 1e15 nothing is looked at.
+pub fn push_f64(line: &mut String, buf: &mut zmij::Buffer, v: f64) {
+    // `+ 0.0` turns −0 into 0.
+    let v = v + 0.0;
+    let text = buf.format(v);
+    if v.abs() < 1e15 {
+        line.push_str(text);
+    } else {
+        match text.split_once("e+") {
+            Some((mantissa, exp)) => {
+                line.push_str(mantissa);
+                line.push('e');
+                line.push_str(exp);
+            }
+            None => line.push_str(text),
+        }
+    }
+}
+
+/// `line` := the stamp then the values, each value as [`push_f64`] writes it, separated by
+/// `sep` (no line end).
 pub fn format_row(line: &mut String, t_nanos: i64, values: &[f64], sep: char) {
     line.clear();
     push_secs(line, t_nanos);
-    let mut buf = ryu::Buffer::new();
-    for v in values {
+    let mut buf = zmij::Buffer::new();
+    for &v in values {
         line.push(sep);
-        // `+ 0.0` turns −0 into 0; non-finite values never reach a log.
-        line.push_str(buf.format(v + 0.0));
+        // Non-finite values never reach a log.
+        push_f64(line, &mut buf, v);
     }
 }
 
@@ -201,7 +226,8 @@ impl AtomicFile {
     }
 
     /// Write a CSV row: the stamp then the values, comma separated, each value as the shortest
-    /// text that reads back as the same `f64` (ryu), so the text is the same on every machine.
+    /// text that reads back as the same `f64` ([`push_f64`]), so the text is the same on every
+    /// machine.
     ///
     /// # Errors
     /// A write error.
@@ -382,6 +408,59 @@ pub fn open(path: &Path) -> Result<File, LogError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `push_f64` writes what the `ryu` crate writes (which the logs and estimates were written
+    /// with before), `−0` as `0.0`: edge cases, then random bit patterns of every exponent.
+    #[test]
+    fn push_f64_writes_the_text_of_ryu() {
+        let mut edges = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.1,
+            1e-5,
+            9.999e-6,
+            1e-6,
+            1e15,
+            9.999_999_999_999_998e15,
+            1e16,
+            -1e16,
+            1.5e16,
+            1e17,
+            1e21,
+            1e22,
+            1e100,
+            f64::MAX,
+            f64::MIN,
+            f64::MIN_POSITIVE,
+            5e-324,
+            -5e-324,
+            f64::EPSILON,
+            123_456_789.0,
+            2f64.powi(53),
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        edges.extend((-330..=310).map(|e| 10f64.powi(e)));
+        edges.extend((-330..=310).map(|e| 10f64.powi(e).next_down()));
+        edges.extend((-330..=310).map(|e| -10f64.powi(e).next_up()));
+        let mut x = 0x9e37_79b9_7f4a_7c15_u64;
+        for _ in 0..2_000_000 {
+            // xorshift64*: every exponent, every sign.
+            x ^= x >> 12;
+            x ^= x << 25;
+            x ^= x >> 27;
+            edges.push(f64::from_bits(x.wrapping_mul(0x2545_f491_4f6c_dd1d)));
+        }
+        let (mut buf, mut line) = (zmij::Buffer::new(), String::new());
+        for v in edges {
+            line.clear();
+            push_f64(&mut line, &mut buf, v);
+            assert_eq!(line, ryu::Buffer::new().format(v + 0.0), "{:e} ({:#x})", v, v.to_bits());
+        }
+    }
 
     /// The block-parallel writer gives the same bytes as the row-by-row one, across blocks.
     #[test]
