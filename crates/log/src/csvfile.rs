@@ -58,6 +58,9 @@ pub fn nanos_from_secs(t: f64) -> Option<i64> {
 /// # Errors
 /// Not a decimal number, or out of the range of `i64` nanoseconds (about ±292 years).
 pub fn parse_stamp_nanos(text: &str) -> Result<i64, String> {
+    if let Some(ns) = plain_stamp_nanos(text.as_bytes()) {
+        return Ok(ns);
+    }
     let bad = || format!("`{text}` is not a number of seconds");
     let (neg, rest) = match text.as_bytes().first() {
         Some(b'-') => (true, &text[1..]),
@@ -96,6 +99,31 @@ pub fn parse_stamp_nanos(text: &str) -> Result<i64, String> {
     i64::try_from(if neg { -ns } else { ns }).map_err(|_| range())
 }
 
+/// The common case of [`parse_stamp_nanos`], in one pass: `SECONDS.FRACTION` with at most nine
+/// digits each side (what every writer of the format writes); `None` for anything else (signs,
+/// exponents, longer numbers, what is not a number), which the general reading then takes.
+fn plain_stamp_nanos(text: &[u8]) -> Option<i64> {
+    let dot = text.iter().position(|&b| b == b'.')?;
+    let (int, frac) = (&text[..dot], &text[dot + 1..]);
+    if int.is_empty() || int.len() > 9 || frac.len() > 9 {
+        return None;
+    }
+    let digits =
+        |d: &[u8]| d.iter().try_fold(0i64, |n, &b| b.is_ascii_digit().then(|| n * 10 + i64::from(b - b'0')));
+    // Below 10^9 s and 10^9 ns: no overflow.
+    let scale = [1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000, 100_000_000, 1_000_000_000];
+    Some(digits(int)? * 1_000_000_000 + digits(frac)? * scale[9 - frac.len()])
+}
+
+/// `field` without leading and trailing white space ([`str::trim`]), the common case (a field
+/// that starts and ends with a visible ASCII character) without looking further.
+fn trim(field: &str) -> &str {
+    match (field.as_bytes().first(), field.as_bytes().last()) {
+        (Some(a), Some(b)) if a.is_ascii_graphic() && b.is_ascii_graphic() => field,
+        _ => field.trim(),
+    }
+}
+
 /// The fields of one row (`t` first) parsed: `t` to the nanosecond and not before `last_t`
 /// (which it then becomes), every other field a finite number (or, with `allow_empty`, empty:
 /// NaN). `err(column, reason)` makes the errors.
@@ -110,7 +138,7 @@ pub fn parse_row<'a>(
 ) -> Result<Row, LogError> {
     let mut values = [0.0; MAX_COLUMNS];
     let mut t_nanos = 0;
-    for (i, field) in fields.map(str::trim).enumerate() {
+    for (i, field) in fields.map(trim).enumerate() {
         if i == 0 {
             t_nanos = parse_stamp_nanos(field).map_err(|e| err(0, e))?;
             continue;
@@ -341,6 +369,14 @@ mod tests {
             ("1e-60", 0),
         ] {
             assert_eq!(parse_stamp_nanos(text), Ok(ns), "{text}");
+        }
+        // The one-pass reading of the common form agrees with the general one.
+        for text in ["0.0", "0.005000000", "999999999.999999999", "12.5", "000000001.000000001", "3."] {
+            let general = super::parse_stamp_nanos(&format!("+{text}"));
+            assert_eq!(super::plain_stamp_nanos(text.as_bytes()).map(Ok), Some(general), "{text}");
+        }
+        for other in [".5", "1", "1e3", "-1.0", "1000000000.0", "1.0000000001", "1.2.3", "1.a", "a.1"] {
+            assert_eq!(super::plain_stamp_nanos(other.as_bytes()), None, "{other}");
         }
         // What f64 would do: 1700000000.005 is not representable, so its text differs.
         let via_f64: f64 = "1700000000.005".parse().unwrap();
