@@ -117,10 +117,66 @@ fn file_of(k: SensorKind) -> &'static str {
     }
 }
 
-/// The estimate's rows: the last output of each stamp, formatted and written; the first write
-/// error is kept (and ends the run).
+/// Where the estimate's rows go: formatted and written as they come ([`Formatted`]), or handed
+/// to the thread that does it ([`ToWriter`]).
+pub(crate) trait Rows {
+    /// One row (the last output at its stamp).
+    ///
+    /// # Errors
+    /// Writing failed.
+    fn row(&mut self, o: &StepOutput) -> std::io::Result<()>;
+    /// The end of the rows: everything written and flushed (or handed on).
+    ///
+    /// # Errors
+    /// Writing failed.
+    fn flush(&mut self) -> std::io::Result<()>;
+}
+
+/// Rows formatted by [`RowWriter`] and written to `out` as they come.
+pub(crate) struct Formatted<'a> {
+    /// The formatting.
+    pub(crate) rows: RowWriter,
+    /// Where the text goes.
+    pub(crate) out: &'a mut dyn Write,
+}
+
+impl Rows for Formatted<'_> {
+    fn row(&mut self, o: &StepOutput) -> std::io::Result<()> {
+        self.rows.write(self.out, o)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+}
+
+/// Rows sent in batches of [`BATCH`] to the writing thread of [`fuse`], which formats and writes
+/// them while this one estimates. When that thread has stopped (a write error, which it
+/// returns), a row is refused with a stand-in error.
+struct ToWriter {
+    batch: Vec<StepOutput>,
+    tx: std::sync::mpsc::SyncSender<Vec<StepOutput>>,
+}
+
+impl ToWriter {
+    fn send(&mut self) -> std::io::Result<()> {
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH));
+        self.tx.send(batch).map_err(|_| std::io::Error::other("the writing thread stopped"))
+    }
+}
+
+impl Rows for ToWriter {
+    fn row(&mut self, o: &StepOutput) -> std::io::Result<()> {
+        self.batch.push(*o);
+        if self.batch.len() == BATCH { self.send() } else { Ok(()) }
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        if self.batch.is_empty() { Ok(()) } else { self.send() }
+    }
+}
+
+/// The estimate's rows: the last output of each stamp, checked and handed to the [`Rows`]; the
+/// first write error is kept (and ends the run).
 struct Output {
-    rows: RowWriter,
     last: LastPerStamp<StepOutput>,
     /// Write every output as it comes (live), not only the last of each stamp.
     immediate: bool,
@@ -129,7 +185,7 @@ struct Output {
 }
 
 impl Output {
-    fn write(&mut self, sink: &mut dyn Write, o: &StepOutput) {
+    fn write(&mut self, sink: &mut dyn Rows, o: &StepOutput) {
         if self.err.is_none() && !o.pose.is_finite() {
             // The stream refuses such steps; this is the last line of defence: never write one.
             self.err = Some(std::io::Error::other(format!(
@@ -138,14 +194,14 @@ impl Output {
             )));
         }
         if self.err.is_none() {
-            match self.rows.write(sink, o) {
+            match sink.row(o) {
                 Ok(()) => self.written += 1,
                 Err(e) => self.err = Some(e),
             }
         }
     }
     /// A stream output; writes the previous stamp's last output once a later stamp arrives.
-    fn offer(&mut self, sink: &mut dyn Write, o: &StepOutput) {
+    fn offer(&mut self, sink: &mut dyn Rows, o: &StepOutput) {
         if self.immediate {
             self.write(sink, o);
         } else if let Some(prev) = self.last.offer(o.t_nanos, *o) {
@@ -153,7 +209,7 @@ impl Output {
         }
     }
     /// Write the last output held.
-    fn finish(&mut self, sink: &mut dyn Write) {
+    fn finish(&mut self, sink: &mut dyn Rows) {
         if let Some(prev) = self.last.finish() {
             self.write(sink, &prev);
         }
@@ -161,7 +217,7 @@ impl Output {
 }
 
 /// Formats output rows into one reused line buffer (no allocation per row).
-struct RowWriter {
+pub(crate) struct RowWriter {
     format: Format,
     attitude_only: bool,
     line: String,
@@ -169,6 +225,12 @@ struct RowWriter {
 }
 
 impl RowWriter {
+    /// The rows of `format` for an estimate from `sensors` (without odometry: attitude only).
+    pub(crate) fn new(format: Format, sensors: SensorSet) -> Self {
+        let attitude_only = !sensors.contains(SensorKind::Odometry);
+        Self { format, attitude_only, line: String::new(), buf: zmij::Buffer::new() }
+    }
+
     fn num(&mut self, sep: char, v: f64) {
         self.line.push(sep);
         push_f64(&mut self.line, &mut self.buf, v);
@@ -252,15 +314,15 @@ pub fn fuse(
     let mut fusion = Fusion::new(&log.robot, &robot_path, sensors, opts, paths, false)?;
     let header = if opts.format == Format::Csv { columns::ESTIMATE.join(",") } else { String::new() };
     let mut file = out.map(|p| AtomicFile::create(p, &header)).transpose()?;
-    let stdout = std::io::stdout();
-    let mut lock = stdout.lock();
-    if file.is_none() && opts.format == Format::Csv {
-        writeln!(lock, "{}", columns::ESTIMATE.join(","))?;
-    }
-    // Two threads: one parses the files, the other fuses and writes; batches through a bounded
-    // channel keep the memory constant.
+    let format = opts.format;
+    // Three threads: one parses the files, one fuses, one formats and writes, in that order;
+    // batches through bounded channels keep the memory constant, and the rows are written in
+    // the order the one fusing thread made them.
     let (summary, (rejected_markers, marker_warnings)) =
         std::thread::scope(|scope| -> Result<(Summary, (u64, Vec<String>)), FuseError> {
+            let (rows_tx, rows_rx) = std::sync::mpsc::sync_channel::<Vec<StepOutput>>(4);
+            let file = file.as_mut();
+            let writer = scope.spawn(move || write_rows(file, format, sensors, &rows_rx));
             let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Batch, LogError>>(4);
             let reader = scope.spawn(move || {
                 loop {
@@ -283,18 +345,24 @@ pub fn fuse(
                 }
                 (log.conv.rejected_markers, log.conv.marker_warnings)
             });
-            let sink: &mut dyn Write = match file.as_mut() {
-                Some(f) => f,
-                None => &mut lock,
-            };
-            for batch in &rx {
-                let batch = batch?;
-                progress(batch.read, batch.total);
-                for (t, m, (src, line)) in batch.items {
-                    fusion.push(sink, t, &m, src, line)?;
+            let mut sink = ToWriter { batch: Vec::with_capacity(BATCH), tx: rows_tx };
+            let fused = (|| {
+                for batch in &rx {
+                    let batch = batch?;
+                    progress(batch.read, batch.total);
+                    for (t, m, (src, line)) in batch.items {
+                        fusion.push(&mut sink, t, &m, src, line)?;
+                    }
                 }
-            }
-            let summary = fusion.finish(sink)?;
+                fusion.finish(&mut sink)
+            })();
+            // The writing thread ends when the rows do; its own error is the one to report.
+            drop(sink);
+            drop(rx);
+            let written =
+                writer.join().unwrap_or_else(|_| Err(std::io::Error::other("the writing thread panicked")));
+            written?;
+            let summary = fused?;
             Ok((summary, reader.join().unwrap_or_default()))
         })?;
     let mut summary = summary;
@@ -306,6 +374,34 @@ pub fn fuse(
         f.finish()?;
     }
     Ok(summary)
+}
+
+/// The writing thread of [`fuse`]: the rows of the batches from `rx` formatted and written to
+/// `file`, or to standard output (with the header of `format`) for `None`, then flushed.
+fn write_rows(
+    file: Option<&mut AtomicFile>,
+    format: Format,
+    sensors: SensorSet,
+    rx: &std::sync::mpsc::Receiver<Vec<StepOutput>>,
+) -> std::io::Result<()> {
+    let stdout = std::io::stdout();
+    let mut lock;
+    let out: &mut dyn Write = if let Some(f) = file {
+        f
+    } else {
+        lock = stdout.lock();
+        if format == Format::Csv {
+            writeln!(lock, "{}", columns::ESTIMATE.join(","))?;
+        }
+        &mut lock
+    };
+    let mut rows = Formatted { rows: RowWriter::new(format, sensors), out };
+    for batch in rx {
+        for o in &batch {
+            rows.row(o)?;
+        }
+    }
+    rows.flush()
 }
 
 /// A fusion run between its input and its output: the stream, the output rows, the gap and
@@ -361,18 +457,7 @@ impl Fusion {
             .position(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("magnetometer")));
         Ok(Self {
             stream: Stream::new(est, sp),
-            out: Output {
-                rows: RowWriter {
-                    format: opts.format,
-                    attitude_only,
-                    line: String::new(),
-                    buf: zmij::Buffer::new(),
-                },
-                last: LastPerStamp::default(),
-                immediate,
-                written: 0,
-                err: None,
-            },
+            out: Output { last: LastPerStamp::default(), immediate, written: 0, err: None },
             gaps: GapWatch::new(opts.gap_limit_s),
             episodes: Episodes::default(),
             summary,
@@ -397,7 +482,7 @@ impl Fusion {
     /// Writing failed, or an estimate was not finite.
     pub(crate) fn push(
         &mut self,
-        sink: &mut dyn Write,
+        sink: &mut dyn Rows,
         t: i64,
         m: &Measurement,
         src: usize,
@@ -442,7 +527,7 @@ impl Fusion {
     ///
     /// # Errors
     /// Writing failed, or an estimate was not finite.
-    pub(crate) fn finish(mut self, sink: &mut dyn Write) -> Result<Summary, FuseError> {
+    pub(crate) fn finish(mut self, sink: &mut dyn Rows) -> Result<Summary, FuseError> {
         let out = &mut self.out;
         self.stream.flush(|o| out.offer(sink, o));
         self.out.finish(sink);

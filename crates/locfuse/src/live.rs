@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use locfuse_core::{SensorKind, SensorSet};
 
-use crate::fuse::{FuseError, Fusion, Options, Summary};
+use crate::fuse::{Formatted, FuseError, Fusion, Options, RowWriter, Rows, Summary};
 use crate::log::csvfile::parse_row;
 use crate::log::write::push_secs;
 use crate::log::{FILE_KINDS, LogDir, LogError, RobotConfig, RowPlace};
@@ -164,6 +164,7 @@ pub fn live(
         writeln!(out, "{}", crate::log::columns::ESTIMATE.join(","))?;
         out.flush()?;
     }
+    let mut sink = Formatted { rows: RowWriter::new(opts.format, sensors), out };
     let mut s = LiveSummary::default();
     let mut text = String::new();
     loop {
@@ -177,7 +178,7 @@ pub fn live(
         let rows = fusion.rows();
         let res = line(&text, s.lines, &stdin, &robot, sensors, &mut lanes, &mut conv);
         match res {
-            Ok(Some((t, m))) => fusion.push(out, t, &m, 0, s.lines)?,
+            Ok(Some((t, m))) => fusion.push(&mut sink, t, &m, 0, s.lines)?,
             Ok(None) => {}
             Err(e) if skip_bad => {
                 warn(&e);
@@ -186,13 +187,13 @@ pub fn live(
             Err(e) => return Err(e.into()),
         }
         if fusion.rows() > rows {
-            out.flush()?;
+            sink.flush()?;
             if record_latency {
                 s.latency_ns.push(u64::try_from(read_at.elapsed().as_nanos()).unwrap_or(u64::MAX));
             }
         }
     }
-    s.summary = fusion.finish(out)?;
+    s.summary = fusion.finish(&mut sink)?;
     s.summary.warnings.extend(conv.marker_warnings);
     if conv.rejected_markers > 0 {
         s.summary.rejected.insert("unknown mark id".into(), conv.rejected_markers);
