@@ -124,6 +124,12 @@ fn trim(field: &str) -> &str {
     }
 }
 
+/// A number as [`str::parse::<f64>`] reads it (the same grammar, `inf` and `nan` included, and
+/// the same correctly rounded value), by `fast-float2`, which takes about two thirds of the time.
+fn parse_f64(field: &str) -> Result<f64, ()> {
+    fast_float2::parse(field).map_err(|_| ())
+}
+
 /// The fields of one row (`t` first) parsed: `t` to the nanosecond and not before `last_t`
 /// (which it then becomes), every other field a finite number (or, with `allow_empty`, empty:
 /// NaN). `err(column, reason)` makes the errors.
@@ -147,7 +153,7 @@ pub fn parse_row<'a>(
             values[i - 1] = f64::NAN;
             continue;
         }
-        let v: f64 = field.parse().map_err(|_| err(i, format!("`{field}` is not a number")))?;
+        let v = parse_f64(field).map_err(|()| err(i, format!("`{field}` is not a number")))?;
         if !v.is_finite() {
             return Err(err(i, format!("`{field}` is not finite")));
         }
@@ -347,6 +353,35 @@ impl CsvFile {
 #[cfg(test)]
 mod tests {
     use super::parse_stamp_nanos;
+    use proptest::prelude::*;
+
+    /// `parse_f64` and `str::parse::<f64>` agree on `text`: the same bits, or both refuse it.
+    fn reads_as_std(text: &str) -> Result<(), TestCaseError> {
+        let std = text.parse::<f64>().map(f64::to_bits).map_err(|_| ());
+        prop_assert_eq!(super::parse_f64(text).map(f64::to_bits), std, "{:?}", text);
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+        /// `parse_f64` accepts what `str::parse::<f64>` accepts, with the same bits, and
+        /// refuses what it refuses: text made of the characters of numbers and their
+        /// near misses.
+        #[test]
+        fn parse_f64_reads_as_std_does(text in "[0-9.eE+-]{0,24}|[-+]?(inf|infinity|nan|NaN|INF|Infinity|in|na|1e|e1|\\.e1|0x1|1_0)") {
+            reads_as_std(&text)?;
+        }
+
+        /// The same for well-formed numbers of every size.
+        #[test]
+        fn parse_f64_reads_numbers_as_std_does(bits in any::<u64>(), digits in 1usize..25) {
+            let v = f64::from_bits(bits);
+            for text in [format!("{v}"), format!("{v:e}"), format!("{v:.digits$e}"), format!("{:.digits$}", v % 1e6)] {
+                reads_as_std(&text)?;
+            }
+        }
+    }
 
     #[test]
     fn stamps_are_read_to_the_nanosecond_without_floating_point() {
