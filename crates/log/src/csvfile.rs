@@ -3,6 +3,7 @@
 //! ([`super::input`]).
 
 use std::fmt::Write as _;
+use std::io::Read as _;
 use std::path::{Path, PathBuf};
 
 use locfuse_core::estimator::Secs;
@@ -168,6 +169,127 @@ pub fn parse_row<'a>(
     Ok(Row { t_nanos, values })
 }
 
+/// What [`Plain::scan`] found at a place of the text.
+enum Scan {
+    /// A plain line of the expected number of fields: its length (without the `\n`) and the
+    /// end of each field, from the line's start.
+    Line(usize, [usize; MAX_COLUMNS]),
+    /// The clean end of the text.
+    End,
+    /// Anything else: for the csv crate's reader.
+    Odd,
+}
+
+/// The reading of the rows of a CSV file while its lines are plain: visible ASCII and spaces,
+/// no quotes, no `\r`, not empty, the header's number of fields, each ended by `\n`. For such
+/// lines the csv crate's reader returns the text between the commas, so this reading gives the
+/// same rows, at a fraction of the cost; at the first line that is not plain, or an I/O error,
+/// [`CsvFile`] hands the rest of the file to the csv crate's reader, which then reports what is
+/// wrong exactly as before.
+struct Plain {
+    input: Input,
+    buf: Vec<u8>,
+    /// The unread text is `buf[start..end]`.
+    start: usize,
+    end: usize,
+    eof: bool,
+    /// The line after the current one, already scanned (its length and field ends).
+    next: Option<(usize, [usize; MAX_COLUMNS])>,
+    /// The 1-based line of the next row.
+    line: u64,
+    /// The rows read so far (given out or refused).
+    records: u64,
+}
+
+/// The plain line at the start of `text` with `n` fields (see [`Scan::Line`]); `None` when
+/// `text` holds no complete line.
+fn scan_line(text: &[u8], n: usize) -> Option<Scan> {
+    let len = memchr::memchr(b'\n', text)?;
+    let line = &text[..len];
+    // One pass without branches over the line (which the compiler vectorises).
+    let odd = line.iter().fold(0, |odd, &b| odd | u8::from(!(b' '..=b'~').contains(&b) || b == b'"'));
+    if len == 0 || odd != 0 {
+        return Some(Scan::Odd);
+    }
+    let mut ends = [0; MAX_COLUMNS];
+    let mut k = 0;
+    for i in memchr::memchr_iter(b',', line) {
+        if k + 1 >= n {
+            return Some(Scan::Odd);
+        }
+        ends[k] = i;
+        k += 1;
+    }
+    if k + 1 != n {
+        return Some(Scan::Odd);
+    }
+    ends[k] = len;
+    Some(Scan::Line(len, ends))
+}
+
+impl Plain {
+    /// The text after the header (`header_bytes` long, ending with `\n` and not `\r\n`), the
+    /// next row being on line `line`; `None` for any other header.
+    fn after_header(path: &Path, header_bytes: u64, line: u64) -> Option<Self> {
+        let mut p = Self {
+            input: Input::open(path).ok()?,
+            buf: vec![0; 1 << 16],
+            start: 0,
+            end: 0,
+            eof: false,
+            next: None,
+            line,
+            records: 0,
+        };
+        if !std::fs::metadata(path).ok()?.is_file() {
+            // A pipe cannot be read again from its start.
+            return None;
+        }
+        let header = usize::try_from(header_bytes).ok()?;
+        while p.end < header && !p.eof {
+            p.more().ok()?;
+        }
+        let text = p.buf.get(..header)?;
+        if !text.ends_with(b"\n") || text.ends_with(b"\r\n") {
+            return None;
+        }
+        p.start = header;
+        Some(p)
+    }
+
+    /// Read more text after `end`, moving the unread text to the front first.
+    fn more(&mut self) -> std::io::Result<()> {
+        if self.start > 0 {
+            self.buf.copy_within(self.start..self.end, 0);
+            self.end -= self.start;
+            self.start = 0;
+        }
+        if self.end == self.buf.len() {
+            self.buf.resize(2 * self.buf.len(), 0);
+        }
+        let n = self.input.read(&mut self.buf[self.end..])?;
+        self.end += n;
+        self.eof = n == 0;
+        Ok(())
+    }
+
+    /// What the text holds `from` bytes after the unread start: a plain line of `n` fields, the
+    /// clean end, or something else.
+    fn scan(&mut self, from: usize, n: usize) -> Scan {
+        loop {
+            if let Some(s) = scan_line(&self.buf[self.start + from..self.end], n) {
+                return s;
+            }
+            if self.eof {
+                return if self.start + from == self.end { Scan::End } else { Scan::Odd };
+            }
+            if self.more().is_err() {
+                return Scan::Odd;
+            }
+        }
+    }
+}
+
 /// A CSV file of the log format, read one row at a time.
 pub struct CsvFile {
     path: PathBuf,
@@ -182,6 +304,9 @@ pub struct CsvFile {
     len: u64,
     rows: u64,
     allow_empty: bool,
+    /// The reading of plain lines ([`Plain`]), while they are; the csv crate's `reader` then
+    /// takes over after the rows it gave.
+    plain: Option<Box<Plain>>,
 }
 
 impl CsvFile {
@@ -225,6 +350,8 @@ impl CsvFile {
             }
             return Err(LogError::Row { path: path.to_path_buf(), line: 1, reason });
         };
+        let after = reader.position();
+        let plain = Plain::after_header(path, after.byte(), after.line()).map(Box::new);
         Ok((
             Self {
                 path: path.to_path_buf(),
@@ -237,6 +364,7 @@ impl CsvFile {
                 len,
                 rows: 0,
                 allow_empty: false,
+                plain,
             },
             which,
         ))
@@ -270,7 +398,10 @@ impl CsvFile {
     }
     /// Bytes read from the disk so far (compressed bytes for a gzip file).
     pub fn position_bytes(&self) -> u64 {
-        self.reader.get_ref().disk_bytes_read()
+        match &self.plain {
+            Some(p) => p.input.disk_bytes_read(),
+            None => self.reader.get_ref().disk_bytes_read(),
+        }
     }
 
     /// An error about the current row.
@@ -293,6 +424,12 @@ impl CsvFile {
     /// A row with the wrong number of fields, a field that is not a finite number, time going
     /// backwards, a last line without its line end (a truncated file), or a file with no rows.
     pub fn next_row(&mut self) -> Result<Option<Row>, LogError> {
+        if self.plain.is_some() {
+            if let Some(row) = self.next_plain() {
+                return row;
+            }
+            self.leave_plain()?;
+        }
         let ahead = match self.ahead.take() {
             Some(a) => a,
             None => self.read_ahead()?,
@@ -323,6 +460,58 @@ impl CsvFile {
         self.last_t = last_t;
         self.rows += 1;
         Ok(Some(row))
+    }
+
+    /// The next row by [`Plain`], `None` where its lines end: the next line, or the one after
+    /// it, is not plain (the csv crate's reader reads a row ahead, and reports what is wrong
+    /// with that one first). A row whose fields are wrong fails here as it would there.
+    fn next_plain(&mut self) -> Option<Result<Option<Row>, LogError>> {
+        let n = self.columns.len();
+        let p = self.plain.as_mut()?;
+        let (len, ends) = match p.next.take() {
+            Some(line) => line,
+            None => match p.scan(0, n) {
+                Scan::Line(len, ends) => (len, ends),
+                Scan::End if self.rows > 0 => return Some(Ok(None)),
+                Scan::End | Scan::Odd => return None,
+            },
+        };
+        match p.scan(len + 1, n) {
+            Scan::Line(len, ends) => p.next = Some((len, ends)),
+            Scan::End => {}
+            Scan::Odd => return None,
+        }
+        self.line = p.line;
+        let p = self.plain.as_ref()?;
+        let text = std::str::from_utf8(&p.buf[p.start..p.start + len]).ok()?;
+        let mut from = 0;
+        let fields = ends[..n].iter().map(|&end| {
+            let field = &text[from..end];
+            from = end + 1;
+            field
+        });
+        let mut last_t = self.last_t;
+        let row = parse_row(fields, self.allow_empty, &mut last_t, &|i, e| self.field_error(i, e));
+        let p = self.plain.as_mut()?;
+        p.start += len + 1;
+        p.line += 1;
+        p.records += 1;
+        if row.is_ok() {
+            self.last_t = last_t;
+            self.rows += 1;
+        }
+        Some(row.map(Some))
+    }
+
+    /// Hand the file to the csv crate's reader: it skips the rows [`Plain`] gave.
+    fn leave_plain(&mut self) -> Result<(), LogError> {
+        let records = self.plain.take().map_or(0, |p| p.records);
+        let mut record = std::mem::take(&mut self.record);
+        for _ in 0..records {
+            record = self.read_ahead_into(record)?.1;
+        }
+        self.record = record;
+        Ok(())
     }
 
     fn read_ahead(&mut self) -> Result<(bool, csv::StringRecord), LogError> {
@@ -421,6 +610,128 @@ mod tests {
         }
         for out in ["9223372036.854775808", "1e30", "99999999999999999999999999999999999999999"] {
             assert!(parse_stamp_nanos(out).unwrap_err().contains("out of range"), "{out}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod plain_tests {
+    use std::fmt::Write as _;
+    use std::io::Write as _;
+    use std::path::Path;
+
+    use proptest::prelude::*;
+
+    use super::CsvFile;
+
+    /// Every row of `path` (columns `t,a,b`) with the line it was on, and the error that ended
+    /// the reading; with the plain reading (`plain`) or the csv crate's alone.
+    /// A row as compared: the stamp, the bits of the values (NaN for empty fields), the line.
+    type Read = Result<(i64, [u64; super::MAX_COLUMNS], u64), String>;
+
+    fn read_all(path: &Path, plain: bool) -> Vec<Read> {
+        let (mut f, _) = match CsvFile::open(path, &[&["t", "a", "b"]]) {
+            Ok(f) => f,
+            Err(e) => return vec![Err(e.to_string())],
+        };
+        if !plain {
+            f.plain = None;
+        }
+        f.allow_empty(true);
+        let mut out = Vec::new();
+        loop {
+            match f.next_row() {
+                Ok(Some(r)) => out.push(Ok((r.t_nanos, r.values.map(f64::to_bits), f.line()))),
+                Ok(None) => return out,
+                Err(e) => {
+                    out.push(Err(e.to_string()));
+                    return out;
+                }
+            }
+        }
+    }
+
+    fn same_both_ways(text: &[u8]) -> Result<(), TestCaseError> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.csv");
+        std::fs::write(&path, text).unwrap();
+        let want = read_all(&path, false);
+        prop_assert_eq!(&read_all(&path, true), &want, "{:?}", String::from_utf8_lossy(text));
+        let mut z = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        z.write_all(text).unwrap();
+        std::fs::write(&path, z.finish().unwrap()).unwrap();
+        prop_assert_eq!(read_all(&path, true), want, "gzip: {:?}", String::from_utf8_lossy(text));
+        Ok(())
+    }
+
+    /// Lines that are plain and lines that are not: quotes, `\r`, empty lines, other field
+    /// counts, bad numbers, white space, tabs, non-ASCII text, time going backwards.
+    fn line() -> impl Strategy<Value = String> {
+        const ODD: [&str; 13] = [
+            "\"1.0\",2,3\n",
+            "1.0,\"2\n3\",4\n",
+            "7,1,2\r\n",
+            "7,1,2\r",
+            "\n",
+            "7,1\n",
+            "7,1,2,3\n",
+            "7,x,2\n",
+            "7, 1 ,\t2\n",
+            "7,,2\n",
+            "7,é,2\n",
+            "7,inf,2\n",
+            "7,1,2",
+        ];
+        prop_oneof![
+            2 => (0u32..50, -9.0..9.0f64).prop_map(|(t, a)| format!("{t}.5,{a},-1e-3\n")),
+            1 => proptest::sample::select(&ODD[..]).prop_map(str::to_owned),
+        ]
+    }
+
+    #[test]
+    fn plain_reading_matches_the_csv_crate_on_known_files() {
+        for text in [
+            "t,a,b\n",
+            "t,a,b",
+            "t,a,b\n1,2,3",
+            "t,a,b\n1,2,3\n",
+            "t,a,b\r\n1,2,3\r\n2,3,4\r\n",
+            "\u{feff}t,a,b\n1,2,3\n",
+            "t,a,b\n1,2,3\n\n",
+            "t,a,b\n\n1,2,3\n",
+            "t,a,b\n1,2,3\n0,2,3\n",
+            "t,a,b\n1,2,3\n2,3\n",
+            "t,a,b\n1,2,x\n2,3\n",
+            "t,a,b\n1,2,3\n2,\"3\",4\n3,1,1\n",
+            "\"t\",a,b\n1,2,3\n",
+            "t,a,b\n1,2,3\n2,3,4\n3,4,5,6\n",
+        ] {
+            same_both_ways(text.as_bytes()).unwrap();
+        }
+        same_both_ways(b"t,a,b\n1,2,3\n2,\xff,3\n").unwrap();
+        // Lines longer than the buffer, and many rows across its refills.
+        let long = format!("t,a,b\n1,{},2\n2,1,1\n", "1".repeat(200_000));
+        same_both_ways(long.as_bytes()).unwrap();
+        let many = (0..20_000).fold(String::new(), |mut s, i| {
+            let _ = writeln!(s, "{i}.25,{},-{i}e-7", f64::from(i).sqrt());
+            s
+        });
+        same_both_ways(format!("t,a,b\n{many}").as_bytes()).unwrap();
+        // Which is read the plain way to its end.
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("x.csv"), format!("t,a,b\n{many}")).unwrap();
+        let (mut f, _) = CsvFile::open(&dir.path().join("x.csv"), &[&["t", "a", "b"]]).unwrap();
+        while f.next_row().unwrap().is_some() {}
+        assert!(f.plain.is_some());
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// The plain reading gives the rows, lines and errors of the csv crate's reading.
+        #[test]
+        fn plain_reading_matches_the_csv_crate(lines in proptest::collection::vec(line(), 0..12)) {
+            same_both_ways(format!("t,a,b\n{}", lines.concat()).as_bytes())?;
         }
     }
 }
