@@ -51,6 +51,37 @@ pub fn nanos_from_secs(t: f64) -> Option<i64> {
     (n.abs() < 9.0e18).then_some(n as i64)
 }
 
+/// The error of a stamp beyond the range of `i64` nanoseconds (±9.2·10⁹ s, about 292 years):
+/// the column `t` is in seconds, and stamps in ms, µs or ns read as seconds are this large, so
+/// the message gives each reading of it and the factor that undoes it.
+fn out_of_range(text: &str) -> String {
+    let mut msg = format!("{text} s is out of range (beyond ±9.2e9 s: t is in seconds)");
+    if let Ok(v) = text.parse::<f64>().map(f64::abs)
+        && v.is_finite()
+    {
+        let readings: Vec<String> = [("ns", 1e9), ("µs", 1e6), ("ms", 1e3)]
+            .iter()
+            .map(|(unit, f)| format!("as {unit}, {} (divide the column by {f:e})", human_secs(v / f)))
+            .collect();
+        let _ = write!(msg, "; if the stamps are not seconds: {}", readings.join("; "));
+    }
+    msg
+}
+
+/// A duration in s as a person reads it: seconds, hours, days or years.
+fn human_secs(s: f64) -> String {
+    const DAY: f64 = 86_400.0;
+    if s < 3_600.0 {
+        format!("{s:.3} s")
+    } else if s < DAY {
+        format!("{:.1} h", s / 3_600.0)
+    } else if s < 365.25 * DAY {
+        format!("{:.1} days", s / DAY)
+    } else {
+        format!("{:.1} years", s / (365.25 * DAY))
+    }
+}
+
 /// A decimal number of seconds (`12`, `-0.5`, `1700000000.005`, `1.5e-3`) as integer
 /// nanoseconds, exactly: the text is read digit by digit, never through `f64` (which would turn
 /// `1700000000.005` into `1700000000.005000192`). Digits below the nanosecond are rounded to the
@@ -80,7 +111,7 @@ pub fn parse_stamp_nanos(text: &str) -> Result<i64, String> {
     let digits = int.trim_start_matches('0').bytes().chain(frac.bytes());
     // value = D · 10^(exp − |frac|) s = D · 10^scale ns
     let scale = i64::from(exp) - i64::try_from(frac.len()).map_err(|_| bad())? + 9;
-    let range = || format!("{text} s is out of range");
+    let range = || out_of_range(text);
     let mut d: u128 = 0;
     for b in digits {
         d = d.checked_mul(10).and_then(|x| x.checked_add(u128::from(b - b'0'))).ok_or_else(range)?;
@@ -610,6 +641,18 @@ mod tests {
         }
         for out in ["9223372036.854775808", "1e30", "99999999999999999999999999999999999999999"] {
             assert!(parse_stamp_nanos(out).unwrap_err().contains("out of range"), "{out}");
+        }
+        // Stamps in ns of a log 9.2 s long, and in ms, µs, ns since 1970: each reading is named.
+        let e = parse_stamp_nanos("9225000000").unwrap_err();
+        assert!(e.contains("as ns, 9.225 s (divide the column by 1e9)"), "{e}");
+        assert!(e.contains("as ms, 106.8 days"), "{e}");
+        for (text, reading) in [
+            ("1700000000000", "as ms, 53.9 years"),
+            ("1700000000000000", "as µs, 53.9 years"),
+            ("1700000000000000000", "as ns, 53.9 years (divide the column by 1e9)"),
+        ] {
+            let e = parse_stamp_nanos(text).unwrap_err();
+            assert!(e.contains(reading), "{text}: {e}");
         }
     }
 }
