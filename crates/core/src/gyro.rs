@@ -85,8 +85,9 @@ pub fn apply_exact(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat
     // which spare a sine, a cosine and a square root; above it in closed form.
     let (a, b) = if th2 < 0.01 {
         (
-            1.0 - th2 / 6.0 * (1.0 - th2 / 20.0 * (1.0 - th2 / 42.0)),
-            0.5 - th2 / 24.0 * (1.0 - th2 / 30.0 * (1.0 - th2 / 56.0)),
+            // By the reciprocals (constants), not by divisions.
+            1.0 - th2 * (1.0 / 6.0) * (1.0 - th2 * (1.0 / 20.0) * (1.0 - th2 * (1.0 / 42.0))),
+            0.5 - th2 * (1.0 / 24.0) * (1.0 - th2 * (1.0 / 30.0) * (1.0 - th2 * (1.0 / 56.0))),
         )
     } else {
         let th = sqrt(th2);

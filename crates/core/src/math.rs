@@ -79,8 +79,13 @@ fn atan_small(u: f64) -> f64 {
 #[inline]
 fn sin_cos_small(d: f64) -> (f64, f64) {
     let v = d * d;
-    let s = d * (1.0 - v / 6.0 * (1.0 - v / 20.0 * (1.0 - v / 42.0 * (1.0 - v / 72.0))));
-    let c = 1.0 - v / 2.0 * (1.0 - v / 12.0 * (1.0 - v / 30.0 * (1.0 - v / 56.0)));
+    // Multiplications by the reciprocals (constants), not divisions: a chain of divisions would
+    // cost more time than the libm call it replaces.
+    let s = d
+        * (1.0
+            - v * (1.0 / 6.0)
+                * (1.0 - v * (1.0 / 20.0) * (1.0 - v * (1.0 / 42.0) * (1.0 - v * (1.0 / 72.0)))));
+    let c = 1.0 - v * 0.5 * (1.0 - v * (1.0 / 12.0) * (1.0 - v * (1.0 / 30.0) * (1.0 - v * (1.0 / 56.0))));
     (s, c)
 }
 
