@@ -763,17 +763,23 @@ mod tests {
     }
 
     fn stream(variant: Variant, sensors: SensorSet, initial: PoseMse) -> Stream<MseFusion> {
-        Stream::new(
-            MseFusion::new(params(variant), initial).unwrap(),
-            StreamParams { sensors, ..stream_params() },
-        )
+        stream_giving(crate::estimator::Outputs::PerStamp, variant, sensors, initial)
     }
 
     /// [`stream`] giving every step's output, for the tests of the steps themselves.
     fn stream_per_step(variant: Variant, sensors: SensorSet, initial: PoseMse) -> Stream<MseFusion> {
+        stream_giving(crate::estimator::Outputs::PerStep, variant, sensors, initial)
+    }
+
+    fn stream_giving(
+        outputs: crate::estimator::Outputs,
+        variant: Variant,
+        sensors: SensorSet,
+        initial: PoseMse,
+    ) -> Stream<MseFusion> {
         Stream::new(
             MseFusion::new(params(variant), initial).unwrap(),
-            StreamParams { sensors, outputs: crate::estimator::Outputs::PerStep, ..stream_params() },
+            StreamParams { sensors, outputs, ..stream_params() },
         )
     }
 

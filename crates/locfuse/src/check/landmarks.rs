@@ -9,18 +9,12 @@
 //! (`[landmarks] heading_rms_rad`) and each step between fixes with its displacement error
 //! (`position_rms_m` at both ends, `[odometry] relative_error` of the distance).
 
+use locfuse_core::fusion::wrap_angle;
 use nalgebra::{Rotation2, Vector2, Vector3};
 use serde_json::json;
 
 use super::stats::Cumulative;
 use super::{Data, Imu, Odo, Report, SIGNIFICANCE, Series, best_lag, clock_finding, est, none, num};
-
-/// Wrap an angle into (−π, π].
-fn wrap(a: f64) -> f64 {
-    let tau = std::f64::consts::TAU;
-    let x = (a + std::f64::consts::PI).rem_euclid(tau) - std::f64::consts::PI;
-    if x <= -std::f64::consts::PI { x + tau } else { x }
-}
 
 /// The dead-reckoned heading (`x` of the first; `y` integrates `cos θ`) on the IMU's samples,
 /// and the horizontal path with that heading at the odometry's stamps put on the IMU's clock.
@@ -110,7 +104,7 @@ pub(super) fn clock_offset_landmarks(
         let (mut sum, mut count) = (0.0, 0usize);
         for &i in &inside {
             let (Some(y), Some(c)) = (dr[i], offset(i)) else { continue };
-            sum += wrap(lm.v[i][2] - y - c).powi(2) / sh2;
+            sum += wrap_angle(lm.v[i][2] - y - c).powi(2) / sh2;
             count += 1;
             if i + 1 < n && lm.t_s[i + 1] <= seg.1 {
                 let Some(step) = path.delta(lm.t_s[i] + tau, lm.t_s[i + 1] + tau) else { continue };
