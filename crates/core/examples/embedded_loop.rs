@@ -5,7 +5,7 @@
 //! queue as the sensors produce them (IMU at 200 Hz, odometry at 20 Hz, magnetometer at 15 Hz, a
 //! landmark fix every 5 s); the main loop's body, [`fuse_pending`], drains the queue into the
 //! [`Stream`] and keeps the latest pose. Everything above `main` is `no_std`-style: no
-//! allocation, no I/O, no std float methods (the trigonometry is `locfuse_core::math`). The
+//! allocation, no I/O, no std float methods (the trigonometry is `lf::math`). The
 //! samples carry a small deterministic noise (an xorshift generator), so the estimator has work
 //! to do.
 //!
@@ -13,26 +13,36 @@
 //! with status 1 if the largest error over the run (after the first second) exceeds
 //! [`MAX_POSITION_ERROR_M`] or [`MAX_ANGLE_ERROR_RAD`]: running it is a test.
 //!
+//! The same source runs on the double-precision core and, built by the sibling package, on the
+//! single-precision one (`Real = f32`), which is what a Cortex-M4F's FPU computes:
+//!
 //!     cargo run --release -p locfuse-core --example embedded_loop
+//!     cargo run --release -p locfuse-core-f32 --example embedded_loop
 
-use locfuse_core::estimator::StreamParams;
-use locfuse_core::landmark::LandmarkFix;
-use locfuse_core::math::{atan2, cos, sin, sin_cos, sq};
-use locfuse_core::mse_fusion::{MseFusion, MseFusionParams};
-use locfuse_core::params::{AccelParams, GyroParams, MagParams, OdometryParams, RobotParams};
-use locfuse_core::{Euler, Measurement, PoseMse, SensorSet, StepOutput, Stream};
+#[cfg(not(feature = "f32"))]
+use locfuse_core as lf;
+#[cfg(feature = "f32")]
+use locfuse_core_f32 as lf;
+
+use lf::Real;
+use lf::estimator::StreamParams;
+use lf::landmark::LandmarkFix;
+use lf::math::{atan2, cos, sin, sin_cos, sq};
+use lf::mse_fusion::{MseFusion, MseFusionParams};
+use lf::params::{AccelParams, GyroParams, MagParams, OdometryParams, RobotParams};
+use lf::{Euler, Measurement, PoseMse, SensorSet, StepOutput, Stream};
 use nalgebra::Vector3;
 
 /// Radius of the circle (m).
-const RADIUS_M: f64 = 0.5;
+const RADIUS_M: Real = 0.5;
 /// Forward speed (m/s).
-const SPEED_M_PER_S: f64 = 0.1;
+const SPEED_M_PER_S: Real = 0.1;
 /// Odometric axle width (m).
-const AXLE_WIDTH_M: f64 = 0.053;
+const AXLE_WIDTH_M: Real = 0.053;
 /// Earth field: total intensity (µT) and inclination (rad), declination 0.
-const FIELD_UT: f64 = 49.0;
-const INCLINATION_RAD: f64 = 1.134_464_013_796_314; // 65°
-const GRAVITY_M_PER_S2: f64 = 9.81;
+const FIELD_UT: Real = 49.0;
+const INCLINATION_RAD: Real = 65.0 * (lf::math::PI / 180.0);
+const GRAVITY_M_PER_S2: Real = 9.81;
 /// Sample periods (ns).
 const IMU_PERIOD_NS: i64 = 5_000_000; // 200 Hz
 const ODOMETRY_PERIOD_NS: i64 = 50_000_000; // 20 Hz
@@ -41,25 +51,25 @@ const LANDMARK_PERIOD_NS: i64 = 5_000_000_000; // every 5 s
 /// Length of the run (ns): two laps (a lap takes 2π·R/v ≈ 31.4 s).
 const DURATION_NS: i64 = 63_000_000_000;
 /// White noise RMS of the samples (uniform, so ±√3·RMS).
-const GYRO_NOISE_RAD_PER_S: f64 = 0.01;
-const ACCEL_NOISE_M_PER_S2: f64 = 0.05;
-const MAG_NOISE_UT: f64 = 1.0;
-const LANDMARK_POSITION_RMS_M: f64 = 0.005;
-const LANDMARK_HEADING_RMS_RAD: f64 = 0.05;
+const GYRO_NOISE_RAD_PER_S: Real = 0.01;
+const ACCEL_NOISE_M_PER_S2: Real = 0.05;
+const MAG_NOISE_UT: Real = 1.0;
+const LANDMARK_POSITION_RMS_M: Real = 0.005;
+const LANDMARK_HEADING_RMS_RAD: Real = 0.05;
 /// Scale error of the left wheel's distance (relative): constant slip, which turns the
 /// odometry's heading away from the truth unless the other sensors correct it.
-const LEFT_WHEEL_SCALE_ERROR: f64 = 0.01;
+const LEFT_WHEEL_SCALE_ERROR: Real = 0.01;
 
 /// The bounds this example checks, over the run after its first second: largest horizontal
 /// position error (m) and largest roll, pitch or yaw error (rad).
-const MAX_POSITION_ERROR_M: f64 = 0.03;
-const MAX_ANGLE_ERROR_RAD: f64 = 0.03;
+const MAX_POSITION_ERROR_M: Real = 0.03;
+const MAX_ANGLE_ERROR_RAD: Real = 0.03;
 
 /// Yaw rate of the circle (rad/s): positive turns right (FRD/NED), towards +y (east).
-const YAW_RATE_RAD_PER_S: f64 = SPEED_M_PER_S / RADIUS_M;
+const YAW_RATE_RAD_PER_S: Real = SPEED_M_PER_S / RADIUS_M;
 
 /// The closed-form truth at `t` (s): position (m), yaw (rad). Start at the origin heading north.
-fn truth(t_s: f64) -> (f64, f64, f64) {
+fn truth(t_s: Real) -> (Real, Real, Real) {
     let yaw = YAW_RATE_RAD_PER_S * t_s;
     let (s, c) = sin_cos(yaw);
     (RADIUS_M * s, RADIUS_M * (1.0 - c), yaw)
@@ -68,13 +78,13 @@ fn truth(t_s: f64) -> (f64, f64, f64) {
 /// A deterministic noise source (xorshift64), uniform in ±√3·rms.
 struct Noise(u64);
 impl Noise {
-    fn next(&mut self, rms: f64) -> f64 {
+    fn next(&mut self, rms: Real) -> Real {
         self.0 ^= self.0 << 13;
         self.0 ^= self.0 >> 7;
         self.0 ^= self.0 << 17;
         #[expect(clippy::cast_precision_loss, reason = "53 bits of a 64-bit draw are plenty")]
-        let u = (self.0 >> 11) as f64 / (1u64 << 53) as f64;
-        (2.0 * u - 1.0) * 1.732_050_807_568_877_2 * rms
+        let u = (self.0 >> 11) as Real / (1u64 << 53) as Real;
+        (2.0 * u - 1.0) * lf::math::sqrt(3.0) * rms
     }
 }
 
@@ -121,7 +131,7 @@ fn fuse_pending(
 /// The sensors' handlers for the instant `t` (ns): each pushes its sample when it is due.
 fn interrupts(t: i64, noise: &mut Noise, queue: &mut Queue) -> bool {
     #[expect(clippy::cast_precision_loss, reason = "stamps below 2^53 ns")]
-    let t_s = t as f64 * 1e-9;
+    let t_s = t as Real * 1e-9;
     let (x, y, yaw) = truth(t_s);
     let mut ok = true;
     if t % ODOMETRY_PERIOD_NS == 0 {
@@ -168,7 +178,7 @@ fn interrupts(t: i64, noise: &mut Noise, queue: &mut Queue) -> bool {
 }
 
 /// The estimator and its stream with fixed parameters (what firmware would compile in).
-fn build() -> Result<Stream<MseFusion>, locfuse_core::mse_fusion::ParamError> {
+fn build() -> Result<Stream<MseFusion>, lf::mse_fusion::ParamError> {
     // The robot, once: the stream and the estimator read the same values.
     let robot = RobotParams {
         odometry: OdometryParams { axle_width_m: AXLE_WIDTH_M, rel_error: 0.02, ..OdometryParams::default() },
@@ -199,22 +209,22 @@ fn build() -> Result<Stream<MseFusion>, locfuse_core::mse_fusion::ParamError> {
 /// The largest errors so far: horizontal position (m), angle (rad).
 #[derive(Default)]
 struct Worst {
-    position_m: f64,
-    angle_rad: f64,
+    position_m: Real,
+    angle_rad: Real,
     poses: u64,
 }
 
 impl Worst {
     fn see(&mut self, o: &StepOutput) {
         #[expect(clippy::cast_precision_loss, reason = "stamps below 2^53 ns")]
-        let t_s = o.t_nanos as f64 * 1e-9;
+        let t_s = o.t_nanos as Real * 1e-9;
         let (x, y, yaw) = truth(t_s);
         let p = o.pose;
-        let dp = locfuse_core::math::sqrt(sq(p.position_m.x - x) + sq(p.position_m.y - y));
+        let dp = lf::math::sqrt(sq(p.position_m.x - x) + sq(p.position_m.y - y));
         let dyaw = atan2(sin(p.attitude.yaw_rad - yaw), cos(p.attitude.yaw_rad - yaw));
-        let da = locfuse_core::math::abs(dyaw)
-            .max(locfuse_core::math::abs(p.attitude.roll_rad))
-            .max(locfuse_core::math::abs(p.attitude.pitch_rad));
+        let da = lf::math::abs(dyaw)
+            .max(lf::math::abs(p.attitude.roll_rad))
+            .max(lf::math::abs(p.attitude.pitch_rad));
         self.poses += 1;
         if t_s >= 1.0 {
             self.position_m = self.position_m.max(dp);
@@ -254,7 +264,7 @@ fn main() -> std::process::ExitCode {
         return std::process::ExitCode::FAILURE;
     };
     #[expect(clippy::cast_precision_loss, reason = "stamps below 2^53 ns")]
-    let (x, y, yaw) = truth(last.t_nanos as f64 * 1e-9);
+    let (x, y, yaw) = truth(last.t_nanos as Real * 1e-9);
     let yaw = atan2(sin(yaw), cos(yaw));
     let p = last.pose;
     println!(
@@ -264,7 +274,7 @@ fn main() -> std::process::ExitCode {
     );
     println!(
         "  last pose at t = {:.3} s: x {:.4} m (true {x:.4}), y {:.4} m (true {y:.4}), yaw {:.4} rad (true {yaw:.4})",
-        last.t_nanos as f64 * 1e-9,
+        last.t_nanos as Real * 1e-9,
         p.position_m.x,
         p.position_m.y,
         p.attitude.yaw_rad,

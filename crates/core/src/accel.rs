@@ -4,6 +4,7 @@
 //! The accelerometer reads the specific force `a' = −g' + a'_robot + noise` (Eq. (35)), body
 //! FRD: a level robot at rest reads `[0, 0, −9.81]` m/s².
 
+use crate::Real;
 use nalgebra::Vector3;
 
 use crate::fusion::Estimate;
@@ -12,10 +13,10 @@ use crate::pose::{Euler, SinCos};
 
 /// Below this squared norm (m²/s⁴) of the gravity estimate (|g'| < 1 mm/s², free fall or a dead
 /// sensor) the tilt is not observable: the estimates get an infinite MSE.
-const MIN_G2: f64 = 1e-6;
+const MIN_G2: Real = 1e-6;
 
 /// Roll and pitch (rad) of the gravity direction `g'` in body axes, Eqs. (36)–(37).
-pub fn tilt_from_gravity(g: &Vector3<f64>) -> (f64, f64) {
+pub fn tilt_from_gravity(g: &Vector3<Real>) -> (Real, Real) {
     let roll = atan2(g.y, g.z); // Eq. (36)
     let pitch = atan2(-g.x, sqrt(g.y * g.y + g.z * g.z)); // Eq. (37)
     (roll, pitch)
@@ -34,7 +35,7 @@ pub struct TiltNear<'a> {
 
 /// [`tilt_from_gravity`] read near `near` ([`crate::math::atan2_near`]): the same angles to a
 /// few ulp; without `near`, [`tilt_from_gravity`] itself.
-pub fn tilt_from_gravity_near(g: &Vector3<f64>, near: Option<TiltNear<'_>>) -> (f64, f64) {
+pub fn tilt_from_gravity_near(g: &Vector3<Real>, near: Option<TiltNear<'_>>) -> (Real, Real) {
     let Some(n) = near else { return tilt_from_gravity(g) };
     let roll = atan2_near(g.y, g.z, n.angles.roll_rad, n.sc.roll); // Eq. (36)
     let pitch = atan2_near(-g.x, sqrt(g.y * g.y + g.z * g.z), n.angles.pitch_rad, n.sc.pitch); // Eq. (37)
@@ -42,12 +43,12 @@ pub fn tilt_from_gravity_near(g: &Vector3<f64>, near: Option<TiltNear<'_>>) -> (
 }
 
 /// The MSE of roll and pitch from the per-axis MSE of `g'`, Eqs. (43)–(44) (rad²).
-pub fn tilt_mse(g: &Vector3<f64>, mse_g: &Vector3<f64>) -> (f64, f64) {
+pub fn tilt_mse(g: &Vector3<Real>, mse_g: &Vector3<Real>) -> (Real, Real) {
     let (gx2, gy2, gz2) = (g.x * g.x, g.y * g.y, g.z * g.z);
     let r2 = gy2 + gz2;
     let n2 = gx2 + r2;
     if r2 < MIN_G2 || n2 < MIN_G2 {
-        return (f64::INFINITY, f64::INFINITY);
+        return (Real::INFINITY, Real::INFINITY);
     }
     let roll = (gz2 * mse_g.y + gy2 * mse_g.z) / (r2 * r2); // Eq. (43)
     let pitch = (r2 * mse_g.x + (gx2 / r2) * (gy2 * mse_g.y + gz2 * mse_g.z)) / (n2 * n2); // Eq. (44)
@@ -58,10 +59,10 @@ pub fn tilt_mse(g: &Vector3<f64>, mse_g: &Vector3<f64>) -> (f64, f64) {
 /// per-axis MSE of `g'_a` given by the noise `a_rms` and an assumed magnitude of the own
 /// acceleration along x (`a_fwd`) and y (`a_rad`), Eqs. (40)–(42).
 pub fn tilt_ignoring_own_accel(
-    specific_force_m_per_s2: &Vector3<f64>,
-    a_rms_m_per_s2: f64,
-    a_fwd_m_per_s2: f64,
-    a_rad_m_per_s2: f64,
+    specific_force_m_per_s2: &Vector3<Real>,
+    a_rms_m_per_s2: Real,
+    a_fwd_m_per_s2: Real,
+    a_rad_m_per_s2: Real,
     near: Option<TiltNear<'_>>,
 ) -> (Estimate, Estimate) {
     let g = -specific_force_m_per_s2; // Eq. (38)
@@ -76,8 +77,8 @@ pub fn tilt_ignoring_own_accel(
 
 /// Roll and pitch of `g` (Eqs. (36)–(37)) with their MSEs from the per-axis MSE (43)–(44).
 fn tilt_estimates(
-    g: &Vector3<f64>,
-    mse_g: &Vector3<f64>,
+    g: &Vector3<Real>,
+    mse_g: &Vector3<Real>,
     near: Option<TiltNear<'_>>,
 ) -> (Estimate, Estimate) {
     let (roll, pitch) = tilt_from_gravity_near(g, near);
@@ -91,10 +92,10 @@ fn tilt_estimates(
 /// `MSE(g'x) = MSE(g'y) = a_RMS² + bound² + d²`, `MSE(g'z) = a_RMS² + d²`. At rest `d ≈ 0` and
 /// this is (40)–(42); under a shock or a sharp turn the accelerometer loses its weight.
 pub fn tilt_weighted_by_norm(
-    specific_force_m_per_s2: &Vector3<f64>,
-    a_rms_m_per_s2: f64,
-    own_accel_bound_m_per_s2: f64,
-    gravity_m_per_s2: f64,
+    specific_force_m_per_s2: &Vector3<Real>,
+    a_rms_m_per_s2: Real,
+    own_accel_bound_m_per_s2: Real,
+    gravity_m_per_s2: Real,
     near: Option<TiltNear<'_>>,
 ) -> (Estimate, Estimate) {
     let g = -specific_force_m_per_s2;
@@ -108,9 +109,9 @@ pub fn tilt_weighted_by_norm(
 /// Roll and pitch with the own acceleration `[a_fwd, a_rad, 0]` from odometry removed,
 /// Eqs. (64)–(66): `g'_ao = −(a' − [a_fwd, a_rad, 0])`.
 pub fn tilt_with_own_accel(
-    specific_force_m_per_s2: &Vector3<f64>,
-    own_accel_body_m_per_s2: &Vector3<f64>,
-    a_rms_m_per_s2: f64,
+    specific_force_m_per_s2: &Vector3<Real>,
+    own_accel_body_m_per_s2: &Vector3<Real>,
+    a_rms_m_per_s2: Real,
     near: Option<TiltNear<'_>>,
 ) -> (Estimate, Estimate) {
     let g = -(specific_force_m_per_s2 - own_accel_body_m_per_s2); // Eq. (64)
@@ -118,8 +119,8 @@ pub fn tilt_with_own_accel(
     let r2 = g.y * g.y + g.z * g.z;
     let n2 = r2 + g.x * g.x;
     let a2 = a_rms_m_per_s2 * a_rms_m_per_s2;
-    let mse_roll = if r2 < MIN_G2 { f64::INFINITY } else { a2 / r2 }; // Eq. (65)
-    let mse_pitch = if n2 < MIN_G2 { f64::INFINITY } else { a2 / n2 }; // Eq. (66)
+    let mse_roll = if r2 < MIN_G2 { Real::INFINITY } else { a2 / r2 }; // Eq. (65)
+    let mse_pitch = if n2 < MIN_G2 { Real::INFINITY } else { a2 / n2 }; // Eq. (66)
     (Estimate::new(roll, mse_roll), Estimate::new(pitch, mse_pitch))
 }
 

@@ -46,6 +46,7 @@
 //! angle between the raw specific force and the vertical (own acceleration that the filter only
 //! partly removes): a deliberately conservative figure.
 
+use crate::Real;
 use nalgebra::{Matrix3, Quaternion, Unit, UnitQuaternion, Vector3};
 
 use crate::fusion::{Estimate, angle_diff, wrap_angle};
@@ -56,28 +57,28 @@ use crate::params::{ParamError, non_negative, positive};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AttitudeParams {
     /// Gyro noise per axis and sample (rad/s), as in Eq. (34).
-    pub gyro_rms_rad_per_s: f64,
+    pub gyro_rms_rad_per_s: Real,
     /// Magnetometer noise per axis (µT), Eqs. (48)–(49).
-    pub mag_rms_ut: f64,
+    pub mag_rms_ut: Real,
     /// Declination added to the magnetic heading (rad).
-    pub declination_rad: f64,
+    pub declination_rad: Real,
     /// Time constant of the accelerometer's low-pass filter in the almost-inertial frame (s).
     /// Default 3 (VQF's value).
-    pub tau_accel_s: f64,
+    pub tau_accel_s: Real,
     /// Time constant of the heading correction (s). Default 9 (VQF's value).
-    pub tau_mag_s: f64,
+    pub tau_mag_s: Real,
     /// Time constant of the in-motion bias integral (s). Default 30.
-    pub tau_bias_s: f64,
+    pub tau_bias_s: Real,
     /// Largest gyro bias believed (rad/s); also the bias RMS before any estimate. Default 2 °/s.
-    pub bias_max_rad_per_s: f64,
+    pub bias_max_rad_per_s: Real,
     /// Longest ride-through on the gyro before a different field is accepted (s). Default 60.
-    pub mag_max_rejection_s: f64,
+    pub mag_max_rejection_s: Real,
     /// The Earth field's magnitude (µT) and inclination (rad), if known: the first references of
     /// the disturbance test, so that a field disturbed from the start is not taken for the
     /// Earth's. `None`: learned from the first samples. Default `None`.
-    pub field_ut: Option<f64>,
+    pub field_ut: Option<Real>,
     /// See [`Self::field_ut`].
-    pub inclination_rad: Option<f64>,
+    pub inclination_rad: Option<Real>,
 }
 
 impl Default for AttitudeParams {
@@ -89,7 +90,7 @@ impl Default for AttitudeParams {
             tau_accel_s: 3.0,
             tau_mag_s: 9.0,
             tau_bias_s: 30.0,
-            bias_max_rad_per_s: 2f64.to_radians(),
+            bias_max_rad_per_s: Real::to_radians(2.0),
             mag_max_rejection_s: 60.0,
             field_ut: None,
             inclination_rad: None,
@@ -124,41 +125,41 @@ impl AttitudeParams {
 }
 
 /// Rest: gyro below this (rad/s) …
-const REST_GYRO_RAD_PER_S: f64 = 2.0 * PI / 180.0;
+const REST_GYRO_RAD_PER_S: Real = 2.0 * PI / 180.0;
 /// … and the specific force within this of its low-pass value (m/s²) …
-const REST_ACCEL_M_PER_S2: f64 = 0.5;
+const REST_ACCEL_M_PER_S2: Real = 0.5;
 /// … for this long (s).
-const REST_MIN_S: f64 = 1.5;
+const REST_MIN_S: Real = 1.5;
 /// Time constant of the rest detector's low-pass filters and of the bias average at rest (s).
-const TAU_REST_S: f64 = 1.0;
+const TAU_REST_S: Real = 1.0;
 /// Relative change of the field's magnitude taken as a disturbance.
-const MAG_NORM_TOL: f64 = 0.1;
+const MAG_NORM_TOL: Real = 0.1;
 /// Change of the dip taken as a disturbance (rad).
-const MAG_DIP_TOL_RAD: f64 = 10.0 * PI / 180.0;
+const MAG_DIP_TOL_RAD: Real = 10.0 * PI / 180.0;
 /// Smallest heading disagreement with the gyro taken as a disturbance (rad).
-const MAG_GYRO_TOL_RAD: f64 = 10.0 * PI / 180.0;
+const MAG_GYRO_TOL_RAD: Real = 10.0 * PI / 180.0;
 /// Time constant with which the references follow an undisturbed field (s).
-const TAU_MAG_REF_S: f64 = 20.0;
+const TAU_MAG_REF_S: Real = 20.0;
 /// Growth of the residual bias's variance in motion ((rad/s)²/s): a bias random walk of
 /// 0.002 °/s per √s (0.02 °/s after 100 s), typical of MEMS gyros.
-const BIAS_WALK: f64 = (0.002 * PI / 180.0) * (0.002 * PI / 180.0);
+const BIAS_WALK: Real = (0.002 * PI / 180.0) * (0.002 * PI / 180.0);
 /// The bias RMS (rad/s) at which the in-motion estimate runs at half its full gain.
-const BIAS_REF_RAD_PER_S: f64 = 0.1 * PI / 180.0;
+const BIAS_REF_RAD_PER_S: Real = 0.1 * PI / 180.0;
 
 /// Memory of the hard-iron fit (s): long enough to span several orientations, short enough
 /// that the gyro's frame does not drift within it and that a magnet that is moved is relearned.
-const TAU_HARD_IRON_S: f64 = 20.0;
+const TAU_HARD_IRON_S: Real = 20.0;
 /// The fit takes a sample at most this often (s): its memory needs orientations, not rate.
-const HARD_IRON_SAMPLE_S: f64 = 0.05;
+const HARD_IRON_SAMPLE_S: Real = 0.05;
 /// The fit is solved at this interval (s).
-const HARD_IRON_SOLVE_S: f64 = 0.5;
+const HARD_IRON_SOLVE_S: Real = 0.5;
 /// Least spread of the orientations within the memory for an offset to be taken: a lower bound
 /// of the smallest eigenvalue of `M/W` (below), 0 without rotation, 2/9 for every direction
 /// alike. Rotation about one axis only leaves the offset along it unobserved (0).
-const HARD_IRON_MIN_SPREAD: f64 = 0.05;
+const HARD_IRON_MIN_SPREAD: Real = 0.05;
 /// Largest RMS residual per axis of the fit, in units of the magnetometer's noise: the rest is
 /// the attitude error of the gyro's frame over the memory and calibration errors of a few µT.
-const HARD_IRON_MAX_RESIDUAL: f64 = 4.0;
+const HARD_IRON_MAX_RESIDUAL: Real = 4.0;
 
 /// An online hard-iron fit: a magnet (or magnetised steel) fixed to the body adds a constant
 /// offset `o` in the body frame, `b_k = R_kᵀ·m + o` with `R_k` the gyro's body → I rotation and
@@ -174,14 +175,14 @@ const HARD_IRON_MAX_RESIDUAL: f64 = 4.0;
 /// is kept until a fit passes.
 #[derive(Clone, Copy, Debug, Default)]
 struct HardIron {
-    w: f64,
-    s_r: Matrix3<f64>,
-    s_c: Vector3<f64>,
-    s_b: Vector3<f64>,
-    s_bb: f64,
-    since_sample_s: f64,
-    since_solve_s: f64,
-    offset_ut: Vector3<f64>,
+    w: Real,
+    s_r: Matrix3<Real>,
+    s_c: Vector3<Real>,
+    s_b: Vector3<Real>,
+    s_bb: Real,
+    since_sample_s: Real,
+    since_solve_s: Real,
+    offset_ut: Vector3<Real>,
 }
 
 impl HardIron {
@@ -190,11 +191,11 @@ impl HardIron {
     /// `earth(m_I)`.
     fn update(
         &mut self,
-        q_g: &UnitQuaternion<f64>,
-        b: &Vector3<f64>,
-        dt_s: f64,
-        max_rms_ut: f64,
-        earth: impl Fn(&Vector3<f64>) -> bool,
+        q_g: &UnitQuaternion<Real>,
+        b: &Vector3<Real>,
+        dt_s: Real,
+        max_rms_ut: Real,
+        earth: impl Fn(&Vector3<Real>) -> bool,
     ) {
         self.since_sample_s += dt_s;
         if self.w > 0.0 && self.since_sample_s < HARD_IRON_SAMPLE_S {
@@ -245,26 +246,26 @@ impl HardIron {
 /// direct form II), its coefficients kept for the last step length.
 #[derive(Clone, Copy, Debug, Default)]
 struct LowPass {
-    dt_s: f64,
-    b0: f64,
-    a1: f64,
-    a2: f64,
-    s1: Vector3<f64>,
-    s2: Vector3<f64>,
-    y: Vector3<f64>,
+    dt_s: Real,
+    b0: Real,
+    a1: Real,
+    a2: Real,
+    s1: Vector3<Real>,
+    s2: Vector3<Real>,
+    y: Vector3<Real>,
 }
 
 impl LowPass {
     /// Coefficients for cut-off `√2/(2π·τ)` (the step response of a first-order filter of time
     /// constant τ has about the same settling) at step `dt_s`.
-    fn set_step(&mut self, tau_s: f64, dt_s: f64) {
+    fn set_step(&mut self, tau_s: Real, dt_s: Real) {
         if (dt_s - self.dt_s).abs() <= 1e-12 * dt_s {
             return;
         }
-        let fc = core::f64::consts::SQRT_2 / (2.0 * PI * tau_s);
+        let fc = crate::math::consts::SQRT_2 / (2.0 * PI * tau_s);
         // Above a quarter of the sampling rate the filter would not be low-pass: clamp.
         let k = tan(PI * (fc * dt_s).min(0.25));
-        let q = core::f64::consts::FRAC_1_SQRT_2;
+        let q = crate::math::consts::FRAC_1_SQRT_2;
         let norm = 1.0 / (1.0 + k / q + k * k);
         self.b0 = k * k * norm;
         self.a1 = 2.0 * (k * k - 1.0) * norm;
@@ -273,13 +274,13 @@ impl LowPass {
     }
 
     /// Start at the steady state of `x`.
-    fn reset(&mut self, x: &Vector3<f64>) {
+    fn reset(&mut self, x: &Vector3<Real>) {
         self.s1 = x * (1.0 - self.b0);
         self.s2 = x * (self.b0 - self.a2);
         self.y = *x;
     }
 
-    fn filter(&mut self, x: &Vector3<f64>) -> Vector3<f64> {
+    fn filter(&mut self, x: &Vector3<Real>) -> Vector3<Real> {
         let y = x * self.b0 + self.s1;
         self.s1 = x * (2.0 * self.b0) - y * self.a1 + self.s2;
         self.s2 = x * self.b0 - y * self.a2;
@@ -304,52 +305,52 @@ pub enum MagUse {
 pub struct Attitude {
     p: AttitudeParams,
     /// Body → almost-inertial, gyro only.
-    q_g: UnitQuaternion<f64>,
+    q_g: UnitQuaternion<Real>,
     /// Almost-inertial → world NED.
-    q_c: UnitQuaternion<f64>,
+    q_c: UnitQuaternion<Real>,
     acc_lp: LowPass,
     /// Warm-up of the filter: the mean of the first samples (I frame), their count, their span.
-    acc_mean: Vector3<f64>,
+    acc_mean: Vector3<Real>,
     acc_n: u32,
-    acc_warm_s: f64,
+    acc_warm_s: Real,
     tilt_started: bool,
     /// The filter restarts at the next sample without aligning the tilt ([`Self::reseed`]).
     lp_restart: bool,
     heading_started: bool,
-    bias_rad_per_s: Vector3<f64>,
+    bias_rad_per_s: Vector3<Real>,
     /// Variance of the residual bias per axis ((rad/s)²).
-    bias_var: f64,
+    bias_var: Real,
     /// Rest detector: low-pass gyro and specific force, time at rest so far (s).
-    rest_gyro: Vector3<f64>,
-    rest_acc: Vector3<f64>,
-    rest_s: f64,
+    rest_gyro: Vector3<Real>,
+    rest_acc: Vector3<Real>,
+    rest_s: Real,
     /// Mean square of the raw tilt disagreement (rad²).
-    tilt_dis2: f64,
+    tilt_dis2: Real,
     /// Heading MSE (rad²).
-    yaw_mse: f64,
+    yaw_mse: Real,
     /// Field references: magnitude (µT), dip (rad), samples learned.
-    mag_norm_ref: f64,
-    mag_dip_ref: f64,
+    mag_norm_ref: Real,
+    mag_dip_ref: Real,
     mag_learned: u32,
     /// Time of the last magnetometer sample (ns), time disturbed so far (s).
     mag_t_nanos: Option<i64>,
-    mag_rejected_s: f64,
+    mag_rejected_s: Real,
     /// The heading error's slow part (rad): its 1 s low-pass value, and that value's mean square
     /// over [`AttitudeParams::tau_mag_s`] (rad²). A field that is not uniform (or not quite
     /// calibrated) errs alike for many samples, which the white-noise recursion of the MSE cannot
     /// know; this term adds it to the reported heading MSE.
-    mag_slow: f64,
-    mag_slow2: f64,
+    mag_slow: Real,
+    mag_slow2: Real,
     /// An alignment in progress (heading first found, or a lasting new field): samples averaged
     /// (0: none in progress), their span (s), the mean square of their disagreements (rad²).
     mag_avg_n: u32,
-    mag_avg_s: f64,
-    mag_avg_e2: f64,
+    mag_avg_s: Real,
+    mag_avg_e2: Real,
     hard_iron: HardIron,
 }
 
 /// The MSE of an angle nothing has observed yet (rad²): that of a uniform heading, π²/3.
-const UNKNOWN_RAD2: f64 = PI * PI / 3.0;
+const UNKNOWN_RAD2: Real = PI * PI / 3.0;
 
 /// Magnetometer samples averaged before the references are used.
 const MAG_LEARN: u32 = 20;
@@ -394,12 +395,12 @@ impl Attitude {
     }
 
     /// The orientation, body FRD → world NED.
-    pub fn orientation(&self) -> UnitQuaternion<f64> {
+    pub fn orientation(&self) -> UnitQuaternion<Real> {
         self.q_c * self.q_g
     }
 
     /// The gyro bias estimate (rad/s, body).
-    pub fn bias_rad_per_s(&self) -> Vector3<f64> {
+    pub fn bias_rad_per_s(&self) -> Vector3<Real> {
         self.bias_rad_per_s
     }
 
@@ -417,7 +418,7 @@ impl Attitude {
     }
 
     /// The tilt MSE (module docs).
-    fn tilt_mse(&self) -> f64 {
+    fn tilt_mse(&self) -> Real {
         if !self.tilt_started {
             return UNKNOWN_RAD2;
         }
@@ -441,7 +442,7 @@ impl Attitude {
     /// Take `attitude` (heading MSE `yaw_mse_rad2`) as the orientation, keeping the bias; the
     /// accelerometer's filter restarts at its next sample. An unknown heading (MSE above
     /// 0.1 rad²) is aligned by the next magnetometer sample instead.
-    pub fn reseed(&mut self, attitude: crate::pose::Euler, yaw_mse_rad2: f64) {
+    pub fn reseed(&mut self, attitude: crate::pose::Euler, yaw_mse_rad2: Real) {
         let q = from_euler(attitude);
         self.q_c = q * self.q_g.inverse();
         self.heading_started = yaw_mse_rad2 < 0.1;
@@ -463,10 +464,10 @@ impl Attitude {
     pub fn update(
         &mut self,
         t_nanos: i64,
-        dt_s: f64,
-        gyro_rad_per_s: Option<&Vector3<f64>>,
-        accel_m_per_s2: Option<&Vector3<f64>>,
-        mag_ut: Option<&Vector3<f64>>,
+        dt_s: Real,
+        gyro_rad_per_s: Option<&Vector3<Real>>,
+        accel_m_per_s2: Option<&Vector3<Real>>,
+        mag_ut: Option<&Vector3<Real>>,
     ) -> MagUse {
         if let Some(w) = gyro_rad_per_s
             && dt_s > 0.0
@@ -492,7 +493,7 @@ impl Attitude {
     }
 
     /// The rest detector and the bias at rest.
-    fn rest_update(&mut self, dt_s: f64, w: &Vector3<f64>, a: Option<&Vector3<f64>>) {
+    fn rest_update(&mut self, dt_s: Real, w: &Vector3<Real>, a: Option<&Vector3<Real>>) {
         let k = dt_s / (TAU_REST_S + dt_s);
         let Some(a) = a else {
             self.rest_s = 0.0;
@@ -513,7 +514,7 @@ impl Attitude {
     }
 
     /// Add the in-motion share of a world-frame correction `c_world_rad` to the bias.
-    fn bias_from_correction(&mut self, c_world_rad: &Vector3<f64>) {
+    fn bias_from_correction(&mut self, c_world_rad: &Vector3<Real>) {
         if self.at_rest() {
             return;
         }
@@ -526,7 +527,7 @@ impl Attitude {
             (self.bias_rad_per_s - c_body * (share / self.p.tau_bias_s)).map(|b| b.clamp(-m, m));
     }
 
-    fn tilt_update(&mut self, dt_s: f64, a: &Vector3<f64>) {
+    fn tilt_update(&mut self, dt_s: Real, a: &Vector3<Real>) {
         let n = a.norm();
         if n.is_nan() || n <= 1e-3 {
             return;
@@ -558,7 +559,7 @@ impl Attitude {
             // Warm-up: for the filter's first time constant, its state is the plain mean of the
             // samples so far (the first sample alone carries its full noise).
             self.acc_n += 1;
-            self.acc_mean += (a_i - self.acc_mean) / f64::from(self.acc_n);
+            self.acc_mean += (a_i - self.acc_mean) / crate::math::real_of_u32(self.acc_n);
             self.acc_warm_s += dt_s;
             self.acc_lp.reset(&self.acc_mean);
         }
@@ -577,18 +578,18 @@ impl Attitude {
     }
 
     /// The hard-iron offset taken (µT, body; zero until a fit passes).
-    pub fn hard_iron_ut(&self) -> Vector3<f64> {
+    pub fn hard_iron_ut(&self) -> Vector3<Real> {
         self.hard_iron.offset_ut
     }
 
-    fn mag_update(&mut self, t_nanos: i64, b_raw: &Vector3<f64>) -> MagUse {
-        let dt_s = self.mag_t_nanos.map_or(0.0, |t| (t_nanos - t).max(0) as f64 * 1e-9);
+    fn mag_update(&mut self, t_nanos: i64, b_raw: &Vector3<Real>) -> MagUse {
+        let dt_s = self.mag_t_nanos.map_or(0.0, |t| (t_nanos - t).max(0) as Real * 1e-9);
         self.mag_t_nanos = Some(t_nanos);
         if b_raw.iter().all(|x| x.is_finite()) {
             let (q_c, refs) =
                 (self.q_c, (self.p.field_ut.or(Some(self.mag_norm_ref)), Some(self.mag_dip_ref)));
             let learned = self.mag_learned >= MAG_LEARN || self.p.field_ut.is_some();
-            let earth = |m_i: &Vector3<f64>| {
+            let earth = |m_i: &Vector3<Real>| {
                 let m = q_c.transform_vector(m_i);
                 let dip = atan2(m.z, sqrt(m.x * m.x + m.y * m.y));
                 learned && field_matches(m.norm(), dip, refs.0, refs.1)
@@ -605,7 +606,7 @@ impl Attitude {
         }
         let dip = atan2(m.z, h);
         if self.mag_learned < MAG_LEARN {
-            let n = f64::from(self.mag_learned);
+            let n = crate::math::real_of_u32(self.mag_learned);
             if self.p.field_ut.is_none() {
                 self.mag_norm_ref = (self.mag_norm_ref * n + norm) / (n + 1.0);
             }
@@ -671,14 +672,14 @@ impl Attitude {
     /// (whose heading is what is being found). Its MSE is the mean square of the disagreements,
     /// not that over `n`: samples from nearby places in a field that is not uniform err alike.
     /// After τ_mag the fixed-gain filter of the same memory takes over.
-    fn mag_average(&mut self, dt_s: f64, err: f64, r: f64, bad_field: bool) -> MagUse {
+    fn mag_average(&mut self, dt_s: Real, err: Real, r: Real, bad_field: bool) -> MagUse {
         if bad_field {
             self.mag_rejected_s += dt_s;
             return MagUse::Disturbed;
         }
         self.mag_rejected_s = 0.0;
         self.mag_avg_n += 1;
-        let k = 1.0 / f64::from(self.mag_avg_n);
+        let k = 1.0 / crate::math::real_of_u32(self.mag_avg_n);
         self.mag_avg_e2 += (sq(err) - self.mag_avg_e2) * k;
         self.yaw_mse = self.mag_avg_e2.max(r);
         self.q_c = about_z(-k * err) * self.q_c;
@@ -694,7 +695,12 @@ impl Attitude {
 /// Whether a field of magnitude `norm_ut` (µT) and dip `dip_rad` is that of the references,
 /// where given: its magnitude within 10 % and its dip within 10°. The stage's disturbance test
 /// by magnitude and dip; `fuse` applies it to the first sample before it aligns the heading.
-pub fn field_matches(norm_ut: f64, dip_rad: f64, ref_norm_ut: Option<f64>, ref_dip_rad: Option<f64>) -> bool {
+pub fn field_matches(
+    norm_ut: Real,
+    dip_rad: Real,
+    ref_norm_ut: Option<Real>,
+    ref_dip_rad: Option<Real>,
+) -> bool {
     ref_norm_ut.is_none_or(|r| (norm_ut - r).abs() <= MAG_NORM_TOL * r)
         && ref_dip_rad.is_none_or(|r| (dip_rad - r).abs() <= MAG_DIP_TOL_RAD)
 }
@@ -703,7 +709,7 @@ pub fn field_matches(norm_ut: f64, dip_rad: f64, ref_norm_ut: Option<f64>, ref_d
 // maths library whenever `std` is linked, and the results must be the same bits everywhere.
 
 /// `exp` of a rotation vector (rad): the exact rotation by `|v|` about `v`.
-fn exp(v: &Vector3<f64>) -> UnitQuaternion<f64> {
+fn exp(v: &Vector3<Real>) -> UnitQuaternion<Real> {
     let th = v.norm();
     if th < 1e-12 {
         let q = Quaternion::new(1.0, 0.5 * v.x, 0.5 * v.y, 0.5 * v.z);
@@ -715,13 +721,13 @@ fn exp(v: &Vector3<f64>) -> UnitQuaternion<f64> {
 }
 
 /// A rotation by `angle_rad` about world z (down: positive turns the heading to the right).
-fn about_z(angle_rad: f64) -> UnitQuaternion<f64> {
+fn about_z(angle_rad: Real) -> UnitQuaternion<Real> {
     let (s, c) = sin_cos(0.5 * angle_rad);
     UnitQuaternion::new_unchecked(Quaternion::new(c, 0.0, 0.0, s))
 }
 
 /// `R = Rz(γ)·Ry(β)·Rx(α)` as a quaternion.
-fn from_euler(e: crate::pose::Euler) -> UnitQuaternion<f64> {
+fn from_euler(e: crate::pose::Euler) -> UnitQuaternion<Real> {
     let (sr, cr) = sin_cos(0.5 * e.roll_rad);
     let (sp, cp) = sin_cos(0.5 * e.pitch_rad);
     let qx = UnitQuaternion::new_unchecked(Quaternion::new(cr, sr, 0.0, 0.0));
@@ -730,7 +736,7 @@ fn from_euler(e: crate::pose::Euler) -> UnitQuaternion<f64> {
 }
 
 /// Roll, pitch and heading by Eqs. (5)–(7) from the entries of the rotation matrix.
-fn euler(q: &UnitQuaternion<f64>) -> (f64, f64, f64) {
+fn euler(q: &UnitQuaternion<Real>) -> (Real, Real, Real) {
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
     let r31 = 2.0 * (x * z - w * y);
     let r32 = 2.0 * (y * z + w * x);
@@ -741,14 +747,14 @@ fn euler(q: &UnitQuaternion<f64>) -> (f64, f64, f64) {
 }
 
 /// The heading alone, Eq. (7).
-fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
+fn yaw_of(q: &UnitQuaternion<Real>) -> Real {
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
     atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
 }
 
 /// `(sin, cos)` of roll and of pitch straight from the rotation matrix's third row, without the
 /// angles: `sin α = R32/cβ`, `cos α = R33/cβ`, `sin β = −R31`, `cos β = √(R32² + R33²)`.
-fn tilt_sc(q: &UnitQuaternion<f64>) -> ((f64, f64), (f64, f64)) {
+fn tilt_sc(q: &UnitQuaternion<Real>) -> ((Real, Real), (Real, Real)) {
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
     let r31 = 2.0 * (x * z - w * y);
     let r32 = 2.0 * (y * z + w * x);
@@ -760,7 +766,7 @@ fn tilt_sc(q: &UnitQuaternion<f64>) -> ((f64, f64), (f64, f64)) {
 
 /// The smallest rotation that turns the direction of `v` into `to` (a unit vector); `None` when
 /// they are opposite (or `v` is zero).
-fn shortest_rotation(v: &Vector3<f64>, to: &Vector3<f64>) -> Option<UnitQuaternion<f64>> {
+fn shortest_rotation(v: &Vector3<Real>, to: &Vector3<Real>) -> Option<UnitQuaternion<Real>> {
     let n = v.norm();
     if n.is_nan() || n <= 0.0 {
         return None;
@@ -776,7 +782,7 @@ fn shortest_rotation(v: &Vector3<f64>, to: &Vector3<f64>) -> Option<UnitQuaterni
 
 /// The rotation vector of a small rotation (rad): `2·(x, y, z)·sign(w)`, within `θ³/24` of the
 /// exact one (the corrections it serves are below a degree per step).
-fn small_rotation_vector(q: &UnitQuaternion<f64>) -> Vector3<f64> {
+fn small_rotation_vector(q: &UnitQuaternion<Real>) -> Vector3<Real> {
     let v = q.imag() * 2.0;
     if q.w < 0.0 { -v } else { v }
 }

@@ -28,6 +28,7 @@
 //!   in the image of the tag's x axis at its centre, `atan2(dv, du)` (from image x towards
 //!   image y, clockwise on the screen).
 
+use crate::Real;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::fusion::wrap_angle;
@@ -43,23 +44,23 @@ pub struct PinholeCamera {
     /// Image height (px).
     pub height_px: u32,
     /// Focal length (px), the same for both axes.
-    pub focal_px: f64,
+    pub focal_px: Real,
     /// Principal point along image x (px from the centre of the top-left pixel).
-    pub cx_px: f64,
+    pub cx_px: Real,
     /// Principal point along image y (px).
-    pub cy_px: f64,
+    pub cy_px: Real,
     /// Radial distortion `k1` (of `r²`, `r` in units of the focal length).
-    pub k1: f64,
+    pub k1: Real,
     /// Radial distortion `k2` (of `r⁴`).
-    pub k2: f64,
+    pub k2: Real,
     /// Camera position in the body frame (FRD) (m).
-    pub position_m: Vector3<f64>,
+    pub position_m: Vector3<Real>,
     /// Camera orientation in the body, `body_from_camera`, Z-Y-X (rad).
     pub mount: Euler,
     /// Height of the ceiling plane above the world origin (m): the plane `z = −h` (NED).
-    pub ceiling_height_m: f64,
+    pub ceiling_height_m: Real,
     /// Side of the tag's black square (m) (AprilTag's tag size).
-    pub mark_size_m: f64,
+    pub mark_size_m: Real,
 }
 
 /// A mark seen in an image: its id, the pixel of its centre and its direction in the image.
@@ -68,44 +69,50 @@ pub struct ImageDetection {
     /// The mark's id.
     pub id: u32,
     /// Centre along image x (px from the centre of the top-left pixel).
-    pub u_px: f64,
+    pub u_px: Real,
     /// Centre along image y (px).
-    pub v_px: f64,
+    pub v_px: Real,
     /// Direction of the tag's x axis at its centre, `atan2(dv, du)` in the image (rad).
-    pub psi_rad: f64,
+    pub psi_rad: Real,
 }
 
 /// The robot's attitude and height as the estimator knows them when a detection arrives.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Tilt {
     /// Roll (rad).
-    pub roll_rad: f64,
+    pub roll_rad: Real,
     /// Pitch (rad).
-    pub pitch_rad: f64,
+    pub pitch_rad: Real,
     /// MSE of the roll (rad²).
-    pub mse_roll_rad2: f64,
+    pub mse_roll_rad2: Real,
     /// MSE of the pitch (rad²).
-    pub mse_pitch_rad2: f64,
+    pub mse_pitch_rad2: Real,
     /// The body origin's world z (NED, m; negative above the origin).
-    pub z_m: f64,
+    pub z_m: Real,
 }
 
 /// Newton iterations of the inverse of the radial model.
 const UNDISTORT_ITERATIONS: usize = 30;
+/// Newton's iteration stops at a step below this share of the distorted radius: a few units in
+/// the last place of [`Real`].
+const UNDISTORT_STEP_TOL: Real = if cfg!(feature = "f32") { 4.0 * Real::EPSILON } else { 1e-15 };
+/// The undistorted radius is accepted if it reproduces the distorted one to this share: far
+/// above the rounding of [`Real`], far below a pixel.
+const UNDISTORT_RESIDUAL_TOL: Real = if cfg!(feature = "f32") { 1e-5 } else { 1e-9 };
 
 /// Pixel step (px) of the central difference that maps the image direction `ψ` to the ceiling.
-const PSI_STEP_PX: f64 = 0.01;
+const PSI_STEP_PX: Real = 0.01;
 
 /// A point on a mark: `a` along its x axis, `b` along its y axis (m, from its centre), on a
 /// ceiling of height `ceiling_height_m`, in world NED coordinates.
-pub fn mark_point(mark: &Mark, a_m: f64, b_m: f64, ceiling_height_m: f64) -> Vector3<f64> {
+pub fn mark_point(mark: &Mark, a_m: Real, b_m: Real, ceiling_height_m: Real) -> Vector3<Real> {
     let (s, c) = sin_cos(mark.yaw_rad);
     Vector3::new(mark.x_m + a_m * c + b_m * s, mark.y_m + a_m * s - b_m * c, -ceiling_height_m)
 }
 
 /// The mark coordinates `(a, b)` (m) of a world point on the ceiling: the inverse of
 /// [`mark_point`] in x and y.
-pub fn mark_coordinates(mark: &Mark, point_m: &Vector3<f64>) -> (f64, f64) {
+pub fn mark_coordinates(mark: &Mark, point_m: &Vector3<Real>) -> (Real, Real) {
     let (s, c) = sin_cos(mark.yaw_rad);
     let (dx, dy) = (point_m.x - mark.x_m, point_m.y - mark.y_m);
     (dx * c + dy * s, dx * s - dy * c)
@@ -113,27 +120,27 @@ pub fn mark_coordinates(mark: &Mark, point_m: &Vector3<f64>) -> (f64, f64) {
 
 impl PinholeCamera {
     /// The rotation `body_from_camera`.
-    pub fn body_from_camera(&self) -> Matrix3<f64> {
+    pub fn body_from_camera(&self) -> Matrix3<Real> {
         rotation_from_euler(self.mount)
     }
 
     /// The radial factor `d = 1 + k1·r² + k2·r⁴` at `r²`, and whether the model is still
     /// monotonic there (`d(r·d)/dr > 0`): beyond, two radii give one pixel.
-    fn radial(&self, r2: f64) -> (f64, bool) {
+    fn radial(&self, r2: Real) -> (Real, bool) {
         let d = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
         (d, 1.0 + 3.0 * self.k1 * r2 + 5.0 * self.k2 * r2 * r2 > 0.0)
     }
 
     /// The pixel of normalized image coordinates `(x, y) = (X/Z, Y/Z)`; `None` beyond the range
     /// where the distortion model is monotonic.
-    pub fn pixel_from_normalized(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+    pub fn pixel_from_normalized(&self, x: Real, y: Real) -> Option<(Real, Real)> {
         let (d, ok) = self.radial(x * x + y * y);
         ok.then_some((self.focal_px * d * x + self.cx_px, self.focal_px * d * y + self.cy_px))
     }
 
     /// Normalized image coordinates of pixel `(u, v)`, the radial model inverted by Newton's
     /// method; `None` if it does not converge (a pixel outside the model's range).
-    pub fn normalized_from_pixel(&self, u_px: f64, v_px: f64) -> Option<(f64, f64)> {
+    pub fn normalized_from_pixel(&self, u_px: Real, v_px: Real) -> Option<(Real, Real)> {
         let (xd, yd) = ((u_px - self.cx_px) / self.focal_px, (v_px - self.cy_px) / self.focal_px);
         let rd = sqrt(xd * xd + yd * yd);
         if rd == 0.0 {
@@ -150,19 +157,19 @@ impl PinholeCamera {
             }
             let step = g / dg;
             r -= step;
-            if step.abs() <= 1e-15 * rd.max(1e-300) {
+            if step.abs() <= UNDISTORT_STEP_TOL * rd.max(Real::MIN_POSITIVE) {
                 break;
             }
         }
         let r2 = r * r;
         let (_, ok) = self.radial(r2);
         let residual = r * (1.0 + self.k1 * r2 + self.k2 * r2 * r2) - rd;
-        (ok && r > 0.0 && residual.abs() <= 1e-9 * rd).then(|| (xd * r / rd, yd * r / rd))
+        (ok && r > 0.0 && residual.abs() <= UNDISTORT_RESIDUAL_TOL * rd).then(|| (xd * r / rd, yd * r / rd))
     }
 
     /// The pixel of a point in the camera frame (m); `None` behind the camera or outside the
     /// distortion model's range (the pixel may lie outside the image).
-    pub fn pixel_of_camera_point(&self, p_camera_m: &Vector3<f64>) -> Option<(f64, f64)> {
+    pub fn pixel_of_camera_point(&self, p_camera_m: &Vector3<Real>) -> Option<(Real, Real)> {
         (p_camera_m.z > 0.0).then_some(())?;
         self.pixel_from_normalized(p_camera_m.x / p_camera_m.z, p_camera_m.y / p_camera_m.z)
     }
@@ -170,18 +177,18 @@ impl PinholeCamera {
     /// The pixel of a world point seen from the body pose `world_from_body` (rotation, position).
     pub fn pixel_of_world_point(
         &self,
-        world_from_body: &Matrix3<f64>,
-        body_position_m: &Vector3<f64>,
-        p_world_m: &Vector3<f64>,
-    ) -> Option<(f64, f64)> {
+        world_from_body: &Matrix3<Real>,
+        body_position_m: &Vector3<Real>,
+        p_world_m: &Vector3<Real>,
+    ) -> Option<(Real, Real)> {
         let p_body = world_from_body.transpose() * (p_world_m - body_position_m);
         let p_camera = self.body_from_camera().transpose() * (p_body - self.position_m);
         self.pixel_of_camera_point(&p_camera)
     }
 
     /// Whether a pixel lies inside the image (pixel centres from 0 to width − 1).
-    pub fn in_image(&self, u_px: f64, v_px: f64) -> bool {
-        let (w, h) = (f64::from(self.width_px), f64::from(self.height_px));
+    pub fn in_image(&self, u_px: Real, v_px: Real) -> bool {
+        let (w, h) = (crate::math::real_of_u32(self.width_px), crate::math::real_of_u32(self.height_px));
         (-0.5..w - 0.5).contains(&u_px) && (-0.5..h - 0.5).contains(&v_px)
     }
 
@@ -192,12 +199,12 @@ impl PinholeCamera {
     pub fn detection_of_mark(
         &self,
         attitude: Euler,
-        position_m: &Vector3<f64>,
+        position_m: &Vector3<Real>,
         mark: &Mark,
     ) -> Option<ImageDetection> {
         let r = rotation_from_euler(attitude);
         let h = self.ceiling_height_m;
-        let at = |a: f64| self.pixel_of_world_point(&r, position_m, &mark_point(mark, a, 0.0, h));
+        let at = |a: Real| self.pixel_of_world_point(&r, position_m, &mark_point(mark, a, 0.0, h));
         let (u, v) = at(0.0)?;
         // The image of the tag's x axis through the centre: a central difference over a step
         // small against the mark.
@@ -208,7 +215,7 @@ impl PinholeCamera {
 
     /// Whether the whole black square of `mark` is in the image from the body pose `attitude`,
     /// `position_m` (its four corners inside the image).
-    pub fn mark_in_view(&self, attitude: Euler, position_m: &Vector3<f64>, mark: &Mark) -> bool {
+    pub fn mark_in_view(&self, attitude: Euler, position_m: &Vector3<Real>, mark: &Mark) -> bool {
         let r = rotation_from_euler(attitude);
         let half = 0.5 * self.mark_size_m;
         [(-half, -half), (half, -half), (half, half), (-half, half)].iter().all(|&(a, b)| {
@@ -222,10 +229,13 @@ impl PinholeCamera {
     pub fn ideal_detection(
         &self,
         attitude: Euler,
-        position_m: &Vector3<f64>,
+        position_m: &Vector3<Real>,
         marks: &[Mark],
     ) -> Option<ImageDetection> {
-        let (cu, cv) = (0.5 * (f64::from(self.width_px) - 1.0), 0.5 * (f64::from(self.height_px) - 1.0));
+        let (cu, cv) = (
+            0.5 * (crate::math::real_of_u32(self.width_px) - 1.0),
+            0.5 * (crate::math::real_of_u32(self.height_px) - 1.0),
+        );
         marks
             .iter()
             .filter(|m| self.mark_in_view(attitude, position_m, m))
@@ -240,11 +250,11 @@ impl PinholeCamera {
     /// from the body origin, x and y) seen at pixel `(u, v)`, and the distance along the ray.
     fn ceiling_point(
         &self,
-        u_px: f64,
-        v_px: f64,
-        heading_from_body: &Matrix3<f64>,
-        z_m: f64,
-    ) -> Option<(f64, f64, f64)> {
+        u_px: Real,
+        v_px: Real,
+        heading_from_body: &Matrix3<Real>,
+        z_m: Real,
+    ) -> Option<(Real, Real, Real)> {
         let (x, y) = self.normalized_from_pixel(u_px, v_px)?;
         let ray = heading_from_body * self.body_from_camera() * Vector3::new(x, y, 1.0);
         let origin = heading_from_body * self.position_m;
@@ -276,7 +286,7 @@ impl PinholeCamera {
             return Err(LandmarkError::NonFinite);
         }
         let heading_from_body = rotation_from_euler(Euler::new(tilt.roll_rad, tilt.pitch_rad, 0.0));
-        let at = |u: f64, v: f64| {
+        let at = |u: Real, v: Real| {
             self.ceiling_point(u, v, &heading_from_body, tilt.z_m).ok_or(LandmarkError::RayMissesCeiling)
         };
         let (qx, qy, distance_m) = at(det.u_px, det.v_px)?;

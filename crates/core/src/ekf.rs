@@ -26,6 +26,7 @@
 //!
 //! A sample stamped before the step's end gets its noise aged by Eq. (51), as in the fusion method.
 
+use crate::Real;
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use crate::estimator::{Estimator, Innovations, Nis, SensorKind, SensorSet, StepInput};
@@ -60,9 +61,9 @@ pub const IDX_SCALE_Z: usize = 9;
 pub const STATE_DIM: usize = 10;
 
 /// `cos θ` is floored at this in `E(φ, θ)` (Eq. (72)), |θ| ≤ 89.99°.
-const COS_PITCH_FLOOR: f64 = 1.7e-4;
+const COS_PITCH_FLOOR: Real = 1.7e-4;
 /// An unknown (infinite) initial variance enters P as this (m² or rad²).
-const UNKNOWN_VARIANCE: f64 = 1e6;
+const UNKNOWN_VARIANCE: Real = 1e6;
 
 /// Parameters of the EKF: the same sensor figures as the fusion method, plus the Earth field's
 /// inclination that Eq. (74) needs and the gyro bias model.
@@ -89,15 +90,15 @@ impl Default for EkfParams {
 }
 
 /// The state (70) and the gyro bias.
-pub type StateVector = SVector<f64, STATE_DIM>;
+pub type StateVector = SVector<Real, STATE_DIM>;
 /// The states a direction measurement depends on (its Jacobian's non-zero columns).
 const ANGLES: [usize; 3] = [IDX_ROLL, IDX_PITCH, IDX_YAW];
 
 /// The state's covariance P.
-pub type StateCovariance = SMatrix<f64, STATE_DIM, STATE_DIM>;
-type Mat9x5 = SMatrix<f64, STATE_DIM, 5>;
-type Mat3x9 = SMatrix<f64, 3, STATE_DIM>;
-type Mat9x3 = SMatrix<f64, STATE_DIM, 3>;
+pub type StateCovariance = SMatrix<Real, STATE_DIM, STATE_DIM>;
+type Mat9x5 = SMatrix<Real, STATE_DIM, 5>;
+type Mat3x9 = SMatrix<Real, 3, STATE_DIM>;
+type Mat9x3 = SMatrix<Real, STATE_DIM, 3>;
 
 /// The EKF of Eqs. (70)–(81).
 #[derive(Clone, Copy, Debug)]
@@ -105,7 +106,7 @@ pub struct Ekf {
     p: EkfParams,
     x: StateVector,
     cov: StateCovariance,
-    field_dir_world: Vector3<f64>,
+    field_dir_world: Vector3<Real>,
     /// Gates of the magnetometer, of landmark fixes and of the accelerometer ([`crate::gate`]).
     gates: [Gate; 3],
     /// The innovations of the last step ([`Estimator::innovations`]).
@@ -114,7 +115,7 @@ pub struct Ekf {
 
 /// The Euler-rate matrix `E(φ, θ)` of Eq. (72) and its partial derivatives by φ and θ.
 #[rustfmt::skip]
-pub fn euler_rate_matrix(roll_rad: f64, pitch_rad: f64) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>) {
+pub fn euler_rate_matrix(roll_rad: Real, pitch_rad: Real) -> (Matrix3<Real>, Matrix3<Real>, Matrix3<Real>) {
     let (sf, cf) = sin_cos(roll_rad);
     let (st, ct) = sin_cos(pitch_rad);
     let ct = if ct.abs() < COS_PITCH_FLOOR { COS_PITCH_FLOOR.copysign(ct) } else { ct };
@@ -196,7 +197,7 @@ impl Ekf {
     /// The covariance of the pose's six parameters, `[x, y, z, roll, pitch, yaw]` (m, rad), with
     /// their correlations: the block of [`Self::covariance`] that [`Estimator::pose`]'s MSEs are
     /// the diagonal of.
-    pub fn pose_covariance(&self) -> nalgebra::Matrix6<f64> {
+    pub fn pose_covariance(&self) -> nalgebra::Matrix6<Real> {
         self.cov.fixed_view::<6, 6>(IDX_X, IDX_X).into_owned()
     }
 
@@ -206,12 +207,12 @@ impl Ekf {
     }
 
     /// The estimated gyro bias (rad/s), subtracted from every gyro sample.
-    pub fn gyro_bias_rad_per_s(&self) -> Vector3<f64> {
+    pub fn gyro_bias_rad_per_s(&self) -> Vector3<Real> {
         self.x.fixed_rows::<3>(IDX_BIAS).into_owned()
     }
 
     /// The estimated relative scale error of the gyro's z axis (-).
-    pub fn gyro_scale_error_z(&self) -> f64 {
+    pub fn gyro_scale_error_z(&self) -> Real {
         self.x[IDX_SCALE_Z]
     }
 
@@ -227,9 +228,9 @@ impl Ekf {
     pub fn predict_model(
         &self,
         x: &StateVector,
-        ds: (f64, f64),
-        w: &Vector3<f64>,
-        dt: f64,
+        ds: (Real, Real),
+        w: &Vector3<Real>,
+        dt: Real,
         dyaw_from_wheels: bool,
     ) -> (StateVector, StateCovariance, Mat9x5) {
         let scale = 1.0 + x[IDX_SCALE_Z];
@@ -307,7 +308,7 @@ impl Ekf {
     }
 
     /// A direction measurement `h(x) = Rᵀ·v_world` (Eqs. (73)–(74)) and its Jacobian H.
-    pub fn direction_model(x: &StateVector, v_world: &Vector3<f64>) -> (Vector3<f64>, Mat3x9) {
+    pub fn direction_model(x: &StateVector, v_world: &Vector3<Real>) -> (Vector3<Real>, Mat3x9) {
         let sc = SinCos::of(Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]));
         let rot = rotation_sc(&sc);
         let dr = rotation_partials_sc(&sc);
@@ -323,7 +324,13 @@ impl Ekf {
 
     /// One update (77)–(81) with an `h` whose only non-zero columns are `cols`. Skipped
     /// (false) when S is not invertible.
-    fn update(&mut self, innovation: &Vector3<f64>, h: &Mat3x9, cols: [usize; 3], r: &Matrix3<f64>) -> bool {
+    fn update(
+        &mut self,
+        innovation: &Vector3<Real>,
+        h: &Mat3x9,
+        cols: [usize; 3],
+        r: &Matrix3<Real>,
+    ) -> bool {
         let (pht, s) = innovation_covariance(&self.cov, h, cols, r);
         let Some(s_inv) = s.try_inverse() else { return false };
         self.update_with(innovation, &pht, &s_inv);
@@ -331,7 +338,7 @@ impl Ekf {
     }
 
     /// [`Self::update`] with `P·Hᵀ` and `S⁻¹` already computed.
-    fn update_with(&mut self, innovation: &Vector3<f64>, pht: &Mat9x3, s_inv: &Matrix3<f64>) {
+    fn update_with(&mut self, innovation: &Vector3<Real>, pht: &Mat9x3, s_inv: &Matrix3<Real>) {
         let k: Mat9x3 = pht * s_inv; // (79)
         self.x += k * innovation; // (80)
         // (81) as P − K·S·Kᵀ = P − K·(P·Hᵀ)ᵀ, then symmetrised. For the optimal gain it equals
@@ -365,8 +372,8 @@ fn innovation_covariance(
     p: &StateCovariance,
     h: &Mat3x9,
     cols: [usize; 3],
-    r: &Matrix3<f64>,
-) -> (Mat9x3, Matrix3<f64>) {
+    r: &Matrix3<Real>,
+) -> (Mat9x3, Matrix3<Real>) {
     let [c0, c1, c2] = cols;
     let pht = Mat9x3::from_fn(|row, i| {
         p[(row, c0)] * h[(i, c0)] + p[(row, c1)] * h[(i, c1)] + p[(row, c2)] * h[(i, c2)]
@@ -384,7 +391,7 @@ fn propagate_covariance(
     p: &StateCovariance,
     f: &StateCovariance,
     g: &Mat9x5,
-    u: &[f64; 5],
+    u: &[Real; 5],
 ) -> StateCovariance {
     // A = F − I on its non-zero block, rows 0–5 and columns 3–9; the position's rows depend on
     // the angles only (A's first three columns), and so does G's on the wheels only (its first
@@ -402,7 +409,7 @@ fn propagate_covariance(
             m[(i, j)] += ap;
         }
     }
-    let mut mat = SMatrix::<f64, STATE_DIM, 6>::zeros();
+    let mut mat = SMatrix::<Real, STATE_DIM, 6>::zeros();
     for i in 0..STATE_DIM {
         for l in 0..6 {
             let mut v = m[(i, 3)] * a(l, 0);
@@ -440,10 +447,10 @@ impl Ekf {
         &mut self,
         g: usize,
         t_nanos: i64,
-        e: &Vector3<f64>,
+        e: &Vector3<Real>,
         (h, cols): (&Mat3x9, [usize; 3]),
-        r: &Matrix3<f64>,
-        threshold: f64,
+        r: &Matrix3<Real>,
+        threshold: Real,
     ) -> bool {
         let (pht, s) = innovation_covariance(&self.cov, h, cols, r);
         let Some(s_inv) = s.try_inverse() else { return false };
@@ -475,7 +482,7 @@ impl Ekf {
     /// The accelerometer update (73): the gravity direction `−(a − own)/|a − own|` against
     /// `Rᵀ·e_z`; without odometry the noise grows with the own-acceleration bound, the norm
     /// deviation and the innovation, as in the fusion method. Returns whether it was applied.
-    fn update_accel(&mut self, t_nanos: i64, a: &Vector3<f64>, own: Option<Vector3<f64>>) -> bool {
+    fn update_accel(&mut self, t_nanos: i64, a: &Vector3<Real>, own: Option<Vector3<Real>>) -> bool {
         let (sp, rp) = (self.p, self.p.robot);
         let g = -(a - own.unwrap_or_else(Vector3::zeros));
         let n = g.norm();

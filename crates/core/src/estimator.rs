@@ -5,6 +5,7 @@
 //!
 //! The measurement and stream types are re-exported here, where earlier versions defined them.
 
+use crate::Real;
 use nalgebra::Vector3;
 
 use crate::landmark::LandmarkFix;
@@ -22,21 +23,21 @@ pub use crate::stream::{
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WheelStep {
     /// Left wheel (m).
-    pub ds_left_m: f64,
+    pub ds_left_m: Real,
     /// Right wheel (m).
-    pub ds_right_m: f64,
+    pub ds_right_m: Real,
     /// The factor on the wheel distances' MSE `δ²·Δs²` of Eqs. (19)–(21) for this step (-):
     /// 1 when the step is one whole odometry sample whose error is independent of the others.
     /// A step that is a fraction of an odometry sample carries the same relative error as the
     /// whole sample (its distances are interpolated from it), and errors correlated over
     /// several samples add up faster than independent ones; [`Stream`] sets
     /// `max(Δt_odo, 2·τ)/Δt_step` ([`StreamParams::odometry_error_correlation_secs`]).
-    pub mse_scale: f64,
+    pub mse_scale: Real,
 }
 
 impl WheelStep {
     /// A whole odometry sample with independent errors (`mse_scale` 1).
-    pub const fn new(ds_left_m: f64, ds_right_m: f64) -> Self {
+    pub const fn new(ds_left_m: Real, ds_right_m: Real) -> Self {
         Self { ds_left_m, ds_right_m, mse_scale: 1.0 }
     }
 }
@@ -47,24 +48,24 @@ pub struct StepInput {
     /// The step's end (ns).
     pub t_nanos: i64,
     /// The step's length (s) (0 for the first step).
-    pub dt_secs: f64,
+    pub dt_secs: Real,
     /// Wheel increments over the step.
     pub wheels: Option<WheelStep>,
     /// Mean body rate over the step (rad/s) (the [`Stream`] gives the trapezoid of the gyro
     /// samples at the step's two ends).
-    pub gyro_rad_per_s: Option<Vector3<f64>>,
+    pub gyro_rad_per_s: Option<Vector3<Real>>,
     /// Specific force at the step's end (m/s²).
-    pub accel_m_per_s2: Option<Vector3<f64>>,
+    pub accel_m_per_s2: Option<Vector3<Real>>,
     /// The robot's own acceleration from odometry, Eqs. (60)–(63), while the odometer works.
     pub own_accel: Option<OwnAcceleration>,
     /// A magnetometer sample (µT) and its age at the step's end (s).
-    pub mag: Option<(Vector3<f64>, f64)>,
+    pub mag: Option<(Vector3<Real>, Real)>,
     /// A landmark fix and its age at the step's end (s).
-    pub landmark: Option<(LandmarkFix, f64)>,
+    pub landmark: Option<(LandmarkFix, Real)>,
     /// Motion no sensor observed during the step (m², added to the MSE of each position
     /// component): while the odometer has failed, the robot may have moved at up to its top
     /// speed (beyond the paper, which has no such state).
-    pub position_noise_m2: f64,
+    pub position_noise_m2: Real,
     /// Whether odometry is among the stream's sensors (its samples may still be missing): the
     /// default method uses its attitude stage only when it is not
     /// ([`crate::mse_fusion::MseFusionParams::attitude_stage`]).
@@ -89,7 +90,7 @@ pub struct StepOutput {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Nis {
     /// The NIS (-).
-    pub value: f64,
+    pub value: Real,
     /// Its degrees of freedom: its expected value when the MSEs are right.
     pub dof: u8,
 }

@@ -25,13 +25,14 @@
 //! GNSS fixes become a local tangent frame, NED about a reference fix, on the WGS 84 ellipsoid
 //! ([`ned_from_geodetic`]).
 
+use crate::Real;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::math::{atan2, sin_cos, sqrt};
 
 /// `ned_from_enu`: world axes, ROS ENU → locfuse NED (the same matrix maps NED → ENU).
 #[rustfmt::skip]
-pub const NED_FROM_ENU: Matrix3<f64> = Matrix3::new(
+pub const NED_FROM_ENU: Matrix3<Real> = Matrix3::new(
     0.0, 1.0,  0.0,
     1.0, 0.0,  0.0,
     0.0, 0.0, -1.0,
@@ -39,45 +40,45 @@ pub const NED_FROM_ENU: Matrix3<f64> = Matrix3::new(
 
 /// `frd_from_flu`: body axes, ROS FLU → locfuse FRD (the same matrix maps FRD → FLU).
 #[rustfmt::skip]
-pub const FRD_FROM_FLU: Matrix3<f64> = Matrix3::new(
+pub const FRD_FROM_FLU: Matrix3<Real> = Matrix3::new(
     1.0,  0.0,  0.0,
     0.0, -1.0,  0.0,
     0.0,  0.0, -1.0,
 );
 
 /// A world vector in ROS ENU → NED: `(y, x, −z)`.
-pub fn ned_from_enu(v_enu: &Vector3<f64>) -> Vector3<f64> {
+pub fn ned_from_enu(v_enu: &Vector3<Real>) -> Vector3<Real> {
     Vector3::new(v_enu.y, v_enu.x, -v_enu.z)
 }
 
 /// A world vector in NED → ROS ENU: `(y, x, −z)`.
-pub fn enu_from_ned(v_ned: &Vector3<f64>) -> Vector3<f64> {
+pub fn enu_from_ned(v_ned: &Vector3<Real>) -> Vector3<Real> {
     Vector3::new(v_ned.y, v_ned.x, -v_ned.z)
 }
 
 /// A body vector in ROS FLU → FRD: `(x, −y, −z)`.
-pub fn frd_from_flu(v_flu: &Vector3<f64>) -> Vector3<f64> {
+pub fn frd_from_flu(v_flu: &Vector3<Real>) -> Vector3<Real> {
     Vector3::new(v_flu.x, -v_flu.y, -v_flu.z)
 }
 
 /// A body vector in FRD → ROS FLU: `(x, −y, −z)`.
-pub fn flu_from_frd(v_frd: &Vector3<f64>) -> Vector3<f64> {
+pub fn flu_from_frd(v_frd: &Vector3<Real>) -> Vector3<Real> {
     Vector3::new(v_frd.x, -v_frd.y, -v_frd.z)
 }
 
 /// The attitude `R_ned_from_frd` of a ROS attitude `R_enu_from_flu`.
-pub fn ned_frd_from_enu_flu(enu_from_flu: &Matrix3<f64>) -> Matrix3<f64> {
+pub fn ned_frd_from_enu_flu(enu_from_flu: &Matrix3<Real>) -> Matrix3<Real> {
     NED_FROM_ENU * enu_from_flu * FRD_FROM_FLU
 }
 
 /// The ROS attitude `R_enu_from_flu` of `R_ned_from_frd`.
-pub fn enu_flu_from_ned_frd(ned_from_frd: &Matrix3<f64>) -> Matrix3<f64> {
+pub fn enu_flu_from_ned_frd(ned_from_frd: &Matrix3<Real>) -> Matrix3<Real> {
     NED_FROM_ENU * ned_from_frd * FRD_FROM_FLU
 }
 
 /// The locfuse mount `body_from_sensor` (body FRD, sensor axes as they are) of a ROS mount
 /// `R_flu_from_sensor` (the rotation of a `base_link → sensor` transform).
-pub fn body_frd_from_ros_mount(flu_from_sensor: &Matrix3<f64>) -> Matrix3<f64> {
+pub fn body_frd_from_ros_mount(flu_from_sensor: &Matrix3<Real>) -> Matrix3<Real> {
     FRD_FROM_FLU * flu_from_sensor
 }
 
@@ -107,7 +108,7 @@ impl core::error::Error for QuaternionError {}
 /// # Errors
 /// A non-finite component, or a norm below 1e-6.
 #[rustfmt::skip]
-pub fn rotation_from_quaternion(x: f64, y: f64, z: f64, w: f64) -> Result<Matrix3<f64>, QuaternionError> {
+pub fn rotation_from_quaternion(x: Real, y: Real, z: Real, w: Real) -> Result<Matrix3<Real>, QuaternionError> {
     if ![x, y, z, w].iter().all(|c| c.is_finite()) {
         return Err(QuaternionError::NotFinite);
     }
@@ -126,7 +127,7 @@ pub fn rotation_from_quaternion(x: f64, y: f64, z: f64, w: f64) -> Result<Matrix
 /// The unit quaternion `(x, y, z, w)` (ROS order, `w ≥ 0`) of a rotation matrix, by the branch
 /// of Shepperd's method with the largest pivot (S. W. Shepperd, "Quaternion from rotation
 /// matrix", J. Guidance and Control 1(3), 1978, 223–224), so it is accurate for every angle.
-pub fn quaternion_from_rotation(r: &Matrix3<f64>) -> [f64; 4] {
+pub fn quaternion_from_rotation(r: &Matrix3<Real>) -> [Real; 4] {
     let (m00, m11, m22) = (r[(0, 0)], r[(1, 1)], r[(2, 2)]);
     let trace = m00 + m11 + m22;
     let q = if trace >= m00.max(m11).max(m22) {
@@ -148,7 +149,7 @@ pub fn quaternion_from_rotation(r: &Matrix3<f64>) -> [f64; 4] {
 }
 
 /// The yaw of a ROS ENU attitude, counter-clockwise from the x axis (rad), as ROS tools show it.
-pub fn ros_yaw_rad(enu_from_flu: &Matrix3<f64>) -> f64 {
+pub fn ros_yaw_rad(enu_from_flu: &Matrix3<Real>) -> Real {
     atan2(enu_from_flu[(1, 0)], enu_from_flu[(0, 0)])
 }
 
@@ -156,20 +157,24 @@ pub fn ros_yaw_rad(enu_from_flu: &Matrix3<f64>) -> f64 {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Geodetic {
     /// Latitude, north positive (rad).
-    pub lat_rad: f64,
+    pub lat_rad: Real,
     /// Longitude, east positive (rad).
-    pub lon_rad: f64,
+    pub lon_rad: Real,
     /// Height above the ellipsoid (m).
-    pub height_m: f64,
+    pub height_m: Real,
 }
 
 /// WGS 84 semi-major axis (m).
-pub const WGS84_A_M: f64 = 6_378_137.0;
+pub const WGS84_A_M: Real = 6_378_137.0;
 /// WGS 84 flattening.
-pub const WGS84_F: f64 = 1.0 / 298.257_223_563;
+#[cfg_attr(
+    feature = "f32",
+    expect(clippy::excessive_precision, reason = "the defining figure, rounded to f32")
+)]
+pub const WGS84_F: Real = 1.0 / 298.257_223_563;
 
 /// Earth-centred, Earth-fixed coordinates of `p` (m), WGS 84.
-pub fn ecef_from_geodetic(p: &Geodetic) -> Vector3<f64> {
+pub fn ecef_from_geodetic(p: &Geodetic) -> Vector3<Real> {
     let e2 = WGS84_F * (2.0 - WGS84_F);
     let (sl, cl) = sin_cos(p.lat_rad);
     let (so, co) = sin_cos(p.lon_rad);
@@ -180,7 +185,7 @@ pub fn ecef_from_geodetic(p: &Geodetic) -> Vector3<f64> {
 /// `p` in the local tangent frame at `origin`: north, east, down (m). Exact (through ECEF), not
 /// a flat-Earth approximation.
 #[rustfmt::skip]
-pub fn ned_from_geodetic(origin: &Geodetic, p: &Geodetic) -> Vector3<f64> {
+pub fn ned_from_geodetic(origin: &Geodetic, p: &Geodetic) -> Vector3<Real> {
     let d = ecef_from_geodetic(p) - ecef_from_geodetic(origin);
     let (sl, cl) = sin_cos(origin.lat_rad);
     let (so, co) = sin_cos(origin.lon_rad);

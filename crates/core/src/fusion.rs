@@ -11,41 +11,42 @@
 //! - when every input has MSE `+∞`, the inputs are averaged with equal weights and the result
 //!   has MSE `+∞`.
 
+use crate::Real;
 use crate::math::{PI, TAU, round};
 
 /// A value with its mean-square error (the unit of `mse` is the square of the value's unit).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimate {
     /// The estimate.
-    pub value: f64,
+    pub value: Real,
     /// Its MSE, in `[0, +∞]`.
-    pub mse: f64,
+    pub mse: Real,
 }
 
 impl Estimate {
     /// A value with its MSE.
-    pub const fn new(value: f64, mse: f64) -> Self {
+    pub const fn new(value: Real, mse: Real) -> Self {
         Self { value, mse }
     }
 }
 
 /// A NaN or negative MSE cannot be trusted: treat it as "no information".
 #[inline]
-fn sane(mse: f64) -> f64 {
-    if mse >= 0.0 { mse } else { f64::INFINITY }
+fn sane(mse: Real) -> Real {
+    if mse >= 0.0 { mse } else { Real::INFINITY }
 }
 
 /// Wrap an angle to `[−π, π]`, Eq. (59): `x − 2π·round(x/2π)`. An odd multiple of π maps to
 /// −π or π depending on rounding; both denote the same direction.
 #[inline]
-pub fn wrap_angle(x_rad: f64) -> f64 {
+pub fn wrap_angle(x_rad: Real) -> Real {
     // In range, round(x/2π) = 0 and the result is x exactly: skip the division and rounding.
     if x_rad.abs() <= PI { x_rad } else { x_rad - TAU * round(x_rad / TAU) }
 }
 
 /// The shortest signed difference `x2 − x1` of two angles, Eq. (58), in `[−π, π]`.
 #[inline]
-pub fn angle_diff(x2_rad: f64, x1_rad: f64) -> f64 {
+pub fn angle_diff(x2_rad: Real, x1_rad: Real) -> Real {
     wrap_angle(x2_rad - x1_rad)
 }
 
@@ -53,7 +54,7 @@ pub fn angle_diff(x2_rad: f64, x1_rad: f64) -> f64 {
 /// (0.5 when both are 0 or both are +∞).
 #[inline]
 #[expect(clippy::float_cmp, reason = "exact ties (0 = 0, ∞ = ∞) are the special cases")]
-pub fn gain(mse1: f64, mse2: f64) -> f64 {
+pub fn gain(mse1: Real, mse2: Real) -> Real {
     let (m1, m2) = (sane(mse1), sane(mse2));
     if m1 == m2 {
         0.5
@@ -69,7 +70,7 @@ pub fn gain(mse1: f64, mse2: f64) -> f64 {
 /// The MSE of the optimal combination of two independent estimates, Eq. (56) for n = 2:
 /// `(1/m1 + 1/m2)⁻¹ = m1·m2/(m1 + m2)`.
 #[inline]
-pub fn fused_mse(mse1: f64, mse2: f64) -> f64 {
+pub fn fused_mse(mse1: Real, mse2: Real) -> Real {
     let (m1, m2) = (sane(mse1), sane(mse2));
     if m1.is_infinite() {
         m2
@@ -98,7 +99,7 @@ pub fn fuse2_angle(a: Estimate, b: Estimate) -> Estimate {
 /// Relative weights `w_k ∝ 1/MSE(x_k)` of Eq. (54), scaled by the smallest MSE so that they stay
 /// in `[0, 1]` (no overflow for tiny MSEs); see the module docs for zero and infinite MSEs.
 #[expect(clippy::float_cmp, reason = "selects the inputs equal to the minimum (0 or ∞)")]
-fn weight(mse: f64, min_mse: f64) -> f64 {
+fn weight(mse: Real, min_mse: Real) -> Real {
     let m = sane(mse);
     if min_mse.is_infinite() || min_mse == 0.0 {
         // All infinite: equal weights. Some zero: only the zero-MSE inputs count.
@@ -108,7 +109,7 @@ fn weight(mse: f64, min_mse: f64) -> f64 {
     }
 }
 
-fn min_mse(inputs: &[Estimate]) -> Option<(usize, f64)> {
+fn min_mse(inputs: &[Estimate]) -> Option<(usize, Real)> {
     inputs.iter().map(|e| sane(e.mse)).enumerate().min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
@@ -146,7 +147,7 @@ pub fn fuse_n_angle(inputs: &[Estimate]) -> Option<Estimate> {
 /// `MSE(x(t)) ≈ MSE(x(t0)) + (dx/dt)²·(t − t0)²`, with `rate` = dx/dt (per second) and
 /// `age_secs = t − t0` (either sign; the square is taken).
 #[inline]
-pub fn aged(e: Estimate, rate_per_s: f64, age_secs: f64) -> Estimate {
+pub fn aged(e: Estimate, rate_per_s: Real, age_secs: Real) -> Estimate {
     let d = rate_per_s * age_secs;
     Estimate::new(e.value, sane(e.mse) + d * d)
 }

@@ -11,26 +11,28 @@
 //! sensor right), the next one is re-accepted: the estimator first adds the squared innovation
 //! to its own MSE, so it converges at once instead of creeping towards the sensor.
 
+use crate::Real;
+
 /// χ² with 1 degree of freedom at 1 − 10⁻⁶ (a heading).
-pub const CHI2_1DOF: f64 = 23.93;
+pub const CHI2_1DOF: Real = 23.93;
 /// χ² with 2 degrees of freedom at 1 − 10⁻⁶ (a landmark's x, y).
-pub const CHI2_2DOF: f64 = 27.63;
+pub const CHI2_2DOF: Real = 27.63;
 /// χ² with 3 degrees of freedom at 1 − 10⁻⁶ (a field direction).
-pub const CHI2_3DOF: f64 = 30.66;
+pub const CHI2_3DOF: Real = 30.66;
 
 /// How much the fusion method's propagated position MSE, Eq. (24), under-estimates the true
 /// MSE (about 40× after 100 steps: `docs/equations.md`, test
 /// `propagated_position_mse_under_estimates`). Its landmark gate is widened by this factor so
 /// that it does not gate good fixes for its own over-confidence; the EKF's is not.
-pub const POSITION_MSE_UNDERESTIMATE: f64 = 40.0;
+pub const POSITION_MSE_UNDERESTIMATE: Real = 40.0;
 
 /// The accelerometer gates (both estimators) are widened by this factor: the tilt's reported
 /// MSE is too small on the simulations of the reproduction too (`docs/reliability.md`), and at
 /// χ² alone a few good samples per run are gated. A shock or a bump of several m/s² still is.
-pub const TILT_MSE_UNDERESTIMATE: f64 = 40.0;
+pub const TILT_MSE_UNDERESTIMATE: Real = 40.0;
 
 /// After this long with every sample of a sensor gated, the next is re-accepted (s).
-pub const REACCEPT_AFTER_SECS: f64 = 3.0;
+pub const REACCEPT_AFTER_SECS: Real = 3.0;
 
 /// What to do with one sample.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -52,13 +54,13 @@ pub struct Gate {
 impl Gate {
     /// The verdict on a sample at `t_nanos` with normalised squared innovation `d2` against the
     /// quantile `threshold`.
-    pub fn check(&mut self, t_nanos: i64, d2: f64, threshold: f64) -> Verdict {
+    pub fn check(&mut self, t_nanos: i64, d2: Real, threshold: Real) -> Verdict {
         if d2 <= threshold {
             self.gated_since = None;
             return Verdict::Use;
         }
         let since = *self.gated_since.get_or_insert(t_nanos);
-        if (t_nanos - since) as f64 * 1e-9 >= REACCEPT_AFTER_SECS {
+        if (t_nanos - since) as Real * 1e-9 >= REACCEPT_AFTER_SECS {
             self.gated_since = None;
             Verdict::Reaccept
         } else {

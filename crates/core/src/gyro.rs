@@ -1,5 +1,6 @@
 //! Gyroscope integration, Eqs. (32)–(34).
 
+use crate::Real;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::math::{sin_cos, sqrt};
@@ -7,7 +8,7 @@ use crate::pose::{AngleEntries, ElementMse, Mat4, Squared, mse_of_product};
 
 /// `T_gyro` of Eq. (33): the first-order rotation by the body rates `ω'` (rad/s) over `dt_secs`.
 #[rustfmt::skip]
-pub fn t_gyro(rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
+pub fn t_gyro(rate_rad_per_s: &Vector3<Real>, dt_secs: Real) -> Mat4 {
     let (x, y, z) = (rate_rad_per_s.x * dt_secs, rate_rad_per_s.y * dt_secs, rate_rad_per_s.z * dt_secs);
     Mat4::new(
         1.0, -z,  y,   0.0,
@@ -20,7 +21,7 @@ pub fn t_gyro(rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
 /// The element-wise MSE of `T_gyro`, the last factor of Eq. (34):
 /// `[[0,1,1,0],[1,0,1,0],[1,1,0,0],[0,0,0,0]]·ω_RMS²·Δt²`.
 #[rustfmt::skip]
-pub fn m_gyro(rms_rad_per_s: f64, dt_secs: f64) -> ElementMse {
+pub fn m_gyro(rms_rad_per_s: Real, dt_secs: Real) -> ElementMse {
     let q = rms_rad_per_s * rms_rad_per_s * dt_secs * dt_secs;
     ElementMse(Mat4::new(
         0.0, q,   q,   0.0,
@@ -34,7 +35,7 @@ pub fn m_gyro(rms_rad_per_s: f64, dt_secs: f64) -> ElementMse {
 /// ([`AngleEntries`]), from the structure of `M_gyro`: `q = (σΔt)²` off the diagonal of its
 /// rotation block, zero elsewhere. Equal to `AngleEntries::of_step_term(t2, &m_gyro(..))` at a
 /// fraction of its cost.
-pub fn increment_angle_entries(t2: &Squared, rms_rad_per_s: f64, dt_secs: f64) -> AngleEntries {
+pub fn increment_angle_entries(t2: &Squared, rms_rad_per_s: Real, dt_secs: Real) -> AngleEntries {
     let q = rms_rad_per_s * rms_rad_per_s * dt_secs * dt_secs;
     AngleEntries([
         q * (t2[(0, 1)] + t2[(0, 2)]),
@@ -54,16 +55,16 @@ pub fn increment_angle_entries(t2: &Squared, rms_rad_per_s: f64, dt_secs: f64) -
 pub fn propagate(
     t: &Mat4,
     mse: &ElementMse,
-    rate_rad_per_s: &Vector3<f64>,
-    dt_secs: f64,
-    rms_rad_per_s: f64,
+    rate_rad_per_s: &Vector3<Real>,
+    dt_secs: Real,
+    rms_rad_per_s: Real,
 ) -> (Mat4, ElementMse) {
     let tg = t_gyro(rate_rad_per_s, dt_secs);
     (apply(t, rate_rad_per_s, dt_secs), mse_of_product(t, mse, &tg, &m_gyro(rms_rad_per_s, dt_secs)))
 }
 
 /// `T·T_gyro` of Eq. (32) using the structure of (33): `R ← R + R·[ω'Δt]×`, position unchanged.
-pub fn apply(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
+pub fn apply(t: &Mat4, rate_rad_per_s: &Vector3<Real>, dt_secs: Real) -> Mat4 {
     let w = rate_rad_per_s * dt_secs;
     let (c0, c1, c2) = (t.column(0).into_owned(), t.column(1).into_owned(), t.column(2).into_owned());
     let mut out = *t;
@@ -77,7 +78,7 @@ pub fn apply(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
 /// (Rodrigues' formula), position unchanged. The first-order step of Eq. (33) turns by
 /// `atan(|ω'|Δt)` once re-orthonormalised: 1.107 rad instead of 2 after a 1 s gap at 2 rad/s.
 /// Beyond the paper; its method as printed keeps [`apply`].
-pub fn apply_exact(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat4 {
+pub fn apply_exact(t: &Mat4, rate_rad_per_s: &Vector3<Real>, dt_secs: Real) -> Mat4 {
     let w = rate_rad_per_s * dt_secs;
     let th2 = w.norm_squared();
     // sin θ/θ and (1 − cos θ)/θ²: below 0.1 rad (every step of an IMU at 200 Hz below 20 rad/s)
@@ -114,7 +115,7 @@ pub fn apply_exact(t: &Mat4, rate_rad_per_s: &Vector3<f64>, dt_secs: f64) -> Mat
 /// The nearest rotation in the sense of the symmetric correction `R ← R·(3I − RᵀR)/2`, one
 /// Newton step towards the polar factor; for the drift of one or a few gyro steps (`|RᵀR − I| ≲
 /// 1e-3`) one step restores orthonormality to rounding.
-pub fn orthonormalize(r: &Matrix3<f64>) -> Matrix3<f64> {
+pub fn orthonormalize(r: &Matrix3<Real>) -> Matrix3<Real> {
     r * (Matrix3::identity() * 3.0 - r.transpose() * r) * 0.5
 }
 

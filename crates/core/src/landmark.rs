@@ -9,13 +9,14 @@
 //! camera sees the ceiling mirrored; the detector must flip its image v axis to obey this
 //! convention. The ceiling is assumed horizontal: fixes observe x, y and heading, not z.
 
+use crate::Real;
 use crate::fusion::wrap_angle;
 use crate::math::{sin_cos, tan};
 use crate::pose::Mat4;
 
 /// The side of the image footprint on the ceiling, Eq. (25): `L_cam = 2·h_cam·tan(θ/2)` (m),
 /// the largest landmark spacing that keeps a mark always in view.
-pub fn footprint_m(camera_to_ceiling_m: f64, field_of_view_rad: f64) -> f64 {
+pub fn footprint_m(camera_to_ceiling_m: Real, field_of_view_rad: Real) -> Real {
     2.0 * camera_to_ceiling_m * tan(field_of_view_rad / 2.0)
 }
 
@@ -25,11 +26,11 @@ pub struct Mark {
     /// The id the detector reports (a code's payload or a table index).
     pub id: u32,
     /// North position (m).
-    pub x_m: f64,
+    pub x_m: Real,
     /// East position (m).
-    pub y_m: f64,
+    pub y_m: Real,
     /// Orientation of the mark's x axis from north (rad), clockwise seen from above.
-    pub yaw_rad: f64,
+    pub yaw_rad: Real,
 }
 
 /// Camera calibration and mounting.
@@ -37,15 +38,15 @@ pub struct Mark {
 pub struct CameraParams {
     /// `C_cam` (m/px) at the ceiling distance, Eq. (29) (a calibration value; a pinhole camera
     /// gives `h_cam / f_px`).
-    pub m_per_px: f64,
+    pub m_per_px: Real,
     /// Side `a_mark` of the square mark (m), Eq. (31).
-    pub mark_size_m: f64,
+    pub mark_size_m: Real,
     /// Camera position in the body frame, forward (m) (`robot_from_camera`).
-    pub x_m: f64,
+    pub x_m: Real,
     /// Camera position in the body frame, right (m).
-    pub y_m: f64,
+    pub y_m: Real,
     /// Camera mounting yaw relative to the body (rad).
-    pub yaw_rad: f64,
+    pub yaw_rad: Real,
 }
 
 /// One detection of a mark in the image, Eq. (28).
@@ -54,28 +55,28 @@ pub struct Detection {
     /// The mark's id.
     pub id: u32,
     /// Centre along the camera's x axis (px) from the principal point.
-    pub u_px: f64,
+    pub u_px: Real,
     /// Centre along the camera's y axis (px) from the principal point.
-    pub v_px: f64,
+    pub v_px: Real,
     /// Orientation of the mark in the image (rad).
-    pub psi_rad: f64,
+    pub psi_rad: Real,
 }
 
 /// A planar pose fix of the robot (x, y, heading) with its MSEs.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LandmarkFix {
     /// North position (m).
-    pub x_m: f64,
+    pub x_m: Real,
     /// East position (m).
-    pub y_m: f64,
+    pub y_m: Real,
     /// Heading (rad).
-    pub yaw_rad: f64,
+    pub yaw_rad: Real,
     /// MSE of x (m²).
-    pub mse_x_m2: f64,
+    pub mse_x_m2: Real,
     /// MSE of y (m²).
-    pub mse_y_m2: f64,
+    pub mse_y_m2: Real,
     /// MSE of the heading (rad²).
-    pub mse_yaw_rad2: f64,
+    pub mse_yaw_rad2: Real,
 }
 
 /// Why a detection could not become a fix.
@@ -108,7 +109,7 @@ impl core::error::Error for LandmarkError {}
 
 /// A planar rigid transform as the spatial matrices of Eqs. (27)–(28).
 #[rustfmt::skip]
-pub fn planar(x_m: f64, y_m: f64, yaw_rad: f64) -> Mat4 {
+pub fn planar(x_m: Real, y_m: Real, yaw_rad: Real) -> Mat4 {
     let (s, c) = sin_cos(yaw_rad);
     Mat4::new(
         c,   -s,  0.0, x_m,
@@ -158,7 +159,13 @@ pub fn fix_from_detection(
 
 /// The detection that a camera would make of `mark` from the robot pose (x, y, yaw): the inverse
 /// of Eq. (26), for simulation and tests.
-pub fn detection_from_pose(x_m: f64, y_m: f64, yaw_rad: f64, mark: &Mark, cam: &CameraParams) -> Detection {
+pub fn detection_from_pose(
+    x_m: Real,
+    y_m: Real,
+    yaw_rad: Real,
+    mark: &Mark,
+    cam: &CameraParams,
+) -> Detection {
     let world_from_camera = planar(x_m, y_m, yaw_rad) * planar(cam.x_m, cam.y_m, cam.yaw_rad);
     let camera_from_mark = inverse_planar(&world_from_camera) * planar(mark.x_m, mark.y_m, mark.yaw_rad);
     Detection {

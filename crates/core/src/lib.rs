@@ -21,7 +21,12 @@
 //! - Units are SI and radians everywhere; names carry the unit (`_m`, `_rad`, `_rad_per_s`,
 //!   `_m_per_s2`, `_ut`, `_px`); MSEs carry the squared unit (`mse_yaw_rad2`).
 //! - Time stamps are integer nanoseconds (`t_nanos: i64`), so streams at 15 Hz and 200 Hz merge
-//!   exactly; durations handed to the equations are `f64` seconds (`dt_secs`).
+//!   exactly; durations handed to the equations are `Real` seconds (`dt_secs`).
+//!
+//! ## Precision
+//! Every real is a [`Real`]: `f64`, or `f32` with the crate's `f32` feature for FPUs that have
+//! single precision only (the sibling package `locfuse-core-f32` is this crate built with it;
+//! the repository's `docs/precision.md` measures what it changes).
 //!
 //! ## What the crate does not do
 //! No allocation, no I/O, no clock, no random numbers. All transcendental functions come from the
@@ -31,6 +36,38 @@
 
 #[cfg(any(test, feature = "__leak_std_for_guard_test"))]
 extern crate std;
+
+/// The core's real number: `f64`, or `f32` with the `f32` feature (for single-precision FPUs;
+/// the sibling package `locfuse-core-f32` is this crate built with it).
+#[cfg(not(feature = "f32"))]
+pub type Real = f64;
+/// The core's real number: `f64`, or `f32` with the `f32` feature (for single-precision FPUs;
+/// the sibling package `locfuse-core-f32` is this crate built with it).
+#[cfg(feature = "f32")]
+pub type Real = f32;
+
+// The sibling package `locfuse-core-f32` builds these sources; without its `f32` feature it
+// would be the double-precision core under a single-precision name.
+const _: () = assert!(
+    cfg!(feature = "f32") || !str_eq(env!("CARGO_CRATE_NAME"), "locfuse_core_f32"),
+    "locfuse-core-f32 needs its `f32` feature"
+);
+
+/// `a == b` in a constant.
+const fn str_eq(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
+}
 
 pub mod accel;
 pub mod attitude;

@@ -1,12 +1,13 @@
 //! Tilt-compensated magnetic heading, Eqs. (45)–(50).
 
+use crate::Real;
 use nalgebra::Vector3;
 
 use crate::fusion::{Estimate, wrap_angle};
 use crate::math::{atan2, sin_cos, sqrt};
 
 /// Below this squared horizontal field (µT²) the heading is not observable (infinite MSE).
-const MIN_H2: f64 = 1e-12;
+const MIN_H2: Real = 1e-12;
 
 /// The heading (rad) from a magnetometer reading `b_body_ut` (body FRD, µT), tilt-compensated
 /// with the roll and pitch estimates (and their MSEs), Eqs. (45)–(50).
@@ -15,11 +16,11 @@ const MIN_H2: f64 = 1e-12;
 /// heading (positive when magnetic north lies east of the map's north), the result wrapped by
 /// Eq. (59).
 pub fn heading(
-    b_body_ut: &Vector3<f64>,
+    b_body_ut: &Vector3<Real>,
     roll: Estimate,
     pitch: Estimate,
-    b_rms_ut: f64,
-    declination_rad: f64,
+    b_rms_ut: Real,
+    declination_rad: Real,
 ) -> Estimate {
     heading_sc(
         b_body_ut,
@@ -34,13 +35,13 @@ pub fn heading(
 
 /// [`heading`] with the roll and pitch given as `(sin, cos)` pairs and their MSEs (rad²).
 pub fn heading_sc(
-    b_body_ut: &Vector3<f64>,
-    (sa, ca): (f64, f64),
-    (sb, cb): (f64, f64),
-    mse_roll_rad2: f64,
-    mse_pitch_rad2: f64,
-    b_rms_ut: f64,
-    declination_rad: f64,
+    b_body_ut: &Vector3<Real>,
+    (sa, ca): (Real, Real),
+    (sb, cb): (Real, Real),
+    mse_roll_rad2: Real,
+    mse_pitch_rad2: Real,
+    b_rms_ut: Real,
+    declination_rad: Real,
 ) -> Estimate {
     let (bx, by) = horizontal(b_body_ut, (sa, ca), (sb, cb));
     let gamma = atan2(-by, bx); // Eq. (45)
@@ -50,13 +51,13 @@ pub fn heading_sc(
 
 /// The field's horizontal components `(B_x, B_y)` for roll and pitch given as `(sin, cos)`
 /// pairs, Eqs. (46)–(47).
-fn horizontal(b: &Vector3<f64>, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> (f64, f64) {
+fn horizontal(b: &Vector3<Real>, (sa, ca): (Real, Real), (sb, cb): (Real, Real)) -> (Real, Real) {
     (b.x * cb + b.y * sa * sb + b.z * ca * sb, b.y * ca - b.z * sa)
 }
 
 /// The field's dip (rad, positive down) for roll and pitch given as `(sin, cos)` pairs: the
 /// angle of the tilt-compensated field below the horizontal.
-pub fn dip_sc(b: &Vector3<f64>, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> f64 {
+pub fn dip_sc(b: &Vector3<Real>, (sa, ca): (Real, Real), (sb, cb): (Real, Real)) -> Real {
     let (bx, by) = horizontal(b, (sa, ca), (sb, cb));
     let down = -b.x * sb + (b.y * sa + b.z * ca) * cb;
     atan2(down, sqrt(bx * bx + by * by))
@@ -64,13 +65,13 @@ pub fn dip_sc(b: &Vector3<f64>, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> f
 
 /// The MSE of [`heading_sc`]'s heading alone, Eqs. (46)–(50) (rad²).
 pub fn heading_mse_sc(
-    b_body_ut: &Vector3<f64>,
-    (sa, ca): (f64, f64),
-    (sb, cb): (f64, f64),
-    mse_roll_rad2: f64,
-    mse_pitch_rad2: f64,
-    b_rms_ut: f64,
-) -> f64 {
+    b_body_ut: &Vector3<Real>,
+    (sa, ca): (Real, Real),
+    (sb, cb): (Real, Real),
+    mse_roll_rad2: Real,
+    mse_pitch_rad2: Real,
+    b_rms_ut: Real,
+) -> Real {
     let (x, y, z) = (b_body_ut.x, b_body_ut.y, b_body_ut.z);
     let (bx, by) = horizontal(b_body_ut, (sa, ca), (sb, cb));
     let n2 = b_rms_ut * b_rms_ut;
@@ -81,7 +82,7 @@ pub fn heading_mse_sc(
     let mse_by = n2 + mse_roll_rad2 * d_by_roll * d_by_roll; // Eq. (49)
     let h2 = bx * bx + by * by;
     if h2 < MIN_H2 || !mse_bx.is_finite() || !mse_by.is_finite() {
-        f64::INFINITY
+        Real::INFINITY
     } else {
         (by * by * mse_bx + bx * bx * mse_by) / (h2 * h2) // Eq. (50)
     }
@@ -89,7 +90,7 @@ pub fn heading_mse_sc(
 
 /// The Earth field in world NED (µT) for a total intensity and an inclination (dip, positive
 /// downwards, as in the northern hemisphere), referred to magnetic north.
-pub fn earth_field_ned_ut(total_ut: f64, inclination_rad: f64) -> Vector3<f64> {
+pub fn earth_field_ned_ut(total_ut: Real, inclination_rad: Real) -> Vector3<Real> {
     let (s, c) = sin_cos(inclination_rad);
     Vector3::new(total_ut * c, 0.0, total_ut * s)
 }

@@ -2,72 +2,98 @@
 //!
 //! Using `libm` on every platform (instead of the platform's own `libm` through `std`) gives
 //! bit-identical results across operating systems, which the simulator's determinism relies on.
+//! Each function works in the core's [`Real`]: `libm`'s double-precision function by default,
+//! its single-precision one (`sinf`, `atan2f`, ...) with the `f32` feature.
 
-pub use core::f64::consts::PI;
+pub use crate::Real;
+pub use consts::PI;
+/// The constants of [`Real`] (`core::f64::consts` or `core::f32::consts`).
+#[cfg(feature = "f32")]
+pub use core::f32::consts;
+/// The constants of [`Real`] (`core::f64::consts` or `core::f32::consts`).
+#[cfg(not(feature = "f32"))]
+pub use core::f64::consts;
+
+/// `libm`'s functions in the precision of [`Real`].
+type Lm = libm::Libm<Real>;
 
 /// `2π`.
-pub const TAU: f64 = 2.0 * PI;
+pub const TAU: Real = 2.0 * PI;
 
 /// Sine of an angle in radians.
 #[inline]
-pub fn sin(x: f64) -> f64 {
-    libm::sin(x)
+pub fn sin(x: Real) -> Real {
+    Lm::sin(x)
 }
 /// Cosine of an angle in radians.
 #[inline]
-pub fn cos(x: f64) -> f64 {
-    libm::cos(x)
+pub fn cos(x: Real) -> Real {
+    Lm::cos(x)
 }
 /// Sine and cosine together.
 #[inline]
-pub fn sin_cos(x: f64) -> (f64, f64) {
-    libm::sincos(x)
+pub fn sin_cos(x: Real) -> (Real, Real) {
+    Lm::sincos(x)
 }
 /// Tangent of an angle in radians.
 #[inline]
-pub fn tan(x: f64) -> f64 {
-    libm::tan(x)
+pub fn tan(x: Real) -> Real {
+    Lm::tan(x)
 }
 /// Four-quadrant arctangent of `y/x` in `[−π, π]`; `atan2(0, 0) = 0`.
 #[inline]
-pub fn atan2(y: f64, x: f64) -> f64 {
-    libm::atan2(y, x)
+pub fn atan2(y: Real, x: Real) -> Real {
+    Lm::atan2(y, x)
 }
 /// Arcsine in `[−π/2, π/2]`; the argument is clamped to `[−1, 1]` first, so rounding just
 /// outside the domain gives ±π/2 instead of NaN.
 #[inline]
-pub fn asin_clamped(x: f64) -> f64 {
-    libm::asin(x.clamp(-1.0, 1.0))
+pub fn asin_clamped(x: Real) -> Real {
+    Lm::asin(x.clamp(-1.0, 1.0))
 }
 /// Square root; `sqrt` of a negative number is NaN, so callers pass squares or sums of squares.
 #[inline]
-pub fn sqrt(x: f64) -> f64 {
-    libm::sqrt(x)
+pub fn sqrt(x: Real) -> Real {
+    Lm::sqrt(x)
 }
 /// Round half away from zero.
 #[inline]
-pub fn round(x: f64) -> f64 {
-    libm::round(x)
+pub fn round(x: Real) -> Real {
+    Lm::round(x)
 }
 /// Absolute value.
 #[inline]
-pub fn abs(x: f64) -> f64 {
-    libm::fabs(x)
+pub fn abs(x: Real) -> Real {
+    Lm::fabs(x)
+}
+/// `√(x² + y²)` without overflow or underflow in between.
+#[inline]
+pub fn hypot(x: Real, y: Real) -> Real {
+    Lm::hypot(x, y)
+}
+/// `n` as a [`Real`], exact for every `u32` in `f64` (rounded to 24 bits in `f32`).
+#[inline]
+#[cfg_attr(
+    not(feature = "f32"),
+    expect(clippy::cast_lossless, reason = "`From<u32>` exists for f64 only, and this serves both")
+)]
+pub fn real_of_u32(n: u32) -> Real {
+    n as Real
 }
 /// `x²`.
 #[inline]
-pub fn sq(x: f64) -> f64 {
+pub fn sq(x: Real) -> Real {
     x * x
 }
 
 /// Beyond this `|u|` (the tangent of the difference from the reference in [`atan2_near`], or the
 /// difference itself in [`sin_cos_near`]) the short series give way to `libm`.
-const NEAR_BOUND: f64 = 1.0 / 16.0;
+const NEAR_BOUND: Real = 1.0 / 16.0;
 
 /// `atan(u)` for `|u| ≤ 1/16` by its Taylor series to `u¹³`: the first omitted term,
 /// `u¹⁵/15`, is below `1e-18·|u|`, far under half an ulp.
 #[inline]
-fn atan_small(u: f64) -> f64 {
+fn atan_small(u: Real) -> Real {
     let v = u * u;
     u * (1.0
         + v * (-1.0 / 3.0
@@ -77,7 +103,7 @@ fn atan_small(u: f64) -> f64 {
 /// `(sin d, cos d)` for `|d| ≤ 1/16` by their Taylor series to `d⁹` and `d⁸`: the first omitted
 /// terms, `d¹¹/11!` and `d¹⁰/10!`, are below `2e-21` and `3e-19`.
 #[inline]
-fn sin_cos_small(d: f64) -> (f64, f64) {
+fn sin_cos_small(d: Real) -> (Real, Real) {
     let v = d * d;
     // Multiplications by the reciprocals (constants), not divisions: a chain of divisions would
     // cost more time than the libm call it replaces.
@@ -96,7 +122,7 @@ fn sin_cos_small(d: f64) -> (f64, f64) {
 /// from `r`) it is `libm`'s. Agrees with [`atan2`] to a few ulp of `π` when `sc` is the sine and
 /// cosine of `r` to an ulp.
 #[inline]
-pub fn atan2_near(y: f64, x: f64, r: f64, sc: (f64, f64)) -> f64 {
+pub fn atan2_near(y: Real, x: Real, r: Real, sc: (Real, Real)) -> Real {
     let (s, c) = sc;
     let num = y * c - x * s; // ρ·sin(θ − r)
     let den = x * c + y * s; // ρ·cos(θ − r)
@@ -118,7 +144,7 @@ pub fn atan2_near(y: f64, x: f64, r: f64, sc: (f64, f64)) -> f64 {
 /// of `x − r` where `|x − r| ≤ 1/16`; `libm`'s otherwise. Each use adds about an ulp of error to
 /// what `sc` had, so a caller that chains it refreshes from [`sin_cos`] now and then.
 #[inline]
-pub fn sin_cos_near(x: f64, r: f64, sc: (f64, f64)) -> (f64, f64) {
+pub fn sin_cos_near(x: Real, r: Real, sc: (Real, Real)) -> (Real, Real) {
     let d = x - r;
     if abs(d) <= NEAR_BOUND {
         let (s, c) = sc;

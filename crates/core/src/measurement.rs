@@ -1,6 +1,7 @@
 //! What the sensors report: [`Measurement`]s, each of one [`SensorKind`], and sets of sensors
 //! ([`SensorSet`]). Units: SI and radians, body FRD, world NED.
 
+use crate::Real;
 use nalgebra::Vector3;
 
 use crate::camera::ImageDetection;
@@ -98,21 +99,21 @@ pub enum Measurement {
     /// Cumulative wheel distances since any fixed origin (m) (positive forward).
     Odometry {
         /// Left wheel (m).
-        left_m: f64,
+        left_m: Real,
         /// Right wheel (m).
-        right_m: f64,
+        right_m: Real,
     },
     /// An IMU sample: gyro and/or accelerometer sampled at the same instant.
     Imu {
         /// Body angular rate (rad/s).
-        gyro_rad_per_s: Option<Vector3<f64>>,
+        gyro_rad_per_s: Option<Vector3<Real>>,
         /// Specific force (m/s²) (level at rest ≈ `[0, 0, −9.81]`).
-        accel_m_per_s2: Option<Vector3<f64>>,
+        accel_m_per_s2: Option<Vector3<Real>>,
     },
     /// Magnetic field in body axes (µT).
     Mag {
         /// The field (µT).
-        field_ut: Vector3<f64>,
+        field_ut: Vector3<Real>,
     },
     /// A landmark pose fix in world coordinates.
     Landmark(LandmarkFix),
@@ -140,7 +141,7 @@ impl Measurement {
     }
 
     pub(crate) fn is_finite(&self) -> bool {
-        let v = |x: &Vector3<f64>| x.x.is_finite() && x.y.is_finite() && x.z.is_finite();
+        let v = |x: &Vector3<Real>| x.x.is_finite() && x.y.is_finite() && x.z.is_finite();
         match self {
             Self::Odometry { left_m, right_m } => left_m.is_finite() && right_m.is_finite(),
             Self::Imu { gyro_rad_per_s, accel_m_per_s2 } => {

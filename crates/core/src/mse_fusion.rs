@@ -23,6 +23,7 @@
 //! In both variants `MSE(T)` is rebuilt after step 6 by Eq. (8) applied to Eq. (1) with the fused
 //! angle and position MSEs ([`crate::pose::mse_from_euler`]).
 
+use crate::Real;
 use nalgebra::Vector3;
 
 use crate::accel::{TiltNear, tilt_ignoring_own_accel, tilt_weighted_by_norm, tilt_with_own_accel};
@@ -160,11 +161,11 @@ pub struct MseFusion {
     gates: [Gate; 3],
     /// Position MSE from unobserved motion ([`StepInput::position_noise_m2`]) since the last
     /// landmark fix (m²).
-    unobserved_m2: f64,
+    unobserved_m2: Real,
     /// The gyro's body-z errors and their covariances with the heading ([`GyroZ`]).
     gyro_z: GyroZ,
     /// Distance travelled since the last landmark fix (m).
-    dist_since_fix_m: f64,
+    dist_since_fix_m: Real,
     /// The attitude stage of steps without odometry ([`MseFusionParams::attitude_stage`]), and
     /// whether a step with odometry left it behind the fused attitude.
     stage: Attitude,
@@ -183,16 +184,16 @@ pub struct MseFusion {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct GyroZ {
     /// `[b, s]`.
-    x: nalgebra::Vector2<f64>,
+    x: nalgebra::Vector2<Real>,
     /// Covariance of ψ with `[b, s]`.
-    cov_yaw: nalgebra::Vector2<f64>,
+    cov_yaw: nalgebra::Vector2<Real>,
     /// Covariance of `[b, s]`.
-    cov: nalgebra::Matrix2<f64>,
+    cov: nalgebra::Matrix2<Real>,
 }
 
 impl GyroZ {
     /// The body rate with the errors removed.
-    fn correct(&self, w: Vector3<f64>) -> Vector3<f64> {
+    fn correct(&self, w: Vector3<Real>) -> Vector3<Real> {
         Vector3::new(w.x, w.y, (w.z - self.x[0]) / (1.0 + self.x[1]))
     }
 
@@ -201,12 +202,12 @@ impl GyroZ {
     /// and the bias walk: returns what the yaw MSE gains beyond the method's own increment MSE.
     fn predict(
         &mut self,
-        share: f64,
-        w: &Vector3<f64>,
-        dt: f64,
-        cos_roll_over_cos_pitch: f64,
-        walk2: f64,
-    ) -> f64 {
+        share: Real,
+        w: &Vector3<Real>,
+        dt: Real,
+        cos_roll_over_cos_pitch: Real,
+        walk2: Real,
+    ) -> Real {
         // ψ̇ = (sin φ·ω_y + cos φ·ω_z)/cos θ; ∂ω_z/∂b = −1/(1 + s), ∂ω_z/∂s = −ω_z/(1 + s).
         let k = share * cos_roll_over_cos_pitch * dt / (1.0 + self.x[1]);
         let j = nalgebra::Vector2::new(-k, -k * w.z);
@@ -219,7 +220,7 @@ impl GyroZ {
 
     /// An absolute heading of MSE `r` with the innovation `e` against the prior heading of MSE
     /// `p_yy`, fused into the heading by the method: the errors' share of the correction.
-    fn update(&mut self, p_yy: f64, r: f64, e: f64) {
+    fn update(&mut self, p_yy: Real, r: Real, e: Real) {
         let s = p_yy + r;
         if !(s.is_finite() && s > 0.0) {
             return;
@@ -286,7 +287,7 @@ impl MseFusion {
 
     /// The gyro's estimated body-z bias (rad/s) and relative scale error (-), learned beside the
     /// heading when `GyroParams::bias_rms_rad_per_s` or `scale_rms` is above 0.
-    pub fn gyro_z_errors(&self) -> (f64, f64) {
+    pub fn gyro_z_errors(&self) -> (Real, Real) {
         (self.gyro_z.x[0], self.gyro_z.x[1])
     }
 
@@ -294,7 +295,7 @@ impl MseFusion {
     /// the fused angles. An infinite (unknown) MSE would turn the propagation products into NaN
     /// (∞·0), so it enters `MSE(T)` as a large finite number (1e6 rad² or m²); the pose keeps ∞.
     fn rebuild(&mut self, pose: PoseMse, sc: &SinCos) {
-        let cap = |v: f64| if v.is_finite() { v } else { 1e6 };
+        let cap = |v: Real| if v.is_finite() { v } else { 1e6 };
         let ma = pose.mse_attitude_rad2;
         self.pose = pose;
         self.sc = *sc;
@@ -360,7 +361,7 @@ fn stage_step(
 /// propagated `roll`, `pitch` (taken as own acceleration and added to the sample's MSE).
 fn accel_tilt(
     p: &MseFusionParams,
-    a: &Vector3<f64>,
+    a: &Vector3<Real>,
     own: Option<&crate::odometry::OwnAcceleration>,
     roll: Estimate,
     pitch: Estimate,
@@ -518,7 +519,7 @@ impl MseFusion {
                 // sin² ψ and cos² ψ of the previous heading from its rotation: R₁₀ ∝ sin ψ,
                 // R₀₀ ∝ cos ψ (both times cos θ).
                 let (c, s) = (self.t[(0, 0)], self.t[(1, 0)]);
-                let n2 = (c * c + s * s).max(1e-300);
+                let n2 = (c * c + s * s).max(Real::MIN_POSITIVE);
                 mse_pos.x += cross * s * s / n2;
                 mse_pos.y += cross * c * c / n2;
                 self.dist_since_fix_m += step;
@@ -629,7 +630,7 @@ impl MseFusion {
         let refresh = period != self.sc_period;
         let prev_sc = self.sc;
         let near_sc =
-            |x: f64, r: f64, sc: (f64, f64)| if refresh { sin_cos(x) } else { sin_cos_near(x, r, sc) };
+            |x: Real, r: Real, sc: (Real, Real)| if refresh { sin_cos(x) } else { sin_cos_near(x, r, sc) };
         let (sc_roll, sc_pitch) = (
             near_sc(roll.value, prev.attitude.roll_rad, prev_sc.roll),
             near_sc(pitch.value, prev.attitude.pitch_rad, prev_sc.pitch),

@@ -5,6 +5,7 @@
 //! which is a positive heading increment (Eq. (13)) and a positive lateral displacement Δy'
 //! (Eq. (16)).
 
+use crate::Real;
 use nalgebra::Vector3;
 
 use crate::math::{TAU, abs, sin_cos};
@@ -12,7 +13,7 @@ use crate::pose::{AngleEntries, ElementMse, Mat4, Squared, mse_of_product};
 
 /// Distance travelled by a wheel for a count of encoder steps, Eqs. (12) and (69):
 /// `Δs = R_wheel·Δφ` with `Δφ = 2π·ticks/N_odo`.
-pub fn wheel_distance_m(ticks: f64, ticks_per_turn: f64, wheel_radius_m: f64) -> f64 {
+pub fn wheel_distance_m(ticks: Real, ticks_per_turn: Real, wheel_radius_m: Real) -> Real {
     TAU * wheel_radius_m * ticks / ticks_per_turn
 }
 
@@ -110,19 +111,19 @@ impl TickCounter {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct OdometryIncrement {
     /// Forward displacement Δx' (m), Eq. (15).
-    pub dx_m: f64,
+    pub dx_m: Real,
     /// Lateral displacement Δy' (m) (to the right), Eq. (16).
-    pub dy_m: f64,
+    pub dy_m: Real,
     /// Heading increment Δγ (rad) (nose right positive), Eq. (13).
-    pub dyaw_rad: f64,
+    pub dyaw_rad: Real,
     /// MSE(Δx') (m²), the bound of Eq. (19).
-    pub mse_dx_m2: f64,
+    pub mse_dx_m2: Real,
     /// MSE(Δy') (m²), the bound of Eq. (20).
-    pub mse_dy_m2: f64,
+    pub mse_dy_m2: Real,
     /// MSE(Δγ) (rad²), Eq. (21).
-    pub mse_dyaw_rad2: f64,
+    pub mse_dyaw_rad2: Real,
     /// `(sin Δγ, cos Δγ)`, computed once for Eqs. (15), (16) and (18).
-    pub sin_cos_dyaw: (f64, f64),
+    pub sin_cos_dyaw: (Real, Real),
 }
 
 /// Geometry and error model of the odometer. With the `serde` feature it (de)serialises as
@@ -134,15 +135,15 @@ pub struct OdometryIncrement {
 pub struct OdometryParams {
     /// Odometric axle width b (m) (distance between the wheel contact points). Default 0.053
     /// (e-puck).
-    pub axle_width_m: f64,
+    pub axle_width_m: Real,
     /// Relative error δ of each wheel distance (-), `MSE(Δs) = δ²·Δs²`, Eqs. (19)–(21).
     /// Default 0.027 (the paper's 2.7 %). Key `relative_error`.
     #[cfg_attr(feature = "serde", serde(rename = "relative_error"))]
-    pub rel_error: f64,
+    pub rel_error: Real,
     /// Threshold ε (m) on `|ΔsL − ΔsR|` below which the straight-line branch of Eqs. (15)–(16)
     /// is used. Default 1e-9 (the arc branch is evaluated without cancellation, so ε only has
     /// to keep `1/Δγ` finite).
-    pub epsilon_m: f64,
+    pub epsilon_m: Real,
 }
 
 impl Default for OdometryParams {
@@ -159,7 +160,7 @@ impl Default for OdometryParams {
 /// The MSEs of Δx' and Δy' are the paper's bounds (19)–(20) in both branches; the tests compare
 /// them with Monte Carlo estimates (they are exact to first order in the straight branch and
 /// over-estimate on tight turns, see `docs/equations.md`).
-pub fn increment(ds_left_m: f64, ds_right_m: f64, p: &OdometryParams) -> OdometryIncrement {
+pub fn increment(ds_left_m: Real, ds_right_m: Real, p: &OdometryParams) -> OdometryIncrement {
     let b = p.axle_width_m;
     let (l, r) = (ds_left_m, ds_right_m);
     let dyaw = (l - r) / b; // Eq. (13)
@@ -170,7 +171,7 @@ pub fn increment(ds_left_m: f64, ds_right_m: f64, p: &OdometryParams) -> Odometr
         let r_turn = (b / 2.0) * (l + r) / (l - r); // Eq. (14)
         (r_turn * s, r_turn * one_minus_c) // Eqs. (15), (16)
     } else {
-        (f64::midpoint(l, r), (l * l - r * r) / (4.0 * b)) // Eqs. (15), (16), ε branch
+        (Real::midpoint(l, r), (l * l - r * r) / (4.0 * b)) // Eqs. (15), (16), ε branch
     };
     let d2 = p.rel_error * p.rel_error;
     OdometryIncrement {
@@ -227,7 +228,7 @@ pub fn increment_angle_entries(t2: &Squared, inc: &OdometryIncrement) -> AngleEn
 
 /// The position's MSE after the step, column 4 of Eq. (24): `MSE(T)·T_odo∘2 + T∘2·M_odo`
 /// read at `[x, y, z]`, from the structure of `T_odo` (its displacement has no z) and `M_odo`.
-pub fn position_mse(t2: &Squared, mse: &ElementMse, inc: &OdometryIncrement) -> Vector3<f64> {
+pub fn position_mse(t2: &Squared, mse: &ElementMse, inc: &OdometryIncrement) -> Vector3<Real> {
     let (dx2, dy2) = (inc.dx_m * inc.dx_m, inc.dy_m * inc.dy_m);
     Vector3::from_fn(|i, _| {
         mse[(i, 0)] * dx2
@@ -265,18 +266,18 @@ const RING: usize = MAX_SPEED_WINDOW + 1;
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct OwnAcceleration {
     /// Forward speed v̄_fwd over the window (m/s), Eq. (61).
-    pub speed_m_per_s: f64,
+    pub speed_m_per_s: Real,
     /// Forward acceleration a_fwd (m/s²), Eq. (62) (see [`OwnMotion`] for the lag used).
-    pub forward_m_per_s2: f64,
+    pub forward_m_per_s2: Real,
     /// Radial (centripetal, +y when turning right) acceleration a_rad (m/s²), Eq. (63).
-    pub radial_m_per_s2: f64,
+    pub radial_m_per_s2: Real,
     /// Yaw rate ω̄ over the window (rad/s).
-    pub yaw_rate_rad_per_s: f64,
+    pub yaw_rate_rad_per_s: Real,
 }
 
 impl OwnAcceleration {
     /// `[a_fwd, a_rad, 0]` of Eq. (39), body FRD (m/s²).
-    pub fn body_m_per_s2(&self) -> Vector3<f64> {
+    pub fn body_m_per_s2(&self) -> Vector3<Real> {
         Vector3::new(self.forward_m_per_s2, self.radial_m_per_s2, 0.0)
     }
 }
@@ -293,12 +294,12 @@ impl OwnAcceleration {
 #[derive(Clone, Copy, Debug)]
 pub struct OwnMotion {
     window: usize,
-    axle_width_m: f64,
-    t: [f64; RING],
-    s_left: [f64; RING],
-    s_right: [f64; RING],
-    v: [f64; RING],
-    v_t: [f64; RING],
+    axle_width_m: Real,
+    t: [Real; RING],
+    s_left: [Real; RING],
+    s_right: [Real; RING],
+    v: [Real; RING],
+    v_t: [Real; RING],
     count: usize,
     v_count: usize,
     head: usize,
@@ -308,7 +309,7 @@ pub struct OwnMotion {
 
 impl OwnMotion {
     /// An estimator with window `N` (clamped to `1..=MAX_SPEED_WINDOW`).
-    pub fn new(window: usize, axle_width_m: f64) -> Self {
+    pub fn new(window: usize, axle_width_m: Real) -> Self {
         Self {
             window: window.clamp(1, MAX_SPEED_WINDOW),
             axle_width_m,
@@ -331,7 +332,7 @@ impl OwnMotion {
     }
 
     /// Add a sample of the cumulative wheel distances (m) at `t_secs`.
-    pub fn push(&mut self, t_secs: f64, left_m: f64, right_m: f64) {
+    pub fn push(&mut self, t_secs: Real, left_m: Real, right_m: Real) {
         let n = self.window;
         self.head = (self.head + 1) % RING;
         self.t[self.head] = t_secs;

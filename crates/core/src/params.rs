@@ -13,6 +13,7 @@
 //! `GyroParams::scale_rms` is `scale_error_rms`, …); [`RobotParams::validate`] names a value by
 //! that key path.
 
+use crate::Real;
 pub use crate::odometry::OdometryParams;
 
 /// The gyro's error model, Eq. (34) and beyond.
@@ -22,25 +23,25 @@ pub use crate::odometry::OdometryParams;
 pub struct GyroParams {
     /// RMS error per axis, bias included (rad/s), Eq. (34). Default 0.7 °/s of noise and
     /// 0.1 °/s of calibrated bias error in quadrature ≈ 0.01234 rad/s (Table 1).
-    pub rms_rad_per_s: f64,
+    pub rms_rad_per_s: Real,
     /// RMS of the residual bias per axis at the start (rad/s): with it, the EKF carries the bias
     /// as three states and the method (consistent reading) the body-z bias, learned from the
     /// absolute headings (beyond the paper). Default 0 (known: the paper's model); a MEMS gyro's
     /// turn-on bias is about 0.0087 (0.5 °/s).
-    pub bias_rms_rad_per_s: f64,
+    pub bias_rms_rad_per_s: Real,
     /// Random-walk density of that bias (rad/s per √s): its variance grows by the square times
     /// the time. Default 0; a MEMS gyro drifts by about 1e-5.
-    pub bias_walk_rad_per_s_per_sqrt_s: f64,
+    pub bias_walk_rad_per_s_per_sqrt_s: Real,
     /// RMS of the relative scale error of the body-z axis (-), estimated like the bias. Default 0
     /// (known); a MEMS gyro's datasheet gives about 0.01. Key `scale_error_rms`.
     #[cfg_attr(feature = "serde", serde(rename = "scale_error_rms"))]
-    pub scale_rms: f64,
+    pub scale_rms: Real,
 }
 
 impl Default for GyroParams {
     fn default() -> Self {
         Self {
-            rms_rad_per_s: libm::hypot(0.7f64.to_radians(), 0.1f64.to_radians()),
+            rms_rad_per_s: crate::math::hypot(Real::to_radians(0.7), Real::to_radians(0.1)),
             bias_rms_rad_per_s: 0.0,
             bias_walk_rad_per_s_per_sqrt_s: 0.0,
             scale_rms: 0.0,
@@ -54,17 +55,17 @@ impl Default for GyroParams {
 #[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct AccelParams {
     /// RMS noise a_RMS (m/s²). Default 0.11 (Table 2).
-    pub rms_m_per_s2: f64,
+    pub rms_m_per_s2: Real,
     /// The own acceleration assumed along x and y when no odometry can remove it (a_fwd and
     /// a_rad of Eqs. (40)–(41)) (m/s²). Default [`DEFAULT_OWN_ACCEL_BOUND_M_PER_S2`].
-    pub own_accel_bound_m_per_s2: f64,
+    pub own_accel_bound_m_per_s2: Real,
     /// Gravity (m/s²), for weighing a sample by how far its norm is from it. Default 9.81.
-    pub gravity_m_per_s2: f64,
+    pub gravity_m_per_s2: Real,
 }
 
 /// The default of [`AccelParams::own_accel_bound_m_per_s2`] (m/s²): a slow indoor robot's
 /// accelerations.
-pub const DEFAULT_OWN_ACCEL_BOUND_M_PER_S2: f64 = 0.5;
+pub const DEFAULT_OWN_ACCEL_BOUND_M_PER_S2: Real = 0.5;
 
 impl Default for AccelParams {
     fn default() -> Self {
@@ -82,21 +83,21 @@ impl Default for AccelParams {
 #[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct MagParams {
     /// RMS noise per axis B_RMS (µT). Default 2 (Table 3).
-    pub rms_ut: f64,
+    pub rms_ut: Real,
     /// Magnetic declination added to the magnetic heading (rad). Default 0.
-    pub declination_rad: f64,
+    pub declination_rad: Real,
     /// The Earth field's magnitude (µT), if known: the reference of the stream's and the
     /// attitude stage's disturbance tests. `None`: the stream learns it from the first
     /// [`crate::estimator::MAG_LEARN_SAMPLES`] samples. Default `None`.
-    pub field_ut: Option<f64>,
+    pub field_ut: Option<Real>,
     /// The field's inclination, positive down (rad), if known: the dip test's reference, and the
     /// EKF's field direction, Eq. (74) (which takes [`DEFAULT_INCLINATION_RAD`] without it).
     /// Default `None`.
-    pub inclination_rad: Option<f64>,
+    pub inclination_rad: Option<Real>,
 }
 
 /// The EKF's field inclination when none is configured (rad): 65°, mid-latitudes.
-pub const DEFAULT_INCLINATION_RAD: f64 = 65.0 * (core::f64::consts::PI / 180.0);
+pub const DEFAULT_INCLINATION_RAD: Real = 65.0 * (crate::math::consts::PI / 180.0);
 
 impl Default for MagParams {
     fn default() -> Self {
@@ -149,7 +150,7 @@ impl RobotParams {
             positive(f, "magnetometer.field_ut")?;
         }
         if let Some(i) = m.inclination_rad
-            && !(i.is_finite() && i.abs() <= core::f64::consts::FRAC_PI_2)
+            && !(i.is_finite() && i.abs() <= crate::math::consts::FRAC_PI_2)
         {
             return Err(ParamError::OutOfRange("magnetometer.inclination_rad", "[-pi/2, pi/2]"));
         }
@@ -193,10 +194,10 @@ impl core::fmt::Display for ParamError {
 
 impl core::error::Error for ParamError {}
 
-pub(crate) fn positive(v: f64, name: &'static str) -> Result<(), ParamError> {
+pub(crate) fn positive(v: Real, name: &'static str) -> Result<(), ParamError> {
     if v.is_finite() && v > 0.0 { Ok(()) } else { Err(ParamError::NotPositive(name)) }
 }
-pub(crate) fn non_negative(v: f64, name: &'static str) -> Result<(), ParamError> {
+pub(crate) fn non_negative(v: Real, name: &'static str) -> Result<(), ParamError> {
     if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(ParamError::Negative(name)) }
 }
 

@@ -13,13 +13,14 @@
 //!   (as if |β| ≤ 89.99°), so the MSEs of roll, pitch and heading stay finite but become very large,
 //!   which tells a fusion step that these angles carry no information.
 
+use crate::Real;
 use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 
 use crate::math::{asin_clamped, atan2, atan2_near, sin_cos, sqrt};
 
-/// A 4×4 matrix of `f64`: a spatial matrix `T` (its element-wise MSE is an [`ElementMse`], its
+/// A 4×4 matrix of `Real`: a spatial matrix `T` (its element-wise MSE is an [`ElementMse`], its
 /// element-wise square a [`Squared`]).
-pub type Mat4 = Matrix4<f64>;
+pub type Mat4 = Matrix4<Real>;
 
 /// The element-wise MSE of a spatial matrix: entry (i, j) is the MSE of `T`'s entry (i, j),
 /// dimensionless in the rotation, m² in the position column (Eq. (8)). Not a transform: a type
@@ -47,15 +48,15 @@ impl Squared {
 }
 
 impl core::ops::Index<(usize, usize)> for ElementMse {
-    type Output = f64;
-    fn index(&self, ij: (usize, usize)) -> &f64 {
+    type Output = Real;
+    fn index(&self, ij: (usize, usize)) -> &Real {
         &self.0[ij]
     }
 }
 
 impl core::ops::Index<(usize, usize)> for Squared {
-    type Output = f64;
-    fn index(&self, ij: (usize, usize)) -> &f64 {
+    type Output = Real;
+    fn index(&self, ij: (usize, usize)) -> &Real {
         &self.0[ij]
     }
 }
@@ -67,36 +68,36 @@ impl core::fmt::Display for ElementMse {
 }
 
 /// Floor of `cos²β` in the denominators of Eqs. (9)–(11): `cos²(89.99°) ≈ 3.0e-8`.
-pub const COS2_PITCH_FLOOR: f64 = 3.0e-8;
+pub const COS2_PITCH_FLOOR: Real = 3.0e-8;
 
 /// Z-Y-X Euler angles of `world_from_body` (rad): roll α about body x, pitch β about y,
 /// heading (yaw) γ about z; positive yaw turns the nose right (NED/FRD).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Euler {
     /// Roll α (rad), positive right side down.
-    pub roll_rad: f64,
+    pub roll_rad: Real,
     /// Pitch β (rad), positive nose up.
-    pub pitch_rad: f64,
+    pub pitch_rad: Real,
     /// Heading γ (rad), positive nose right, 0 = north (x of the world).
-    pub yaw_rad: f64,
+    pub yaw_rad: Real,
 }
 
 impl Euler {
     /// Angles from roll, pitch and yaw in radians.
-    pub const fn new(roll_rad: f64, pitch_rad: f64, yaw_rad: f64) -> Self {
+    pub const fn new(roll_rad: Real, pitch_rad: Real, yaw_rad: Real) -> Self {
         Self { roll_rad, pitch_rad, yaw_rad }
     }
 }
 
 /// The rotation `R = Rz(γ)·Ry(β)·Rx(α)` of Eq. (1) (`world_from_body`).
-pub fn rotation_from_euler(e: Euler) -> Matrix3<f64> {
+pub fn rotation_from_euler(e: Euler) -> Matrix3<Real> {
     rotation_sc(&SinCos::of(e))
 }
 
 /// The unit quaternion of `R = Rz(γ)·Ry(β)·Rx(α)` (`world_from_body`), `q = q_z(γ)·q_y(β)·q_x(α)`
 /// from the half angles, with `w ≥ 0`: the rotation ↔ quaternion conversion of the project (TUM
 /// files, the orientation error of `eval`), in one place.
-pub fn quaternion_from_euler(e: Euler) -> UnitQuaternion<f64> {
+pub fn quaternion_from_euler(e: Euler) -> UnitQuaternion<Real> {
     let (sr, cr) = sin_cos(0.5 * e.roll_rad);
     let (sp, cp) = sin_cos(0.5 * e.pitch_rad);
     let (sy, cy) = sin_cos(0.5 * e.yaw_rad);
@@ -112,7 +113,7 @@ pub fn quaternion_from_euler(e: Euler) -> UnitQuaternion<f64> {
 
 /// The Z-Y-X Euler angles of a unit quaternion (`world_from_body`), by Eqs. (5)–(7) on its
 /// rotation matrix (so the same clamping near |β| = 90°).
-pub fn euler_from_quaternion(q: &UnitQuaternion<f64>) -> Euler {
+pub fn euler_from_quaternion(q: &UnitQuaternion<Real>) -> Euler {
     let r = q.to_rotation_matrix().into_inner();
     euler_of(&spatial_from_rotation(&r, Vector3::zeros()))
 }
@@ -121,11 +122,11 @@ pub fn euler_from_quaternion(q: &UnitQuaternion<f64>) -> Euler {
 #[derive(Clone, Copy, Debug)]
 pub struct SinCos {
     /// `(sin α, cos α)`.
-    pub roll: (f64, f64),
+    pub roll: (Real, Real),
     /// `(sin β, cos β)`.
-    pub pitch: (f64, f64),
+    pub pitch: (Real, Real),
     /// `(sin γ, cos γ)`.
-    pub yaw: (f64, f64),
+    pub yaw: (Real, Real),
 }
 
 impl SinCos {
@@ -137,7 +138,7 @@ impl SinCos {
 
 /// [`rotation_from_euler`] from precomputed sines and cosines.
 #[rustfmt::skip]
-pub fn rotation_sc(sc: &SinCos) -> Matrix3<f64> {
+pub fn rotation_sc(sc: &SinCos) -> Matrix3<Real> {
     let ((sa, ca), (sb, cb), (sg, cg)) = (sc.roll, sc.pitch, sc.yaw);
     Matrix3::new(
         cb * cg, sa * sb * cg - ca * sg, ca * sb * cg + sa * sg,
@@ -147,12 +148,12 @@ pub fn rotation_sc(sc: &SinCos) -> Matrix3<f64> {
 }
 
 /// The spatial matrix of Eq. (1) from Euler angles and the position `p` (m) (world NED).
-pub fn spatial_from_euler(e: Euler, position_m: Vector3<f64>) -> Mat4 {
+pub fn spatial_from_euler(e: Euler, position_m: Vector3<Real>) -> Mat4 {
     spatial_from_rotation(&rotation_from_euler(e), position_m)
 }
 
 /// `[R p; 0 1]`.
-pub fn spatial_from_rotation(r: &Matrix3<f64>, position_m: Vector3<f64>) -> Mat4 {
+pub fn spatial_from_rotation(r: &Matrix3<Real>, position_m: Vector3<Real>) -> Mat4 {
     let mut t = Mat4::identity();
     t.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
     t.fixed_view_mut::<3, 1>(0, 3).copy_from(&position_m);
@@ -160,7 +161,7 @@ pub fn spatial_from_rotation(r: &Matrix3<f64>, position_m: Vector3<f64>) -> Mat4
 }
 
 /// Position `[T14, T24, T34]` (m), Eqs. (2)–(4).
-pub fn position_of(t: &Mat4) -> Vector3<f64> {
+pub fn position_of(t: &Mat4) -> Vector3<Real> {
     Vector3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)])
 }
 
@@ -210,7 +211,7 @@ pub fn mse_of_product(a: &Mat4, mse_a: &ElementMse, b: &Mat4, mse_b: &ElementMse
 /// written as `(u·m_b + w·m_a)/d` with `d = a² + b²`, `u = a²/d`, `w = b²/d`, and `d` floored at
 /// [`COS2_PITCH_FLOOR`]; identical to the equation above the floor, large and finite below it.
 #[inline]
-fn atan2_mse(a: f64, b: f64, mse_a: f64, mse_b: f64) -> f64 {
+fn atan2_mse(a: Real, b: Real, mse_a: Real, mse_b: Real) -> Real {
     let d = a * a + b * b;
     let (u, w) = if d > 0.0 { (a * a / d, b * b / d) } else { (0.5, 0.5) };
     (u * mse_b + w * mse_a) / if d > COS2_PITCH_FLOOR { d } else { COS2_PITCH_FLOOR }
@@ -224,7 +225,7 @@ pub fn euler_mse_of(t: &Mat4, mse: &ElementMse) -> Euler {
 
 /// The five entries of an MSE matrix that Eqs. (9)–(11) read: `[M11, M21, M31, M32, M33]`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct AngleEntries(pub [f64; 5]);
+pub struct AngleEntries(pub [Real; 5]);
 
 impl AngleEntries {
     const IDX: [(usize, usize); 5] = [(0, 0), (1, 0), (2, 0), (2, 1), (2, 2)];
@@ -276,13 +277,13 @@ pub fn euler_mse_from_entries(t: &Mat4, m: &AngleEntries) -> Euler {
 
 /// Partial derivatives of the nine entries of `R(α, β, γ)` (Eq. (1)) with respect to α, β and
 /// γ, row-major: `out[i][j] = [∂R_ij/∂α, ∂R_ij/∂β, ∂R_ij/∂γ]`.
-pub fn rotation_partials(e: Euler) -> [[[f64; 3]; 3]; 3] {
+pub fn rotation_partials(e: Euler) -> [[[Real; 3]; 3]; 3] {
     rotation_partials_sc(&SinCos::of(e))
 }
 
 /// [`rotation_partials`] from precomputed sines and cosines.
 #[rustfmt::skip]
-pub fn rotation_partials_sc(sc: &SinCos) -> [[[f64; 3]; 3]; 3] {
+pub fn rotation_partials_sc(sc: &SinCos) -> [[[Real; 3]; 3]; 3] {
     let ((sa, ca), (sb, cb), (sg, cg)) = (sc.roll, sc.pitch, sc.yaw);
     [
         [
@@ -306,12 +307,12 @@ pub fn rotation_partials_sc(sc: &SinCos) -> [[[f64; 3]; 3]; 3] {
 /// The element-wise MSE of the spatial matrix of Eq. (1), rebuilt from the MSEs of the Euler
 /// angles (rad²) and of the position (m²) by Eq. (8) (angles and position independent).
 /// This is how the fusion method rebuilds `MSE(T)` after its step 6.
-pub fn mse_from_euler(e: Euler, mse_angles_rad2: Euler, mse_position_m2: Vector3<f64>) -> ElementMse {
+pub fn mse_from_euler(e: Euler, mse_angles_rad2: Euler, mse_position_m2: Vector3<Real>) -> ElementMse {
     mse_from_euler_sc(&SinCos::of(e), mse_angles_rad2, mse_position_m2)
 }
 
 /// [`mse_from_euler`] from precomputed sines and cosines.
-pub fn mse_from_euler_sc(sc: &SinCos, mse_angles_rad2: Euler, mse_position_m2: Vector3<f64>) -> ElementMse {
+pub fn mse_from_euler_sc(sc: &SinCos, mse_angles_rad2: Euler, mse_position_m2: Vector3<Real>) -> ElementMse {
     let d = rotation_partials_sc(sc);
     let m = [mse_angles_rad2.roll_rad, mse_angles_rad2.pitch_rad, mse_angles_rad2.yaw_rad];
     let mut out = Mat4::zeros();
@@ -331,14 +332,14 @@ pub fn mse_from_euler_sc(sc: &SinCos, mse_angles_rad2: Euler, mse_position_m2: V
 /// [`mse_from_euler_sc`] to rounding.
 #[rustfmt::skip]
 pub fn mse_from_euler_sc_xy(
-    r: &Matrix3<f64>,
+    r: &Matrix3<Real>,
     sc: &SinCos,
     mse_angles_rad2: Euler,
-    mse_position_m2: Vector3<f64>,
+    mse_position_m2: Vector3<Real>,
 ) -> ElementMse {
     let ((sa, _), (sb, cb), (sg, cg)) = (sc.roll, sc.pitch, sc.yaw);
     let (ma, mb, mg) = (mse_angles_rad2.roll_rad, mse_angles_rad2.pitch_rad, mse_angles_rad2.yaw_rad);
-    let sq = |x: f64| x * x;
+    let sq = |x: Real| x * x;
     let (sbcg, sbsg, sacb) = (sb * cg, sb * sg, sa * cb);
     let mp = mse_position_m2;
     ElementMse(Mat4::new(
@@ -354,11 +355,11 @@ pub fn mse_from_euler_sc_xy(
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PoseMse {
     /// Position of the body origin in the world (NED) (m).
-    pub position_m: Vector3<f64>,
+    pub position_m: Vector3<Real>,
     /// Attitude, Z-Y-X Euler angles (rad).
     pub attitude: Euler,
     /// MSE of the position components (m²).
-    pub mse_position_m2: Vector3<f64>,
+    pub mse_position_m2: Vector3<Real>,
     /// MSE of the Euler angles (rad²).
     pub mse_attitude_rad2: Euler,
 }

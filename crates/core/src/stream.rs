@@ -38,6 +38,7 @@
 //!   if the next sample agrees with the jumped one rather than with the last accepted one (the
 //!   counter was reset), that sample becomes the new reference, as after a failure.
 
+use crate::Real;
 use nalgebra::Vector3;
 
 use crate::camera::{ImageDetection, PinholeCamera, Tilt};
@@ -95,9 +96,9 @@ pub enum Rejection {
         /// The rejected stamp (ns).
         t_nanos: i64,
         /// The larger of the two wheel speeds since the last accepted sample (m/s).
-        speed_m_per_s: f64,
+        speed_m_per_s: Real,
         /// The limit (m/s).
-        limit_m_per_s: f64,
+        limit_m_per_s: Real,
     },
     /// A stamp far ahead of the estimator's time: a clock jump.
     TimeJump {
@@ -131,11 +132,11 @@ pub enum Rejection {
         /// The sample's stamp (ns).
         t_nanos: i64,
         /// Its magnitude (µT).
-        norm_ut: f64,
+        norm_ut: Real,
         /// The field's magnitude (µT).
-        expected_ut: f64,
+        expected_ut: Real,
         /// Its dip with the current roll and pitch (rad), if checked.
-        dip_rad: f64,
+        dip_rad: Real,
     },
     /// A gyro sample at the end of the gyro's range: its rate is unknown.
     GyroSaturated {
@@ -233,7 +234,7 @@ impl core::fmt::Display for Rejection {
                 f,
                 "{sensor} sample at {} s is {:.3e} s ahead of the estimator's time {} s (a clock jump?)",
                 Secs(*t_nanos),
-                (*t_nanos - *state_nanos) as f64 * 1e-9,
+                (*t_nanos - *state_nanos) as Real * 1e-9,
                 Secs(*state_nanos)
             ),
             Self::FixOutOfBounds { t_nanos } => {
@@ -327,40 +328,40 @@ pub struct StreamParams {
     /// choose N·Δt_odo ≈ 0.1–0.2 s).
     pub speed_window: usize,
     /// Odometry silent for longer than this is failed (s). Default 0.25.
-    pub odometry_timeout_secs: f64,
+    pub odometry_timeout_secs: Real,
     /// An IMU silent for longer than this is failed, and odometry drives the steps (s).
     /// Default 0.25.
-    pub imu_timeout_secs: f64,
+    pub imu_timeout_secs: Real,
     /// A known gyro bias subtracted from every gyro sample (rad/s). Default 0.
-    pub gyro_bias_rad_per_s: Vector3<f64>,
+    pub gyro_bias_rad_per_s: Vector3<Real>,
     /// If > 0: the robot is at rest for this long from its first gyro sample (s), and the mean
     /// gyro reading over that time is its bias (on top of [`Self::gyro_bias_rad_per_s`]). The
     /// running mean so far is subtracted meanwhile, so the estimate is causal. Default 0 (off).
-    pub gyro_rest_calibration_secs: f64,
+    pub gyro_rest_calibration_secs: Real,
     /// How long IMU steps wait for a late odometry sample (s): up to this, odometry that
     /// arrives after the IMU samples of its time is still used; later, it is rejected as late.
     /// Default 0.25; at most [`IMU_QUEUE_LEN`] IMU samples wait.
-    pub odometry_latency_secs: f64,
+    pub odometry_latency_secs: Real,
     /// A wheel faster than this is an encoder glitch (m/s). Default 20.
-    pub max_wheel_speed_m_per_s: f64,
+    pub max_wheel_speed_m_per_s: Real,
     /// A landmark fix farther than this from the origin along x or y is implausible (m).
     /// Default 10⁷ (10 000 km).
-    pub max_abs_position_m: f64,
+    pub max_abs_position_m: Real,
     /// A sample stamped more than this ahead of the estimator's time is a clock jump (s).
     /// Default 3600.
-    pub max_time_jump_secs: f64,
+    pub max_time_jump_secs: Real,
     /// Correlation time τ of the wheels' relative error (slip) (s): over a long run the error
     /// of the travelled distance grows as if each odometry sample of length Δt_odo had an
     /// independent error `δ·√(max(Δt_odo, 2τ)/Δt_odo)`. Default 0 (independent samples).
-    pub odometry_error_correlation_secs: f64,
+    pub odometry_error_correlation_secs: Real,
     /// A magnetometer sample whose magnitude differs from the field's by more than this share
     /// of it, or whose dip (with the current roll and pitch) differs from the inclination by
     /// more than this many radians, is taken as a disturbed field and not used. Default 0.2
     /// (with a field of 49 µT and 2 µT of noise per axis, five standard deviations of either).
-    pub mag_disturbance_tolerance: f64,
+    pub mag_disturbance_tolerance: Real,
     /// The gyro's full scale (rad/s): a sample with an axis at 99.5 % of it or beyond is
     /// saturated, and the step goes on without the gyro (heading from odometry). Default ∞.
-    pub gyro_range_rad_per_s: f64,
+    pub gyro_range_rad_per_s: Real,
     /// The camera that turns [`Measurement::Sighting`]s into fixes. Default `None`: sightings
     /// are rejected.
     pub camera: Option<PinholeCamera>,
@@ -386,7 +387,7 @@ impl Default for StreamParams {
             max_time_jump_secs: 3600.0,
             odometry_error_correlation_secs: 0.0,
             mag_disturbance_tolerance: 0.2,
-            gyro_range_rad_per_s: f64::INFINITY,
+            gyro_range_rad_per_s: Real::INFINITY,
             camera: None,
             assume_level_camera: false,
             outputs: Outputs::PerStamp,
@@ -440,26 +441,26 @@ impl<T: Copy> Pending<T> {
 #[derive(Clone, Copy, Debug, Default)]
 struct ImuSample {
     t_nanos: i64,
-    gyro: Option<Vector3<f64>>,
-    accel: Option<Vector3<f64>>,
+    gyro: Option<Vector3<Real>>,
+    accel: Option<Vector3<Real>>,
 }
 
 #[derive(Clone, Copy, Debug)]
 struct OdoSample {
     t_nanos: i64,
-    left_m: f64,
-    right_m: f64,
+    left_m: Real,
+    right_m: Real,
 }
 
-const NANOS: f64 = 1e9;
+const NANOS: Real = 1e9;
 
-fn secs(d_nanos: i64) -> f64 {
-    d_nanos as f64 / NANOS
+fn secs(d_nanos: i64) -> Real {
+    d_nanos as Real / NANOS
 }
 
 #[expect(clippy::cast_possible_truncation, reason = "ages of samples, far inside i64 ns")]
-fn secs_to_nanos(s: f64) -> i64 {
-    libm::round(s * NANOS) as i64
+fn secs_to_nanos(s: Real) -> i64 {
+    crate::math::round(s * NANOS) as i64
 }
 
 /// Turns stamped measurements into estimator steps (see the module docs). No allocation.
@@ -472,22 +473,22 @@ pub struct Stream<E> {
     last: [Option<i64>; 5],
     odo_prev: Option<OdoSample>,
     odo_last: Option<OdoSample>,
-    odo_used: (f64, f64),
+    odo_used: (Real, Real),
     queue: [ImuSample; IMU_QUEUE_LEN],
     q_head: usize,
     q_len: usize,
     imu_last: Option<i64>,
-    gyro_prev: Option<(i64, Vector3<f64>)>,
+    gyro_prev: Option<(i64, Vector3<Real>)>,
     /// Rest calibration: first gyro stamp, sum and count of the samples in the window.
-    gyro_rest: Option<(i64, Vector3<f64>, u32)>,
-    pending_mag: Pending<Vector3<f64>>,
+    gyro_rest: Option<(i64, Vector3<Real>, u32)>,
+    pending_mag: Pending<Vector3<Real>>,
     pending_landmark: Pending<LandmarkFix>,
     /// An odometry sample rejected as a jump, kept to tell a glitch from a counter reset.
     odo_jumped: Option<OdoSample>,
     /// The stamp of a step refused because its result was not finite, since the last push.
     refused: Option<i64>,
     /// The field magnitude being learned: sum and count of the first samples' norms.
-    mag_learn: (f64, u32),
+    mag_learn: (Real, u32),
     /// Samples gated by the estimator since the last push (stamps of mag, landmark, accel).
     gated: (Option<i64>, Option<i64>, Option<i64>),
     /// Per sensor (in [`SensorKind::ALL`]'s order): samples used, gated, rejected.
@@ -506,7 +507,7 @@ pub struct SensorCounts {
     /// Rejected by the stream (a [`Rejection`] other than the above).
     pub rejected: u64,
     /// The sum of the NIS of the samples the estimator tested ([`crate::estimator::Nis`]).
-    pub nis_sum: f64,
+    pub nis_sum: Real,
     /// How many samples the estimator tested.
     pub nis_count: u64,
     /// The degrees of freedom of their NIS (0 when none was tested).
@@ -516,9 +517,9 @@ pub struct SensorCounts {
 impl SensorCounts {
     /// The mean NIS of the tested samples, if there were any: about [`Self::nis_dof`] when the
     /// estimator's MSEs are honest.
-    pub fn mean_nis(&self) -> Option<f64> {
+    pub fn mean_nis(&self) -> Option<Real> {
         #[expect(clippy::cast_precision_loss, reason = "a count of samples, far below 2^52")]
-        (self.nis_count > 0).then(|| self.nis_sum / self.nis_count as f64)
+        (self.nis_count > 0).then(|| self.nis_sum / self.nis_count as Real)
     }
 }
 
@@ -715,7 +716,7 @@ impl<E: Estimator> Stream<E> {
     /// A rejection if magnetometer sample `b` is not of the Earth field: its magnitude far from
     /// the configured (or learned) one, or its dip, with the estimator's roll and pitch, far
     /// from the inclination.
-    fn disturbed(&mut self, t_nanos: i64, b: &Vector3<f64>) -> Option<Rejection> {
+    fn disturbed(&mut self, t_nanos: i64, b: &Vector3<Real>) -> Option<Rejection> {
         let n = b.norm();
         let tol = self.params.mag_disturbance_tolerance;
         let field = self.estimator.robot().mag;
@@ -725,7 +726,7 @@ impl<E: Estimator> Stream<E> {
             self.mag_learn = (self.mag_learn.0 + n, self.mag_learn.1 + 1);
             return None;
         } else {
-            self.mag_learn.0 / f64::from(self.mag_learn.1)
+            self.mag_learn.0 / crate::math::real_of_u32(self.mag_learn.1)
         };
         let a = self.estimator.pose().attitude;
         let dip = crate::mag::dip_sc(b, sin_cos(a.roll_rad), sin_cos(a.pitch_rad));
@@ -865,7 +866,7 @@ impl<E: Estimator> Stream<E> {
 
     /// The gyro bias to subtract at `t_nanos`, after learning from sample `w` (see
     /// [`StreamParams::gyro_rest_calibration_secs`]).
-    fn gyro_bias(&mut self, t_nanos: i64, w: &Vector3<f64>) -> Vector3<f64> {
+    fn gyro_bias(&mut self, t_nanos: i64, w: &Vector3<Real>) -> Vector3<Real> {
         let fixed = self.params.gyro_bias_rad_per_s;
         if self.params.gyro_rest_calibration_secs <= 0.0 {
             return fixed;
@@ -875,12 +876,13 @@ impl<E: Estimator> Stream<E> {
             *sum += w - fixed;
             *n += 1;
         }
-        fixed + *sum / f64::from((*n).max(1))
+        fixed + *sum / crate::math::real_of_u32((*n).max(1))
     }
 
     /// The learned gyro bias so far (rad/s), configured plus rest calibration.
-    pub fn gyro_bias_estimate(&self) -> Vector3<f64> {
-        let learned = self.gyro_rest.map_or(Vector3::zeros(), |(_, s, n)| s / f64::from(n.max(1)));
+    pub fn gyro_bias_estimate(&self) -> Vector3<Real> {
+        let learned =
+            self.gyro_rest.map_or(Vector3::zeros(), |(_, s, n)| s / crate::math::real_of_u32(n.max(1)));
         self.params.gyro_bias_rad_per_s + learned
     }
 
@@ -936,7 +938,7 @@ impl<E: Estimator> Stream<E> {
         }
         let (l, r) = match self.odo_prev {
             Some(p) if t_nanos < last.t_nanos && t_nanos > p.t_nanos => {
-                let f = (t_nanos - p.t_nanos) as f64 / (last.t_nanos - p.t_nanos) as f64;
+                let f = (t_nanos - p.t_nanos) as Real / (last.t_nanos - p.t_nanos) as Real;
                 (p.left_m + f * (last.left_m - p.left_m), p.right_m + f * (last.right_m - p.right_m))
             }
             Some(p) if t_nanos <= p.t_nanos => (p.left_m, p.right_m),
@@ -968,8 +970,8 @@ impl<E: Estimator> Stream<E> {
         &mut self,
         t_nanos: i64,
         wheels: Option<WheelStep>,
-        gyro: Option<Vector3<f64>>,
-        accel: Option<Vector3<f64>>,
+        gyro: Option<Vector3<Real>>,
+        accel: Option<Vector3<Real>>,
         on_step: &mut impl FnMut(&StepOutput),
     ) {
         let dt = self.t_state.map_or(0.0, |t| secs(t_nanos - t).max(0.0));

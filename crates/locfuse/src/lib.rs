@@ -19,3 +19,4 @@ pub mod ros;
 pub mod run;
 pub mod setup;
 pub mod simulate;
+pub mod single;

@@ -328,6 +328,10 @@ enum Command {
         /// Worker threads (default: all cores). The output does not depend on it.
         #[arg(long)]
         threads: Option<usize>,
+        /// The core's real number: f64 (locfuse-core) or f32 (locfuse-core-f32, what an FPU
+        /// without doubles computes; the samples are rounded to f32 where they enter the core).
+        #[arg(long, value_enum, default_value = "f64")]
+        precision: PrecisionArg,
     },
     /// Time both methods over a simulated record held in memory (the simulation is not timed).
     Bench {
@@ -344,7 +348,10 @@ enum Command {
         /// Seed of the record.
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Print one JSON object: steps, mse_ns_per_step, ekf_ns_per_step, ratio.
+        /// The core's real number (as for `reproduce`).
+        #[arg(long, value_enum, default_value = "f64")]
+        precision: PrecisionArg,
+        /// Print one JSON object: steps, mse_ns_per_step, ekf_ns_per_step, ratio, precision.
         #[arg(long)]
         json: bool,
         /// Instead: time `ros-import` on a synthetic bag of N messages (IMU 100 Hz, odometry
@@ -376,6 +383,23 @@ enum FormatArg {
     Csv,
     /// TUM: t x y z qx qy qz qw.
     Tum,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum PrecisionArg {
+    /// Double precision (locfuse-core).
+    F64,
+    /// Single precision (locfuse-core-f32).
+    F32,
+}
+
+impl From<PrecisionArg> for locfuse::run::Precision {
+    fn from(p: PrecisionArg) -> Self {
+        match p {
+            PrecisionArg::F64 => Self::F64,
+            PrecisionArg::F32 => Self::F32,
+        }
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -485,14 +509,14 @@ fn run() -> Result<ExitCode> {
         Command::Simulate { scenario, duration, seed, out, force, landmarks, camera, set, print_params } => {
             simulate(scenario, duration, seed, out, force, (landmarks, camera), set, print_params)
         }
-        Command::Reproduce { trajectories, duration, seed, record, json, plots, set, threads } => {
-            reproduce(trajectories, duration, seed, record, json, plots, set, threads)
+        Command::Reproduce { trajectories, duration, seed, record, json, plots, set, threads, precision } => {
+            reproduce(trajectories, duration, seed, record, json, plots, set, threads, precision.into())
         }
-        Command::Bench { duration, method, repeat, seed, json, ros_import, detect } => {
+        Command::Bench { duration, method, repeat, seed, precision, json, ros_import, detect } => {
             match (ros_import, detect) {
                 (Some(n), _) => bench_ros_import(n, repeat, json),
                 (None, Some(n)) => bench_detect(n, seed, json),
-                (None, None) => bench(duration, method, repeat, seed, json),
+                (None, None) => bench(duration, method, repeat, seed, precision.into(), json),
             }
         }
         Command::Fuse {
@@ -686,6 +710,7 @@ fn reproduce(
     plots: Option<PathBuf>,
     set: Vec<String>,
     threads: Option<usize>,
+    precision: locfuse::run::Precision,
 ) -> Result<()> {
     if let Some(n) = threads {
         rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("--threads")?;
@@ -697,8 +722,14 @@ fn reproduce(
         bail!("--duration must be > 0 and --record ≥ 0 seconds");
     }
     let overrides = parse_sets(&set)?;
-    let opts =
-        locfuse::reproduce::Options { trajectories, duration_s: duration, seed, record_s: record, overrides };
+    let opts = locfuse::reproduce::Options {
+        trajectories,
+        duration_s: duration,
+        seed,
+        record_s: record,
+        overrides,
+        precision,
+    };
     let bar = progress_bar(0, "trajectories");
     let report = locfuse::reproduce::reproduce(&opts, &|done, total| {
         bar.set_length(total);
@@ -812,7 +843,14 @@ fn bench_ros_import(n: u64, repeat: usize, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn bench(duration: f64, method: BenchMethod, repeat: usize, seed: u64, json: bool) -> Result<()> {
+fn bench(
+    duration: f64,
+    method: BenchMethod,
+    repeat: usize,
+    seed: u64,
+    precision: locfuse::run::Precision,
+    json: bool,
+) -> Result<()> {
     if !(duration.is_finite() && duration > 0.0) {
         bail!("--duration must be a positive number of seconds");
     }
@@ -820,20 +858,21 @@ fn bench(duration: f64, method: BenchMethod, repeat: usize, seed: u64, json: boo
     eprintln!("simulating a {duration} s record (not timed)…");
     let rec = locfuse::reproduce::record(&cfg, seed, duration);
     let steps = rec.steps as f64;
-    let ns = |m| locfuse::reproduce::time_method(&rec, m, repeat) * 1e9 / steps;
+    let ns = |m| locfuse::reproduce::time_method(precision, &rec, m, repeat) * 1e9 / steps;
     let mse = (method != BenchMethod::Ekf)
         .then(|| ns(locfuse::setup::Method::Mse(locfuse_core::mse_fusion::Variant::Consistent)));
     let ekf = (method != BenchMethod::Mse).then(|| ns(locfuse::setup::Method::Ekf));
     let ratio = mse.zip(ekf).map(|(m, e)| e / m);
     let mut out = std::io::stdout().lock();
     if json {
-        let v = serde_json::json!({"steps": rec.steps, "mse_ns_per_step": mse, "ekf_ns_per_step": ekf, "ratio": ratio, "repeat": repeat, "record_s": duration});
+        let v = serde_json::json!({"steps": rec.steps, "mse_ns_per_step": mse, "ekf_ns_per_step": ekf, "ratio": ratio, "repeat": repeat, "record_s": duration, "precision": precision.name()});
         writeln!(out, "{v}")?;
     } else {
         writeln!(
             out,
-            "record: {duration} s, {} steps (IMU samples), every sensor on; median of {repeat} passes",
-            rec.steps
+            "record: {duration} s, {} steps (IMU samples), every sensor on; median of {repeat} passes; core {}",
+            rec.steps,
+            precision.name()
         )?;
         if let Some(m) = mse {
             writeln!(out, "mse: {m:8.1} ns per step")?;

@@ -9,9 +9,10 @@ use locfuse_sim::{Scenario, SimConfig, Simulator};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::run::{Consistency, ErrorSums, measurement, run_sim};
+use crate::run::{Consistency, ErrorSums, Precision, measurement, run_sim_in};
 use crate::setup::{Method, estimator, stream_params};
 use crate::simulate::robot_config;
+use crate::single::Stream32;
 
 /// The methods of the tables: the EKF, the paper's method as printed, and our consistent reading.
 pub const METHODS: [Method; 3] = [Method::Ekf, Method::Mse(Variant::Paper), Method::Mse(Variant::Consistent)];
@@ -55,6 +56,8 @@ pub struct Options {
     pub record_s: f64,
     /// Simulation parameters set on top of the defaults (`SimConfig::set`).
     pub overrides: Vec<(String, f64)>,
+    /// The core's precision (docs/precision.md).
+    pub precision: Precision,
 }
 
 /// One row of a table.
@@ -125,6 +128,8 @@ pub struct ParamOut {
 /// The whole reproduction.
 #[derive(Clone, Debug, Serialize)]
 pub struct Report {
+    /// The core's real number: `f64` (`locfuse-core`) or `f32` (`locfuse-core-f32`).
+    pub precision: &'static str,
     /// Every simulation value used (of the 0° and 30° configurations; they differ only in the
     /// slope), and the run's own settings.
     pub parameters: Vec<ParamOut>,
@@ -203,7 +208,8 @@ pub fn reproduce(opts: &Options, progress: &(dyn Fn(u64, u64) + Sync)) -> Result
         .map(|&(s, r, k)| {
             let mut cons = vec![Consistency::default(); METHODS.len()];
             let with_all = s == 0 && r == 4;
-            let sums = run_sim(
+            let sums = run_sim_in(
+                opts.precision,
                 &cfgs[s],
                 opts.seed.wrapping_add(k),
                 SensorSet::cumulative(r + 1),
@@ -280,8 +286,8 @@ pub fn reproduce(opts: &Options, progress: &(dyn Fn(u64, u64) + Sync)) -> Result
     ] {
         parameters.push(ParamOut { name: name.into(), value, unit, source: "derived" });
     }
-    let timing = (opts.record_s > 0.0).then(|| timing(&cfgs[0], opts.seed, opts.record_s, 1));
-    Ok(Report { parameters, tables, timing, consistency })
+    let timing = (opts.record_s > 0.0).then(|| timing(opts.precision, &cfgs[0], opts.seed, opts.record_s, 1));
+    Ok(Report { precision: opts.precision.name(), parameters, tables, timing, consistency })
 }
 
 /// A record held in memory: the measurements of one simulation.
@@ -313,22 +319,41 @@ pub fn record(cfg: &SimConfig, seed: u64, record_s: f64) -> Record {
     Record { robot, measurements, steps }
 }
 
-/// Wall time (s) of `method` over the record, every sensor on: the median of `repeat` passes.
+/// Wall time (s) of `method` over the record in the core of `precision`, every sensor on: the
+/// median of `repeat` passes. The f32 core gets the record rounded to f32 beforehand (not timed).
 ///
 /// # Panics
 /// Never for a simulated record (its parameters are valid).
-pub fn time_method(rec: &Record, method: Method, repeat: usize) -> f64 {
+pub fn time_method(precision: Precision, rec: &Record, method: Method, repeat: usize) -> f64 {
+    let params = stream_params(&rec.robot, SensorSet::ALL);
+    let single: Vec<_> = match precision {
+        Precision::F64 => Vec::new(),
+        Precision::F32 => rec.measurements.iter().map(|(t, m)| (*t, crate::single::measurement(m))).collect(),
+    };
     let mut times: Vec<f64> = (0..repeat.max(1))
         .map(|_| {
-            let e = estimator(&rec.robot, method).unwrap_or_else(|e| panic!("{e}"));
-            let mut s = Stream::new(e, stream_params(&rec.robot, SensorSet::ALL));
             let mut sink = 0.0;
-            let t0 = Instant::now();
-            for (t, m) in &rec.measurements {
-                let _ = s.push(*t, m, |o| sink += o.pose.position_m.x);
-            }
-            s.flush(|o| sink += o.pose.position_m.x);
-            let dt = t0.elapsed().as_secs_f64();
+            let dt = match precision {
+                Precision::F64 => {
+                    let e = estimator(&rec.robot, method).unwrap_or_else(|e| panic!("{e}"));
+                    let mut s = Stream::new(e, params);
+                    let t0 = Instant::now();
+                    for (t, m) in &rec.measurements {
+                        let _ = s.push(*t, m, |o| sink += o.pose.position_m.x);
+                    }
+                    s.flush(|o| sink += o.pose.position_m.x);
+                    t0.elapsed().as_secs_f64()
+                }
+                Precision::F32 => {
+                    let mut s = Stream32::new(&rec.robot, method, &params).unwrap_or_else(|e| panic!("{e}"));
+                    let t0 = Instant::now();
+                    for (t, m) in &single {
+                        let _ = s.push_f32(*t, m, |o| sink += f64::from(o.pose.position_m.x));
+                    }
+                    s.flush(|o| sink += f64::from(o.pose.position_m.x));
+                    t0.elapsed().as_secs_f64()
+                }
+            };
             std::hint::black_box(sink);
             dt
         })
@@ -338,11 +363,11 @@ pub fn time_method(rec: &Record, method: Method, repeat: usize) -> f64 {
 }
 
 /// Table 6: both methods over one record of `record_s` seconds (simulation not timed).
-pub fn timing(cfg: &SimConfig, seed: u64, record_s: f64, repeat: usize) -> Timing {
+pub fn timing(precision: Precision, cfg: &SimConfig, seed: u64, record_s: f64, repeat: usize) -> Timing {
     let rec = record(cfg, seed, record_s);
-    let mse_s = time_method(&rec, Method::Mse(Variant::Consistent), repeat);
-    let mse_paper_s = time_method(&rec, Method::Mse(Variant::Paper), repeat);
-    let ekf_s = time_method(&rec, Method::Ekf, repeat);
+    let mse_s = time_method(precision, &rec, Method::Mse(Variant::Consistent), repeat);
+    let mse_paper_s = time_method(precision, &rec, Method::Mse(Variant::Paper), repeat);
+    let ekf_s = time_method(precision, &rec, Method::Ekf, repeat);
     Timing {
         record_s,
         steps: rec.steps,
@@ -360,6 +385,9 @@ pub fn timing(cfg: &SimConfig, seed: u64, record_s: f64, repeat: usize) -> Timin
 pub fn render(r: &Report, opts: &Options) -> String {
     use std::fmt::Write as _;
     let mut s = String::new();
+    if opts.precision == Precision::F32 {
+        let _ = writeln!(s, "Core in single precision (locfuse-core-f32, Real = f32; docs/precision.md)\n");
+    }
     let _ = writeln!(
         s,
         "Simulation parameters (source: paper = Tables 1-3 and Section 3; chosen = unstated, our default;"

@@ -7,8 +7,10 @@ use locfuse_core::landmark::fix_from_detection;
 use locfuse_core::{Measurement, Outcome, Rejection, SensorSet, StepOutput, Stream};
 use locfuse_sim::{Event, SimConfig, Simulator, TruthSample};
 
-use crate::setup::{Method, estimator, stream_params};
+use crate::log::RobotConfig;
+use crate::setup::{AnyEstimator, Method, estimator, stream_params};
 use crate::simulate::robot_config;
+use crate::single::Stream32;
 
 /// Sums of squared errors of one run, Eq. (82), over the steps that have a truth sample.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -143,6 +145,62 @@ pub fn measurement(sim: &Simulator, e: &Event) -> Option<(i64, Measurement)> {
     }
 }
 
+/// The precision of the core that runs the estimators.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Precision {
+    /// `locfuse-core`, `Real = f64`.
+    #[default]
+    F64,
+    /// `locfuse-core-f32`, `Real = f32`: the simulator's samples are rounded to f32 where they
+    /// enter the core ([`crate::single`]).
+    F32,
+}
+
+impl Precision {
+    /// `f64` or `f32`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::F64 => "f64",
+            Self::F32 => "f32",
+        }
+    }
+}
+
+/// One estimator's stream in either precision, fed the simulator's double-precision samples.
+#[expect(clippy::large_enum_variant, reason = "one per run, stepped in place")]
+enum SimStream {
+    F64(Stream<AnyEstimator>),
+    F32(Stream32),
+}
+
+impl SimStream {
+    fn new(robot: &RobotConfig, method: Method, sensors: SensorSet, precision: Precision) -> Self {
+        fn bad(e: &dyn std::fmt::Display) -> ! {
+            panic!("simulator parameters out of range: {e}")
+        }
+        let params = per_step(stream_params(robot, sensors));
+        match precision {
+            Precision::F64 => {
+                Self::F64(Stream::new(estimator(robot, method).unwrap_or_else(|e| bad(&e)), params))
+            }
+            Precision::F32 => Self::F32(Stream32::new(robot, method, &params).unwrap_or_else(|e| bad(&e))),
+        }
+    }
+
+    fn push(&mut self, t_nanos: i64, m: &Measurement, on_output: impl FnMut(&StepOutput)) {
+        match self {
+            Self::F64(s) => debug_assert_simulated(&s.push(t_nanos, m, on_output), t_nanos),
+            Self::F32(s) => {
+                let r = s.push(t_nanos, m, on_output);
+                debug_assert!(
+                    r.as_ref().is_none_or(|(_, verdict)| *verdict),
+                    "a simulated measurement at {t_nanos} ns was rejected: {r:?}"
+                );
+            }
+        }
+    }
+}
+
 /// Run each of `methods` with `sensors` on one simulation of `cfg` with `seed` (one pass of the
 /// simulator feeds them all); `on_step(method index, output, truth)` sees every step that has a
 /// truth sample. Returns the error sums per method.
@@ -154,17 +212,27 @@ pub fn run_sim(
     seed: u64,
     sensors: SensorSet,
     methods: &[Method],
+    on_step: impl FnMut(usize, &StepOutput, &TruthSample),
+) -> Vec<ErrorSums> {
+    run_sim_in(Precision::F64, cfg, seed, sensors, methods, on_step)
+}
+
+/// [`run_sim`] with the core of `precision`.
+///
+/// # Panics
+/// Never for the simulator's parameters (they are valid by construction).
+pub fn run_sim_in(
+    precision: Precision,
+    cfg: &SimConfig,
+    seed: u64,
+    sensors: SensorSet,
+    methods: &[Method],
     mut on_step: impl FnMut(usize, &StepOutput, &TruthSample),
 ) -> Vec<ErrorSums> {
     let mut sim = Simulator::new(cfg, seed);
     let robot = robot_config(&sim);
-    let mut streams: Vec<Stream<_>> = methods
-        .iter()
-        .map(|&m| {
-            let e = estimator(&robot, m).unwrap_or_else(|e| panic!("simulator parameters out of range: {e}"));
-            Stream::new(e, per_step(stream_params(&robot, sensors)))
-        })
-        .collect();
+    let mut streams: Vec<SimStream> =
+        methods.iter().map(|&m| SimStream::new(&robot, m, sensors, precision)).collect();
     let mut sums = vec![ErrorSums::default(); methods.len()];
     // The last output at each stamp counts (`LastPerStamp`).
     let mut last = vec![LastPerStamp::<(StepOutput, TruthSample)>::default(); methods.len()];
@@ -177,7 +245,7 @@ pub fn run_sim(
         let Some((t, m)) = measurement(&sim, &e) else { continue };
         for (i, s) in streams.iter_mut().enumerate() {
             let (sum, keep) = (&mut sums[i], &mut last[i]);
-            let r = s.push(t, &m, |o| {
+            s.push(t, &m, |o| {
                 if let Some(tr) = truth.as_ref().filter(|tr| tr.t_nanos == o.t_nanos)
                     && let Some((p, tr)) = keep.offer(o.t_nanos, (*o, *tr))
                 {
@@ -185,7 +253,6 @@ pub fn run_sim(
                     on_step(i, &p, &tr);
                 }
             });
-            debug_assert_simulated(&r, t);
         }
     }
     for (i, keep) in last.iter_mut().enumerate() {

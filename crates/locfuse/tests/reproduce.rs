@@ -73,6 +73,37 @@ fn tables_show_what_each_sensor_adds_and_do_not_depend_on_threads() {
     assert!(params.iter().any(|p| p["name"] == "gyro_noise_rms" && p["source"] == "paper"));
 }
 
+/// The single-precision core (`--precision f32`) gives Tables 4 and 5 within 1 % of the
+/// double-precision core in every cell (docs/reproduction.md: 0.17 % at most with the default
+/// run), though not with the same bits: the f32 path does run.
+#[test]
+fn the_single_precision_core_reproduces_the_tables() {
+    let args =
+        ["reproduce", "--trajectories", "2", "--duration", "40", "--record", "0", "--json", "--seed", "3"];
+    let a: Value = serde_json::from_str(&ok(&[&args[..], &["--precision", "f64"]].concat())).unwrap();
+    let b: Value = serde_json::from_str(&ok(&[&args[..], &["--precision", "f32"]].concat())).unwrap();
+    assert_eq!((a["precision"].as_str(), b["precision"].as_str()), (Some("f64"), Some("f32")));
+    let (mut cells, mut differ) = (0, 0);
+    for (ta, tb) in a["tables"].as_array().unwrap().iter().zip(b["tables"].as_array().unwrap()) {
+        for (ra, rb) in ta["rows"].as_array().unwrap().iter().zip(tb["rows"].as_array().unwrap()) {
+            for k in ["rmse_xyz_mm", "rmse_roll_mrad", "rmse_pitch_mrad", "rmse_yaw_mrad"] {
+                let (x, y) = (f(ra, k), f(rb, k));
+                assert!(
+                    (x - y).abs() <= 0.01 * x,
+                    "{} {} {k}: f64 {x}, f32 {y}",
+                    ra["sensors"],
+                    ra["method"]
+                );
+                cells += 1;
+                differ += usize::from(x.to_bits() != y.to_bits());
+            }
+        }
+    }
+    assert_eq!(cells, 2 * 15 * 4);
+    // Roll and pitch are exactly 0 on flat ground in both; most other cells differ in their bits.
+    assert!(differ > cells / 2, "only {differ} of {cells} cells differ: is the f32 core used?");
+}
+
 #[test]
 fn text_tables_show_the_papers_values() {
     let out = ok(&["reproduce", "--trajectories", "1", "--duration", "10", "--record", "0"]);
