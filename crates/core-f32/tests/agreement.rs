@@ -262,3 +262,27 @@ fn both_estimators_in_f32_follow_the_f64_ones_on_a_circle() {
         assert!(err64 < 0.05 && err32 <= err64 + 1e-3, "{name}: {err64} {err32}");
     }
 }
+
+/// The EKF in f32 turning in place on odometry alone for 1 000 s: its unobserved roll and pitch
+/// variances stop at π² instead of overflowing f32 (they did after about 290 s here, and the
+/// stream refused every later step).
+#[test]
+fn the_f32_ekf_survives_unobserved_angles() {
+    let sp = s::estimator::StreamParams::default();
+    let init = s::PoseMse {
+        position_m: nalgebra::Vector3::zeros(),
+        attitude: s::Euler::new(0.0, 0.0, 0.0),
+        mse_position_m2: nalgebra::Vector3::repeat(1e-4),
+        mse_attitude_rad2: s::Euler::new(1e-4, 1e-4, 1e-4),
+    };
+    let mut st = s::Stream::new(s::ekf::Ekf::new(s::ekf::EkfParams::default(), init).unwrap(), sp);
+    let v = 0.5 * 2.6 * 0.053_f32;
+    for k in 0..=20_000_i64 {
+        let d = v * k as f32 * 0.05;
+        st.push(k * 50_000_000, &s::Measurement::Odometry { left_m: d, right_m: -d }, |_| ()).unwrap();
+    }
+    let p = s::Estimator::pose(st.estimator());
+    assert!(p.is_finite(), "{p:?}");
+    let m = p.mse_attitude_rad2;
+    assert!(m.roll_rad > 1.0 && m.roll_rad <= 9.87 && m.pitch_rad <= 9.87, "{m:?}");
+}

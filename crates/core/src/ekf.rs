@@ -32,7 +32,7 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use crate::estimator::{Estimator, Innovations, Nis, SensorKind, SensorSet, StepInput};
 use crate::fusion::{angle_diff, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
-use crate::math::{sin_cos, sq};
+use crate::math::{PI, sin_cos, sq, sqrt};
 #[cfg(doc)]
 use crate::mse_fusion::MseFusionParams;
 use crate::mse_fusion::validate_pose;
@@ -93,6 +93,29 @@ impl Default for EkfParams {
 pub type StateVector = SVector<Real, STATE_DIM>;
 /// The states a direction measurement depends on (its Jacobian's non-zero columns).
 const ANGLES: [usize; 3] = [IDX_ROLL, IDX_PITCH, IDX_YAW];
+
+/// The largest variance the prediction leaves an angle (rad²): π², an angle known no better than
+/// to within ±π (beyond the paper). Without a sensor of the tilt, the first-order transition
+/// `F = I + J·Δt` turns the roll and pitch variances into each other at the yaw rate and lengthens
+/// them by `1 + (ω·Δt)²` each step: with odometry alone, turning in place at 2.6 rad/s in 50 ms
+/// steps, they overflowed f32 after 957 s and the stream refused every later step.
+const MAX_ANGLE_VARIANCE_RAD2: Real = PI * PI;
+
+/// Cap the angles' variances at [`MAX_ANGLE_VARIANCE_RAD2`] by scaling each one's row and
+/// column (`D·P·D` with a diagonal `D ≤ I`: the covariance stays symmetric positive
+/// semi-definite, and the correlations stay as they were).
+fn cap_angle_variances(p: &mut StateCovariance) {
+    for i in ANGLES {
+        let v = p[(i, i)];
+        if v > MAX_ANGLE_VARIANCE_RAD2 {
+            let s = sqrt(MAX_ANGLE_VARIANCE_RAD2 / v);
+            for j in 0..STATE_DIM {
+                p[(i, j)] *= s;
+                p[(j, i)] *= s;
+            }
+        }
+    }
+}
 
 /// The state's covariance P.
 pub type StateCovariance = SMatrix<Real, STATE_DIM, STATE_DIM>;
@@ -552,6 +575,7 @@ impl Estimator for Ekf {
                 pc[(i, i)] += walk;
             }
             self.cov = symmetrised(&pc);
+            cap_angle_variances(&mut self.cov);
             self.x = x_new;
             self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
             self.x[IDX_YAW] = wrap_angle(self.x[IDX_YAW]);
@@ -667,6 +691,29 @@ mod tests {
             mse_position_m2: Vector3::repeat(mse),
             mse_attitude_rad2: Euler::new(mse, mse, mse),
         }
+    }
+
+    /// Turning in place on odometry alone (2.6 rad/s in 50 ms steps, an hour), the unobserved
+    /// roll and pitch variances grow by `1 + (ω·Δt)²` a step through the first-order transition;
+    /// they stop at π² and the covariance stays finite and positive semi-definite. Without the
+    /// cap they overflowed (f64 after about 2 100 s here; `reproduce --duration 2000` refused
+    /// the EKF's steps from 1 509 s on).
+    #[test]
+    fn unobserved_angle_variances_stop_at_their_cap() {
+        let sp = StreamParams { sensors: SensorSet::ALL, ..StreamParams::default() };
+        let mut s = Stream::new(Ekf::new(params(), pose0(1e-4)).unwrap(), sp);
+        let v = 0.5 * 2.6 * B; // wheel speed (m/s) for a yaw rate of 2.6 rad/s
+        for k in 0..=72_000_i64 {
+            let d = v * k as f64 * 0.05;
+            s.push(k * 50_000_000, &Measurement::Odometry { left_m: d, right_m: -d }, |_| ()).unwrap();
+        }
+        let p = s.estimator().pose();
+        assert!(p.is_finite(), "{p:?}");
+        for m in [p.mse_attitude_rad2.roll_rad, p.mse_attitude_rad2.pitch_rad] {
+            assert!(m > 1.0 && m <= MAX_ANGLE_VARIANCE_RAD2 * (1.0 + 1e-12), "{m}");
+        }
+        let eig = s.estimator().pose_covariance().symmetric_eigenvalues();
+        assert!(eig.iter().all(|&e| e >= -1e-9 * eig.max()), "{eig}");
     }
 
     fn state() -> impl Strategy<Value = StateVector> {

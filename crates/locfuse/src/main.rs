@@ -735,7 +735,7 @@ fn reproduce(
         bar.set_length(total);
         bar.set_position(done);
     })
-    .map_err(|e| anyhow::anyhow!("--set: {e}"))?;
+    .map_err(|e| anyhow::anyhow!(e))?;
     bar.finish_and_clear();
     let mut out = std::io::stdout().lock();
     if json {

@@ -78,6 +78,12 @@ pub struct Row {
     /// The paper's values for this row (EKF for `ekf`, its method for `mse-paper` and `mse`):
     /// `[xyz, roll, pitch, yaw]`.
     pub paper: [f64; 4],
+    /// Measurements the stream refused over the row's trajectories for a reason other than an
+    /// estimator's verdict on the sample: steps whose estimate would have been non-finite (the
+    /// estimate then stays the last finite one). 0 in a sound run.
+    pub refused_steps: u64,
+    /// When the first of them came, in the trajectory's time (s).
+    pub first_refused_s: Option<f64>,
 }
 
 /// One table (a slope).
@@ -164,7 +170,7 @@ pub const FITTED: [&str; 1] = ["slip_correlation"];
 pub fn config(scenario: Scenario, opts: &Options) -> Result<SimConfig, String> {
     let mut cfg = SimConfig::new(scenario, opts.duration_s);
     for (k, v) in &opts.overrides {
-        cfg.set(k, *v)?;
+        cfg.set(k, *v).map_err(|e| format!("--set {k}: {e}"))?;
     }
     Ok(cfg)
 }
@@ -232,8 +238,14 @@ pub fn reproduce(opts: &Options, progress: &(dyn Fn(u64, u64) + Sync)) -> Result
         for (r, name) in SENSOR_ROWS.iter().enumerate() {
             for (m, method) in METHODS.iter().enumerate() {
                 let mut acc = [0.0; 4];
+                let (mut refused_steps, mut first_refused_s) = (0, None::<f64>);
                 for (job, (res, _)) in jobs.iter().zip(&results) {
                     if job.0 == s && job.1 == r {
+                        refused_steps += res[m].refused;
+                        if let Some(t) = res[m].first_refused_nanos {
+                            let t = t as f64 * 1e-9;
+                            first_refused_s = Some(first_refused_s.map_or(t, |f| f.min(t)));
+                        }
                         let e = res[m].rmse();
                         for (a, v) in acc.iter_mut().zip([e.xyz_m, e.roll_rad, e.pitch_rad, e.yaw_rad]) {
                             *a += v;
@@ -250,6 +262,8 @@ pub fn reproduce(opts: &Options, progress: &(dyn Fn(u64, u64) + Sync)) -> Result
                     rmse_pitch_mrad: 1e3 * acc[2] / n,
                     rmse_yaw_mrad: 1e3 * acc[3] / n,
                     paper,
+                    refused_steps,
+                    first_refused_s,
                 });
             }
         }
@@ -380,6 +394,36 @@ pub fn timing(precision: Precision, cfg: &SimConfig, seed: u64, record_s: f64, r
     }
 }
 
+/// The rows with refused steps, if any, under the tables.
+fn render_refused(s: &mut String, r: &Report) {
+    use std::fmt::Write as _;
+    let refused: Vec<(usize, &Row)> = r
+        .tables
+        .iter()
+        .enumerate()
+        .flat_map(|(i, t)| t.rows.iter().map(move |row| (i, row)))
+        .filter(|(_, row)| row.refused_steps > 0)
+        .collect();
+    if !refused.is_empty() {
+        let _ = writeln!(
+            *s,
+            "\n  REFUSED STEPS - these rows' estimates became non-finite and stayed at their last finite value"
+        );
+        let _ = writeln!(*s, "  from then on (their errors above are those of the frozen estimate):");
+        for (i, row) in refused {
+            let _ = writeln!(
+                *s,
+                "    Table {} {:<11} {:<10} {} measurements refused, the first at {:.1} s",
+                4 + i,
+                row.sensors,
+                row.method,
+                row.refused_steps,
+                row.first_refused_s.unwrap_or(f64::NAN)
+            );
+        }
+    }
+}
+
 /// The report as text: the parameters, Tables 4 and 5 with the paper's values beside ours, and
 /// Table 6.
 pub fn render(r: &Report, opts: &Options) -> String {
@@ -425,6 +469,7 @@ pub fn render(r: &Report, opts: &Options) -> String {
             );
         }
     }
+    render_refused(&mut s, r);
     let _ = writeln!(
         s,
         "\n  methods: ekf = the EKF baseline; mse-paper = the paper's method as printed (compare with [paper]);"

@@ -25,6 +25,11 @@ pub struct ErrorSums {
     pub pitch: f64,
     /// Σ (yaw error)², wrapped (rad²).
     pub yaw: f64,
+    /// Measurements the stream refused for a reason other than an estimator's verdict on the
+    /// sample: none in a sound simulated run.
+    pub refused: u64,
+    /// The stamp of the first of them (ns).
+    pub first_refused_nanos: Option<i64>,
 }
 
 /// How honest an estimator's reported uncertainty is: over the compared steps after the first
@@ -187,16 +192,12 @@ impl SimStream {
         }
     }
 
-    fn push(&mut self, t_nanos: i64, m: &Measurement, on_output: impl FnMut(&StepOutput)) {
+    /// Push one measurement; whether the stream refused it for any reason other than an
+    /// estimator's verdict on the sample (a defect in a simulated run).
+    fn push(&mut self, t_nanos: i64, m: &Measurement, on_output: impl FnMut(&StepOutput)) -> bool {
         match self {
-            Self::F64(s) => debug_assert_simulated(&s.push(t_nanos, m, on_output), t_nanos),
-            Self::F32(s) => {
-                let r = s.push(t_nanos, m, on_output);
-                debug_assert!(
-                    r.as_ref().is_none_or(|(_, verdict)| *verdict),
-                    "a simulated measurement at {t_nanos} ns was rejected: {r:?}"
-                );
-            }
+            Self::F64(s) => !is_verdict(&s.push(t_nanos, m, on_output)),
+            Self::F32(s) => s.push(t_nanos, m, on_output).is_some_and(|(_, verdict)| !verdict),
         }
     }
 }
@@ -245,7 +246,7 @@ pub fn run_sim_in(
         let Some((t, m)) = measurement(&sim, &e) else { continue };
         for (i, s) in streams.iter_mut().enumerate() {
             let (sum, keep) = (&mut sums[i], &mut last[i]);
-            s.push(t, &m, |o| {
+            let refused = s.push(t, &m, |o| {
                 if let Some(tr) = truth.as_ref().filter(|tr| tr.t_nanos == o.t_nanos)
                     && let Some((p, tr)) = keep.offer(o.t_nanos, (*o, *tr))
                 {
@@ -253,6 +254,10 @@ pub fn run_sim_in(
                     on_step(i, &p, &tr);
                 }
             });
+            if refused {
+                sum.refused += 1;
+                sum.first_refused_nanos.get_or_insert(t);
+            }
         }
     }
     for (i, keep) in last.iter_mut().enumerate() {
@@ -299,13 +304,17 @@ impl<T: Copy> LastPerStamp<T> {
 }
 
 /// In a simulated run the only rejections are the estimators' own verdicts on a sample (a gate,
-/// a disturbed field); any other is a defect of the simulator or the stream, caught by the
-/// tests' debug assertions instead of being dropped.
+/// a disturbed field); any other (a step refused for a non-finite result, an implausible value)
+/// is a defect of the simulator, the stream or an estimator: [`ErrorSums::refused`] counts them
+/// and `reproduce` reports them beside the tables.
+fn is_verdict(r: &Result<Outcome, Rejection>) -> bool {
+    matches!(r, Ok(_) | Err(Rejection::Gated { .. } | Rejection::MagDisturbed { .. }))
+}
+
+/// The tests' form of [`is_verdict`].
+#[cfg(test)]
 fn debug_assert_simulated(r: &Result<Outcome, Rejection>, t_nanos: i64) {
-    debug_assert!(
-        matches!(r, Ok(_) | Err(Rejection::Gated { .. } | Rejection::MagDisturbed { .. })),
-        "a simulated measurement at {t_nanos} ns was rejected: {r:?}"
-    );
+    assert!(is_verdict(r), "a simulated measurement at {t_nanos} ns was rejected: {r:?}");
 }
 
 #[cfg(test)]

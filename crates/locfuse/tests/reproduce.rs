@@ -104,6 +104,42 @@ fn the_single_precision_core_reproduces_the_tables() {
     assert!(differ > cells / 2, "only {differ} of {cells} cells differ: is the f32 core used?");
 }
 
+/// Steps the stream refuses in a simulated run are reported, not dropped: with a gyro bias of
+/// up to 0.3 rad/s and no accelerometer, the paper's method as printed drifts to a pitch of 90°
+/// within a minute, where its Euler-angle MSEs are singular (`docs/reliability.md`). Every
+/// other row refuses nothing.
+#[test]
+fn refused_steps_are_reported_beside_the_tables() {
+    let args = [
+        "reproduce",
+        "--trajectories",
+        "1",
+        "--duration",
+        "60",
+        "--record",
+        "0",
+        "--set",
+        "gyro_bias_max=0.3",
+    ];
+    let a: Value = serde_json::from_str(&ok(&[&args[..], &["--json"]].concat())).unwrap();
+    for t in a["tables"].as_array().unwrap() {
+        for r in t["rows"].as_array().unwrap() {
+            let n = r["refused_steps"].as_u64().expect("refused_steps");
+            if r["sensors"] == "+gyro" && r["method"] == "mse-paper" {
+                assert!(n > 0, "{r}");
+                let first = f(r, "first_refused_s");
+                assert!(first > 1.0 && first < 60.0, "{r}");
+            } else {
+                assert_eq!(n, 0, "{r}");
+                assert!(r["first_refused_s"].is_null(), "{r}");
+            }
+        }
+    }
+    let text = ok(&args);
+    assert!(text.contains("REFUSED STEPS") && text.contains("+gyro       mse-paper"), "{text}");
+    assert!(!ok(&args[..7]).contains("REFUSED"), "the default simulation refuses nothing");
+}
+
 #[test]
 fn text_tables_show_the_papers_values() {
     let out = ok(&["reproduce", "--trajectories", "1", "--duration", "10", "--record", "0"]);
