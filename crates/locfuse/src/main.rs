@@ -475,6 +475,7 @@ fn sim_config(
     for (name, v) in parse_sets(set)? {
         cfg.set(&name, v).map_err(|e| anyhow::anyhow!("--set {name}: {e}"))?;
     }
+    cfg.check().map_err(|e| anyhow::anyhow!("--set: {e}"))?;
     Ok(cfg)
 }
 

@@ -166,12 +166,13 @@ pub const FITTED: [&str; 1] = ["slip_correlation"];
 /// The simulation configuration of a table.
 ///
 /// # Errors
-/// An override that `SimConfig::set` refuses.
+/// An override that `SimConfig::set` or `SimConfig::check` refuses.
 pub fn config(scenario: Scenario, opts: &Options) -> Result<SimConfig, String> {
     let mut cfg = SimConfig::new(scenario, opts.duration_s);
     for (k, v) in &opts.overrides {
         cfg.set(k, *v).map_err(|e| format!("--set {k}: {e}"))?;
     }
+    cfg.check().map_err(|e| format!("--set: {e}"))?;
     Ok(cfg)
 }
 

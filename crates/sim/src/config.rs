@@ -1000,12 +1000,53 @@ impl SimConfig {
         (d.set)(self, value);
         Ok(())
     }
+
+    /// The checks between parameters that [`Self::set`] cannot make one value at a time (call it
+    /// after the last `set`): every sample lands on a simulator tick, so no sensor's rate may
+    /// exceed `tick_rate`; a faster one would silently run at the tick rate.
+    ///
+    /// # Errors
+    /// The first rate above `tick_rate`, named with both values.
+    pub fn check(&self) -> Result<(), String> {
+        let rates = [
+            ("gyro_rate", self.gyro.rate_hz),
+            ("accel_rate", self.accel.rate_hz),
+            ("mag_rate", self.mag.rate_hz),
+            ("odometry_rate", self.odometry_rate_hz),
+            ("landmark_rate", self.landmark_rate_hz),
+        ];
+        for (name, rate) in rates {
+            if rate > self.tick_hz {
+                return Err(format!(
+                    "{name} = {rate} Hz exceeds tick_rate = {} Hz: every sample lands on a simulator tick, so \
+                     it would silently run at {} Hz; raise tick_rate (--set tick_rate=...) or lower {name}",
+                    self.tick_hz, self.tick_hz
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
 #[expect(clippy::float_cmp, reason = "set values are stored exactly; the tests check that")]
 mod tests {
     use super::*;
+
+    /// A rate above the tick rate is an error naming both, whatever order they are set in.
+    #[test]
+    fn a_rate_above_the_tick_rate_is_refused() {
+        let mut c = SimConfig::new(Scenario::Flat, 10.0);
+        assert!(c.check().is_ok());
+        c.set("gyro_rate", 1e9).unwrap();
+        let e = c.check().unwrap_err();
+        assert!(e.contains("gyro_rate = 1000000000 Hz") && e.contains("tick_rate = 600 Hz"), "{e}");
+        c.set("gyro_rate", 1000.0).unwrap();
+        c.set("tick_rate", 2000.0).unwrap();
+        assert!(c.check().is_ok());
+        c.set("landmark_rate", 3000.0).unwrap();
+        assert!(c.check().unwrap_err().starts_with("landmark_rate"));
+    }
 
     /// Every scenario with every landmark mode: together they list every parameter.
     fn all_configs() -> Vec<SimConfig> {
