@@ -693,6 +693,79 @@ mod tests {
         }
     }
 
+    /// Driven as a filter, `propagate` and then one `correct` per fresh measurement
+    /// (accelerometer, magnetometer, landmark) leave the EKF in the same state, covariance and
+    /// all, bit for bit, as the one step that carries them all; and they report the same
+    /// sensors, a gated measurement included.
+    #[test]
+    fn propagate_then_correct_is_the_step() {
+        use crate::estimator::{Correction, Propagation};
+        use crate::landmark::LandmarkFix;
+        let mut a = Ekf::new(params(), pose0(1e-3)).unwrap();
+        let mut b = a;
+        let (mut mags, mut fixes) = (0, 0);
+        for k in 1..=2_000_i64 {
+            let t = k * 5_000_000;
+            let x = 0.0005 * k as f64;
+            let wheels = Some(WheelStep::new(0.0005, 0.0005));
+            let gyro = Some(Vector3::new(0.002, -0.001, 0.0005 * ((k % 7) as f64 - 3.0)));
+            let accel = Vector3::new(0.05 * (k % 3) as f64, -0.02, -G);
+            // The default field (49 µT, 65° down) seen level, heading north, with some noise;
+            // every 250th sample points elsewhere and is gated.
+            let mag = if k % 250 == 0 {
+                Vector3::new(-30.0, 30.0, 10.0)
+            } else {
+                Vector3::new(20.7 + 0.3 * (k % 5) as f64, 0.2, 44.4)
+            };
+            let fix = (k % 100 == 0).then(|| LandmarkFix {
+                x_m: x + 0.003,
+                y_m: -0.002,
+                yaw_rad: 0.01,
+                mse_x_m2: 1e-4,
+                mse_y_m2: 1e-4,
+                mse_yaw_rad2: 1e-3,
+            });
+            let full = StepInput {
+                t_nanos: t,
+                dt_secs: 0.005,
+                wheels,
+                gyro_rad_per_s: gyro,
+                accel_m_per_s2: Some(accel),
+                own_accel: None,
+                mag: Some((mag, 0.0)),
+                landmark: fix.map(|f| (f, 0.0)),
+                position_noise_m2: 0.0,
+                odometry_in_set: true,
+            };
+            let fa = a.step(&full);
+            let p = Propagation {
+                t_nanos: t,
+                dt_secs: 0.005,
+                wheels,
+                gyro_rad_per_s: gyro,
+                position_noise_m2: 0.0,
+                odometry_in_set: true,
+            };
+            let mut fb = b.propagate(&p);
+            fb = fb.union(b.correct(
+                t,
+                &Correction::Accel { specific_force_m_per_s2: accel, own_accel: None },
+                true,
+            ));
+            fb = fb.union(b.correct(t, &Correction::Mag(mag), true));
+            if let Some(f) = fix {
+                fb = fb.union(b.correct(t, &Correction::Landmark(f), true));
+            }
+            assert_eq!(fa, fb, "step {k}");
+            assert_eq!(a.state(), b.state(), "step {k}");
+            assert_eq!(a.pose_covariance(), b.pose_covariance(), "step {k}");
+            mags += usize::from(fa.contains(SensorKind::Mag));
+            fixes += usize::from(fa.contains(SensorKind::Landmarks));
+        }
+        // Most samples were fused, the odd ones gated: both paths were exercised.
+        assert!((1_900..2_000).contains(&mags) && fixes == 20, "{mags} {fixes}");
+    }
+
     /// Turning in place on odometry alone (2.6 rad/s in 50 ms steps, an hour), the unobserved
     /// roll and pitch variances grow by `1 + (ω·Δt)²` a step through the first-order transition;
     /// they stop at π² and the covariance stays finite and positive semi-definite. Without the

@@ -1,6 +1,8 @@
 //! The interface of every estimator: one [`StepInput`] in (everything that happened over one
 //! interval `dt`, assembled by [`crate::Stream`] from stamped measurements), the sensors it fused
-//! out, its pose and the robot it was built with. The paper's method
+//! out, its pose and the robot it was built with; or, for a caller that drives it as a filter,
+//! [`Estimator::propagate`] with the relative sensors ([`Propagation`]) and
+//! [`Estimator::correct`] with one absolute measurement at a time ([`Correction`]). The paper's method
 //! ([`crate::mse_fusion::MseFusion`]) and the EKF ([`crate::ekf::Ekf`]) implement it.
 //!
 //! The measurement and stream types are re-exported here, where earlier versions defined them.
@@ -72,6 +74,76 @@ pub struct StepInput {
     pub odometry_in_set: bool,
 }
 
+/// The relative sensors over one interval, what an estimator propagates with
+/// ([`Estimator::propagate`]): the part of a [`StepInput`] that moves the estimate forward in
+/// time.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Propagation {
+    /// The interval's end (ns).
+    pub t_nanos: i64,
+    /// The interval's length (s).
+    pub dt_secs: Real,
+    /// Wheel increments over the interval.
+    pub wheels: Option<WheelStep>,
+    /// Mean body rate over the interval (rad/s).
+    pub gyro_rad_per_s: Option<Vector3<Real>>,
+    /// Motion no sensor observed (m², added to each position component's MSE); see
+    /// [`StepInput::position_noise_m2`].
+    pub position_noise_m2: Real,
+    /// Whether the robot has an odometer at all ([`StepInput::odometry_in_set`]).
+    pub odometry_in_set: bool,
+}
+
+impl Propagation {
+    /// The step that propagates and corrects nothing.
+    pub fn step_input(&self) -> StepInput {
+        StepInput {
+            t_nanos: self.t_nanos,
+            dt_secs: self.dt_secs,
+            wheels: self.wheels,
+            gyro_rad_per_s: self.gyro_rad_per_s,
+            position_noise_m2: self.position_noise_m2,
+            odometry_in_set: self.odometry_in_set,
+            ..StepInput::default()
+        }
+    }
+}
+
+/// One absolute measurement, taken at the estimate's current time ([`Estimator::correct`]). It
+/// has no age: a step ages a late sample by the step's own rates (Eq. (51)), which a correction
+/// of zero length does not have; propagate to the sample's time first.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Correction {
+    /// The accelerometer's specific force (m/s²) and, with a working odometer, the robot's own
+    /// acceleration from it, Eqs. (60)–(63).
+    Accel {
+        /// Specific force in body FRD (m/s²).
+        specific_force_m_per_s2: Vector3<Real>,
+        /// The own acceleration to remove, if known.
+        own_accel: Option<OwnAcceleration>,
+    },
+    /// A magnetometer sample: the field in body FRD (µT).
+    Mag(Vector3<Real>),
+    /// A landmark fix.
+    Landmark(LandmarkFix),
+}
+
+impl Correction {
+    /// The step of zero length at `t_nanos` that carries only this measurement.
+    pub fn step_input(&self, t_nanos: i64, odometry_in_set: bool) -> StepInput {
+        let mut s = StepInput { t_nanos, odometry_in_set, ..StepInput::default() };
+        match *self {
+            Self::Accel { specific_force_m_per_s2, own_accel } => {
+                s.accel_m_per_s2 = Some(specific_force_m_per_s2);
+                s.own_accel = own_accel;
+            }
+            Self::Mag(field_ut) => s.mag = Some((field_ut, 0.0)),
+            Self::Landmark(fix) => s.landmark = Some((fix, 0.0)),
+        }
+        s
+    }
+}
+
 /// A fused pose at the end of a step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepOutput {
@@ -122,6 +194,24 @@ pub trait Estimator: Clone {
     /// The robot's geometry and sensor models the estimator was built with: the stream reads
     /// the same values (axle width, the Earth field), so there is one place to set them.
     fn robot(&self) -> &RobotParams;
+    /// Propagate the estimate over an interval with the relative sensors only, the prediction
+    /// of a filter. Provided as the [`Self::step`] that carries no absolute measurement; an
+    /// estimator with a cheaper prediction may override it. Returns the sensors used.
+    fn propagate(&mut self, p: &Propagation) -> SensorSet {
+        self.step(&p.step_input())
+    }
+    /// Correct the estimate at its current time (`t_nanos`, the last propagation's end) with
+    /// one absolute measurement, the update of a filter. Provided as the [`Self::step`] of zero
+    /// length that carries only it; `odometry_in_set` as in [`Propagation`]. Returns the
+    /// sensors used: empty if the estimator's gate refused the measurement.
+    ///
+    /// For the EKF, a step with fresh measurements (age 0) equals `propagate` followed by
+    /// `correct` for each, in the order accelerometer, magnetometer, landmark, bit for bit
+    /// (tested). The paper's method rebuilds its pose at the end of a step from everything the
+    /// step fused, so for it the sequence is close to the step but not identical.
+    fn correct(&mut self, t_nanos: i64, c: &Correction, odometry_in_set: bool) -> SensorSet {
+        self.step(&c.step_input(t_nanos, odometry_in_set))
+    }
     /// [`Self::step`], unless the estimate would become non-finite: then the state is left as
     /// it was and the result is `None`. The default keeps a copy of the whole estimator; an
     /// estimator that can check before it commits overrides it.

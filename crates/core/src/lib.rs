@@ -91,7 +91,8 @@ pub mod stream;
 mod testutil;
 
 pub use estimator::{
-    Estimator, Measurement, Outcome, Rejection, SensorKind, SensorSet, StepInput, StepOutput, Stream,
+    Correction, Estimator, Measurement, Outcome, Propagation, Rejection, SensorKind, SensorSet, StepInput,
+    StepOutput, Stream,
 };
 pub use fusion::Estimate;
 pub use params::RobotParams;

@@ -838,6 +838,52 @@ mod tests {
     /// An IMU silent for 1 s while the robot turns at 2.005 rad/s: the step over the gap turns by
     /// the whole 2.005 rad in the consistent reading (exact rotation); the first-order step of
     /// Eq. (33), kept by the paper's method as printed, turns by atan(2.005) ≈ 1.108 rad.
+    /// `correct` with a landmark fix is the fusion operator of Eq. (58) on x, y and ψ, in closed
+    /// form: `(a·m_b + b·m_a)/(m_a + m_b)` with the MSE `m_a·m_b/(m_a + m_b)`; and
+    /// `propagate` with the wheels alone moves the pose by the odometry's increment.
+    #[test]
+    fn propagate_and_correct_drive_the_method_as_a_filter() {
+        use crate::estimator::{Correction, Propagation, WheelStep};
+        let mut f = MseFusion::new(params(Variant::Consistent), origin(4e-4)).unwrap();
+        let p = Propagation {
+            t_nanos: 5_000_000,
+            dt_secs: 0.005,
+            wheels: Some(WheelStep::new(0.01, 0.01)),
+            odometry_in_set: true,
+            ..Propagation::default()
+        };
+        assert_eq!(f.propagate(&p), SensorSet::NONE.with(SensorKind::Odometry));
+        let a = f.pose();
+        assert!((a.position_m.x - 0.01).abs() < 1e-15 && a.position_m.y.abs() < 1e-15, "{a:?}");
+        let fix = LandmarkFix {
+            x_m: 0.03,
+            y_m: -0.02,
+            yaw_rad: 0.05,
+            mse_x_m2: 1e-4,
+            mse_y_m2: 3e-4,
+            mse_yaw_rad2: 1e-3,
+        };
+        let used = f.correct(5_000_000, &Correction::Landmark(fix), true);
+        assert_eq!(used, SensorSet::NONE.with(SensorKind::Landmarks));
+        let b = f.pose();
+        let fuse = |a: f64, ma: f64, b: f64, mb: f64| ((a * mb + b * ma) / (ma + mb), ma * mb / (ma + mb));
+        let (x, mx) = fuse(a.position_m.x, a.mse_position_m2.x, fix.x_m, fix.mse_x_m2);
+        let (y, my) = fuse(a.position_m.y, a.mse_position_m2.y, fix.y_m, fix.mse_y_m2);
+        let (yaw, myaw) =
+            fuse(a.attitude.yaw_rad, a.mse_attitude_rad2.yaw_rad, fix.yaw_rad, fix.mse_yaw_rad2);
+        for (got, want) in [
+            (b.position_m.x, x),
+            (b.mse_position_m2.x, mx),
+            (b.position_m.y, y),
+            (b.mse_position_m2.y, my),
+            (b.attitude.yaw_rad, yaw),
+        ] {
+            assert!((got - want).abs() <= 1e-12 * want.abs().max(1e-6), "{got} against {want}");
+        }
+        // The heading's MSE also holds the gyro bias's share (none here) and is the fused one.
+        assert!((b.mse_attitude_rad2.yaw_rad - myaw).abs() <= 1e-12, "{b:?}");
+    }
+
     #[test]
     fn a_one_second_imu_gap_turns_by_the_whole_angle() {
         let w = 2.005;
