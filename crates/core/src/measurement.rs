@@ -23,8 +23,19 @@ pub enum SensorKind {
 }
 
 impl SensorKind {
+    /// How many kinds there are: the length of every per-sensor array ([`Self::index`]). A new
+    /// kind goes into the enum, [`Self::ALL`] (a constant check below ties their orders) and
+    /// [`Self::name`]; the arrays follow.
+    pub const COUNT: usize = 5;
+
     /// All kinds, in the order of the paper's tables.
-    pub const ALL: [Self; 5] = [Self::Odometry, Self::Gyro, Self::Accel, Self::Mag, Self::Landmarks];
+    pub const ALL: [Self; Self::COUNT] =
+        [Self::Odometry, Self::Gyro, Self::Accel, Self::Mag, Self::Landmarks];
+
+    /// The kind's place in [`Self::ALL`] and in every per-sensor array.
+    pub const fn index(self) -> usize {
+        self as usize
+    }
 
     /// The lower-case name used on the command line (`odometry`, `gyro`, `accel`, `mag`,
     /// `landmarks`).
@@ -42,6 +53,15 @@ impl SensorKind {
         1 << (self as u8)
     }
 }
+
+// `ALL` lists every kind once, in the order of their indices.
+const _: () = {
+    let mut i = 0;
+    while i < SensorKind::COUNT {
+        assert!(SensorKind::ALL[i].index() == i, "SensorKind::ALL out of order");
+        i += 1;
+    }
+};
 
 impl core::fmt::Display for SensorKind {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {

@@ -470,7 +470,7 @@ pub struct Stream<E> {
     params: StreamParams,
     own: OwnMotion,
     t_state: Option<i64>,
-    last: [Option<i64>; 5],
+    last: [Option<i64>; SensorKind::COUNT],
     odo_prev: Option<OdoSample>,
     odo_last: Option<OdoSample>,
     odo_used: (Real, Real),
@@ -492,7 +492,7 @@ pub struct Stream<E> {
     /// Samples gated by the estimator since the last push (stamps of mag, landmark, accel).
     gated: (Option<i64>, Option<i64>, Option<i64>),
     /// Per sensor (in [`SensorKind::ALL`]'s order): samples used, gated, rejected.
-    counts: [SensorCounts; 5],
+    counts: [SensorCounts; SensorKind::COUNT],
     /// The output of the latest stamp, held until a later stamp ([`Outputs::PerStamp`]).
     held: Option<StepOutput>,
 }
@@ -531,7 +531,7 @@ impl<E: Estimator> Stream<E> {
             estimator,
             params,
             t_state: None,
-            last: [None; 5],
+            last: [None; SensorKind::COUNT],
             odo_prev: None,
             odo_last: None,
             odo_used: (0.0, 0.0),
@@ -547,14 +547,14 @@ impl<E: Estimator> Stream<E> {
             refused: None,
             mag_learn: (0.0, 0),
             gated: (None, None, None),
-            counts: [SensorCounts::default(); 5],
+            counts: [SensorCounts::default(); SensorKind::COUNT],
             held: None,
         }
     }
 
     /// Per sensor, in the order of [`SensorKind::ALL`]: how many samples were used, gated and
     /// rejected so far.
-    pub fn counts(&self) -> [SensorCounts; 5] {
+    pub fn counts(&self) -> [SensorCounts; SensorKind::COUNT] {
         self.counts
     }
 
@@ -596,7 +596,7 @@ impl<E: Estimator> Stream<E> {
         let Some(m) = self.filter(m) else {
             return Ok(Outcome::SwitchedOff);
         };
-        let kind = m.kind() as usize;
+        let kind = m.kind().index();
         let r = self.push_inner(t_nanos, &m, on_step);
         let c = &mut self.counts[kind];
         match r {
@@ -612,7 +612,7 @@ impl<E: Estimator> Stream<E> {
         let (gm, gl, ga) = (self.gated.0.take(), self.gated.1.take(), self.gated.2.take());
         for (g, k) in [(gm, SensorKind::Mag), (gl, SensorKind::Landmarks), (ga, SensorKind::Accel)] {
             if g.is_some() {
-                let c = &mut self.counts[k as usize];
+                let c = &mut self.counts[k.index()];
                 c.used = c.used.saturating_sub(1);
                 c.gated += 1;
             }
@@ -643,7 +643,7 @@ impl<E: Estimator> Stream<E> {
         if !m.is_finite() {
             return Err(Rejection::NonFinite(kind));
         }
-        let slot = kind as usize;
+        let slot = kind.index();
         if let Some(last) = self.last[slot]
             && t_nanos <= last
         {
@@ -1044,7 +1044,7 @@ impl<E: Estimator> Stream<E> {
             (inn.accel, SensorKind::Accel),
         ] {
             if let Some(n) = nis.filter(|n| n.value.is_finite()) {
-                let c = &mut self.counts[kind as usize];
+                let c = &mut self.counts[kind.index()];
                 c.nis_sum += n.value;
                 c.nis_count += 1;
                 c.nis_dof = n.dof;

@@ -61,7 +61,7 @@ pub struct Summary {
     /// The gyro bias subtracted (rad/s), when `robot.toml` configures one or a rest calibration.
     pub gyro_bias_rad_per_s: Option<[f64; 3]>,
     /// Per sensor, in the order of [`SensorKind::ALL`]: samples used, gated, rejected.
-    pub counts: [locfuse_core::estimator::SensorCounts; 5],
+    pub counts: [locfuse_core::estimator::SensorCounts; locfuse_core::SensorKind::COUNT],
 }
 
 /// Anything that stops a fusion run.

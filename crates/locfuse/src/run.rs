@@ -419,9 +419,16 @@ mod tests {
         let mut cons = [Consistency::default(); 3];
         for scenario in [Scenario::Flat, Scenario::Slope30] {
             for seed in 0..6 {
-                run_sim(&SimConfig::new(scenario, 40.0), 100 + seed, SensorSet::ALL, &methods, |i, o, t| {
-                    cons[i].add(o, t);
-                });
+                let sums = run_sim(
+                    &SimConfig::new(scenario, 40.0),
+                    100 + seed,
+                    SensorSet::ALL,
+                    &methods,
+                    |i, o, t| {
+                        cons[i].add(o, t);
+                    },
+                );
+                assert!(sums.iter().all(|s| s.refused == 0), "a simulated step was refused: {sums:?}");
             }
         }
         for (m, c) in methods.iter().zip(&cons) {
@@ -443,6 +450,7 @@ mod tests {
             assert!(r.roll_rad == 0.0 && r.pitch_rad == 0.0, "{r:?}");
             assert!(r.xyz_m > 0.0 && r.yaw_rad > 0.0);
             assert_eq!(s.n, sums[0].n);
+            assert_eq!((s.refused, s.first_refused_nanos), (0, None), "a simulated step was refused");
         }
         // The odometer-only rows agree between the methods.
         let (a, b) = (sums[0].rmse(), sums[2].rmse());

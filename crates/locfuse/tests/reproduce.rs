@@ -27,6 +27,9 @@ fn tables_show_what_each_sensor_adds_and_do_not_depend_on_threads() {
 
     let tables = a["tables"].as_array().unwrap();
     assert_eq!(tables.len(), 2);
+    for r in tables.iter().flat_map(|t| t["rows"].as_array().unwrap()) {
+        assert_eq!(r["refused_steps"].as_u64(), Some(0), "{r}");
+    }
     assert!(f(&tables[0], "slope_deg").abs() < f64::EPSILON);
     assert!((f(&tables[1], "slope_deg") - 30.0).abs() < 1e-9);
     for (i, t) in tables.iter().enumerate() {
