@@ -13,7 +13,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::reproduce::{METHODS, Options, Report, SENSOR_ROWS, config};
-use crate::run::run_sim;
+use crate::run::run_sim_in;
 use crate::setup::Method;
 
 const SIZE: (u32, u32) = (900, 640);
@@ -96,11 +96,11 @@ fn trajectory(dir: &Path, opts: &Options) -> Result<PathBuf> {
     let mut odo: Vec<(f64, f64)> = Vec::new();
     let mut all: Vec<(f64, f64)> = Vec::new();
     let mse = [Method::Mse(locfuse_core::mse_fusion::Variant::Consistent)];
-    run_sim(&cfg, opts.seed, SensorSet::cumulative(1), &mse, |_, o, tr| {
+    run_sim_in(opts.precision, &cfg, opts.seed, SensorSet::cumulative(1), &mse, |_, o, tr| {
         odo.push((o.pose.position_m.y, o.pose.position_m.x));
         truth.push((tr.position_m.y, tr.position_m.x));
     });
-    run_sim(&cfg, opts.seed, SensorSet::ALL, &mse, |_, o, _| {
+    run_sim_in(opts.precision, &cfg, opts.seed, SensorSet::ALL, &mse, |_, o, _| {
         all.push((o.pose.position_m.y, o.pose.position_m.x));
     });
     let path = dir.join("trajectory.svg");
@@ -188,7 +188,7 @@ fn trajectory_chart<DB: DrawingBackend>(
 fn errors_over_time(dir: &Path, opts: &Options) -> Result<PathBuf> {
     let cfg = config(Scenario::Flat, opts).map_err(err)?;
     let mut series: Vec<Vec<(f64, f64, f64)>> = vec![Vec::new(); METHODS.len()];
-    run_sim(&cfg, opts.seed, SensorSet::ALL, &METHODS, |i, o, tr| {
+    run_sim_in(opts.precision, &cfg, opts.seed, SensorSet::ALL, &METHODS, |i, o, tr| {
         let t = o.t_nanos as f64 * 1e-9;
         let ep = 1e3 * (o.pose.position_m - tr.position_m).norm();
         let ey = 1e3 * angle_diff(o.pose.attitude.yaw_rad, tr.attitude.yaw_rad).abs();
