@@ -15,6 +15,21 @@ fn grid(lo: f64, hi: f64, n: u32) -> impl Iterator<Item = f64> {
     (0..=n).map(move |k| lo + (hi - lo) * f64::from(k) / f64::from(n))
 }
 
+/// A sensor set crosses between the two cores by its bits, kind for kind; bits beyond the kinds
+/// are dropped.
+#[test]
+fn sensor_sets_cross_between_the_cores() {
+    for bits in 0..32_u8 {
+        let a = d::SensorSet::from_bits(bits);
+        let b = s::SensorSet::from_bits(a.bits());
+        for (ka, kb) in d::SensorKind::ALL.into_iter().zip(s::SensorKind::ALL) {
+            assert_eq!(a.contains(ka), b.contains(kb), "{bits:#b} {ka}");
+            assert_eq!(a.contains(ka), bits & (1 << ka.index()) != 0, "{bits:#b} {ka}");
+        }
+    }
+    assert_eq!(d::SensorSet::from_bits(0xff), d::SensorSet::ALL);
+}
+
 #[test]
 fn the_real_type_is_single_precision() {
     assert_eq!(size_of::<s::Real>(), 4);

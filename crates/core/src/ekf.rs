@@ -97,8 +97,9 @@ const ANGLES: [usize; 3] = [IDX_ROLL, IDX_PITCH, IDX_YAW];
 /// The largest variance the prediction leaves an angle (rad²): π², an angle known no better than
 /// to within ±π (beyond the paper). Without a sensor of the tilt, the first-order transition
 /// `F = I + J·Δt` turns the roll and pitch variances into each other at the yaw rate and lengthens
-/// them by `1 + (ω·Δt)²` each step: with odometry alone, turning in place at 2.6 rad/s in 50 ms
-/// steps, they overflowed f32 after 957 s and the stream refused every later step.
+/// them by `1 + (ω·Δt)²` each step: with odometry alone they overflowed f32 after 957.8 s of the
+/// simulated 30° slope (`reproduce --duration 2000 --trajectories 2 --precision f32`), f64 after
+/// 1 336 s with the gyro, and the stream refused every later step.
 const MAX_ANGLE_VARIANCE_RAD2: Real = PI * PI;
 
 /// Cap the angles' variances at [`MAX_ANGLE_VARIANCE_RAD2`] by scaling each one's row and
@@ -769,8 +770,8 @@ mod tests {
     /// Turning in place on odometry alone (2.6 rad/s in 50 ms steps, an hour), the unobserved
     /// roll and pitch variances grow by `1 + (ω·Δt)²` a step through the first-order transition;
     /// they stop at π² and the covariance stays finite and positive semi-definite. Without the
-    /// cap they overflowed (f64 after about 2 100 s here; `reproduce --duration 2000` refused
-    /// the EKF's steps from 1 509 s on).
+    /// cap they overflowed (f64 after 2 145 s here; `reproduce --duration 2000 --trajectories 2`
+    /// refused the EKF's steps from 1 336 s on).
     #[test]
     fn unobserved_angle_variances_stop_at_their_cap() {
         let sp = StreamParams { sensors: SensorSet::ALL, ..StreamParams::default() };

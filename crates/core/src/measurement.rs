@@ -108,6 +108,15 @@ impl SensorSet {
     pub const fn is_empty(self) -> bool {
         self.0 == 0
     }
+    /// The set as bits: bit `k` is the kind of [`SensorKind::index`] `k`.
+    pub const fn bits(self) -> u8 {
+        self.0
+    }
+    /// The set of `bits` ([`Self::bits`]); bits beyond the kinds are dropped.
+    #[must_use]
+    pub const fn from_bits(bits: u8) -> Self {
+        Self(bits & Self::ALL.0)
+    }
     pub(crate) fn insert(&mut self, kind: SensorKind) {
         self.0 |= kind.bit();
     }

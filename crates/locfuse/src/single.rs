@@ -48,17 +48,11 @@ fn pose_back(p: &s::PoseMse) -> d::PoseMse {
 }
 
 fn sensors(set: d::SensorSet) -> s::SensorSet {
-    d::SensorKind::ALL
-        .iter()
-        .zip(s::SensorKind::ALL)
-        .fold(s::SensorSet::NONE, |acc, (k, k32)| if set.contains(*k) { acc.with(k32) } else { acc })
+    s::SensorSet::from_bits(set.bits())
 }
 
 fn sensors_back(set: s::SensorSet) -> d::SensorSet {
-    s::SensorKind::ALL
-        .iter()
-        .zip(d::SensorKind::ALL)
-        .fold(d::SensorSet::NONE, |acc, (k32, k)| if set.contains(*k32) { acc.with(k) } else { acc })
+    d::SensorSet::from_bits(set.bits())
 }
 
 fn robot(p: &d::RobotParams) -> s::RobotParams {

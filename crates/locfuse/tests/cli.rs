@@ -55,33 +55,14 @@ fn set_takes_every_listed_parameter_and_refuses_out_of_range_values() {
             && err.contains("[-1.5707963267948966, 1.5707963267948966]"),
         "{err}"
     );
-    let err = fails(&[
-        "reproduce",
-        "--trajectories",
-        "1",
-        "--duration",
-        "1",
-        "--record",
-        "0",
-        "--set",
-        "camera_fov=4",
-    ]);
+    let reproduce = ["reproduce", "--trajectories", "1", "--duration", "1", "--record", "0", "--set"];
+    let err = fails(&[&reproduce[..], &["camera_fov=4"]].concat());
     assert!(err.contains("camera_fov = 4 rad: out of range (valid: (0, 3] rad)"), "{err}");
     // A rate above the tick rate ran at the tick rate without a word; now it is an error, in
     // both commands, and the same rate with a faster tick is fine.
     let err = fails(&[&base[..], &["--set", "gyro_rate=1000"]].concat());
     assert!(err.contains("gyro_rate = 1000 Hz exceeds tick_rate = 600 Hz"), "{err}");
-    let err = fails(&[
-        "reproduce",
-        "--trajectories",
-        "1",
-        "--duration",
-        "1",
-        "--record",
-        "0",
-        "--set",
-        "mag_rate=900",
-    ]);
+    let err = fails(&[&reproduce[..], &["mag_rate=900"]].concat());
     assert!(err.contains("mag_rate = 900 Hz exceeds tick_rate"), "{err}");
     ok(&[&base[..], &["--set", "gyro_rate=1000", "--set", "tick_rate=2000"]].concat());
     let imu = std::fs::read_to_string(dir.path().join("imu.csv")).expect("imu.csv written");
