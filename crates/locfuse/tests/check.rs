@@ -334,22 +334,66 @@ fn mistakes() -> Vec<Mistake> {
     ]
 }
 
+/// The seeds of the sweeps: `LOCFUSE_CHECK_SEEDS` (comma-separated) for a longer sweep by hand,
+/// else `default`.
+fn seeds(default: &[u64]) -> Vec<u64> {
+    std::env::var("LOCFUSE_CHECK_SEEDS").map_or_else(
+        |_| default.to_vec(),
+        |v| v.split(',').map(|s| s.trim().parse().expect("LOCFUSE_CHECK_SEEDS: integers")).collect(),
+    )
+}
+
+/// The two mistakes that some 40 s logs do not show significantly (docs/check.md, "Known
+/// limits"): where one goes unfound, the check must say why with numbers, not err.
+/// - A soft iron on the 30° plane (6 µT of horizontal field): the ellipse's estimate agrees with
+///   the injected one (its inverse, at determinant 1) within 4 SE, but no entry lies the 5 SE
+///   and 5 % from the identity that a finding needs.
+/// - `ax` negated on hills: gravity's leak into `ax` swamps the forward acceleration, whose slope
+///   is then not significant (below 5 SE), and gravity's rotation in the body not either.
+fn unidentified(sc: Scenario, name: &str, r: &Report) -> bool {
+    let sig = |v: &serde_json::Value| {
+        v["value"].as_f64().zip(v["se"].as_f64()).is_some_and(|(x, se)| x.abs() > 5.0 * se)
+    };
+    match (sc, name) {
+        (Scenario::Slope30, "soft iron") => {
+            let e = &r.estimates["magnetometer.soft_iron_xy"];
+            let (Some(v), Some(se)) = (e["value"].as_array(), e["se"].as_array()) else { return false };
+            // The injected map [[1.15, 0.05], [0.05, 0.9]]: its inverse at determinant 1.
+            let det: f64 = 1.15 * 0.9 - 0.05 * 0.05;
+            let truth = [[0.9, -0.05], [-0.05, 1.15]].map(|row| row.map(|x| x / det.sqrt()));
+            (0..2).all(|i| {
+                (0..2).all(|j| {
+                    let (x, s) = (v[i][j].as_f64().unwrap(), se[i][j].as_f64().unwrap());
+                    let dev = x - if i == j { 1.0 } else { 0.0 };
+                    // Right within its error, and short of a finding's bar (5 SE and 5 %).
+                    (x - truth[i][j]).abs() < 4.0 * s && !(dev.abs() > 5.0 * s && dev.abs() > 0.05)
+                })
+            })
+        }
+        (Scenario::Hills, "ax negated") => {
+            !sig(&r.estimates["accel.forward_slope"]) && !sig(&r.estimates["accel.rotation_slope"])
+        }
+        _ => false,
+    }
+}
+
 #[test]
 fn every_injected_mistake_is_found_in_every_scenario() {
     let mut missed = Vec::new();
     for (i, sc) in SCENARIOS.into_iter().enumerate() {
-        let clean = sim(sc, 40.0, 41 + i as u64, |_| ());
-        for (name, inject, expect, full) in mistakes() {
-            let dir = copy(clean.path());
-            inject(dir.path());
-            let r = run(dir.path(), !full);
-            if name.starts_with("IMU yawed") && sc != Scenario::Flat {
-                // A proper yaw rotation of the whole IMU keeps gravity, the yaw rate and the
-                // accelerometer/gyro agreement; only the odometry's forward acceleration shows
-                // it, and on slopes gravity's variation hides that (docs/check.md).
-                continue;
-            }
-            let hit = r.findings.iter().any(|f| {
+        for seed in seeds(&[41, 101, 201]) {
+            let clean = sim(sc, 40.0, seed + i as u64, |_| ());
+            for (name, inject, expect, full) in mistakes() {
+                let dir = copy(clean.path());
+                inject(dir.path());
+                let r = run(dir.path(), !full);
+                if name.starts_with("IMU yawed") && sc != Scenario::Flat {
+                    // A proper yaw rotation of the whole IMU keeps gravity, the yaw rate and the
+                    // accelerometer/gyro agreement; only the odometry's forward acceleration shows
+                    // it, and on slopes gravity's variation hides that (docs/check.md).
+                    continue;
+                }
+                let hit = r.findings.iter().any(|f| {
                 f.severity >= Severity::Warning
                     && (f.check == expect
                         || (expect == "accel_axes_or_handedness"
@@ -359,20 +403,27 @@ fn every_injected_mistake_is_found_in_every_scenario() {
                         && (f.check == "odometry_sign"
                             || (sc != Scenario::Flat && f.check == "yaw_sign" && f.file.ends_with("odometry.csv")))))
             });
-            // The file named, where the mistake is in one file only.
-            let file = [
-                ("left wheel negated", "odometry.csv"),
-                ("right wheel negated", "odometry.csv"),
-                ("odometry in cm", "odometry.csv"),
-                ("landmarks 0.3 s late", "landmarks.csv"),
-            ]
-            .into_iter()
-            .find(|(k, _)| name == *k)
-            .map_or("", |(_, f)| f);
-            let named =
-                file.is_empty() || r.findings.iter().any(|f| f.check == expect && f.file.ends_with(file));
-            if !hit || !named {
-                missed.push(format!("{sc:?} / {name}: expected {expect}, got {:?}", problems(&r)));
+                // The file named, where the mistake is in one file only.
+                let file = [
+                    ("left wheel negated", "odometry.csv"),
+                    ("right wheel negated", "odometry.csv"),
+                    ("odometry in cm", "odometry.csv"),
+                    ("landmarks 0.3 s late", "landmarks.csv"),
+                ]
+                .into_iter()
+                .find(|(k, _)| name == *k)
+                .map_or("", |(_, f)| f);
+                let named =
+                    file.is_empty() || r.findings.iter().any(|f| f.check == expect && f.file.ends_with(file));
+                if !hit && unidentified(sc, name, &r) {
+                    continue;
+                }
+                if !hit || !named {
+                    missed.push(format!(
+                        "{sc:?} seed {seed} / {name}: expected {expect}, got {:?}",
+                        problems(&r)
+                    ));
+                }
             }
         }
     }

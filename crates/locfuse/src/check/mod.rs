@@ -1298,24 +1298,47 @@ fn clock_finding(
     r.key("time_offsets", key, format!("{:.4}", old + tau));
 }
 
-/// Intervals between consecutive magnetometer samples: `(t0, t1, Δm, m̄)`.
-fn mag_steps(m: &Series<3>) -> Vec<(f64, f64, Vector3<f64>, Vector3<f64>)> {
+/// Intervals between consecutive magnetometer samples: `(t0, t1, Δm, m̄)`. `m̄` is the mean of the
+/// samples over `half_window_s` either side of the interval (at least the two ends), where no gap
+/// falls inside. A window symmetric about the interval keeps the noise of `m̄` uncorrelated with
+/// that of `Δm`, and averaging it down keeps the regressor `m̄ × θ` of the rotation fits from
+/// being diluted by the magnetometer's noise (errors in variables): where little of the field
+/// turns in the body (6 µT on the simulated 30° plane, against 2 µT of noise per sample), the
+/// two-sample mean shrinks the rotation slope to 0.6–0.75, and a mirrored magnetometer there
+/// (slope −0.6 to −0.75 ± 0.17) to below the 5 SE of a finding. Averaging over 0.1 s either
+/// side (two more samples each side at 15 Hz) brings it to 0.86–0.97 ± 0.13. A longer window
+/// shrinks the part that turns during it instead: on level ground, where the field's
+/// horizontal part is large, the slope comes out 2.5–4 % above 1 in fast turns (against
+/// 0–1.5 % with one sample either side), which leaves its sign, all the check uses, alone.
+fn mag_steps(m: &Series<3>, half_window_s: f64) -> Vec<(f64, f64, Vector3<f64>, Vector3<f64>)> {
     let dts: Vec<f64> = m.t_s.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).collect();
     let med = median(&dts).unwrap_or(0.1);
-    (1..m.t_s.len())
+    let n = m.t_s.len();
+    // Samples either side of the interval beyond its two ends.
+    #[expect(clippy::cast_possible_truncation, clippy::cast_sign_loss, reason = "a small count of samples")]
+    let h = if half_window_s > 0.0 { (half_window_s / med).ceil().clamp(1.0, 1000.0) as usize } else { 0 };
+    let mut cum = Vec::with_capacity(n + 1);
+    cum.push(Vector3::zeros());
+    for v in &m.v {
+        let last = cum[cum.len() - 1];
+        cum.push(last + Vector3::from(*v));
+    }
+    (1 + h..n.saturating_sub(h))
         .filter(|&j| {
             let dt = m.t_s[j] - m.t_s[j - 1];
-            dt > 0.0 && dt <= 3.0 * med
+            let (a, b) = (j - 1 - h, j + h);
+            dt > 0.0 && dt <= 3.0 * med && m.t_s[b] - m.t_s[a] <= 1.5 * med * (b - a) as f64
         })
         .map(|j| {
-            let (a, b) = (Vector3::from(m.v[j - 1]), Vector3::from(m.v[j]));
-            (m.t_s[j - 1], m.t_s[j], b - a, 0.5 * (a + b))
+            let (a, b) = (j - 1 - h, j + h);
+            let mean = (cum[b + 1] - cum[a]) / (b + 1 - a) as f64;
+            (m.t_s[j - 1], m.t_s[j], Vector3::from(m.v[j]) - Vector3::from(m.v[j - 1]), mean)
         })
         .collect()
 }
 
 fn clock_offset_mag(r: &mut Report, d: &Data, imu: &Imu<'_>, m: &Series<3>) {
-    let steps = mag_steps(m);
+    let steps = mag_steps(m, 0.0);
     let resid = |tau: f64, seg: (f64, f64)| -> Option<f64> {
         let mut s = 0.0;
         let mut n = 0;
@@ -1358,8 +1381,11 @@ fn clock_offset_mag(r: &mut Report, d: &Data, imu: &Imu<'_>, m: &Series<3>) {
 // `ḃ = b × ω`. Slope +1: the sensor's axes agree with the gyro's; −1: mirrored (an odd number of
 // axes negated, or two swapped); near 0: permuted.
 
+/// Half the span of the field's mean in the rotation fit (s): [`mag_steps`].
+const MAG_ROTATION_HALF_WINDOW_S: f64 = 0.1;
+
 fn mag_rotation(r: &mut Report, _d: &Data, imu: &Imu<'_>, m: &Series<3>) -> Option<(f64, f64)> {
-    let obs: Vec<(Vector3<f64>, Vector3<f64>)> = mag_steps(m)
+    let obs: Vec<(Vector3<f64>, Vector3<f64>)> = mag_steps(m, MAG_ROTATION_HALF_WINDOW_S)
         .into_iter()
         .filter_map(|(a, b, dm, mm)| Some((dm, mm.cross(&imu.gyro_cum.delta(a, b)?))))
         .collect();
