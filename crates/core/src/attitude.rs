@@ -22,8 +22,10 @@
 //! 4. **Gyro bias**: at rest (gyro below 2 °/s and the specific force within 0.5 m/s² of its
 //!    low-pass value for 1.5 s) the bias is the low-pass mean of the gyro; in motion, the
 //!    corrections of steps 2 and 3, expressed in the body frame and divided by
-//!    [`AttitudeParams::tau_bias_s`], are added to it (an integral term). No initial rest is
-//!    needed: tilt observes the horizontal axes, the magnetometer the vertical one.
+//!    [`AttitudeParams::tau_bias_s`] (tilt) and [`AttitudeParams::tau_bias_mag_s`] (heading, a
+//!    longer memory: the field is not uniform in space), are added to it (an integral term). No
+//!    initial rest is needed: tilt observes the horizontal axes, the magnetometer the vertical
+//!    one.
 //! 5. **Magnetic disturbances**: a sample is not used when its magnitude differs from the
 //!    reference by more than 10 %, its dip by more than 10°, or its heading from the gyro's by
 //!    more than three standard deviations of the two and more than 10°. The references are
@@ -67,8 +69,13 @@ pub struct AttitudeParams {
     pub tau_accel_s: Real,
     /// Time constant of the heading correction (s). Default 9 (VQF's value).
     pub tau_mag_s: Real,
-    /// Time constant of the in-motion bias integral (s). Default 30.
+    /// Time constant of the in-motion bias integral of the tilt corrections (s). Default 30.
     pub tau_bias_s: Real,
+    /// Time constant of the in-motion bias integral of the heading corrections (s). Default 90.
+    /// Longer than [`Self::tau_bias_s`] because the field, unlike gravity, is not uniform in
+    /// space: indoors its heading differs by degrees from place to place, an error that changes
+    /// as the sensor moves through the room and that a short integral takes for a bias.
+    pub tau_bias_mag_s: Real,
     /// Largest gyro bias believed (rad/s); also the bias RMS before any estimate. Default 2 °/s.
     pub bias_max_rad_per_s: Real,
     /// Longest ride-through on the gyro before a different field is accepted (s). Default 60.
@@ -90,6 +97,7 @@ impl Default for AttitudeParams {
             tau_accel_s: 3.0,
             tau_mag_s: 9.0,
             tau_bias_s: 30.0,
+            tau_bias_mag_s: 90.0,
             bias_max_rad_per_s: Real::to_radians(2.0),
             mag_max_rejection_s: 60.0,
             field_ut: None,
@@ -109,6 +117,7 @@ impl AttitudeParams {
         positive(self.tau_accel_s, "attitude.tau_accel_s")?;
         positive(self.tau_mag_s, "attitude.tau_mag_s")?;
         positive(self.tau_bias_s, "attitude.tau_bias_s")?;
+        positive(self.tau_bias_mag_s, "attitude.tau_bias_mag_s")?;
         non_negative(self.bias_max_rad_per_s, "attitude.bias_max_rad_per_s")?;
         positive(self.mag_max_rejection_s, "attitude.mag_max_rejection_s")?;
         if !self.declination_rad.is_finite() {
@@ -513,8 +522,9 @@ impl Attitude {
         }
     }
 
-    /// Add the in-motion share of a world-frame correction `c_world_rad` to the bias.
-    fn bias_from_correction(&mut self, c_world_rad: &Vector3<Real>) {
+    /// Add the in-motion share of a world-frame correction `c_world_rad` to the bias, with the
+    /// integral's time constant `tau_s`.
+    fn bias_from_correction(&mut self, c_world_rad: &Vector3<Real>, tau_s: Real) {
         if self.at_rest() {
             return;
         }
@@ -523,8 +533,7 @@ impl Attitude {
         // A Kalman-like gain: full (1/τ) while the bias is unknown, small once it is known to
         // better than BIAS_REF (after a rest), so that own acceleration does not move it.
         let share = self.bias_var / (self.bias_var + sq(BIAS_REF_RAD_PER_S));
-        self.bias_rad_per_s =
-            (self.bias_rad_per_s - c_body * (share / self.p.tau_bias_s)).map(|b| b.clamp(-m, m));
+        self.bias_rad_per_s = (self.bias_rad_per_s - c_body * (share / tau_s)).map(|b| b.clamp(-m, m));
     }
 
     fn tilt_update(&mut self, dt_s: Real, a: &Vector3<Real>) {
@@ -573,7 +582,7 @@ impl Attitude {
         if let Some(c) = shortest_rotation(&v, &up) {
             self.q_c = c * self.q_c;
             self.q_c.renormalize_fast();
-            self.bias_from_correction(&small_rotation_vector(&c));
+            self.bias_from_correction(&small_rotation_vector(&c), self.p.tau_bias_s);
         }
     }
 
@@ -663,7 +672,7 @@ impl Attitude {
         let turn = -k * err;
         self.q_c = about_z(turn) * self.q_c;
         self.q_c.renormalize_fast();
-        self.bias_from_correction(&Vector3::new(0.0, 0.0, turn));
+        self.bias_from_correction(&Vector3::new(0.0, 0.0, turn), self.p.tau_bias_mag_s);
         MagUse::Fused
     }
 
@@ -920,6 +929,7 @@ mod tests {
         // heading and more: a control that the test can fail.
         let mut off = stage();
         off.p.tau_bias_s = 1e12;
+        off.p.tau_bias_mag_s = 1e12;
         let mut worst_off = 0.0f64;
         run(
             &mut off,
@@ -1123,6 +1133,49 @@ mod tests {
             true,
         );
         assert!(worst < 1e-12, "an offset of {worst:.2} µT was taken");
+    }
+
+    #[test]
+    fn a_field_whose_heading_varies_across_the_room_is_not_taken_for_a_bias() {
+        // No bias; the field's heading varies by ±3° as the body moves through the room (period
+        // 40 s), as indoors. The heading corrections follow it, and their bias integral would
+        // turn it into a bias of the vertical axis: the longer memory of the heading's integral
+        // keeps that small. The bias is unknown throughout (no rest).
+        let earth = earth_field_ned_ut(49.0, deg(65.0));
+        let swirl = move |t: f64| {
+            let d = deg(3.0) * (2.0 * PI * t / 40.0).sin();
+            UnitQuaternion::from_euler_angles(0.0, 0.0, d).transform_vector(&earth) - earth
+        };
+        let worst_bias = |tau_bias_mag_s: f64| {
+            let mut s = stage();
+            s.p.tau_bias_mag_s = tau_bias_mag_s;
+            let mut worst = 0.0f64;
+            run(
+                &mut s,
+                rocking,
+                (0, 30_000),
+                none,
+                none,
+                swirl,
+                |t, s, _, _| {
+                    if t > 60.0 {
+                        worst = worst.max(s.bias_rad_per_s().norm());
+                    }
+                },
+                true,
+            );
+            worst
+        };
+        let ours = worst_bias(AttitudeParams::default().tau_bias_mag_s);
+        let short = worst_bias(AttitudeParams::default().tau_bias_s);
+        // 0.030 °/s against 0.068 °/s with the tilt's 30 s (as before the heading had its own).
+        assert!(ours < deg(0.045), "bias {:.3} °/s", ours.to_degrees());
+        assert!(
+            short > 1.8 * ours,
+            "τ = 30 s: {:.3} °/s, ours {:.3} °/s",
+            short.to_degrees(),
+            ours.to_degrees()
+        );
     }
 
     #[test]

@@ -82,8 +82,8 @@ fn read_text(dir: &Path, name: &str) -> String {
     text
 }
 
-/// The default method within about 25 % of its figures (docs/real-data.md: 1.98°, 2.73°,
-/// 1.37°; VQF 1.80°, 2.31°, 1.62°), with no gyro rest calibration; the EKF, with its gyro bias
+/// The default method within about 25 % of its figures (docs/real-data.md: 1.97°, 2.72°,
+/// 1.38°; VQF 1.80°, 2.31°, 1.62°), with no gyro rest calibration; the EKF, with its gyro bias
 /// and scale states, within looser bounds (3.44°, 14.13°, 2.78°; without the states 8.0°,
 /// 34.0°, 17.9°).
 #[test]
@@ -99,6 +99,57 @@ fn both_methods_track_the_attitude_of_real_recordings() {
             assert!(e < limit_deg, "{trial} {method}: total RMSE {e:.2}° ≥ {limit_deg}°");
         }
     }
+}
+
+/// `trial` with its IMU and magnetometer samples from 2 s before the truth's first stamp (the
+/// movement phase), written under `work`: `scripts/vqf-compare.py --short-rest`'s cut.
+fn short_rest(trial: &Path, work: &Path) -> PathBuf {
+    let dst = work.join(trial.file_name().expect("a trial directory"));
+    fs::create_dir_all(&dst).expect("mkdir");
+    let truth = read_text(trial, "ground_truth.csv");
+    let first: f64 =
+        truth.lines().nth(1).and_then(|l| l.split(',').next()).expect("a stamp").parse().expect("a number");
+    fs::write(dst.join("ground_truth.csv"), &truth).expect("write");
+    for name in ["imu.csv", "magnetometer.csv"] {
+        let text = read_text(trial, name);
+        let kept: Vec<&str> = text
+            .lines()
+            .enumerate()
+            .filter(|(i, l)| {
+                *i == 0
+                    || l.split(',')
+                        .next()
+                        .and_then(|t| t.parse::<f64>().ok())
+                        .is_some_and(|t| t >= first - 2.0)
+            })
+            .map(|(_, l)| l)
+            .collect();
+        fs::write(dst.join(name), kept.join("\n") + "\n").expect("write");
+    }
+    dst
+}
+
+/// With 2 s of rest before the movement instead of 30–45 s, the default method meets the issue's
+/// targets for robot-like trials against VQF 2.1.2 on the same cut (docs/real-data.md: VQF
+/// 0.84°, 2.14°, 3.84°): no trial above 2× VQF + 0.5°, the mean within 1.2× VQF's (2.74°).
+/// Ours: 1.93°, 2.66°, 2.86°; before the heading's bias integral had its own, longer memory,
+/// trial 10 had 2.30°.
+#[test]
+fn the_robot_like_trials_need_no_initial_rest() {
+    let work = tempfile::tempdir().expect("a temporary directory");
+    let mut ours = Vec::new();
+    for (trial, vqf_deg) in [
+        ("10_undisturbed_slow_translation_A", 0.84),
+        ("15_undisturbed_fast_translation_A", 2.14),
+        ("25_disturbed_tapping_B", 3.84),
+    ] {
+        let cut = short_rest(&shipped().join(trial), work.path());
+        let e = total_deg(&cut, "mse", work.path());
+        assert!(e <= 2.0 * vqf_deg + 0.5, "{trial}, 2 s of rest: total RMSE {e:.2}° > 2 × {vqf_deg}° + 0.5°");
+        ours.push(e);
+    }
+    let mean = ours.iter().sum::<f64>() / 3.0;
+    assert!(mean <= 1.2 * (0.84 + 2.14 + 3.84) / 3.0, "mean {mean:.2}° ({ours:?})");
 }
 
 /// A frame error — the magnetometer's y axis flipped, as a wrong axis convention would — is
