@@ -732,3 +732,93 @@ fn the_shipped_broad_recordings_check_without_convention_errors() {
         assert!(errors.is_empty(), "{}: {errors:#?}", p.display());
     }
 }
+
+/// Two mistakes in one log (flat ground and hills, 40 s): `check` undoes a mistake whose
+/// correction is certain and checks again, so both are named, or, where two mistakes leave two
+/// rotation sensors against two, the finding says that it takes two and names both pairs. Every
+/// pair of fifteen mistakes of different kinds (docs/check.md lists the outcomes):
+/// - both found, each by its own check;
+/// - the yaw sign against the odometry with the magnetometer or `ay` mirrored beside it:
+///   `yaw_sign` naming the two pairs of mistakes (on hills: `yaw_sign` naming no culprit);
+/// - `gz` and the wheels, or the magnetometer and `ay`: `magnetometer_handedness` naming both
+///   pairs (on hills: as a mirrored magnetometer);
+/// - `az` negated with the wheels swapped: the IMU upside down (the one mistake that reads the
+///   same: a mount);
+/// - `gz` and `az` on hills, where gravity's leak hides the accelerations that would tell a
+///   rotation from two mirrors: `gravity_direction` alone.
+#[test]
+fn two_mistakes_at_once_are_both_named() {
+    let names = [
+        "gz negated",
+        "az = +9.81 at rest",
+        "wheels swapped",
+        "gyro in °/s",
+        "accelerometer in g",
+        "magnetometer in gauss",
+        "magnetometer y mirrored",
+        "odometry stamps 0.3 s late",
+        "right wheel 5 % larger",
+        "hard iron [8, −5, 3] µT",
+        "gyro bias 0.05 rad/s on z",
+        "ay negated",
+        "tick counts under a distance header",
+        "field_ut 60 instead of 49",
+        "axle width 0.07 m instead of 0.053",
+    ];
+    let all = mistakes();
+    let pick: Vec<&Mistake> = names.iter().map(|n| all.iter().find(|m| m.0 == *n).unwrap()).collect();
+    let pair = |a: &str, b: &str, x: &str, y: &str| (a == x && b == y) || (a == y && b == x);
+    let mut wrong = Vec::new();
+    for sc in [Scenario::Flat, Scenario::Hills] {
+        let clean = sim(sc, 40.0, 41, |_| ());
+        for (i, a) in pick.iter().enumerate() {
+            for b in &pick[i + 1..] {
+                // The bias is written in the file's unit: after the gyro's °/s it is 0.05 °/s.
+                if pair(a.0, b.0, "gyro in °/s", "gyro bias 0.05 rad/s on z") {
+                    continue;
+                }
+                let dir = copy(clean.path());
+                (a.1)(dir.path());
+                (b.1)(dir.path());
+                let r = run(dir.path(), false);
+                let found = |check: &str| {
+                    r.findings.iter().any(|f| {
+                        f.severity >= Severity::Warning
+                            && (f.check == check
+                                || (check == "accel_axes_or_handedness" && f.check.starts_with("accel_")))
+                    })
+                };
+                let says = |check: &str, words: &str| {
+                    r.findings.iter().any(|f| f.check == check && f.message.contains(words))
+                };
+                let signs = ["gz negated", "wheels swapped"];
+                let mirrors = ["magnetometer y mirrored", "ay negated"];
+                // On hills gravity's leak hides the centripetal term: the yaw sign is then found
+                // with no culprit, and two mistakes that leave the gyro and the odometry agreeing
+                // read as a mirrored magnetometer (docs/check.md, "Known limits").
+                let flat = sc == Scenario::Flat;
+                let ok = if signs.iter().any(|s| *s == a.0 || *s == b.0)
+                    && mirrors.iter().any(|m| *m == a.0 || *m == b.0)
+                {
+                    if flat { says("yaw_sign", "two mistakes") } else { found("yaw_sign") }
+                } else if pair(a.0, b.0, signs[0], signs[1]) || pair(a.0, b.0, mirrors[0], mirrors[1]) {
+                    if flat {
+                        says("magnetometer_handedness", "two mistakes")
+                    } else {
+                        found("magnetometer_handedness")
+                    }
+                } else if pair(a.0, b.0, "az = +9.81 at rest", "wheels swapped") {
+                    says("gravity_direction", "upside down")
+                } else if sc == Scenario::Hills && pair(a.0, b.0, "gz negated", "az = +9.81 at rest") {
+                    found("gravity_direction")
+                } else {
+                    found(a.2) && found(b.2)
+                };
+                if !ok {
+                    wrong.push(format!("{sc:?}: {} + {}: {:#?}", a.0, b.0, problems(&r)));
+                }
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "{} pairs: {wrong:#?}", wrong.len());
+}

@@ -54,6 +54,9 @@ pub struct Finding {
     pub evidence: Value,
     /// The fix: the `robot.toml` key or the column to change.
     pub suggestion: String,
+    /// Whether [`check`] undid it before its next pass.
+    #[serde(skip)]
+    fixes: bool,
 }
 
 /// What `check` found.
@@ -70,6 +73,65 @@ pub struct Report {
     /// The gyro bias per axis that the findings so far measured (added to the configured one).
     #[serde(skip)]
     gyro_bias: [Option<f64>; 3],
+    /// The mistakes found whose correction is certain (a unit's factor, a sign, swapped wheels):
+    /// [`check`] undoes them and checks again.
+    #[serde(skip)]
+    undo: Vec<Fix>,
+}
+
+/// The columns a correction changes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stream {
+    /// `gx, gy, gz` of `imu.csv`.
+    Gyro,
+    /// `ax, ay, az` of `imu.csv`.
+    Accel,
+    /// `mx, my, mz` of `magnetometer.csv`.
+    Mag,
+    /// `left, right` of `odometry.csv` (distances).
+    Wheels,
+}
+
+/// A correction of a finding, applied to the log in memory before [`check`]'s next pass.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Fix {
+    /// Multiply every column of the stream by the factor (a unit).
+    Scale(Stream, f64),
+    /// Negate one column of the stream (its index: x, y, z; left, right).
+    Negate(Stream, usize),
+    /// Swap the columns left and right.
+    SwapWheels,
+    /// Multiply left and right by their factors (encoder counts to metres).
+    WheelFactors(f64, f64),
+}
+
+impl Fix {
+    fn apply(self, d: &mut Data) {
+        let (stream, cols, factor): (Stream, &[usize], f64) = match self {
+            Fix::Scale(s, f) => (s, &[0, 1, 2], f),
+            Fix::Negate(s, i) => (s, &[0, 1, 2][i..=i], -1.0),
+            Fix::SwapWheels => {
+                d.odo.iter_mut().flat_map(|s| s.v.iter_mut()).for_each(|v| v.swap(0, 1));
+                return;
+            }
+            Fix::WheelFactors(l, r) => {
+                d.odo.iter_mut().flat_map(|s| s.v.iter_mut()).for_each(|v| *v = [v[0] * l, v[1] * r]);
+                return;
+            }
+        };
+        let scale = |v: &mut [f64]| {
+            let n = v.len();
+            for &c in cols.iter().filter(|&&c| c < n) {
+                v[c] *= factor;
+            }
+        };
+        match stream {
+            Stream::Gyro => d.imu.iter_mut().flat_map(|s| s.v.iter_mut()).for_each(|v| scale(&mut v[0..3])),
+            Stream::Accel => d.imu.iter_mut().flat_map(|s| s.v.iter_mut()).for_each(|v| scale(&mut v[3..6])),
+            Stream::Mag => d.mag.iter_mut().flat_map(|s| s.v.iter_mut()).for_each(|v| scale(v)),
+            Stream::Wheels => d.odo.iter_mut().flat_map(|s| s.v.iter_mut()).for_each(|v| scale(v)),
+        }
+    }
 }
 
 impl Report {
@@ -107,7 +169,16 @@ impl Report {
             message,
             evidence: finite(evidence),
             suggestion,
+            fixes: false,
         });
+    }
+
+    /// The last finding's correction is certain: [`check`] undoes it before its next pass.
+    fn undo_last(&mut self, fixes: &[Fix]) {
+        if let Some(f) = self.findings.last_mut() {
+            f.fixes = true;
+            self.undo.extend_from_slice(fixes);
+        }
     }
 
     fn estimate(&mut self, name: &str, v: Value) {
@@ -177,6 +248,7 @@ pub const SIGNIFICANCE: f64 = 5.0;
 
 /// One sensor file's samples: stamps (s, on the common clock, `[time_offsets]` applied) and
 /// values.
+#[derive(Clone)]
 struct Series<const N: usize> {
     path: PathBuf,
     /// Stamps as read (ns), for duplicates and the line numbers.
@@ -186,6 +258,7 @@ struct Series<const N: usize> {
 }
 
 /// The log, read whole (or its first `max_seconds`).
+#[derive(Clone)]
 struct Data {
     robot: RobotConfig,
     robot_path: PathBuf,
@@ -333,7 +406,70 @@ impl Data {
 /// # Errors
 /// A log that cannot be read (as `fuse` would report it).
 pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
-    let d = Data::load(dir, opts)?;
+    let mut d = Data::load(dir, opts)?;
+    let mut report = check_data(&d, opts);
+    // A mistake whose correction is certain (the gyro in °/s, gz negated, …) would hide the
+    // log's other mistakes behind it: undo it in memory and check again, so that one run names
+    // them all. Each pass undoes what the last one found; a mistake found again (a correction
+    // that did not take) ends it.
+    let mut undone: Vec<Fix> = Vec::new();
+    for _ in 0..MAX_PASSES {
+        let fixes: Vec<Fix> = report.undo.iter().copied().filter(|f| !undone.contains(f)).collect();
+        if fixes.is_empty() || !report.undo.iter().all(|f| !undone.contains(f)) {
+            break;
+        }
+        for f in &fixes {
+            f.apply(&mut d);
+        }
+        undone.extend(fixes);
+        let next = check_data(&d, opts);
+        report = merge(report, next);
+    }
+    Ok(report)
+}
+
+/// Passes of [`check`] at most: a unit, then a sign, then what they hid.
+const MAX_PASSES: usize = 3;
+
+/// The earlier passes' findings that named a correction, then the next pass's findings (on the
+/// log with those undone), each saying so. The estimates are the earlier ones (of the log as
+/// read), with the next pass's where those could not be made.
+fn merge(earlier: Report, next: Report) -> Report {
+    let mut r = Report { estimates: earlier.estimates, ..Report::default() };
+    let fixed: Vec<&Finding> = earlier.findings.iter().filter(|f| f.fixes).collect();
+    let names: Vec<(String, String)> = fixed.iter().map(|f| (f.check.clone(), f.file.clone())).collect();
+    r.findings.extend(fixed.into_iter().cloned());
+    r.undo = next.undo;
+    for mut f in next.findings {
+        // The same check on the same file again: what the correction left (a unit, say, that
+        // a second pass reads as fine), not a new mistake.
+        if names.contains(&(f.check.clone(), f.file.clone())) {
+            continue;
+        }
+        if !f.message.ends_with(AFTER_UNDO) {
+            f.message.push_str(AFTER_UNDO);
+        }
+        r.findings.push(f);
+    }
+    for (k, v) in next.estimates {
+        let missing = r.estimates.get(&k).is_none_or(|e| e.get("value").is_some_and(Value::is_null));
+        if missing {
+            r.estimates.insert(k, v);
+        }
+    }
+    r.suggest = next.suggest;
+    for (section, keys) in earlier.suggest {
+        r.suggest.entry(section).or_default().extend(keys);
+    }
+    sort(&mut r);
+    r
+}
+
+/// Appended to a finding of a later pass.
+const AFTER_UNDO: &str = " (found with the mistakes above undone)";
+
+/// One pass of every check over `d`.
+fn check_data(d: &Data, opts: &Options) -> Report {
     let mut r = Report::default();
     let mut timing_ok = true;
     for (name, t, path) in [
@@ -347,23 +483,23 @@ pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
     {
         timing_ok &= timing(&mut r, name, t, path);
     }
-    timing_ok &= spans(&mut r, &d);
+    timing_ok &= spans(&mut r, d);
     if !timing_ok {
         // Rates and units of time are wrong: the checks below would compare nonsense.
         sort(&mut r);
-        return Ok(r);
+        return r;
     }
     let imu = d.imu.as_ref().map(Imu::new);
     let odo = d.odo.as_ref().and_then(|s| Odo::new(s, d.robot.robot.map_or(1.0, |r| r.axle_width_m)));
     if let Some(o) = &odo {
-        odometry_units(&mut r, &d, o);
+        odometry_units(&mut r, d, o);
     }
-    let gravity = imu.as_ref().and_then(|i| gravity(&mut r, &d, i));
+    let gravity = imu.as_ref().and_then(|i| gravity(&mut r, d, i));
     let g_ok = gravity.as_ref().is_some_and(|g| g.ok);
     // The cross-sensor evidence that names a culprit: the magnetometer's rotation against the
     // gyro, the accelerometer's against the odometry.
     let mag_rot = match (&imu, &d.mag) {
-        (Some(i), Some(m)) => mag_rotation(&mut r, &d, i, m),
+        (Some(i), Some(m)) => mag_rotation(&mut r, d, i, m),
         _ => None,
     };
     let centripetal = match (&imu, &odo) {
@@ -375,52 +511,52 @@ pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
     if let (Some(i), Some(o)) = (&imu, &odo)
         && !wheel_signs(&mut r, i, o)
     {
-        turn = turn_rate(&mut r, &d, i, o, mag_rot, centripetal.as_ref());
-        gyro_bias_at_rest(&mut r, &d, i, o);
-        let tau = if opts.quick { None } else { clock_offset_odometry(&mut r, &d, i, o, turn.as_ref()) };
+        turn = turn_rate(&mut r, d, i, o, mag_rot, centripetal.as_ref());
+        gyro_bias_at_rest(&mut r, d, i, o);
+        let tau = if opts.quick { None } else { clock_offset_odometry(&mut r, d, i, o, turn.as_ref()) };
         odo_offset = tau.unwrap_or(0.0);
         if turn.as_ref().is_some_and(|t| t.column == 2 && (0.5..2.0).contains(&t.k.abs())) {
-            geometry(&mut r, &d, i, o, odo_offset);
+            geometry(&mut r, d, i, o, odo_offset);
         }
     }
     let mut acc_rot = None;
     if let Some(i) = &imu {
         if g_ok {
-            acc_rot = accel_rotation(&mut r, &d, i, odo.as_ref());
+            acc_rot = accel_rotation(&mut r, d, i, odo.as_ref());
             // The fit trusts the gyro's and the odometry's units and signs: not after an error.
             if let Some(o) = &odo
                 && vote(acc_rot) >= 0
                 && !r.findings.iter().any(|f| f.severity == Severity::Error)
             {
-                bias::rotation_biases(&mut r, &d, i, o);
+                bias::rotation_biases(&mut r, d, i, o);
             }
         }
         if let Some(m) = &d.mag
             && !opts.quick
         {
-            clock_offset_mag(&mut r, &d, i, m);
+            clock_offset_mag(&mut r, d, i, m);
         }
         if let (Some(o), Some(l)) = (&odo, &d.landmarks)
             && !opts.quick
         {
-            landmarks::clock_offset_landmarks(&mut r, &d, i, o, odo_offset, l);
+            landmarks::clock_offset_landmarks(&mut r, d, i, o, odo_offset, l);
         }
     }
     if let Some(m) = &d.mag {
-        mag_field(&mut r, &d, m, imu.as_ref(), gravity.as_ref());
+        mag_field(&mut r, d, m, imu.as_ref(), gravity.as_ref());
         if !opts.quick {
-            mag_iron(&mut r, &d, m, imu.as_ref());
+            mag_iron(&mut r, d, m, imu.as_ref());
         }
     }
     if let Some(g) = gravity.as_ref().filter(|g| g.z_up.is_some()) {
-        turned_over(&mut r, &d, g, turn.as_ref(), mag_rot, centripetal.as_ref());
+        turned_over(&mut r, d, g, turn.as_ref(), mag_rot, centripetal.as_ref());
         sort(&mut r);
-        return Ok(r);
+        return r;
     }
     let centripetal = centripetal.filter(|_| g_ok);
-    handedness(&mut r, &d, turn.as_ref(), mag_rot, acc_rot, centripetal.as_ref());
+    handedness(&mut r, d, turn.as_ref(), mag_rot, acc_rot, centripetal.as_ref());
     sort(&mut r);
-    Ok(r)
+    r
 }
 
 fn sort(r: &mut Report) {
@@ -720,6 +856,7 @@ fn gravity(r: &mut Report, d: &Data, imu: &Imu<'_>) -> Option<Gravity> {
                 json!({"median_norm": norm}),
                 format!("multiply the columns ax, ay, az by {factor}"),
             );
+            r.undo_last(&[Fix::Scale(Stream::Accel, factor)]);
             return Some(Gravity { ok: false, norm_ok: false, z_up: None });
         }
     }
@@ -804,7 +941,10 @@ fn turned_over(
         "the mean specific force is [{:.2}, {:.2}, {:.2}] m/s²: gravity reads along +z; FRD at rest reads az ≈ −9.81",
         mean.x, mean.y, mean.z
     );
-    if go < 0 {
+    // A rotation by 180° about x negates ay, about y ax: when both agree with the odometry, no
+    // mount explains gz's disagreement, which is then a second mistake beside az's.
+    let mount = go < 0 && !(lat > 0 && fwd > 0);
+    if mount {
         let pi = std::f64::consts::PI;
         let (axis, key, cols) = match (lat, fwd) {
             (l, f) if l < 0 && f >= 0 => {
@@ -844,18 +984,31 @@ fn turned_over(
             if gm < 0 {
                 r.key("magnetometer_mount", "roll_rad", "0.0".into());
             }
+            // The rotation by 180° negates the two axes other than its own, in the gyro, the
+            // accelerometer and (when it sits in the IMU) the magnetometer.
+            let [a, b] = if key == "roll_rad" { [1, 2] } else { [0, 2] };
+            let mut fixes = Vec::new();
+            for st in [Stream::Gyro, Stream::Accel].into_iter().chain((gm > 0).then_some(Stream::Mag)) {
+                fixes.extend([Fix::Negate(st, a), Fix::Negate(st, b)]);
+            }
+            r.undo_last(&fixes);
         }
     } else {
+        let why = if go < 0 {
+            "while ax and ay agree with the odometry (no rotation of the IMU negates z alone): the accelerometer's z axis alone is mirrored, or the log holds acceleration = gravity instead of specific force; gz's disagreement with the odometry is a second mistake, checked with az undone"
+        } else {
+            "while gz agrees with the odometry: the accelerometer's z axis alone is mirrored, or the log holds acceleration = gravity instead of specific force"
+        };
         r.add(
             "gravity_direction",
             Severity::Error,
             &path,
-            format!(
-                "{head}, while gz agrees with the odometry: the accelerometer's z axis alone is mirrored, or the log holds acceleration = gravity instead of specific force"
-            ),
+            format!("{head}, {why}"),
             evidence,
             "negate the column az (or all three of ax, ay, az if the log holds gravity instead of specific force)".into(),
         );
+        // az first: if ax and ay were negated too, the next pass finds them.
+        r.undo_last(&[Fix::Negate(Stream::Accel, 2)]);
     }
 }
 
@@ -962,13 +1115,22 @@ fn turn_units(
         _ => None,
     };
     let within = |f: f64, x: f64| (x / f - 1.0).abs() < 0.2;
-    let gyro_unit = gyro_units.iter().find(|(f, _)| within(*f, a));
+    // The ratio names the unit when the odometry's own scale is right; when the other sensors
+    // blame the gyro but the ratio names no unit (a wrong axle width beside it, say), the
+    // magnetometer's rotation slope, which no wheel enters, may.
+    let by_mag = || {
+        mag_rot
+            .filter(|m| gyro_says == Some(true) && m.0 > SIGNIFICANCE * m.1)
+            .and_then(|m| gyro_units.iter().find(|(f, _)| within(*f, 1.0 / m.0)))
+    };
+    let gyro_unit = gyro_units.iter().find(|(f, _)| within(*f, a)).or_else(by_mag);
     let odo_unit = odo_units.iter().find(|(f, _)| within(*f, 1.0 / a));
     let evidence = json!({"ratio": a, "se": a_se,
         "magnetometer_rotation_slope": mag_rot.map(|(s, e)| vec![num(s), num(e)]),
         "accel_forward_slope": cen.and_then(|c| c.forward).map(|f| vec![num(f.1), num(f.2)])});
     match (gyro_says, gyro_unit, odo_unit) {
-        (Some(true) | None, Some((f, u)), None) | (Some(true), Some((f, u)), Some(_)) => r.add(
+        (Some(true) | None, Some((f, u)), None) | (Some(true), Some((f, u)), Some(_)) => {
+            r.add(
             "gyro_units",
             Severity::Error,
             &imu.s.path,
@@ -978,8 +1140,11 @@ fn turn_units(
             ),
             evidence,
             format!("multiply the columns gx, gy, gz by {:.9}", 1.0 / f),
-        ),
-        (Some(false) | None, None, Some((f, u))) | (Some(false), Some(_), Some((f, u))) => r.add(
+            );
+            r.undo_last(&[Fix::Scale(Stream::Gyro, 1.0 / f)]);
+        }
+        (Some(false) | None, None, Some((f, u))) | (Some(false), Some(_), Some((f, u))) => {
+            r.add(
             "odometry_units",
             Severity::Error,
             &odo.s.path,
@@ -989,7 +1154,9 @@ fn turn_units(
             ),
             evidence,
             format!("multiply the columns left, right by {:e}", 1.0 / f),
-        ),
+            );
+            r.undo_last(&[Fix::Scale(Stream::Wheels, 1.0 / f)]);
+        }
         _ => {
             let (who, path) = match gyro_says {
                 Some(true) => ("the gyro's (the other sensors agree with the odometry)", &imu.s.path),
@@ -1547,6 +1714,7 @@ fn vote(s: Option<(f64, f64)>) -> i32 {
 
 /// Who is mirrored: the gyro's yaw, the odometry's turn, the magnetometer, the accelerometer's
 /// lateral axis; decided by the pairwise signs.
+#[expect(clippy::too_many_lines, reason = "one decision table over the four rotation sensors")]
 fn handedness(
     r: &mut Report,
     d: &Data,
@@ -1587,6 +1755,14 @@ fn handedness(
         (false, true) => Some(false),
         _ => None,
     };
+    // The centripetal term against the rotation sensors: `ay` siding with the odometry against
+    // a gyro that the magnetometer backs (or the other way round) takes two mistakes either way,
+    // and names no culprit.
+    let conflict = match gyro_agrees {
+        Some(true) => ag < 0 && ao > 0,
+        Some(false) => ag > 0 && ao < 0,
+        None => false,
+    };
     let backwards = go < 0 && fo < 0 && gyro_agrees.unwrap_or(ao > 0 && ag < 0);
     if backwards {
         r.add(
@@ -1597,6 +1773,7 @@ fn handedness(
             evidence,
             "negate the columns left and right of odometry.csv (forward travel must make them grow)".into(),
         );
+        r.undo_last(&[Fix::Negate(Stream::Wheels, 0), Fix::Negate(Stream::Wheels, 1)]);
         return;
     }
     if let Some((j, k, se)) = fwd
@@ -1615,10 +1792,13 @@ fn handedness(
             json!({"column": col, "slope": k, "se": se}),
             format!("put the sensor's {}{col} into the column ax", if k < 0.0 { "−" } else { "" }),
         );
+        if j == 0 {
+            r.undo_last(&[Fix::Negate(Stream::Accel, 0)]);
+        }
     }
     if go < 0 {
-        let gyro_wrong = gyro_agrees.map_or(ao > 0 && ag < 0, |a| !a);
-        let odo_wrong = gyro_agrees.unwrap_or(ag > 0 && ao < 0);
+        let gyro_wrong = !conflict && gyro_agrees.map_or(ao > 0 && ag < 0, |a| !a);
+        let odo_wrong = !conflict && gyro_agrees.unwrap_or(ag > 0 && ao < 0);
         let (msg, fix, path) = if gyro_wrong && !odo_wrong {
             (
                 "the gyro's yaw rate runs against the odometry's turn rate and against the magnetometer's or accelerometer's rotation: gz is negated (an IMU with z up, e.g. FLU/ENU, negates gy and gz)",
@@ -1633,12 +1813,36 @@ fn handedness(
             )
         } else {
             (
-                "the gyro's yaw rate runs against the odometry's turn rate, and no third sensor decides which is wrong: gz is negated, or the left and right wheels are swapped",
+                if conflict && gyro_agrees == Some(true) {
+                    "the gyro's yaw rate runs against the odometry's turn rate; the magnetometer sides with the gyro, the accelerometer's centripetal term with the odometry: two mistakes, gz negated and the magnetometer mirrored, or the wheels swapped and ay negated"
+                } else if conflict {
+                    "the gyro's yaw rate runs against the odometry's turn rate; the magnetometer sides with the odometry, the accelerometer's centripetal term with the gyro: two mistakes, gz and ay negated, or the wheels swapped and the magnetometer mirrored"
+                } else {
+                    "the gyro's yaw rate runs against the odometry's turn rate, and no third sensor decides which is wrong: gz is negated, or the left and right wheels are swapped"
+                },
                 "turn the robot right in place: gz must be positive and the left wheel's distance grow; negate gz or swap the columns left and right accordingly".to_owned(),
                 &imu_path,
             )
         };
         r.add("yaw_sign", Severity::Error, path, msg.into(), evidence, fix);
+        match (gyro_wrong, odo_wrong) {
+            (true, false) => r.undo_last(&[Fix::Negate(Stream::Gyro, 2)]),
+            (false, true) => r.undo_last(&[Fix::SwapWheels]),
+            _ => {}
+        }
+        return;
+    }
+    if gm < 0 && go > 0 && ga == 0 && ao < 0 && ag < 0 {
+        // The accelerometer's centripetal term turns against the gyro and the odometry too: two
+        // against two, which one mistake cannot make.
+        r.add(
+            "magnetometer_handedness",
+            Severity::Error,
+            &mag_path,
+            "the magnetic field and the accelerometer's centripetal term both turn against the gyro and the odometry, which agree: two mistakes, either the magnetometer's axes are mirrored and ay is negated, or gz is negated and the left and right wheels are swapped".into(),
+            evidence,
+            "turn the robot right in place: gz must be positive and the left wheel's distance grow; if they do, negate the mirrored column of magnetometer.csv and the column ay".into(),
+        );
         return;
     }
     if gm < 0 && (go > 0 || ga > 0) {
@@ -1709,6 +1913,9 @@ fn mag_field(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>, gra
             json!({"median_norm": norm, "expected_ut": expected}),
             fix,
         );
+        if let (Severity::Error, Some((f, _))) = (sev, unit) {
+            r.undo_last(&[Fix::Scale(Stream::Mag, *f)]);
+        }
         return;
     }
     if let Some(e) = expected
@@ -2039,6 +2246,10 @@ fn odometry_units(r: &mut Report, d: &Data, odo: &Odo<'_>) {
             json!({"whole_number_fraction": frac_whole, "max_abs": max_abs, "max_speed": vmax}),
             "name the columns t,ticks_left,ticks_right and set [robot] ticks_per_turn and wheel_radius_m".into(),
         );
+        if let Some(robot) = d.robot.robot {
+            let (l, rr) = robot.metres_per_tick();
+            r.undo_last(&[Fix::WheelFactors(l, rr)]);
+        }
     } else if v95 > 10.0 {
         r.add(
             "odometry_units",
