@@ -432,8 +432,9 @@ pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
 const MAX_PASSES: usize = 3;
 
 /// The earlier passes' findings that named a correction, then the next pass's findings (on the
-/// log with those undone), each saying so. The estimates are the earlier ones (of the log as
-/// read), with the next pass's where those could not be made.
+/// log with those undone), each saying so. The estimates are the next pass's: those of the log
+/// with the mistakes undone (an estimate on the log as read would measure the mistake again);
+/// each finding's evidence stays that of its own pass.
 fn merge(earlier: Report, next: Report) -> Report {
     let mut r = Report { estimates: earlier.estimates, ..Report::default() };
     let fixed: Vec<&Finding> = earlier.findings.iter().filter(|f| f.fixes).collect();
@@ -451,12 +452,7 @@ fn merge(earlier: Report, next: Report) -> Report {
         }
         r.findings.push(f);
     }
-    for (k, v) in next.estimates {
-        let missing = r.estimates.get(&k).is_none_or(|e| e.get("value").is_some_and(Value::is_null));
-        if missing {
-            r.estimates.insert(k, v);
-        }
-    }
+    r.estimates.extend(next.estimates);
     r.suggest = next.suggest;
     for (section, keys) in earlier.suggest {
         r.suggest.entry(section).or_default().extend(keys);
