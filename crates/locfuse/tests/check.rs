@@ -822,3 +822,62 @@ fn two_mistakes_at_once_are_both_named() {
     }
     assert!(wrong.is_empty(), "{} pairs: {wrong:#?}", wrong.len());
 }
+
+/// A magnetometer turned through every direction (the robot turned over by hand, a hand-held
+/// IMU): `check` fits the 3-D ellipsoid, and finds the hard iron's z and a full soft iron that a
+/// ground robot's turns cannot show. Its suggestion, merged into `robot.toml`, leaves no iron.
+#[test]
+fn a_field_turned_through_every_direction_gives_the_3d_iron() {
+    use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+    let dir = sim(Scenario::Flat, 40.0, 81, |_| ());
+    let h = Vector3::new(6.0, -4.0, 12.0);
+    let a = Matrix3::new(1.12, 0.04, 0.03, 0.04, 0.93, -0.02, 0.03, -0.02, 1.0);
+    // 49 µT dipping 65° (the simulator's field), seen by a body tumbling about three axes.
+    let dip = 65f64.to_radians();
+    let m_w = Vector3::new(dip.cos(), 0.0, dip.sin()) * 49.0;
+    rewrite(dir.path(), "magnetometer.csv", None, |_, v| {
+        let t = v[0];
+        let q = UnitQuaternion::from_euler_angles(0.9 * t, 0.37 * t, 0.61 * t);
+        // Noise of 1.5 µT RMS per axis (uniform), deterministic in the stamp: splitmix64 of its
+        // bits and the axis.
+        let n = |axis: u64| {
+            let mut z = t.to_bits().wrapping_add(axis.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            ((z >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1.5 * 12f64.sqrt()
+        };
+        let b = a * q.inverse_transform_vector(&m_w) + h + Vector3::new(n(1), n(2), n(3));
+        v[1..4].copy_from_slice(b.as_slice());
+    });
+    let r = run(dir.path(), false);
+    let e = &r.estimates["magnetometer.hard_iron_ut"];
+    assert_eq!(e["method"], "ellipsoid (3-D)", "{e}");
+    for i in 0..3 {
+        let (v, se) = (e["value"][i].as_f64().unwrap(), e["se"][i].as_f64().unwrap());
+        assert!((v - h[i]).abs() < 4.0 * se, "axis {i}: {v} ± {se} against {}", h[i]);
+    }
+    let s = &r.estimates["magnetometer.soft_iron"];
+    let truth = a.try_inverse().unwrap() * a.determinant().cbrt();
+    for i in 0..3 {
+        for j in 0..3 {
+            let (v, se) = (s["value"][i][j].as_f64().unwrap(), s["se"][i][j].as_f64().unwrap());
+            assert!(
+                (v - truth[(i, j)]).abs() < 4.0 * se,
+                "S[{i}][{j}]: {v} ± {se} against {}",
+                truth[(i, j)]
+            );
+        }
+    }
+    let iron = r.findings.iter().find(|f| f.check == "magnetometer_iron").expect("a finding");
+    assert!(iron.suggestion.contains("soft_iron"), "{}", iron.suggestion);
+    // The suggestion applied: the field is a sphere at the origin.
+    apply_suggestion(dir.path(), &r);
+    let again = run(dir.path(), false);
+    let e = &again.estimates["magnetometer.hard_iron_ut"];
+    for i in 0..3 {
+        let (v, se) = (e["value"][i].as_f64().unwrap(), e["se"][i].as_f64().unwrap());
+        assert!(v.abs() < 4.0 * se, "hard iron left on axis {i}: {e}");
+    }
+    assert!(!again.findings.iter().any(|f| f.check == "magnetometer_iron"), "{:#?}", problems(&again));
+}

@@ -11,6 +11,7 @@
 //! errors away from a correct log and the deviation matters.
 
 mod bias;
+mod ellipsoid;
 mod landmarks;
 pub mod stats;
 
@@ -2024,6 +2025,11 @@ fn circle_fit(pts: &[Vector2<f64>]) -> Option<IronFit> {
 
 #[expect(clippy::too_many_lines, reason = "coverage, both fits, their errors and the suggestion")]
 fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
+    let pts3: Vec<Vector3<f64>> = m.v.iter().map(|v| Vector3::from(*v)).collect();
+    let spread = ellipsoid::spread(&pts3, d.robot.params().mag.rms_ut);
+    if pts3.len() >= 200 && spread >= MIN_SPREAD_3D && mag_iron_3d(r, d, m, &pts3, spread) {
+        return;
+    }
     let pts: Vec<Vector2<f64>> = m.v.iter().map(|v| Vector2::new(v[0], v[1])).collect();
     if pts.len() < 60 {
         r.estimate("magnetometer.hard_iron_ut", none("fewer than 60 samples"));
@@ -2151,25 +2157,11 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
         let mut s3 = nalgebra::Matrix3::identity();
         s3.fixed_view_mut::<2, 2>(0, 0).copy_from(&s);
         let s_new = s3 * old_s;
-        let fmt_s = |m: &nalgebra::Matrix3<f64>| {
-            format!(
-                "[[{:.4}, {:.4}, {:.4}], [{:.4}, {:.4}, {:.4}], [{:.4}, {:.4}, {:.4}]]",
-                m[(0, 0)],
-                m[(0, 1)],
-                m[(0, 2)],
-                m[(1, 0)],
-                m[(1, 1)],
-                m[(1, 2)],
-                m[(2, 0)],
-                m[(2, 1)],
-                m[(2, 2)]
-            )
-        };
         let mut fix = format!("[magnetometer] hard_iron_ut = [{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z);
         r.key("magnetometer", "hard_iron_ut", format!("[{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z));
         if soft {
-            let _ = write!(fix, ", soft_iron = {}", fmt_s(&s_new));
-            r.key("magnetometer", "soft_iron", fmt_s(&s_new));
+            let _ = write!(fix, ", soft_iron = {}", fmt_matrix3(&s_new));
+            r.key("magnetometer", "soft_iron", fmt_matrix3(&s_new));
         }
         r.add(
             "magnetometer_iron",
@@ -2192,6 +2184,131 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
             fix + " (z offset not observable on level ground: turn the robot over by hand for a 3-D calibration)",
         );
     }
+}
+
+/// The least spread of the field's directions ([`ellipsoid::spread`]: 1/3 for every direction
+/// alike, 0 for turns about one axis) for the 3-D fit; below it, the horizontal ellipse. 0.02:
+/// the weakest direction swings by 0.14 of the field's magnitude (7 µT of 49) RMS, well above the
+/// noise. The BROAD rotation trials spread 0.035–0.14, the simulated ground robots below 0.001.
+const MIN_SPREAD_3D: f64 = 0.02;
+
+/// `[[a, b, c], …]` with four decimals, as `robot.toml` takes a 3 × 3 matrix.
+fn fmt_matrix3(m: &nalgebra::Matrix3<f64>) -> String {
+    let row = |i: usize| format!("[{:.4}, {:.4}, {:.4}]", m[(i, 0)], m[(i, 1)], m[(i, 2)]);
+    format!("[{}, {}, {}]", row(0), row(1), row(2))
+}
+
+/// Hard and soft iron from an ellipsoid through the field, for a log that turned through every
+/// direction ([`ellipsoid`]). Standard errors as for the ellipse: the larger of the spreads of
+/// eight interleaved subsets and of the consecutive quarters whose directions spread at least
+/// 0.8 times as much as the whole log's (these carry the model's error: a field that is not
+/// quite uniform; a quarter that covers less fits wildly).
+/// `false` when no ellipsoid fits (the horizontal ellipse is tried instead).
+fn mag_iron_3d(r: &mut Report, d: &Data, m: &Series<3>, pts: &[Vector3<f64>], spread: f64) -> bool {
+    let k = 8;
+    let whole = ellipsoid::fit(pts);
+    let subs: Option<Vec<ellipsoid::Fit3>> =
+        (0..k).map(|i| ellipsoid::fit(&pts.iter().skip(i).step_by(k).copied().collect::<Vec<_>>())).collect();
+    let (Some((c, s, radius)), Some(subs)) = (whole, subs) else {
+        return false;
+    };
+    let rms = d.robot.params().mag.rms_ut;
+    let q = pts.len() / 4;
+    let quarters: Vec<ellipsoid::Fit3> = (0..4)
+        .map(|i| &pts[i * q..(i + 1) * q])
+        .filter(|p| ellipsoid::spread(p, rms) >= 0.8 * spread)
+        .filter_map(ellipsoid::fit)
+        .collect();
+    // An ellipsoid that no sensor makes: a sphere far from the Earth field's magnitude, or a
+    // soft iron that bends the field by more than half (a degenerate fit of a partial cover).
+    let expected = d.robot.magnetometer.and_then(|c| c.params.field_ut);
+    let (lo, hi) = expected.map_or((20.0, 70.0), |e| (0.5 * e, 1.5 * e));
+    let ratio = {
+        let e = s.symmetric_eigen().eigenvalues;
+        e.max() / e.min()
+    };
+    if !(lo..hi).contains(&radius) || ratio > 1.5 {
+        r.estimate(
+            "magnetometer.hard_iron_ut",
+            json!({"value": null, "reason": format!("no plausible ellipsoid: radius {radius:.1} µT (expected {lo:.0}–{hi:.0}), axis ratio {ratio:.2} (at most 1.5)"),
+                   "spread_3d": num(spread)}),
+        );
+        return true;
+    }
+    // A field that varies in space (a magnet on the table, steel) fits some ellipsoid too, but
+    // not to within the sensor's noise: then no iron is estimated.
+    let resid =
+        (pts.iter().map(|p| ((s * (p - c)).norm() - radius).powi(2)).sum::<f64>() / pts.len() as f64).sqrt();
+    if resid > 4.0 * rms.max(0.5) {
+        r.estimate(
+            "magnetometer.hard_iron_ut",
+            json!({"value": null, "reason": format!("the field is not uniform: the ellipsoid fits to {resid:.2} µT RMS against {rms} µT of noise (a magnet or steel near the path?)"),
+                   "spread_3d": num(spread), "residual_ut": num(resid)}),
+        );
+        return true;
+    }
+    let sd_of = |set: &[ellipsoid::Fit3], f: &dyn Fn(&ellipsoid::Fit3) -> f64| {
+        if set.len() < 2 {
+            return 0.0;
+        }
+        let ns = set.len() as f64;
+        let mean = set.iter().map(f).sum::<f64>() / ns;
+        (set.iter().map(|x| (f(x) - mean).powi(2)).sum::<f64>() / (ns - 1.0)).sqrt() / ns.sqrt()
+    };
+    let sd = |f: &dyn Fn(&ellipsoid::Fit3) -> f64| sd_of(&subs, f).max(sd_of(&quarters, f));
+    let se = Vector3::from_fn(|i, _| sd(&|x| x.0[i]));
+    let s_se = nalgebra::Matrix3::from_fn(|i, j| sd(&|x| x.1[(i, j)]));
+    r.estimate(
+        "magnetometer.hard_iron_ut",
+        json!({"value": [num(c.x), num(c.y), num(c.z)], "se": [num(se.x), num(se.y), num(se.z)], "unit": "uT",
+               "spread_3d": num(spread), "radius_ut": num(radius), "residual_ut": num(resid), "method": "ellipsoid (3-D)"}),
+    );
+    let rows = |a: &nalgebra::Matrix3<f64>| -> Vec<Vec<Value>> {
+        (0..3).map(|i| (0..3).map(|j| num(a[(i, j)])).collect()).collect()
+    };
+    r.estimate(
+        "magnetometer.soft_iron",
+        json!({"value": rows(&s), "se": rows(&s_se), "unit": "-", "spread_3d": num(spread)}),
+    );
+    let hard = c.norm() > rms.max(2.0) && (0..3).any(|i| c[i].abs() > SIGNIFICANCE * se[i]);
+    let dev = s - nalgebra::Matrix3::identity();
+    let soft = (0..3)
+        .any(|i| (0..3).any(|j| dev[(i, j)].abs() > 0.05 && dev[(i, j)].abs() > SIGNIFICANCE * s_se[(i, j)]));
+    if !(hard || soft) {
+        return true;
+    }
+    // As for the ellipse: the data are b = S0·(m − h0), and S·(b − c) is the clean field.
+    let cfg = d.robot.magnetometer;
+    let old_h = Vector3::from(cfg.and_then(|c| c.hard_iron_ut).unwrap_or_default());
+    let old_s = cfg
+        .and_then(|c| c.soft_iron)
+        .map_or_else(nalgebra::Matrix3::identity, |s| nalgebra::Matrix3::from_fn(|i, j| s[i][j]));
+    let h = old_h + old_s.try_inverse().unwrap_or_else(nalgebra::Matrix3::identity) * c;
+    let s_new = s * old_s;
+    let mut fix = format!("[magnetometer] hard_iron_ut = [{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z);
+    r.key("magnetometer", "hard_iron_ut", format!("[{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z));
+    if soft {
+        let _ = write!(fix, ", soft_iron = {}", fmt_matrix3(&s_new));
+        r.key("magnetometer", "soft_iron", fmt_matrix3(&s_new));
+    }
+    r.add(
+        "magnetometer_iron",
+        Severity::Warning,
+        &m.path,
+        format!(
+            "the field traces an ellipsoid centred at [{:.2} ± {:.2}, {:.2} ± {:.2}, {:.2} ± {:.2}] µT with axis ratio {ratio:.3} (directions spread {spread:.2}, 1/3 for all alike): uncalibrated hard{} iron",
+            c.x,
+            se.x,
+            c.y,
+            se.y,
+            c.z,
+            se.z,
+            if soft { " and soft" } else { "" }
+        ),
+        json!({"centre_ut": [c.x, c.y, c.z], "se": [se.x, se.y, se.z], "soft_iron": rows(&s), "spread_3d": spread}),
+        fix,
+    );
+    true
 }
 
 // ---------------------------------------------------------------------------------------------
