@@ -2135,12 +2135,7 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
                "se": [[num(s_se[0]), num(s_se[1])], [num(s_se[1]), num(s_se[2])]], "unit": "-", "coverage": coverage}),
     );
     }
-    let cfg = d.robot.magnetometer;
     let rms = d.robot.params().mag.rms_ut;
-    let old_h = cfg.and_then(|c| c.hard_iron_ut).unwrap_or_default();
-    let old_s = cfg
-        .and_then(|c| c.soft_iron)
-        .map_or_else(nalgebra::Matrix3::identity, |s| nalgebra::Matrix3::from_fn(|i, j| s[i][j]));
     let hard =
         c.norm() > rms.max(2.0) && (c.x.abs() > SIGNIFICANCE * se.x || c.y.abs() > SIGNIFICANCE * se.y);
     let soft_dev = (s - Matrix2::identity()).abs().max();
@@ -2151,18 +2146,9 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
             v.abs() > SIGNIFICANCE * e && v.abs() > 0.05
         });
     if hard || soft {
-        // In the sensor frame: b = S0·(m − h0); the fit says b − c is the clean field.
-        let inv = old_s.try_inverse().unwrap_or_else(nalgebra::Matrix3::identity);
-        let h = Vector3::from(old_h) + inv * Vector3::new(c.x, c.y, 0.0);
         let mut s3 = nalgebra::Matrix3::identity();
         s3.fixed_view_mut::<2, 2>(0, 0).copy_from(&s);
-        let s_new = s3 * old_s;
-        let mut fix = format!("[magnetometer] hard_iron_ut = [{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z);
-        r.key("magnetometer", "hard_iron_ut", format!("[{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z));
-        if soft {
-            let _ = write!(fix, ", soft_iron = {}", fmt_matrix3(&s_new));
-            r.key("magnetometer", "soft_iron", fmt_matrix3(&s_new));
-        }
+        let fix = iron_keys(r, d, &Vector3::new(c.x, c.y, 0.0), &s3, soft);
         r.add(
             "magnetometer_iron",
             Severity::Warning,
@@ -2191,6 +2177,26 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
 /// the weakest direction swings by 0.14 of the field's magnitude (7 µT of 49) RMS, well above the
 /// noise. The BROAD rotation trials spread 0.035–0.14, the simulated ground robots below 0.001.
 const MIN_SPREAD_3D: f64 = 0.02;
+
+/// The `robot.toml` keys for a fitted iron `(c, s)` left in the data, set on `r`, and the fix's
+/// text. The data are `b = S0·(m − h0)` (the configured calibration applied) and `s·(b − c)` is
+/// the clean field: `h = h0 + S0⁻¹·c`, `S = s·S0`.
+fn iron_keys(r: &mut Report, d: &Data, c: &Vector3<f64>, s: &nalgebra::Matrix3<f64>, soft: bool) -> String {
+    let cfg = d.robot.magnetometer;
+    let old_h = Vector3::from(cfg.and_then(|c| c.hard_iron_ut).unwrap_or_default());
+    let old_s = cfg
+        .and_then(|c| c.soft_iron)
+        .map_or_else(nalgebra::Matrix3::identity, |s| nalgebra::Matrix3::from_fn(|i, j| s[i][j]));
+    let h = old_h + old_s.try_inverse().unwrap_or_else(nalgebra::Matrix3::identity) * c;
+    let s_new = s * old_s;
+    let mut fix = format!("[magnetometer] hard_iron_ut = [{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z);
+    r.key("magnetometer", "hard_iron_ut", format!("[{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z));
+    if soft {
+        let _ = write!(fix, ", soft_iron = {}", fmt_matrix3(&s_new));
+        r.key("magnetometer", "soft_iron", fmt_matrix3(&s_new));
+    }
+    fix
+}
 
 /// `[[a, b, c], …]` with four decimals, as `robot.toml` takes a 3 × 3 matrix.
 fn fmt_matrix3(m: &nalgebra::Matrix3<f64>) -> String {
@@ -2277,20 +2283,7 @@ fn mag_iron_3d(r: &mut Report, d: &Data, m: &Series<3>, pts: &[Vector3<f64>], sp
     if !(hard || soft) {
         return true;
     }
-    // As for the ellipse: the data are b = S0·(m − h0), and S·(b − c) is the clean field.
-    let cfg = d.robot.magnetometer;
-    let old_h = Vector3::from(cfg.and_then(|c| c.hard_iron_ut).unwrap_or_default());
-    let old_s = cfg
-        .and_then(|c| c.soft_iron)
-        .map_or_else(nalgebra::Matrix3::identity, |s| nalgebra::Matrix3::from_fn(|i, j| s[i][j]));
-    let h = old_h + old_s.try_inverse().unwrap_or_else(nalgebra::Matrix3::identity) * c;
-    let s_new = s * old_s;
-    let mut fix = format!("[magnetometer] hard_iron_ut = [{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z);
-    r.key("magnetometer", "hard_iron_ut", format!("[{:.3}, {:.3}, {:.3}]", h.x, h.y, h.z));
-    if soft {
-        let _ = write!(fix, ", soft_iron = {}", fmt_matrix3(&s_new));
-        r.key("magnetometer", "soft_iron", fmt_matrix3(&s_new));
-    }
+    let fix = iron_keys(r, d, &c, &s, soft);
     r.add(
         "magnetometer_iron",
         Severity::Warning,
