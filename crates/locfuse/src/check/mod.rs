@@ -415,14 +415,13 @@ pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
     // that did not take) ends it.
     let mut undone: Vec<Fix> = Vec::new();
     for _ in 0..MAX_PASSES {
-        let fixes: Vec<Fix> = report.undo.iter().copied().filter(|f| !undone.contains(f)).collect();
-        if fixes.is_empty() || !report.undo.iter().all(|f| !undone.contains(f)) {
+        if report.undo.is_empty() || report.undo.iter().any(|f| undone.contains(f)) {
             break;
         }
-        for f in &fixes {
+        for f in &report.undo {
             f.apply(&mut d);
         }
-        undone.extend(fixes);
+        undone.extend_from_slice(&report.undo);
         let next = check_data(&d, opts);
         report = merge(report, next);
     }
@@ -2104,16 +2103,8 @@ fn mag_iron(r: &mut Report, d: &Data, m: &Series<3>, imu: Option<&Imu<'_>>) {
         );
         return;
     };
-    let sd_of = |set: &[IronSub], f: &dyn Fn(&IronSub) -> f64| {
-        let ns = set.len() as f64;
-        if set.len() < 2 {
-            return 0.0;
-        }
-        let mean = set.iter().map(f).sum::<f64>() / ns;
-        (set.iter().map(|x| (f(x) - mean).powi(2)).sum::<f64>() / (ns - 1.0)).sqrt() / ns.sqrt()
-    };
     // The larger of the two standard errors.
-    let sd = |f: &dyn Fn(&IronSub) -> f64| sd_of(&subs, f).max(sd_of(&quarters, f));
+    let sd = |f: &dyn Fn(&IronSub) -> f64| subset_se(&subs, f).max(subset_se(&quarters, f));
     let se = Vector2::new(sd(&|x| x.0.x), sd(&|x| x.0.y));
     let s_se = [sd(&|x| x.1[(0, 0)]), sd(&|x| x.1[(0, 1)]), sd(&|x| x.1[(1, 1)])];
     r.estimate(
@@ -2198,6 +2189,17 @@ fn iron_keys(r: &mut Report, d: &Data, c: &Vector3<f64>, s: &nalgebra::Matrix3<f
     fix
 }
 
+/// The standard error of a quantity `f` fitted on each of `set`'s parts of a log, as of its fit
+/// on the whole: the parts' standard deviation over √n (0 with fewer than two parts).
+fn subset_se<T>(set: &[T], f: &dyn Fn(&T) -> f64) -> f64 {
+    if set.len() < 2 {
+        return 0.0;
+    }
+    let ns = set.len() as f64;
+    let mean = set.iter().map(f).sum::<f64>() / ns;
+    (set.iter().map(|x| (f(x) - mean).powi(2)).sum::<f64>() / (ns - 1.0)).sqrt() / ns.sqrt()
+}
+
 /// `[[a, b, c], …]` with four decimals, as `robot.toml` takes a 3 × 3 matrix.
 fn fmt_matrix3(m: &nalgebra::Matrix3<f64>) -> String {
     let row = |i: usize| format!("[{:.4}, {:.4}, {:.4}]", m[(i, 0)], m[(i, 1)], m[(i, 2)]);
@@ -2209,6 +2211,7 @@ fn fmt_matrix3(m: &nalgebra::Matrix3<f64>) -> String {
 /// eight interleaved subsets and of the consecutive quarters whose directions spread at least
 /// 0.8 times as much as the whole log's (these carry the model's error: a field that is not
 /// quite uniform; a quarter that covers less fits wildly).
+///
 /// `false` when no ellipsoid fits (the horizontal ellipse is tried instead).
 fn mag_iron_3d(r: &mut Report, d: &Data, m: &Series<3>, pts: &[Vector3<f64>], spread: f64) -> bool {
     let k = 8;
@@ -2219,12 +2222,6 @@ fn mag_iron_3d(r: &mut Report, d: &Data, m: &Series<3>, pts: &[Vector3<f64>], sp
         return false;
     };
     let rms = d.robot.params().mag.rms_ut;
-    let q = pts.len() / 4;
-    let quarters: Vec<ellipsoid::Fit3> = (0..4)
-        .map(|i| &pts[i * q..(i + 1) * q])
-        .filter(|p| ellipsoid::spread(p, rms) >= 0.8 * spread)
-        .filter_map(ellipsoid::fit)
-        .collect();
     // An ellipsoid that no sensor makes: a sphere far from the Earth field's magnitude, or a
     // soft iron that bends the field by more than half (a degenerate fit of a partial cover).
     let expected = d.robot.magnetometer.and_then(|c| c.params.field_ut);
@@ -2253,15 +2250,13 @@ fn mag_iron_3d(r: &mut Report, d: &Data, m: &Series<3>, pts: &[Vector3<f64>], sp
         );
         return true;
     }
-    let sd_of = |set: &[ellipsoid::Fit3], f: &dyn Fn(&ellipsoid::Fit3) -> f64| {
-        if set.len() < 2 {
-            return 0.0;
-        }
-        let ns = set.len() as f64;
-        let mean = set.iter().map(f).sum::<f64>() / ns;
-        (set.iter().map(|x| (f(x) - mean).powi(2)).sum::<f64>() / (ns - 1.0)).sqrt() / ns.sqrt()
-    };
-    let sd = |f: &dyn Fn(&ellipsoid::Fit3) -> f64| sd_of(&subs, f).max(sd_of(&quarters, f));
+    let q = pts.len() / 4;
+    let quarters: Vec<ellipsoid::Fit3> = (0..4)
+        .map(|i| &pts[i * q..(i + 1) * q])
+        .filter(|p| ellipsoid::spread(p, rms) >= 0.8 * spread)
+        .filter_map(ellipsoid::fit)
+        .collect();
+    let sd = |f: &dyn Fn(&ellipsoid::Fit3) -> f64| subset_se(&subs, f).max(subset_se(&quarters, f));
     let se = Vector3::from_fn(|i, _| sd(&|x| x.0[i]));
     let s_se = nalgebra::Matrix3::from_fn(|i, j| sd(&|x| x.1[(i, j)]));
     r.estimate(
