@@ -4,7 +4,7 @@ use crate::Real;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::math::{sin_cos, sqrt};
-use crate::pose::{AngleEntries, ElementMse, Mat4, Squared, mse_of_product};
+use crate::pose::{AngleEntries, ElementMse, Mat4, RotationEntries, Squared, mse_of_product};
 
 /// `T_gyro` of Eq. (33): the first-order rotation by the body rates `ω'` (rad/s) over `dt_secs`.
 #[rustfmt::skip]
@@ -79,6 +79,26 @@ pub fn apply(t: &Mat4, rate_rad_per_s: &Vector3<Real>, dt_secs: Real) -> Mat4 {
 /// `atan(|ω'|Δt)` once re-orthonormalised: 1.107 rad instead of 2 after a 1 s gap at 2 rad/s.
 /// Beyond the paper; its method as printed keeps [`apply`].
 pub fn apply_exact(t: &Mat4, rate_rad_per_s: &Vector3<Real>, dt_secs: Real) -> Mat4 {
+    let step = exact_step(rate_rad_per_s, dt_secs);
+    let (c0, c1, c2) = (t.column(0).into_owned(), t.column(1).into_owned(), t.column(2).into_owned());
+    let mut out = *t;
+    for (j, s) in step.iter().enumerate() {
+        out.set_column(j, &(c0 * s[0] + c1 * s[1] + c2 * s[2]));
+    }
+    out
+}
+
+/// The entries of [`apply_exact`]'s result that the angles and their MSEs are read from
+/// ([`RotationEntries`]), formed alone and with the same arithmetic, so they are equal to those
+/// of the whole product bit for bit.
+pub fn exact_entries(t: &Mat4, rate_rad_per_s: &Vector3<Real>, dt_secs: Real) -> RotationEntries {
+    let [s0, s1, s2] = exact_step(rate_rad_per_s, dt_secs);
+    let e = |i: usize, s: &[Real; 3]| t[(i, 0)] * s[0] + t[(i, 1)] * s[1] + t[(i, 2)] * s[2];
+    RotationEntries([e(0, &s0), e(1, &s0), e(2, &s0), e(2, &s1), e(2, &s2)])
+}
+
+/// The rotation `exp([ω'Δt]×)` by columns (`out[j]` is column j), exactly (Rodrigues' formula).
+fn exact_step(rate_rad_per_s: &Vector3<Real>, dt_secs: Real) -> [[Real; 3]; 3] {
     let w = rate_rad_per_s * dt_secs;
     let th2 = w.norm_squared();
     // sin θ/θ and (1 − cos θ)/θ²: below 0.1 rad (every step of an IMU at 200 Hz below 20 rad/s)
@@ -95,21 +115,14 @@ pub fn apply_exact(t: &Mat4, rate_rad_per_s: &Vector3<Real>, dt_secs: Real) -> M
         let (s, c) = sin_cos(th);
         (s / th, (1.0 - c) / th2)
     };
-    // I + a·K + b·K² with K² = w·wᵀ − θ²·I, entry by entry; then T's columns combined by it.
+    // I + a·K + b·K² with K² = w·wᵀ − θ²·I, entry by entry.
     let (d, bx, by, bz) = (1.0 - b * th2, b * w.x, b * w.y, b * w.z);
     let (ax, ay, az) = (a * w.x, a * w.y, a * w.z);
-    // Column j of the step: [s0j, s1j, s2j].
-    let step = [
+    [
         [d + bx * w.x, bx * w.y + az, bx * w.z - ay],
         [bx * w.y - az, d + by * w.y, by * w.z + ax],
         [bx * w.z + ay, by * w.z - ax, d + bz * w.z],
-    ];
-    let (c0, c1, c2) = (t.column(0).into_owned(), t.column(1).into_owned(), t.column(2).into_owned());
-    let mut out = *t;
-    for (j, s) in step.iter().enumerate() {
-        out.set_column(j, &(c0 * s[0] + c1 * s[1] + c2 * s[2]));
-    }
-    out
+    ]
 }
 
 /// The nearest rotation in the sense of the symmetric correction `R ← R·(3I − RᵀR)/2`, one
@@ -161,6 +174,8 @@ mod tests {
             let r = t.fixed_view::<3, 3>(0, 0);
             assert!((r - expected).norm() < 1e-14, "{w:?}·{dt}: {}", (r - expected).norm());
             assert_eq!(position_of(&t), Vector3::new(1.0, 2.0, 3.0));
+            // The entries read for the angles alone are those of the whole product, bit for bit.
+            assert_eq!(exact_entries(&t0, &w, dt), RotationEntries::of(&t));
         }
         // The series and the closed form agree where they meet (θ = 0.1 rad), to 1e-14.
         for th in [0.0999_f64, 0.1, 0.10001] {

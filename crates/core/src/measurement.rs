@@ -170,7 +170,8 @@ impl Measurement {
     }
 
     pub(crate) fn is_finite(&self) -> bool {
-        let v = |x: &Vector3<Real>| x.x.is_finite() && x.y.is_finite() && x.z.is_finite();
+        // `x·0` is 0 for every finite x and NaN for ±∞ and NaN: one comparison, no branches.
+        let v = |x: &Vector3<Real>| x.x * 0.0 + x.y * 0.0 + x.z * 0.0 == 0.0;
         match self {
             Self::Odometry { left_m, right_m } => left_m.is_finite() && right_m.is_finite(),
             Self::Imu { gyro_rad_per_s, accel_m_per_s2 } => {

@@ -36,8 +36,9 @@ use crate::odometry;
 pub use crate::params::ParamError;
 use crate::params::RobotParams;
 use crate::pose::{
-    AngleEntries, ElementMse, Euler, Mat4, PoseMse, SinCos, Squared, euler_mse_from_entries, euler_of,
-    euler_of_near, mse_from_euler_sc, mse_from_euler_sc_xy, position_of, rotation_sc, spatial_from_rotation,
+    AngleEntries, ElementMse, Euler, Mat4, PoseMse, RotationEntries, SinCos, Squared, euler_mse_from_entries,
+    euler_of_entries, euler_of_near, mse_from_euler_sc, mse_from_euler_sc_xy, position_of, rotation_sc,
+    spatial_from_rotation, yaw_mse_from_entries,
 };
 use crate::{gyro, mag};
 
@@ -396,8 +397,8 @@ fn accel_tilt(
 
 /// One propagated pose of step 1 with the MSEs that Algorithm 1 reads from it.
 struct Propagated {
-    /// `T·T_step`.
-    t: Mat4,
+    /// The entries of `T·T_step` that the angles are read from.
+    t: RotationEntries,
     /// Euler-angle MSEs of the full `MSE(T·T_step)`, Eqs. (24)/(34) then (9)–(11).
     full: Euler,
     /// Euler-angle MSEs of the step's own term `T∘2·M_step` alone.
@@ -407,7 +408,8 @@ struct Propagated {
 impl Propagated {
     /// The paper's reading: `t` = `T·T_step`; `t2_prev` = `T∘2`; the step's `T_step` and
     /// `M_step`; the whole propagated `MSE(T)` read by (9)–(11).
-    fn new(t: Mat4, t2_prev: &Squared, m_prev: &ElementMse, t_step: &Mat4, m_step: &ElementMse) -> Self {
+    fn new(t: &Mat4, t2_prev: &Squared, m_prev: &ElementMse, t_step: &Mat4, m_step: &ElementMse) -> Self {
+        let t = RotationEntries::of(t);
         let inc = AngleEntries::of_step_term(t2_prev, m_step);
         let carried = AngleEntries::of_carried_term(m_prev, &Squared::of(t_step));
         let full =
@@ -415,10 +417,17 @@ impl Propagated {
         Self { t, full, increment: euler_mse_from_entries(&t, &inc) }
     }
 
-    /// The consistent reading, which needs only the step's own term: `t` = `T·T_step` and the
-    /// entries of `T∘2·M_step` that (9)–(11) read.
-    fn of_increment(t: Mat4, inc: &AngleEntries) -> Self {
-        Self { t, full: Euler::default(), increment: euler_mse_from_entries(&t, inc) }
+    /// The consistent reading, which needs only the step's own term: the entries of `T·T_step`
+    /// and those of `T∘2·M_step` that (9)–(11) read. With `heading_only`, only the yaw's MSE
+    /// (roll's and pitch's stay 0): the odometry's increment beside a gyro, which is weighed
+    /// against it for the heading alone.
+    fn of_increment(t: RotationEntries, inc: &AngleEntries, heading_only: bool) -> Self {
+        let increment = if heading_only {
+            Euler { yaw_rad: yaw_mse_from_entries(&t, inc), ..Euler::default() }
+        } else {
+            euler_mse_from_entries(&t, inc)
+        };
+        Self { t, full: Euler::default(), increment }
     }
 }
 
@@ -490,6 +499,8 @@ impl MseFusion {
         // Step 1: odometry (17), (24) and gyro (32), (34), both from the last fused T.
         let mut mse_pos = prev.mse_position_m2;
         let mut pos = prev.position_m;
+        // A gyro step: the odometry then only weighs in on the heading (step 3).
+        let gyro_steps = input.gyro_rad_per_s.is_some() && !use_stage;
         let odo = input.wheels.map(|w| {
             let mut inc = odometry::increment(w.ds_left_m, w.ds_right_m, &p.robot.odometry);
             // The displacement's MSEs (19)–(20) as the step's share of its odometry sample
@@ -500,14 +511,17 @@ impl MseFusion {
                 inc.mse_dx_m2 *= w.mse_scale;
                 inc.mse_dy_m2 *= w.mse_scale;
             }
-            let t_new = odometry::apply(&self.t, &inc);
-            let o = if paper {
-                Propagated::new(t_new, &self.t2, &self.m, &odometry::t_odo(&inc), &odometry::m_odo(&inc))
-            } else {
-                Propagated::of_increment(t_new, &odometry::increment_angle_entries(&self.t2, &inc))
-            };
             // x_o, y_o, z_o: column 4 of (17), its MSE column 4 of (24).
-            pos = position_of(&o.t);
+            let o = if paper {
+                let t_new = odometry::apply(&self.t, &inc);
+                pos = position_of(&t_new);
+                Propagated::new(&t_new, &self.t2, &self.m, &odometry::t_odo(&inc), &odometry::m_odo(&inc))
+            } else {
+                let (t_new, p_new) = odometry::apply_entries(&self.t, &inc);
+                pos = p_new;
+                let inc = odometry::increment_angle_entries(&self.t2, &inc);
+                Propagated::of_increment(t_new, &inc, gyro_steps)
+            };
             mse_pos = odometry::position_mse(&self.t2, &self.m, &inc);
             if !paper {
                 // (24) adds the heading's share of each step's displacement as if the heading
@@ -538,10 +552,10 @@ impl MseFusion {
             // paper, whose first-order step (33) is kept for its method as printed).
             if paper {
                 let (t_g, m_g) = (gyro::t_gyro(&w, dt), gyro::m_gyro(rms, dt));
-                Propagated::new(gyro::apply(&self.t, &w, dt), &self.t2, &self.m, &t_g, &m_g)
+                Propagated::new(&gyro::apply(&self.t, &w, dt), &self.t2, &self.m, &t_g, &m_g)
             } else {
                 let inc = gyro::increment_angle_entries(&self.t2, rms, dt);
-                Propagated::of_increment(gyro::apply_exact(&self.t, &w, dt), &inc)
+                Propagated::of_increment(gyro::exact_entries(&self.t, &w, dt), &inc, false)
             }
         });
 
@@ -561,7 +575,7 @@ impl MseFusion {
             };
             // The paper's first-order gyro step leaves T's columns longer than 1, where Eq. (6)
             // and the near reading's pitch differ: its method keeps (5)–(7) as printed.
-            let e = if paper { euler_of(&o.t) } else { euler_of_near(&o.t, prev.attitude, &self.sc) };
+            let e = if paper { euler_of_entries(&o.t) } else { euler_of_near(&o.t, prev.attitude, &self.sc) };
             (e, me)
         };
         let (att, mse_att) = match (&gyr, &odo) {
@@ -580,7 +594,7 @@ impl MseFusion {
 
         // Step 3 (heading): γ_og = fuse(γ_o, γ_g), Eq. (57).
         if let (Some(o), Some(g)) = (&odo, &gyr) {
-            let yaw_o = atan2_near(o.t[(1, 0)], o.t[(0, 0)], prev.attitude.yaw_rad, self.sc.yaw); // Eq. (7)
+            let yaw_o = atan2_near(o.t.0[1], o.t.0[0], prev.attitude.yaw_rad, self.sc.yaw); // Eq. (7)
             if paper {
                 yaw = fuse2_angle(Estimate::new(yaw_o, o.full.yaw_rad), yaw);
             } else {

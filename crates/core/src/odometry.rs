@@ -9,7 +9,7 @@ use crate::Real;
 use nalgebra::Vector3;
 
 use crate::math::{TAU, abs, sin_cos};
-use crate::pose::{AngleEntries, ElementMse, Mat4, Squared, mse_of_product};
+use crate::pose::{AngleEntries, ElementMse, Mat4, RotationEntries, Squared, mse_of_product};
 
 /// Distance travelled by a wheel for a count of encoder steps, Eqs. (12) and (69):
 /// `Δs = R_wheel·Δφ` with `Δφ = 2π·ticks/N_odo`.
@@ -258,6 +258,16 @@ pub fn apply(t: &Mat4, inc: &OdometryIncrement) -> Mat4 {
     out
 }
 
+/// The entries of [`apply`]'s result that the angles and their MSEs are read from
+/// ([`RotationEntries`]) and its position, formed alone and with the same arithmetic, so they
+/// are equal to those of the whole product bit for bit.
+pub fn apply_entries(t: &Mat4, inc: &OdometryIncrement) -> (RotationEntries, Vector3<Real>) {
+    let (s, c) = inc.sin_cos_dyaw;
+    let c0 = |i: usize| t[(i, 0)] * c + t[(i, 1)] * s;
+    let position = Vector3::from_fn(|i, _| t[(i, 3)] + t[(i, 0)] * inc.dx_m + t[(i, 1)] * inc.dy_m);
+    (RotationEntries([c0(0), c0(1), c0(2), t[(2, 1)] * c - t[(2, 0)] * s, t[(2, 2)]]), position)
+}
+
 /// Largest averaging window N of [`OwnMotion`].
 pub const MAX_SPEED_WINDOW: usize = 32;
 const RING: usize = MAX_SPEED_WINDOW + 1;
@@ -408,6 +418,9 @@ mod tests {
         for i in 0..3 {
             assert!((pos[i] - whole[(i, 3)]).abs() <= 1e-15 * whole[(i, 3)], "{pos:?} vs {whole}");
         }
+        // The entries read for the angles, and the position, are those of the whole product.
+        let moved = apply(&t, &inc);
+        assert_eq!(apply_entries(&t, &inc), (RotationEntries::of(&moved), crate::pose::position_of(&moved)));
     }
 
     #[test]

@@ -168,10 +168,16 @@ pub fn position_of(t: &Mat4) -> Vector3<Real> {
 /// Euler angles of a spatial matrix, Eqs. (5)–(7). Never NaN for finite input: see the module
 /// docs for the behaviour near |β| = 90°.
 pub fn euler_of(t: &Mat4) -> Euler {
+    euler_of_entries(&RotationEntries::of(t))
+}
+
+/// [`euler_of`] from the entries it reads.
+pub fn euler_of_entries(t: &RotationEntries) -> Euler {
+    let [t11, t21, t31, t32, t33] = t.0;
     Euler {
-        roll_rad: atan2(t[(2, 1)], t[(2, 2)]), // Eq. (5)
-        pitch_rad: asin_clamped(-t[(2, 0)]),   // Eq. (6)
-        yaw_rad: atan2(t[(1, 0)], t[(0, 0)]),  // Eq. (7)
+        roll_rad: atan2(t32, t33),     // Eq. (5)
+        pitch_rad: asin_clamped(-t31), // Eq. (6)
+        yaw_rad: atan2(t21, t11),      // Eq. (7)
     }
 }
 
@@ -180,12 +186,12 @@ pub fn euler_of(t: &Mat4) -> Euler {
 /// is a fraction of the cost where the angles moved little, as they do in one step; the pitch
 /// as `atan2(−T31, √(T11² + T21²))`, equal to Eq. (6) for an orthonormal rotation. Agrees with
 /// [`euler_of`] to a few ulp.
-pub fn euler_of_near(t: &Mat4, near: Euler, sc: &SinCos) -> Euler {
-    let (t11, t21, t31) = (t[(0, 0)], t[(1, 0)], t[(2, 0)]);
+pub fn euler_of_near(t: &RotationEntries, near: Euler, sc: &SinCos) -> Euler {
+    let [t11, t21, t31, t32, t33] = t.0;
     Euler {
-        roll_rad: atan2_near(t[(2, 1)], t[(2, 2)], near.roll_rad, sc.roll), // Eq. (5)
+        roll_rad: atan2_near(t32, t33, near.roll_rad, sc.roll), // Eq. (5)
         pitch_rad: atan2_near(-t31, sqrt(t11 * t11 + t21 * t21), near.pitch_rad, sc.pitch), // Eq. (6)
-        yaw_rad: atan2_near(t21, t11, near.yaw_rad, sc.yaw),                // Eq. (7)
+        yaw_rad: atan2_near(t21, t11, near.yaw_rad, sc.yaw),    // Eq. (7)
     }
 }
 
@@ -220,7 +226,21 @@ fn atan2_mse(a: Real, b: Real, mse_a: Real, mse_b: Real) -> Real {
 /// The MSE of the Euler angles of `t` from the element-wise MSE of `t`, Eqs. (9)–(11), in rad².
 /// Finite for finite input, also near |β| = 90° (module docs).
 pub fn euler_mse_of(t: &Mat4, mse: &ElementMse) -> Euler {
-    euler_mse_from_entries(t, &AngleEntries::of(mse))
+    euler_mse_from_entries(&RotationEntries::of(t), &AngleEntries::of(mse))
+}
+
+/// The five entries of a spatial matrix that Eqs. (5)–(7) and (9)–(11) read: `[T11, T21, T31,
+/// T32, T33]`, the rotation's first column and the last two of its third row. A propagation
+/// whose pose is read for its angles only needs to form these
+/// ([`crate::gyro::exact_entries`], [`crate::odometry::apply_entries`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RotationEntries(pub [Real; 5]);
+
+impl RotationEntries {
+    /// The entries of `t`.
+    pub fn of(t: &Mat4) -> Self {
+        Self(AngleEntries::IDX.map(|(i, j)| t[(i, j)]))
+    }
 }
 
 /// The five entries of an MSE matrix that Eqs. (9)–(11) read: `[M11, M21, M31, M32, M33]`.
@@ -264,8 +284,8 @@ impl AngleEntries {
 }
 
 /// Eqs. (9)–(11) from the five entries of `MSE(T)` that they use.
-pub fn euler_mse_from_entries(t: &Mat4, m: &AngleEntries) -> Euler {
-    let (t11, t21, t31, t32, t33) = (t[(0, 0)], t[(1, 0)], t[(2, 0)], t[(2, 1)], t[(2, 2)]);
+pub fn euler_mse_from_entries(t: &RotationEntries, m: &AngleEntries) -> Euler {
+    let [t11, t21, t31, t32, t33] = t.0;
     let [m11, m21, m31, m32, m33] = m.0;
     let c2 = (1.0 - t31 * t31).max(COS2_PITCH_FLOOR);
     Euler {
@@ -273,6 +293,12 @@ pub fn euler_mse_from_entries(t: &Mat4, m: &AngleEntries) -> Euler {
         pitch_rad: m31 / c2,                     // Eq. (10)
         yaw_rad: atan2_mse(t11, t21, m11, m21),  // Eq. (11)
     }
+}
+
+/// Eq. (11) alone: the yaw MSE of [`euler_mse_from_entries`], for a propagation of which only
+/// the heading is weighed.
+pub fn yaw_mse_from_entries(t: &RotationEntries, m: &AngleEntries) -> Real {
+    atan2_mse(t.0[0], t.0[1], m.0[0], m.0[1])
 }
 
 /// Partial derivatives of the nine entries of `R(α, β, γ)` (Eq. (1)) with respect to α, β and
@@ -422,7 +448,7 @@ mod tests {
         fn euler_of_near_agrees_with_euler_of(e in angles(), d in (-0.1..0.1f64, -0.1..0.1f64, -0.1..0.1f64)) {
             let t = spatial_from_euler(e, Vector3::zeros());
             let near = Euler::new(e.roll_rad - d.0, e.pitch_rad - d.1, e.yaw_rad - d.2);
-            let (a, b) = (euler_of_near(&t, near, &SinCos::of(near)), euler_of(&t));
+            let (a, b) = (euler_of_near(&RotationEntries::of(&t), near, &SinCos::of(near)), euler_of(&t));
             for (x, y) in [(a.roll_rad, b.roll_rad), (a.pitch_rad, b.pitch_rad), (a.yaw_rad, b.yaw_rad)] {
                 let diff = crate::fusion::angle_diff(x, y).abs();
                 prop_assert!(diff < 1e-14, "{e:?} near {near:?}: {a:?} vs {b:?}");

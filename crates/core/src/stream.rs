@@ -593,11 +593,19 @@ impl<E: Estimator> Stream<E> {
         m: &Measurement,
         on_step: impl FnMut(&StepOutput),
     ) -> Result<Outcome, Rejection> {
-        let Some(m) = self.filter(m) else {
-            return Ok(Outcome::SwitchedOff);
+        // Every sensor on (the common case): the measurement as it is, not a filtered copy.
+        let filtered;
+        let m = if self.params.sensors == SensorSet::ALL {
+            m
+        } else {
+            let Some(f) = self.filter(m) else {
+                return Ok(Outcome::SwitchedOff);
+            };
+            filtered = f;
+            &filtered
         };
         let kind = m.kind().index();
-        let r = self.push_inner(t_nanos, &m, on_step);
+        let r = self.push_inner(t_nanos, m, on_step);
         let c = &mut self.counts[kind];
         match r {
             Ok(()) => c.used += 1,
@@ -633,11 +641,12 @@ impl<E: Estimator> Stream<E> {
         m: &Measurement,
         mut on_step: impl FnMut(&StepOutput),
     ) -> Result<(), Rejection> {
-        let m = match *m {
-            Measurement::Sighting { mark, detection } => {
-                Measurement::Landmark(self.sighting_fix(t_nanos, &mark, &detection)?)
-            }
-            m => m,
+        let fix;
+        let m = if let Measurement::Sighting { mark, detection } = m {
+            fix = Measurement::Landmark(self.sighting_fix(t_nanos, mark, detection)?);
+            &fix
+        } else {
+            m
         };
         let kind = m.kind();
         if !m.is_finite() {
@@ -663,7 +672,7 @@ impl<E: Estimator> Stream<E> {
                 _ => {}
             }
         }
-        match m {
+        match *m {
             Measurement::Odometry { left_m, right_m } => {
                 let s = OdoSample { t_nanos, left_m, right_m };
                 if let Some(r) = self.implausible_odometry(s) {
