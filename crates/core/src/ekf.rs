@@ -138,10 +138,16 @@ pub struct Ekf {
 }
 
 /// The Euler-rate matrix `E(φ, θ)` of Eq. (72) and its partial derivatives by φ and θ.
-#[rustfmt::skip]
 pub fn euler_rate_matrix(roll_rad: Real, pitch_rad: Real) -> (Matrix3<Real>, Matrix3<Real>, Matrix3<Real>) {
-    let (sf, cf) = sin_cos(roll_rad);
-    let (st, ct) = sin_cos(pitch_rad);
+    euler_rate_matrix_sc(sin_cos(roll_rad), sin_cos(pitch_rad))
+}
+
+/// [`euler_rate_matrix`] from the sines and cosines of roll and pitch.
+#[rustfmt::skip]
+fn euler_rate_matrix_sc(
+    (sf, cf): (Real, Real),
+    (st, ct): (Real, Real),
+) -> (Matrix3<Real>, Matrix3<Real>, Matrix3<Real>) {
     let ct = if ct.abs() < COS_PITCH_FLOOR { COS_PITCH_FLOOR.copysign(ct) } else { ct };
     let (tt, sec) = (st / ct, 1.0 / ct);
     let e = Matrix3::new(
@@ -257,6 +263,24 @@ impl Ekf {
         dt: Real,
         dyaw_from_wheels: bool,
     ) -> (StateVector, StateCovariance, Mat9x5) {
+        let pr = self.predict_blocks(x, &Motion { ds, w: *w, dt, dyaw_from_wheels });
+        let mut f = StateCovariance::identity();
+        let mut g = Mat9x5::zeros();
+        for i in 0..6 {
+            for k in 0..7 {
+                f[(i, 3 + k)] = pr.f[i][k];
+            }
+            for k in 0..5 {
+                g[(i, k)] = pr.g[i][k];
+            }
+        }
+        (pr.x, f, g)
+    }
+
+    /// [`Self::predict_model`] as its non-zero blocks ([`Prediction`]), which is what the
+    /// covariance's propagation reads.
+    fn predict_blocks(&self, x: &StateVector, u: &Motion) -> Prediction {
+        let Motion { ds, ref w, dt, dyaw_from_wheels } = *u;
         let scale = 1.0 + x[IDX_SCALE_Z];
         let w = &if dyaw_from_wheels {
             *w
@@ -272,7 +296,7 @@ impl Ekf {
         let rot = rotation_sc(&sc);
         let dr = rotation_partials_sc(&sc);
         let d = Vector3::new(0.5 * (l + r), (l * l - r * r) / (4.0 * b), 0.0);
-        let (em, de_droll, de_dpitch) = euler_rate_matrix(e.roll_rad, e.pitch_rad);
+        let (em, de_droll, de_dpitch) = euler_rate_matrix_sc(sc.roll, sc.pitch);
         let mut out = *x;
         let dp = rot * d;
         let da = em * w * dt;
@@ -280,55 +304,54 @@ impl Ekf {
             out[i] += dp[i];
             out[3 + i] += da[i];
         }
-        let mut f = StateCovariance::identity();
-        for i in 0..3 {
+        // F's rows 0–5, columns 3–9 (`f[i][k]` is F's entry (i, 3 + k)), starting from the
+        // identity's.
+        let mut f: [[Real; 7]; 6] =
+            core::array::from_fn(|i| core::array::from_fn(|k| if i == 3 + k { 1.0 } else { 0.0 }));
+        for (i, fi) in f.iter_mut().enumerate().take(3) {
             for k in 0..3 {
                 // ∂(R·d)_i/∂angle_k = Σ_j ∂R_ij/∂angle_k · d_j
-                f[(i, 3 + k)] = (0..3).map(|j| dr[i][j][k] * d[j]).sum();
+                fi[k] = (0..3).map(|j| dr[i][j][k] * d[j]).sum();
             }
         }
         let dar = de_droll * w * dt;
         let dap = de_dpitch * w * dt;
         for i in 0..3 {
-            f[(3 + i, IDX_ROLL)] += dar[i];
-            f[(3 + i, IDX_PITCH)] += dap[i];
+            f[3 + i][IDX_ROLL - 3] += dar[i];
+            f[3 + i][IDX_PITCH - 3] += dap[i];
         }
         if !dyaw_from_wheels {
             // ∂(E·ω·Δt)/∂b = −E·Δt, with ∂ω_z/∂b_z = −1/(1 + s_z); ∂ω_z/∂s_z = −ω_z/(1 + s_z).
             for i in 0..3 {
                 for k in 0..3 {
-                    f[(3 + i, IDX_BIAS + k)] = -em[(i, k)] * dt;
+                    f[3 + i][IDX_BIAS - 3 + k] = -em[(i, k)] * dt;
                 }
-                f[(3 + i, IDX_BIAS + 2)] /= scale;
-                f[(3 + i, IDX_SCALE_Z)] = -em[(i, 2)] * w.z / scale * dt;
+                f[3 + i][IDX_BIAS - 3 + 2] /= scale;
+                f[3 + i][IDX_SCALE_Z - 3] = -em[(i, 2)] * w.z / scale * dt;
             }
         }
-        let mut g = Mat9x5::zeros();
+        let mut g = [[0.0; 5]; 6];
         let dl = rot * Vector3::new(0.5, l / (2.0 * b), 0.0);
         let drr = rot * Vector3::new(0.5, -r / (2.0 * b), 0.0);
         for i in 0..3 {
-            g[(i, 0)] = dl[i];
-            g[(i, 1)] = drr[i];
+            g[i][0] = dl[i];
+            g[i][1] = drr[i];
         }
         let edt = em * dt;
         for i in 0..3 {
             for k in 0..3 {
-                g[(3 + i, 2 + k)] = edt[(i, k)];
+                g[3 + i][2 + k] = edt[(i, k)];
             }
-            g[(3 + i, 4)] /= scale;
+            g[3 + i][4] /= scale;
         }
         if dyaw_from_wheels {
             // ω_z = (ΔsL − ΔsR)/(b·Δt): the angles depend on the wheels through E·e_z/b.
             // There is no gyro input then: its columns are zero.
             for i in 0..3 {
-                g[(3 + i, 0)] = em[(i, 2)] / b;
-                g[(3 + i, 1)] = -em[(i, 2)] / b;
-                for k in 2..5 {
-                    g[(3 + i, k)] = 0.0;
-                }
+                g[3 + i] = [em[(i, 2)] / b, -em[(i, 2)] / b, 0.0, 0.0, 0.0];
             }
         }
-        (out, f, g)
+        Prediction { x: out, f, g }
     }
 
     /// A direction measurement `h(x) = Rᵀ·v_world` (Eqs. (73)–(74)) and its Jacobian H.
@@ -344,6 +367,20 @@ impl Ekf {
             }
         }
         (rot.transpose() * v_world, h)
+    }
+
+    /// [`Self::direction_model`] for the gravity direction `e_z` of (73): `Rᵀ·e_z` is R's third
+    /// row, which with its partials does not depend on the heading, so it takes the sines and
+    /// cosines of roll and pitch only. The same entries as the general model's.
+    pub fn gravity_model(x: &StateVector) -> (Vector3<Real>, Mat3x9) {
+        let ((sa, ca), (sb, cb)) = (sin_cos(x[IDX_ROLL]), sin_cos(x[IDX_PITCH]));
+        let mut h = Mat3x9::zeros();
+        h[(0, IDX_PITCH)] = -cb;
+        h[(1, IDX_ROLL)] = ca * cb;
+        h[(1, IDX_PITCH)] = -sa * sb;
+        h[(2, IDX_ROLL)] = -sa * cb;
+        h[(2, IDX_PITCH)] = -ca * sb;
+        (Vector3::new(-sb, sa * cb, ca * cb), h)
     }
 
     /// One update (77)–(81) with an `h` whose only non-zero columns are `cols`. Skipped
@@ -363,29 +400,40 @@ impl Ekf {
 
     /// [`Self::update`] with `P·Hᵀ` and `S⁻¹` already computed.
     fn update_with(&mut self, innovation: &Vector3<Real>, pht: &Mat9x3, s_inv: &Matrix3<Real>) {
-        let k: Mat9x3 = pht * s_inv; // (79)
-        self.x += k * innovation; // (80)
+        // Entry by entry, each sum over the three measurement rows in the order of the dense
+        // products (so the result is theirs bit for bit), by columns: contiguous, so the
+        // compiler forms them with vector instructions.
+        let k = Mat9x3::from_fn(|i, j| {
+            pht[(i, 0)] * s_inv[(0, j)] + pht[(i, 1)] * s_inv[(1, j)] + pht[(i, 2)] * s_inv[(2, j)]
+        }); // (79)
+        let e = innovation;
+        self.x += StateVector::from_fn(|i, _| k[(i, 0)] * e[0] + k[(i, 1)] * e[1] + k[(i, 2)] * e[2]); // (80)
         // (81) as P − K·S·Kᵀ = P − K·(P·Hᵀ)ᵀ, then symmetrised. For the optimal gain it equals
         // the Joseph form (I − KH)·P·(I − KH)ᵀ + K·R·Kᵀ at a seventh of the cost; the
         // property test below keeps P symmetric positive semi-definite.
-        let p = self.cov - k * pht.transpose();
-        self.cov = (p + p.transpose()) * 0.5;
+        let (k0, rest) = k.as_slice().split_at(STATE_DIM);
+        let (k1, k2) = rest.split_at(STATE_DIM);
+        for (j, col) in self.cov.as_mut_slice().chunks_exact_mut(STATE_DIM).enumerate() {
+            let (b0, b1, b2) = (pht[(j, 0)], pht[(j, 1)], pht[(j, 2)]);
+            for (((pi, a0), a1), a2) in col.iter_mut().zip(k0).zip(k1).zip(k2) {
+                *pi -= a0 * b0 + a1 * b1 + a2 * b2;
+            }
+        }
+        symmetrise(&mut self.cov);
         self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
         self.x[IDX_YAW] = wrap_angle(self.x[IDX_YAW]);
     }
 }
 
-/// `(p + pᵀ)/2`, entry by entry on one triangle.
-fn symmetrised(p: &StateCovariance) -> StateCovariance {
-    let mut out = *p;
+/// `p ← (p + pᵀ)/2`, entry by entry on one triangle.
+fn symmetrise(p: &mut StateCovariance) {
     for i in 0..STATE_DIM {
         for j in i + 1..STATE_DIM {
             let v = (p[(i, j)] + p[(j, i)]) * 0.5;
-            out[(i, j)] = v;
-            out[(j, i)] = v;
+            p[(i, j)] = v;
+            p[(j, i)] = v;
         }
     }
-    out
 }
 
 /// `P·Hᵀ` and `S = H·P·Hᵀ + R` (78) for an `h` whose only non-zero columns are `cols` (each
@@ -408,58 +456,91 @@ fn innovation_covariance(
     (pht, s)
 }
 
-/// `F·P·Fᵀ + G·diag(u)·Gᵀ` of (76) for the F and G of [`Ekf::predict_model`]: F is the identity
+/// The input of the prediction (72): the wheel increments (m), the body rate (rad/s; the
+/// odometric one when `dyaw_from_wheels`) and the step (s).
+struct Motion {
+    ds: (Real, Real),
+    w: Vector3<Real>,
+    dt: Real,
+    dyaw_from_wheels: bool,
+}
+
+/// The prediction (72) with the non-zero blocks of its Jacobians ([`Ekf::predict_model`]): F is
+/// the identity but for its rows 0–5, columns 3–9, G is zero below row 5.
+struct Prediction {
+    /// `f(x, u)`.
+    x: StateVector,
+    /// F's rows 0–5, columns 3–9: `f[i][k]` is F's entry (i, 3 + k).
+    f: [[Real; 7]; 6],
+    /// G's rows 0–5.
+    g: [[Real; 5]; 6],
+}
+
+/// `P ← F·P·Fᵀ + G·diag(u)·Gᵀ` of (76) for the F and G of [`Ekf::predict_model`]: F is the identity
 /// but for rows 0–5, columns 3–9 (the position's and the angles' dependence on the angles, the
 /// gyro's bias and scale), G is zero below row 5. Costs about a third of the dense products.
-fn propagate_covariance(
-    p: &StateCovariance,
-    f: &StateCovariance,
-    g: &Mat9x5,
-    u: &[Real; 5],
-) -> StateCovariance {
+fn propagate_covariance(m: &mut StateCovariance, f: &[[Real; 7]; 6], g: &[[Real; 5]; 6], u: &[Real; 5]) {
     // A = F − I on its non-zero block, rows 0–5 and columns 3–9; the position's rows depend on
     // the angles only (A's first three columns), and so does G's on the wheels only (its first
     // two): the sums below skip the terms that are zero, in the order of the dense products.
-    let a = |i: usize, k: usize| f[(i, 3 + k)] - if i == 3 + k { 1.0 } else { 0.0 };
-    let width = |i: usize| if i < 3 { 3 } else { 7 };
-    // M = F·P = P + A·P, then F·P·Fᵀ = M + M·Aᵀ.
-    let mut m = *p;
-    for i in 0..6 {
-        for j in 0..STATE_DIM {
-            let mut ap = a(i, 0) * p[(3, j)];
-            for k in 1..width(i) {
-                ap += a(i, k) * p[(3 + k, j)];
+    let a: [[Real; 7]; 6] =
+        core::array::from_fn(|i| core::array::from_fn(|k| f[i][k] - if i == 3 + k { 1.0 } else { 0.0 }));
+    // Each sum runs over k in order, as in the dense products; the loops over the other index
+    // are of fixed length over contiguous entries (P and M by columns), which the compiler
+    // turns into vector instructions without changing any lane's arithmetic.
+    // M = F·P = P + A·P, in place: column j of A·P, rows 0–5, from the column's rows 3–9 as they
+    // were.
+    let a_cols: [[Real; 6]; 7] = core::array::from_fn(|k| core::array::from_fn(|i| a[i][k]));
+    for j in 0..STATE_DIM {
+        let pj: [Real; 7] = core::array::from_fn(|k| m[(3 + k, j)]);
+        let mut v: [Real; 6] = core::array::from_fn(|i| a_cols[0][i] * pj[0]);
+        for k in 1..3 {
+            for i in 0..6 {
+                v[i] += a_cols[k][i] * pj[k];
             }
-            m[(i, j)] += ap;
+        }
+        for k in 3..7 {
+            for i in 3..6 {
+                v[i] += a_cols[k][i] * pj[k];
+            }
+        }
+        for (i, vi) in v.iter().enumerate() {
+            m[(i, j)] += vi;
         }
     }
-    let mut mat = SMatrix::<Real, STATE_DIM, 6>::zeros();
-    for i in 0..STATE_DIM {
-        for l in 0..6 {
-            let mut v = m[(i, 3)] * a(l, 0);
-            for k in 1..width(l) {
-                v += m[(i, 3 + k)] * a(l, k);
+    // F·P·Fᵀ = M + M·Aᵀ: column l of M·Aᵀ is Σ_k M's column 3 + k times A_lk.
+    let mut mat = [[0.0; STATE_DIM]; 6];
+    for (l, (al, out)) in a.iter().zip(mat.iter_mut()).enumerate() {
+        let col = |k: usize| m.fixed_view::<STATE_DIM, 1>(0, 3 + k);
+        let c = col(0);
+        *out = core::array::from_fn(|i| c[i] * al[0]);
+        #[expect(clippy::needless_range_loop, reason = "k indexes A's row and M's column alike")]
+        for k in 1..(if l < 3 { 3 } else { 7 }) {
+            let c = col(k);
+            for (o, ci) in out.iter_mut().zip(c.iter()) {
+                *o += ci * al[k];
             }
-            mat[(i, l)] = v;
         }
     }
-    for i in 0..STATE_DIM {
-        for l in 0..6 {
-            m[(i, l)] += mat[(i, l)];
+    for (l, col) in mat.iter().enumerate() {
+        for (i, v) in col.iter().enumerate() {
+            m[(i, l)] += v;
         }
     }
-    // G·diag(u)·Gᵀ on rows and columns 0–5.
-    let g_width = |i: usize| if i < 3 { 2 } else { 5 };
-    for i in 0..6 {
-        for l in 0..6 {
-            let mut q = g[(i, 0)] * u[0] * g[(l, 0)];
-            for k in 1..g_width(i).min(g_width(l)) {
-                q += g[(i, k)] * u[k] * g[(l, k)];
-            }
+    // G·diag(u)·Gᵀ on rows and columns 0–5: (G_ik·u_k)·G_lk summed over k, the position's rows
+    // over the wheels (k < 2) only.
+    let gu: [[Real; 5]; 6] = core::array::from_fn(|i| core::array::from_fn(|k| g[i][k] * u[k]));
+    for (l, gl) in g.iter().enumerate() {
+        for (i, gui) in gu.iter().enumerate() {
+            let gl = |k: usize| gl[k];
+            let q = if i < 3 || l < 3 {
+                gui[0] * gl(0) + gui[1] * gl(1)
+            } else {
+                gui[0] * gl(0) + gui[1] * gl(1) + gui[2] * gl(2) + gui[3] * gl(3) + gui[4] * gl(4)
+            };
             m[(i, l)] += q;
         }
     }
-    m
 }
 
 impl Ekf {
@@ -514,7 +595,7 @@ impl Ekf {
             return false;
         }
         let y = g / n;
-        let (h_x, h) = Self::direction_model(&self.x, &Vector3::z());
+        let (h_x, h) = Self::gravity_model(&self.x);
         let s2 = sq(rp.accel.rms_m_per_s2 / n);
         let (own_xy, own_z) = match own {
             Some(_) => (0.0, 0.0),
@@ -565,19 +646,20 @@ impl Estimator for Ekf {
             } else {
                 (w, dt)
             };
-            let (x_new, f, g) = self.predict_model(&self.x, ds, &w, dt_model, from_wheels);
+            let pr =
+                self.predict_blocks(&self.x, &Motion { ds, w, dt: dt_model, dyaw_from_wheels: from_wheels });
             let d2 =
                 rp.odometry.rel_error * rp.odometry.rel_error * input.wheels.map_or(1.0, |w| w.mse_scale);
             let q = rp.gyro.rms_rad_per_s * rp.gyro.rms_rad_per_s;
             let u = [d2 * ds.0 * ds.0, d2 * ds.1 * ds.1, q, q, q];
-            let mut pc = propagate_covariance(&self.cov, &f, &g, &u); // (76)
+            propagate_covariance(&mut self.cov, &pr.f, &pr.g, &u); // (76)
             let walk = sq(rp.gyro.bias_walk_rad_per_s_per_sqrt_s) * dt.max(0.0);
             for i in IDX_BIAS..STATE_DIM {
-                pc[(i, i)] += walk;
+                self.cov[(i, i)] += walk;
             }
-            self.cov = symmetrised(&pc);
+            symmetrise(&mut self.cov);
             cap_angle_variances(&mut self.cov);
-            self.x = x_new;
+            self.x = pr.x;
             self.x[IDX_ROLL] = wrap_angle(self.x[IDX_ROLL]);
             self.x[IDX_YAW] = wrap_angle(self.x[IDX_YAW]);
             if input.wheels.is_some() {
@@ -806,7 +888,9 @@ mod tests {
             wx in -1.0..1.0f64, wz in -3.0..3.0f64, seed in 0u64..1000, from_wheels in any::<bool>(),
         ) {
             let ekf = Ekf::new(params(), pose0(1e-4)).unwrap();
-            let (_, f, g) = ekf.predict_model(&x, (l, r), &Vector3::new(wx, 0.2, wz), 0.005, from_wheels);
+            let w = Vector3::new(wx, 0.2, wz);
+            let (_, f, g) = ekf.predict_model(&x, (l, r), &w, 0.005, from_wheels);
+            let pr = ekf.predict_blocks(&x, &Motion { ds: (l, r), w, dt: 0.005, dyaw_from_wheels: from_wheels });
             // A random symmetric positive definite P.
             let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
             let normal = rand_distr::Normal::new(0.0, 1.0).unwrap();
@@ -815,7 +899,8 @@ mod tests {
             let u = [1e-8, 2e-8, 1e-4, 2e-4, 3e-4];
             let dense = f * p * f.transpose()
                 + g * SMatrix::<f64, 5, 5>::from_diagonal(&nalgebra::Vector5::from(u)) * g.transpose();
-            let fast = propagate_covariance(&p, &f, &g, &u);
+            let mut fast = p;
+            propagate_covariance(&mut fast, &pr.f, &pr.g, &u);
             prop_assert!((fast - dense).norm() <= 1e-12 * dense.norm(), "{}", (fast - dense).norm());
         }
 
@@ -863,6 +948,8 @@ mod tests {
                 let d = (Ekf::direction_model(&xp, &v).0 - Ekf::direction_model(&xm, &v).0) / (2.0 * h);
                 for i in 0..3 { prop_assert!((d[i] - hm[(i, k)]).abs() < 1e-7); }
             }
+            // The gravity direction's own model gives the general model's entries exactly.
+            prop_assert_eq!(Ekf::gravity_model(&x), Ekf::direction_model(&x, &Vector3::z()));
         }
 
         /// P stays symmetric positive semi-definite over random steps and updates.
