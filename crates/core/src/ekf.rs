@@ -371,7 +371,8 @@ impl Ekf {
 
     /// [`Self::direction_model`] for the gravity direction `e_z` of (73): `Rᵀ·e_z` is R's third
     /// row, which with its partials does not depend on the heading, so it takes the sines and
-    /// cosines of roll and pitch only. The same entries as the general model's.
+    /// cosines of roll and pitch only. The same entries as the general model's; its columns of the
+    /// heading are zero (so its update reads P's columns of roll and pitch only).
     pub fn gravity_model(x: &StateVector) -> (Vector3<Real>, Mat3x9) {
         let ((sa, ca), (sb, cb)) = (sin_cos(x[IDX_ROLL]), sin_cos(x[IDX_PITCH]));
         let mut h = Mat3x9::zeros();
@@ -385,11 +386,11 @@ impl Ekf {
 
     /// One update (77)–(81) with an `h` whose only non-zero columns are `cols`. Skipped
     /// (false) when S is not invertible.
-    fn update(
+    fn update<const N: usize>(
         &mut self,
         innovation: &Vector3<Real>,
         h: &Mat3x9,
-        cols: [usize; 3],
+        cols: [usize; N],
         r: &Matrix3<Real>,
     ) -> bool {
         let (pht, s) = innovation_covariance(&self.cov, h, cols, r);
@@ -436,23 +437,25 @@ fn symmetrise(p: &mut StateCovariance) {
     }
 }
 
-/// `P·Hᵀ` and `S = H·P·Hᵀ + R` (78) for an `h` whose only non-zero columns are `cols` (each
-/// measurement here sees three states: a direction the three angles, a fix x, y and the
-/// heading): a tenth of the dense products' multiplications, the same sums (the dense ones add
-/// only zeros beside these terms, in the same order).
-fn innovation_covariance(
+/// `P·Hᵀ` and `S = H·P·Hᵀ + R` (78) for an `h` whose only non-zero columns are `cols` (a
+/// direction sees the three angles, the gravity direction only roll and pitch, a fix x, y and the
+/// heading): a tenth of the dense products' multiplications or less, the same sums (the dense
+/// ones add only zeros beside these terms, in the same order).
+fn innovation_covariance<const N: usize>(
     p: &StateCovariance,
     h: &Mat3x9,
-    cols: [usize; 3],
+    cols: [usize; N],
     r: &Matrix3<Real>,
 ) -> (Mat9x3, Matrix3<Real>) {
-    let [c0, c1, c2] = cols;
-    let pht = Mat9x3::from_fn(|row, i| {
-        p[(row, c0)] * h[(i, c0)] + p[(row, c1)] * h[(i, c1)] + p[(row, c2)] * h[(i, c2)]
-    });
-    let s = Matrix3::from_fn(|i, j| {
-        h[(i, c0)] * pht[(c0, j)] + h[(i, c1)] * pht[(c1, j)] + h[(i, c2)] * pht[(c2, j)]
-    }) + r;
+    let dot = |a: &dyn Fn(usize) -> Real, b: &dyn Fn(usize) -> Real| {
+        let mut v = a(cols[0]) * b(cols[0]);
+        for &c in &cols[1..] {
+            v += a(c) * b(c);
+        }
+        v
+    };
+    let pht = Mat9x3::from_fn(|row, i| dot(&|c| p[(row, c)], &|c| h[(i, c)]));
+    let s = Matrix3::from_fn(|i, j| dot(&|c| h[(i, c)], &|c| pht[(c, j)])) + r;
     (pht, s)
 }
 
@@ -548,12 +551,12 @@ impl Ekf {
     /// innovation against `S = H·P·Hᵀ + R` is tested against `threshold`; on re-acceptance the
     /// squared innovation is first added to the variances of the states it observes. Returns
     /// whether the update was applied.
-    fn gated_update(
+    fn gated_update<const N: usize>(
         &mut self,
         g: usize,
         t_nanos: i64,
         e: &Vector3<Real>,
-        (h, cols): (&Mat3x9, [usize; 3]),
+        (h, cols): (&Mat3x9, [usize; N]),
         r: &Matrix3<Real>,
         threshold: Real,
     ) -> bool {
@@ -616,7 +619,8 @@ impl Ekf {
             Vector3::zeros()
         };
         let r = Matrix3::from_diagonal(&(r0 + robust));
-        self.gated_update(2, t_nanos, &e, (&h, ANGLES), &r, gate::CHI2_3DOF * gate::TILT_MSE_UNDERESTIMATE)
+        let tilt = [IDX_ROLL, IDX_PITCH];
+        self.gated_update(2, t_nanos, &e, (&h, tilt), &r, gate::CHI2_3DOF * gate::TILT_MSE_UNDERESTIMATE)
     }
 }
 
