@@ -1284,6 +1284,12 @@ mod tests {
         assert_eq!(s.counts()[SensorKind::Mag as usize], crate::estimator::SensorCounts::default());
         let odo = Measurement::Odometry { left_m: 0.0, right_m: 0.0 };
         assert_eq!(s.push(2, &odo, |_| ()), Ok(crate::Outcome::Accepted));
+        // An IMU sample with neither part has nothing to use, with every sensor on too.
+        let mut s = stream(Variant::Consistent, SensorSet::ALL, origin(1e-4));
+        let empty = Measurement::Imu { gyro_rad_per_s: None, accel_m_per_s2: None };
+        assert_eq!(s.push(3, &empty, |_| panic!("no step")), Ok(crate::Outcome::SwitchedOff));
+        assert_eq!(s.counts(), [crate::estimator::SensorCounts::default(); SensorKind::COUNT]);
+        assert_eq!(s.time_nanos(), None);
     }
 
     #[test]

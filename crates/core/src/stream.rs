@@ -593,9 +593,11 @@ impl<E: Estimator> Stream<E> {
         m: &Measurement,
         on_step: impl FnMut(&StepOutput),
     ) -> Result<Outcome, Rejection> {
-        // Every sensor on (the common case): the measurement as it is, not a filtered copy.
+        // Every sensor on (the common case): the measurement as it is, not a filtered copy. An
+        // IMU sample without either part goes through the filter, which finds nothing in it.
         let filtered;
-        let m = if self.params.sensors == SensorSet::ALL {
+        let empty_imu = matches!(m, Measurement::Imu { gyro_rad_per_s: None, accel_m_per_s2: None });
+        let m = if self.params.sensors == SensorSet::ALL && !empty_imu {
             m
         } else {
             let Some(f) = self.filter(m) else {
