@@ -371,8 +371,9 @@ impl Ekf {
 
     /// [`Self::direction_model`] for the gravity direction `e_z` of (73): `Rᵀ·e_z` is R's third
     /// row, which with its partials does not depend on the heading, so it takes the sines and
-    /// cosines of roll and pitch only. The same entries as the general model's; its columns of the
-    /// heading are zero (so its update reads P's columns of roll and pitch only).
+    /// cosines of roll and pitch only. The same entries as the general model's (where an entry is
+    /// zero, its sign may differ); its column of the heading is zero, so its update reads P's
+    /// columns of roll and pitch only.
     pub fn gravity_model(x: &StateVector) -> (Vector3<Real>, Mat3x9) {
         let ((sa, ca), (sb, cb)) = (sin_cos(x[IDX_ROLL]), sin_cos(x[IDX_PITCH]));
         let mut h = Mat3x9::zeros();
@@ -479,7 +480,7 @@ struct Prediction {
     g: [[Real; 5]; 6],
 }
 
-/// `P ← F·P·Fᵀ + G·diag(u)·Gᵀ` of (76) for the F and G of [`Ekf::predict_model`]: F is the identity
+/// `P ← F·P·Fᵀ + G·diag(u)·Gᵀ` of (76) for the blocks of F and G ([`Prediction`]): F is the identity
 /// but for rows 0–5, columns 3–9 (the position's and the angles' dependence on the angles, the
 /// gyro's bias and scale), G is zero below row 5. Costs about a third of the dense products.
 fn propagate_covariance(m: &mut StateCovariance, f: &[[Real; 7]; 6], g: &[[Real; 5]; 6], u: &[Real; 5]) {
@@ -952,7 +953,8 @@ mod tests {
                 let d = (Ekf::direction_model(&xp, &v).0 - Ekf::direction_model(&xm, &v).0) / (2.0 * h);
                 for i in 0..3 { prop_assert!((d[i] - hm[(i, k)]).abs() < 1e-7); }
             }
-            // The gravity direction's own model gives the general model's entries exactly.
+            // The gravity direction's own model gives the general model's entries (`==`: a zero's
+            // sign aside).
             prop_assert_eq!(Ekf::gravity_model(&x), Ekf::direction_model(&x, &Vector3::z()));
         }
 

@@ -543,7 +543,7 @@ impl MseFusion {
         });
         let w_gyro = input
             .gyro_rad_per_s
-            .filter(|_| !use_stage)
+            .filter(|_| gyro_steps)
             .map(|w| if paper { w } else { self.gyro_z.correct(w) });
         let gyr = w_gyro.map(|w| {
             let rms = p.robot.gyro.rms_rad_per_s;
