@@ -99,15 +99,24 @@ pub fn ols(rows: &[(Vec<f64>, f64)], lag: usize) -> Option<Fit> {
         return None;
     }
     let mut s = DMatrix::<f64>::zeros(k, k);
-    let g: Vec<DVector<f64>> = (0..n).map(|i| x.row(i).transpose() * e[i]).collect();
+    // Row i of g is the score x_i·e_i; the sums of their outer products are formed entry by entry
+    // in place (one allocation, not one per row and lag: the quick checks before `fuse` call this
+    // hundreds of thousands of times).
+    let g = DMatrix::from_fn(n, k, |i, j| x[(i, j)] * e[i]);
+    let mut m = DMatrix::<f64>::zeros(k, k);
     for l in 0..=lag.min(n - 1) {
         let w = 1.0 - l as f64 / (lag as f64 + 1.0);
-        let mut m = DMatrix::<f64>::zeros(k, k);
+        m.fill(0.0);
         for i in l..n {
-            m += &g[i] * g[i - l].transpose();
+            for b in 0..k {
+                let gb = g[(i - l, b)];
+                for a in 0..k {
+                    m[(a, b)] += g[(i, a)] * gb;
+                }
+            }
         }
         if l == 0 {
-            s += m;
+            s += &m;
         } else {
             s += w * (&m + m.transpose());
         }
