@@ -593,18 +593,9 @@ impl<E: Estimator> Stream<E> {
         m: &Measurement,
         on_step: impl FnMut(&StepOutput),
     ) -> Result<Outcome, Rejection> {
-        // Every sensor on (the common case): the measurement as it is, not a filtered copy. An
-        // IMU sample without either part goes through the filter, which finds nothing in it.
-        let filtered;
-        let empty_imu = matches!(m, Measurement::Imu { gyro_rad_per_s: None, accel_m_per_s2: None });
-        let m = if self.params.sensors == SensorSet::ALL && !empty_imu {
-            m
-        } else {
-            let Some(f) = self.filter(m) else {
-                return Ok(Outcome::SwitchedOff);
-            };
-            filtered = f;
-            &filtered
+        let mut part = None;
+        let Some(m) = self.filter(m, &mut part) else {
+            return Ok(Outcome::SwitchedOff);
         };
         let kind = m.kind().index();
         let r = self.push_inner(t_nanos, m, on_step);
@@ -823,16 +814,28 @@ impl<E: Estimator> Stream<E> {
     }
 
     /// The measurement without the parts whose sensor is off; `None` if nothing is left.
-    fn filter(&self, m: &Measurement) -> Option<Measurement> {
+    /// The measurement as it is when every part of it is on (no copy: the common case), else
+    /// the part that is on, written to `part`; `None` if nothing is left.
+    fn filter<'a>(&self, m: &'a Measurement, part: &'a mut Option<Measurement>) -> Option<&'a Measurement> {
+        if self.params.sensors == SensorSet::ALL {
+            // Every sensor on: only an IMU sample with neither part has nothing in it.
+            return (!matches!(m, Measurement::Imu { gyro_rad_per_s: None, accel_m_per_s2: None }))
+                .then_some(m);
+        }
         let on = |k| self.params.sensors.contains(k);
         match *m {
             Measurement::Imu { gyro_rad_per_s, accel_m_per_s2 } => {
                 let g = gyro_rad_per_s.filter(|_| on(SensorKind::Gyro));
                 let a = accel_m_per_s2.filter(|_| on(SensorKind::Accel));
-                (g.is_some() || a.is_some())
-                    .then_some(Measurement::Imu { gyro_rad_per_s: g, accel_m_per_s2: a })
+                if g.is_none() && a.is_none() {
+                    None
+                } else if g.is_some() == gyro_rad_per_s.is_some() && a.is_some() == accel_m_per_s2.is_some() {
+                    Some(m)
+                } else {
+                    Some(&*part.insert(Measurement::Imu { gyro_rad_per_s: g, accel_m_per_s2: a }))
+                }
             }
-            _ => on(m.kind()).then_some(*m),
+            _ => on(m.kind()).then_some(m),
         }
     }
 

@@ -1124,52 +1124,52 @@ fn turn_units(
     let evidence = json!({"ratio": a, "se": a_se,
         "magnetometer_rotation_slope": mag_rot.map(|(s, e)| vec![num(s), num(e)]),
         "accel_forward_slope": cen.and_then(|c| c.forward).map(|f| vec![num(f.1), num(f.2)])});
-    match (gyro_says, gyro_unit, odo_unit) {
-        (Some(true) | None, Some((f, u)), None) | (Some(true), Some((f, u)), Some(_)) => {
-            r.add(
+    // A unit found: which file, what it is in, who agrees, the columns to scale.
+    let unit = match (gyro_says, gyro_unit, odo_unit) {
+        (Some(true) | None, Some(&(f, u)), None) | (Some(true), Some(&(f, u)), Some(_)) => Some((
             "gyro_units",
-            Severity::Error,
             &imu.s.path,
-            format!(
-                "the gyro reads {a:.4} ± {a_se:.4} times the odometry's turn rate{}: it is in {u}, not rad/s",
-                if gyro_says == Some(true) { " (and the other sensors agree with the odometry)" } else { "" }
-            ),
-            evidence,
+            format!("it is in {u}, not rad/s"),
+            if gyro_says == Some(true) { " (and the other sensors agree with the odometry)" } else { "" },
             format!("multiply the columns gx, gy, gz by {:.9}", 1.0 / f),
-            );
-            r.undo_last(&[Fix::Scale(Stream::Gyro, 1.0 / f)]);
-        }
-        (Some(false) | None, None, Some((f, u))) | (Some(false), Some(_), Some((f, u))) => {
-            r.add(
+            Fix::Scale(Stream::Gyro, 1.0 / f),
+        )),
+        (Some(false) | None, None, Some(&(f, u))) | (Some(false), Some(_), Some(&(f, u))) => Some((
             "odometry_units",
-            Severity::Error,
             &odo.s.path,
+            format!("the distances are in {u}, not metres"),
+            if gyro_says == Some(false) { " (and the other sensors agree with the gyro)" } else { "" },
+            format!("multiply the columns left, right by {:e}", 1.0 / f),
+            Fix::Scale(Stream::Wheels, 1.0 / f),
+        )),
+        _ => None,
+    };
+    if let Some((check, path, what, agree, suggestion, fix)) = unit {
+        r.add(
+            check,
+            Severity::Error,
+            path,
+            format!("the gyro reads {a:.4} ± {a_se:.4} times the odometry's turn rate{agree}: {what}"),
+            evidence,
+            suggestion,
+        );
+        r.undo_last(&[fix]);
+    } else {
+        let (who, path) = match gyro_says {
+            Some(true) => ("the gyro's (the other sensors agree with the odometry)", &imu.s.path),
+            Some(false) => ("the odometry's (the other sensors agree with the gyro)", &odo.s.path),
+            None => ("the gyro's or the wheel distances'", &imu.s.path),
+        };
+        r.add(
+            "turn_scale",
+            Severity::Error,
+            path,
             format!(
-                "the gyro reads {a:.4} ± {a_se:.4} times the odometry's turn rate{}: the distances are in {u}, not metres",
-                if gyro_says == Some(false) { " (and the other sensors agree with the gyro)" } else { "" }
+                "the gyro reads {a:.4} ± {a_se:.4} times the odometry's turn rate: a unit mistake in {who}, by no common unit"
             ),
             evidence,
-            format!("multiply the columns left, right by {:e}", 1.0 / f),
-            );
-            r.undo_last(&[Fix::Scale(Stream::Wheels, 1.0 / f)]);
-        }
-        _ => {
-            let (who, path) = match gyro_says {
-                Some(true) => ("the gyro's (the other sensors agree with the odometry)", &imu.s.path),
-                Some(false) => ("the odometry's (the other sensors agree with the gyro)", &odo.s.path),
-                None => ("the gyro's or the wheel distances'", &imu.s.path),
-            };
-            r.add(
-                "turn_scale",
-                Severity::Error,
-                path,
-                format!(
-                    "the gyro reads {a:.4} ± {a_se:.4} times the odometry's turn rate: a unit mistake in {who}, by no common unit"
-                ),
-                evidence,
-                "check the gyro's unit (rad/s) and the odometry's (metres, or ticks with [robot] ticks_per_turn and wheel_radius_m)".into(),
-            );
-        }
+            "check the gyro's unit (rad/s) and the odometry's (metres, or ticks with [robot] ticks_per_turn and wheel_radius_m)".into(),
+        );
     }
 }
 
