@@ -32,7 +32,7 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use crate::estimator::{Estimator, Innovations, Nis, SensorKind, SensorSet, StepInput};
 use crate::fusion::{angle_diff, wrap_angle};
 use crate::gate::{self, Gate, Verdict};
-use crate::math::{PI, sin_cos, sq, sqrt};
+use crate::math::{AnchoredSinCos, PI, sin_cos, sq, sqrt};
 #[cfg(doc)]
 use crate::mse_fusion::MseFusionParams;
 use crate::mse_fusion::validate_pose;
@@ -122,7 +122,6 @@ fn cap_angle_variances(p: &mut StateCovariance) {
 pub type StateCovariance = SMatrix<Real, STATE_DIM, STATE_DIM>;
 type Mat9x5 = SMatrix<Real, STATE_DIM, 5>;
 type Mat3x9 = SMatrix<Real, 3, STATE_DIM>;
-type Mat9x3 = SMatrix<Real, STATE_DIM, 3>;
 
 /// The EKF of Eqs. (70)–(81).
 #[derive(Clone, Copy, Debug)]
@@ -135,6 +134,10 @@ pub struct Ekf {
     gates: [Gate; 3],
     /// The innovations of the last step ([`Estimator::innovations`]).
     innovations: Innovations,
+    /// The sines and cosines of roll, pitch and heading, which the prediction and the two
+    /// direction updates of a step need at angles that differ by little
+    /// ([`AnchoredSinCos`]: about an ulp from `libm`'s, at a third of the cost).
+    trig: [AnchoredSinCos; 3],
 }
 
 /// The Euler-rate matrix `E(φ, θ)` of Eq. (72) and its partial derivatives by φ and θ.
@@ -186,6 +189,7 @@ impl Ekf {
             field_dir_world: Vector3::new(ci * cd, ci * sd, si),
             gates: [Gate::default(); 3],
             innovations: Innovations::default(),
+            trig: [AnchoredSinCos::ZERO; 3],
         };
         s.set_pose(initial);
         for i in 0..3 {
@@ -250,6 +254,12 @@ impl Ekf {
         Euler::new(self.x[IDX_ROLL], self.x[IDX_PITCH], self.x[IDX_YAW])
     }
 
+    /// The sines and cosines of the state's roll, pitch and heading ([`Self::trig`]).
+    fn sin_cos(&mut self) -> SinCos {
+        let [r, p, y] = &mut self.trig;
+        SinCos { roll: r.of(self.x[IDX_ROLL]), pitch: p.of(self.x[IDX_PITCH]), yaw: y.of(self.x[IDX_YAW]) }
+    }
+
     /// The prediction (72) and its Jacobians: returns `(f(x, u), F, G)` for the wheel increments
     /// and the measured body rate `w` (already the odometric one when there is no gyro;
     /// `dyaw_from_wheels` tells G that ω_z comes from the wheels). A measured rate is corrected
@@ -263,12 +273,13 @@ impl Ekf {
         dt: Real,
         dyaw_from_wheels: bool,
     ) -> (StateVector, StateCovariance, Mat9x5) {
-        let pr = self.predict_blocks(x, &Motion { ds, w: *w, dt, dyaw_from_wheels });
+        let sc = SinCos::of(Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]));
+        let pr = self.predict_blocks(x, &sc, &Motion { ds, w: *w, dt, dyaw_from_wheels });
         let mut f = StateCovariance::identity();
         let mut g = Mat9x5::zeros();
         for i in 0..6 {
             for k in 0..7 {
-                f[(i, 3 + k)] = pr.f[i][k];
+                f[(i, 3 + k)] += pr.a[k][i];
             }
             for k in 0..5 {
                 g[(i, k)] = pr.g[i][k];
@@ -278,11 +289,11 @@ impl Ekf {
     }
 
     /// [`Self::predict_model`] as its non-zero blocks ([`Prediction`]), which is what the
-    /// covariance's propagation reads.
-    fn predict_blocks(&self, x: &StateVector, u: &Motion) -> Prediction {
+    /// covariance's propagation reads, with `sc` the sines and cosines of `x`'s angles.
+    fn predict_blocks(&self, x: &StateVector, sc: &SinCos, u: &Motion) -> Prediction {
         let Motion { ds, ref w, dt, dyaw_from_wheels } = *u;
         let scale = 1.0 + x[IDX_SCALE_Z];
-        let w = &if dyaw_from_wheels {
+        let w = if dyaw_from_wheels {
             *w
         } else {
             let mut c = w - x.fixed_rows::<3>(IDX_BIAS);
@@ -291,74 +302,80 @@ impl Ekf {
         };
         let b = self.p.robot.odometry.axle_width_m;
         let (l, r) = ds;
-        let e = Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]);
-        let sc = SinCos::of(e);
-        let rot = rotation_sc(&sc);
-        let dr = rotation_partials_sc(&sc);
-        let d = Vector3::new(0.5 * (l + r), (l * l - r * r) / (4.0 * b), 0.0);
-        let (em, de_droll, de_dpitch) = euler_rate_matrix_sc(sc.roll, sc.pitch);
+        let rot = rotation_sc(sc);
+        let ((sa, ca), (sb, cb)) = (sc.roll, sc.pitch);
+        // The body-frame displacement d = (d₀, d₁, 0) (the ε-branch of (15)–(16)) moves the
+        // position by R·d = R's columns 0 and 1 times d₀ and d₁.
+        let (d0, d1) = (0.5 * (l + r), (l * l - r * r) / (4.0 * b));
+        let rd: [Real; 3] = core::array::from_fn(|i| rot[(i, 0)] * d0 + rot[(i, 1)] * d1);
+        // E(φ, θ)·ω of (72) with q = sin φ·ω_y + cos φ·ω_z and v = cos φ·ω_y − sin φ·ω_z:
+        // E·ω = (ω_x + tan θ·q, v, sec θ·q); its partials by φ, (tan θ·v, −q, sec θ·v), and by
+        // θ, (sec²θ·q, 0, sec θ·tan θ·q). cos θ is floored as in `euler_rate_matrix`.
+        let cf = if cb.abs() < COS_PITCH_FLOOR { COS_PITCH_FLOOR.copysign(cb) } else { cb };
+        let (tt, sec) = (sb / cf, 1.0 / cf);
+        let (q, v) = (sa * w.y + ca * w.z, ca * w.y - sa * w.z);
+        let ew = [w.x + tt * q, v, sec * q];
         let mut out = *x;
-        let dp = rot * d;
-        let da = em * w * dt;
         for i in 0..3 {
-            out[i] += dp[i];
-            out[3 + i] += da[i];
+            out[i] += rd[i];
+            out[3 + i] += ew[i] * dt;
         }
-        // F's rows 0–5, columns 3–9 (`f[i][k]` is F's entry (i, 3 + k)), starting from the
-        // identity's.
-        let mut f: [[Real; 7]; 6] =
-            core::array::from_fn(|i| core::array::from_fn(|k| if i == 3 + k { 1.0 } else { 0.0 }));
-        for (i, fi) in f.iter_mut().enumerate().take(3) {
-            for k in 0..3 {
-                // ∂(R·d)_i/∂angle_k = Σ_j ∂R_ij/∂angle_k · d_j
-                fi[k] = (0..3).map(|j| dr[i][j][k] * d[j]).sum();
-            }
-        }
-        let dar = de_droll * w * dt;
-        let dap = de_dpitch * w * dt;
+        // A = F − I on F's rows 0–5, columns 3–9, by columns: `a[k][i]` is A's entry (i, 3 + k).
+        let mut a = [[0.0; 6]; 7];
+        // ∂(R·d)/∂φ = R's column 2 times d₁ (R's column 0 does not depend on φ, column 1's
+        // partial is column 2); ∂/∂θ: column 0's partial (−sin θ·cos ψ, −sin θ·sin ψ, −cos θ)
+        // times d₀ plus sin φ·(column 0) times d₁; ∂/∂ψ = e_z × R·d.
+        let (sg, cg) = sc.yaw;
+        let dc0 = [-sb * cg, -sb * sg, -cb];
         for i in 0..3 {
-            f[3 + i][IDX_ROLL - 3] += dar[i];
-            f[3 + i][IDX_PITCH - 3] += dap[i];
+            a[0][i] = rot[(i, 2)] * d1;
+            a[1][i] = dc0[i] * d0 + sa * rot[(i, 0)] * d1;
+        }
+        (a[2][0], a[2][1]) = (-rd[1], rd[0]);
+        let (dew_droll, dew_dpitch) = ([tt * v, -q, sec * v], [sec * sec * q, 0.0, sec * tt * q]);
+        // E's entries, for the bias's columns and G.
+        let em = [[1.0, sa * tt, ca * tt], [0.0, ca, -sa], [0.0, sa * sec, ca * sec]];
+        for i in 0..3 {
+            a[IDX_ROLL - 3][3 + i] = dew_droll[i] * dt;
+            a[IDX_PITCH - 3][3 + i] = dew_dpitch[i] * dt;
         }
         if !dyaw_from_wheels {
             // ∂(E·ω·Δt)/∂b = −E·Δt, with ∂ω_z/∂b_z = −1/(1 + s_z); ∂ω_z/∂s_z = −ω_z/(1 + s_z).
             for i in 0..3 {
                 for k in 0..3 {
-                    f[3 + i][IDX_BIAS - 3 + k] = -em[(i, k)] * dt;
+                    a[IDX_BIAS - 3 + k][3 + i] = -em[i][k] * dt;
                 }
-                f[3 + i][IDX_BIAS - 3 + 2] /= scale;
-                f[3 + i][IDX_SCALE_Z - 3] = -em[(i, 2)] * w.z / scale * dt;
+                a[IDX_BIAS - 3 + 2][3 + i] /= scale;
+                a[IDX_SCALE_Z - 3][3 + i] = -em[i][2] * w.z / scale * dt;
             }
         }
         let mut g = [[0.0; 5]; 6];
-        let dl = rot * Vector3::new(0.5, l / (2.0 * b), 0.0);
-        let drr = rot * Vector3::new(0.5, -r / (2.0 * b), 0.0);
+        let (gl, gr) = (l / (2.0 * b), -r / (2.0 * b));
         for i in 0..3 {
-            g[i][0] = dl[i];
-            g[i][1] = drr[i];
+            g[i][0] = rot[(i, 0)] * 0.5 + rot[(i, 1)] * gl;
+            g[i][1] = rot[(i, 0)] * 0.5 + rot[(i, 1)] * gr;
         }
-        let edt = em * dt;
         for i in 0..3 {
-            for k in 0..3 {
-                g[3 + i][2 + k] = edt[(i, k)];
-            }
-            g[3 + i][4] /= scale;
-        }
-        if dyaw_from_wheels {
-            // ω_z = (ΔsL − ΔsR)/(b·Δt): the angles depend on the wheels through E·e_z/b.
-            // There is no gyro input then: its columns are zero.
-            for i in 0..3 {
-                g[3 + i] = [em[(i, 2)] / b, -em[(i, 2)] / b, 0.0, 0.0, 0.0];
+            if dyaw_from_wheels {
+                // ω_z = (ΔsL − ΔsR)/(b·Δt): the angles depend on the wheels through E·e_z/b.
+                // There is no gyro input then: its columns are zero.
+                g[3 + i] = [em[i][2] / b, -em[i][2] / b, 0.0, 0.0, 0.0];
+            } else {
+                g[3 + i] = [0.0, 0.0, em[i][0] * dt, em[i][1] * dt, em[i][2] * dt / scale];
             }
         }
-        Prediction { x: out, f, g }
+        Prediction { x: out, a, g }
     }
 
     /// A direction measurement `h(x) = Rᵀ·v_world` (Eqs. (73)–(74)) and its Jacobian H.
     pub fn direction_model(x: &StateVector, v_world: &Vector3<Real>) -> (Vector3<Real>, Mat3x9) {
-        let sc = SinCos::of(Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]));
-        let rot = rotation_sc(&sc);
-        let dr = rotation_partials_sc(&sc);
+        Self::direction_model_sc(&SinCos::of(Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW])), v_world)
+    }
+
+    /// [`Self::direction_model`] from the sines and cosines of the angles.
+    fn direction_model_sc(sc: &SinCos, v_world: &Vector3<Real>) -> (Vector3<Real>, Mat3x9) {
+        let rot = rotation_sc(sc);
+        let dr = rotation_partials_sc(sc);
         let mut h = Mat3x9::zeros();
         for k in 0..3 {
             // ∂(Rᵀv)_i/∂angle_k = Σ_j ∂R_ji/∂angle_k · v_j
@@ -375,7 +392,11 @@ impl Ekf {
     /// zero, its sign may differ); its column of the heading is zero, so its update reads P's
     /// columns of roll and pitch only.
     pub fn gravity_model(x: &StateVector) -> (Vector3<Real>, Mat3x9) {
-        let ((sa, ca), (sb, cb)) = (sin_cos(x[IDX_ROLL]), sin_cos(x[IDX_PITCH]));
+        Self::gravity_model_sc(sin_cos(x[IDX_ROLL]), sin_cos(x[IDX_PITCH]))
+    }
+
+    /// [`Self::gravity_model`] from the sines and cosines of roll and pitch.
+    fn gravity_model_sc((sa, ca): (Real, Real), (sb, cb): (Real, Real)) -> (Vector3<Real>, Mat3x9) {
         let mut h = Mat3x9::zeros();
         h[(0, IDX_PITCH)] = -cb;
         h[(1, IDX_ROLL)] = ca * cb;
@@ -394,31 +415,69 @@ impl Ekf {
         cols: [usize; N],
         r: &Matrix3<Real>,
     ) -> bool {
-        let (pht, s) = innovation_covariance(&self.cov, h, cols, r);
-        let Some(s_inv) = s.try_inverse() else { return false };
-        self.update_with(innovation, &pht, &s_inv);
+        let o = observe(&self.cov, h, cols, r);
+        let Some(s_inv) = o.s.try_inverse() else { return false };
+        self.update_with(innovation, h, &o, &s_inv);
         true
     }
 
-    /// [`Self::update`] with `P·Hᵀ` and `S⁻¹` already computed.
-    fn update_with(&mut self, innovation: &Vector3<Real>, pht: &Mat9x3, s_inv: &Matrix3<Real>) {
-        // Entry by entry, each sum over the three measurement rows in the order of the dense
-        // products (so the result is theirs bit for bit), by columns: contiguous, so the
-        // compiler forms them with vector instructions.
-        let k = Mat9x3::from_fn(|i, j| {
-            pht[(i, 0)] * s_inv[(0, j)] + pht[(i, 1)] * s_inv[(1, j)] + pht[(i, 2)] * s_inv[(2, j)]
-        }); // (79)
-        let e = innovation;
-        self.x += StateVector::from_fn(|i, _| k[(i, 0)] * e[0] + k[(i, 1)] * e[1] + k[(i, 2)] * e[2]); // (80)
-        // (81) as P − K·S·Kᵀ = P − K·(P·Hᵀ)ᵀ, then symmetrised. For the optimal gain it equals
-        // the Joseph form (I − KH)·P·(I − KH)ᵀ + K·R·Kᵀ at a seventh of the cost; the
-        // property test below keeps P symmetric positive semi-definite.
-        let (k0, rest) = k.as_slice().split_at(STATE_DIM);
-        let (k1, k2) = rest.split_at(STATE_DIM);
+    /// [`Self::update`] with P's observed columns and `S⁻¹` already at hand ([`observe`]).
+    ///
+    /// `P·Hᵀ = P_c·H_cᵀ`, with `P_c` the observed columns and `H_c` the same columns of H, so the
+    /// gain (79) is `K = P_c·H_cᵀ·S⁻¹`, the state's correction (80) `K·e = P_c·v` with
+    /// `v = H_cᵀ·S⁻¹·e`, and (81), written `P − K·S·Kᵀ`, is `P − P_c·W·P_cᵀ` with the N × N
+    /// `W = H_cᵀ·S⁻¹·H_c`: a rank-N correction, two for the gravity direction (which sees roll
+    /// and pitch only) where `K·(P·Hᵀ)ᵀ` would be of rank three. For the optimal gain this
+    /// equals the Joseph form `(I − KH)·P·(I − KH)ᵀ + K·R·Kᵀ` at a seventh of the cost; the
+    /// property tests below hold it to the dense `P − K·H·P` and keep P symmetric positive
+    /// semi-definite. Formed on the lower triangle (column j from row j down: contiguous, so
+    /// vectorised) and mirrored, so P stays exactly symmetric.
+    fn update_with<const N: usize>(
+        &mut self,
+        e: &Vector3<Real>,
+        h: &Mat3x9,
+        o: &Observed<N>,
+        s_inv: &Matrix3<Real>,
+    ) {
+        let hc = |r: usize, n: usize| h[(r, o.cols[n])];
+        let t = s_inv * e;
+        let v: [Real; N] = core::array::from_fn(|n| hc(0, n) * t[0] + hc(1, n) * t[1] + hc(2, n) * t[2]);
+        // Column m of S⁻¹·H_c, then column m of W.
+        let sh: [[Real; 3]; N] = core::array::from_fn(|m| {
+            core::array::from_fn(|r| {
+                s_inv[(r, 0)] * hc(0, m) + s_inv[(r, 1)] * hc(1, m) + s_inv[(r, 2)] * hc(2, m)
+            })
+        });
+        let w: [[Real; N]; N] = core::array::from_fn(|m| {
+            core::array::from_fn(|n| hc(0, n) * sh[m][0] + hc(1, n) * sh[m][1] + hc(2, n) * sh[m][2])
+        });
+        // (80): x += P_c·v.
+        for (i, xi) in self.x.iter_mut().enumerate() {
+            let mut d = o.p_c[0][i] * v[0];
+            #[expect(clippy::needless_range_loop, reason = "n indexes the columns and v alike")]
+            for n in 1..N {
+                d += o.p_c[n][i] * v[n];
+            }
+            *xi += d;
+        }
+        // U = P_c·W, column m: Σ_n P_c's column n times W_nm.
+        let mut u = [[0.0; STATE_DIM]; N];
+        for (um, wm) in u.iter_mut().zip(&w) {
+            for (n, pn) in o.p_c.iter().enumerate() {
+                for (ui, pi) in um.iter_mut().zip(pn) {
+                    *ui += pi * wm[n];
+                }
+            }
+        }
+        // (81): P −= U·P_cᵀ, entry (i, j) = Σ_m U_im·P_c[m]_j, on the lower triangle.
         for (j, col) in self.cov.as_mut_slice().chunks_exact_mut(STATE_DIM).enumerate() {
-            let (b0, b1, b2) = (pht[(j, 0)], pht[(j, 1)], pht[(j, 2)]);
-            for (((pi, a0), a1), a2) in col.iter_mut().zip(k0).zip(k1).zip(k2) {
-                *pi -= a0 * b0 + a1 * b1 + a2 * b2;
+            let b: [Real; N] = core::array::from_fn(|m| o.p_c[m][j]);
+            for (i, pi) in col.iter_mut().enumerate().skip(j) {
+                let mut d = u[0][i] * b[0];
+                for m in 1..N {
+                    d += u[m][i] * b[m];
+                }
+                *pi -= d;
             }
         }
         symmetrise(&mut self.cov);
@@ -427,37 +486,47 @@ impl Ekf {
     }
 }
 
-/// `p ← (p + pᵀ)/2`, entry by entry on one triangle.
+/// P's upper triangle from its lower: after an update that formed only the lower, or a
+/// propagation whose two triangles differ by rounding, P is exactly symmetric again.
 fn symmetrise(p: &mut StateCovariance) {
-    for i in 0..STATE_DIM {
-        for j in i + 1..STATE_DIM {
-            let v = (p[(i, j)] + p[(j, i)]) * 0.5;
-            p[(i, j)] = v;
-            p[(j, i)] = v;
+    for j in 0..STATE_DIM {
+        for i in j + 1..STATE_DIM {
+            p[(j, i)] = p[(i, j)];
         }
     }
 }
 
-/// `P·Hᵀ` and `S = H·P·Hᵀ + R` (78) for an `h` whose only non-zero columns are `cols` (a
+/// What an update with a Jacobian H whose only non-zero columns are `cols` reads of P (a
 /// direction sees the three angles, the gravity direction only roll and pitch, a fix x, y and the
-/// heading): a tenth of the dense products' multiplications or less, the same sums (the dense
-/// ones add only zeros beside these terms, in the same order).
-fn innovation_covariance<const N: usize>(
+/// heading): those columns, copied before the update overwrites them, and `S = H·P·Hᵀ + R` (78).
+struct Observed<const N: usize> {
+    cols: [usize; N],
+    /// `p_c[n]` is P's column `cols[n]`.
+    p_c: [[Real; STATE_DIM]; N],
+    s: Matrix3<Real>,
+}
+
+/// [`Observed`] for `h`, `cols` and the measurement noise `r`: `S = H_c·P_cc·H_cᵀ + R` from the
+/// N × N block of P at the observed columns, a small part of the dense products' work.
+fn observe<const N: usize>(
     p: &StateCovariance,
     h: &Mat3x9,
     cols: [usize; N],
     r: &Matrix3<Real>,
-) -> (Mat9x3, Matrix3<Real>) {
+) -> Observed<N> {
+    let p_c: [[Real; STATE_DIM]; N] = core::array::from_fn(|n| core::array::from_fn(|i| p[(i, cols[n])]));
     let dot = |a: &dyn Fn(usize) -> Real, b: &dyn Fn(usize) -> Real| {
-        let mut v = a(cols[0]) * b(cols[0]);
-        for &c in &cols[1..] {
-            v += a(c) * b(c);
+        let mut v = a(0) * b(0);
+        for n in 1..N {
+            v += a(n) * b(n);
         }
         v
     };
-    let pht = Mat9x3::from_fn(|row, i| dot(&|c| p[(row, c)], &|c| h[(i, c)]));
-    let s = Matrix3::from_fn(|i, j| dot(&|c| h[(i, c)], &|c| pht[(c, j)])) + r;
-    (pht, s)
+    // Row i of H_c·P_cc at the observed column m, then S's entry (i, j).
+    let hp: [[Real; N]; 3] =
+        core::array::from_fn(|i| core::array::from_fn(|m| dot(&|n| h[(i, cols[n])], &|n| p_c[m][cols[n]])));
+    let s = Matrix3::from_fn(|i, j| dot(&|m| hp[i][m], &|m| h[(j, cols[m])])) + r;
+    Observed { cols, p_c, s }
 }
 
 /// The input of the prediction (72): the wheel increments (m), the body rate (rad/s; the
@@ -474,8 +543,8 @@ struct Motion {
 struct Prediction {
     /// `f(x, u)`.
     x: StateVector,
-    /// F's rows 0–5, columns 3–9: `f[i][k]` is F's entry (i, 3 + k).
-    f: [[Real; 7]; 6],
+    /// `A = F − I` on F's rows 0–5, columns 3–9, by columns: `a[k][i]` is A's entry (i, 3 + k).
+    a: [[Real; 6]; 7],
     /// G's rows 0–5.
     g: [[Real; 5]; 6],
 }
@@ -483,18 +552,24 @@ struct Prediction {
 /// `P ← F·P·Fᵀ + G·diag(u)·Gᵀ` of (76) for the blocks of F and G ([`Prediction`]): F is the identity
 /// but for rows 0–5, columns 3–9 (the position's and the angles' dependence on the angles, the
 /// gyro's bias and scale), G is zero below row 5. Costs about a third of the dense products.
-fn propagate_covariance(m: &mut StateCovariance, f: &[[Real; 7]; 6], g: &[[Real; 5]; 6], u: &[Real; 5]) {
-    // A = F − I on its non-zero block, rows 0–5 and columns 3–9; the position's rows depend on
-    // the angles only (A's first three columns), and so does G's on the wheels only (its first
-    // two): the sums below skip the terms that are zero, in the order of the dense products.
-    let a: [[Real; 7]; 6] =
-        core::array::from_fn(|i| core::array::from_fn(|k| f[i][k] - if i == 3 + k { 1.0 } else { 0.0 }));
+/// The second product and `G·diag(u)·Gᵀ` are formed on the lower triangle only: the caller
+/// mirrors it ([`symmetrise`]).
+fn propagate_covariance(
+    m: &mut StateCovariance,
+    a_cols: &[[Real; 6]; 7],
+    g: &[[Real; 5]; 6],
+    u: &[Real; 5],
+    angles_from_wheels: bool,
+) {
+    // A = F − I on its non-zero block, rows 0–5 and columns 3–9 (by columns); the position's
+    // rows depend on the angles only (A's first three columns), and so does G's on the wheels
+    // only (its first two): the sums below skip the terms that are zero, in the order of the
+    // dense products.
     // Each sum runs over k in order, as in the dense products; the loops over the other index
     // are of fixed length over contiguous entries (P and M by columns), which the compiler
     // turns into vector instructions without changing any lane's arithmetic.
     // M = F·P = P + A·P, in place: column j of A·P, rows 0–5, from the column's rows 3–9 as they
     // were.
-    let a_cols: [[Real; 6]; 7] = core::array::from_fn(|k| core::array::from_fn(|i| a[i][k]));
     for j in 0..STATE_DIM {
         let pj: [Real; 7] = core::array::from_fn(|k| m[(3 + k, j)]);
         let mut v: [Real; 6] = core::array::from_fn(|i| a_cols[0][i] * pj[0]);
@@ -512,37 +587,53 @@ fn propagate_covariance(m: &mut StateCovariance, f: &[[Real; 7]; 6], g: &[[Real;
             m[(i, j)] += vi;
         }
     }
-    // F·P·Fᵀ = M + M·Aᵀ: column l of M·Aᵀ is Σ_k M's column 3 + k times A_lk.
+    // F·P·Fᵀ = M + M·Aᵀ: column l of M·Aᵀ is Σ_k M's column 3 + k times A_lk, from row l down.
     let mut mat = [[0.0; STATE_DIM]; 6];
-    for (l, (al, out)) in a.iter().zip(mat.iter_mut()).enumerate() {
-        let col = |k: usize| m.fixed_view::<STATE_DIM, 1>(0, 3 + k);
-        let c = col(0);
-        *out = core::array::from_fn(|i| c[i] * al[0]);
-        #[expect(clippy::needless_range_loop, reason = "k indexes A's row and M's column alike")]
+    for (l, out) in mat.iter_mut().enumerate() {
+        let col = |k: usize| &m.as_slice()[(3 + k) * STATE_DIM + l..(4 + k) * STATE_DIM];
+        for (o, ci) in out[l..].iter_mut().zip(col(0)) {
+            *o = ci * a_cols[0][l];
+        }
+        // A range, not an iterator with `take` and `skip`: with those the compiler kept a
+        // loop at run time (measured: 6 897 instructions a step against 4 925).
+        #[expect(clippy::needless_range_loop, reason = "k indexes A's column and M's alike")]
         for k in 1..(if l < 3 { 3 } else { 7 }) {
-            let c = col(k);
-            for (o, ci) in out.iter_mut().zip(c.iter()) {
-                *o += ci * al[k];
+            let alk = a_cols[k][l];
+            for (o, ci) in out[l..].iter_mut().zip(col(k)) {
+                *o += ci * alk;
             }
         }
     }
     for (l, col) in mat.iter().enumerate() {
-        for (i, v) in col.iter().enumerate() {
+        for (i, v) in col.iter().enumerate().skip(l) {
             m[(i, l)] += v;
         }
     }
-    // G·diag(u)·Gᵀ on rows and columns 0–5: (G_ik·u_k)·G_lk summed over k, the position's rows
-    // over the wheels (k < 2) only.
-    let gu: [[Real; 5]; 6] = core::array::from_fn(|i| core::array::from_fn(|k| g[i][k] * u[k]));
-    for (l, gl) in g.iter().enumerate() {
-        for (i, gui) in gu.iter().enumerate() {
-            let gl = |k: usize| gl[k];
-            let q = if i < 3 || l < 3 {
-                gui[0] * gl(0) + gui[1] * gl(1)
-            } else {
-                gui[0] * gl(0) + gui[1] * gl(1) + gui[2] * gl(2) + gui[3] * gl(3) + gui[4] * gl(4)
-            };
-            m[(i, l)] += q;
+    // G·diag(u)·Gᵀ on rows and columns 0–5: (G_ik·u_k)·G_lk summed over k. The position's rows
+    // of G have the wheels' columns only (k < 2); the angles' rows have the gyro's (k ≥ 2), or
+    // with `angles_from_wheels` the wheels' instead: the sums skip the zero terms, and the
+    // blocks of position and angles are independent unless the angles come from the wheels.
+    let (wheels, gyro) = (0..2, if angles_from_wheels { 0..2 } else { 2..5 });
+    let add = |m: &mut StateCovariance, i: usize, l: usize, ks: core::ops::Range<usize>| {
+        let mut q = g[i][ks.start] * u[ks.start] * g[l][ks.start];
+        for k in ks.start + 1..ks.end {
+            q += g[i][k] * u[k] * g[l][k];
+        }
+        m[(i, l)] += q;
+    };
+    for l in 0..3 {
+        for i in l..3 {
+            add(m, i, l, wheels.clone());
+        }
+        if angles_from_wheels {
+            for i in 3..6 {
+                add(m, i, l, wheels.clone());
+            }
+        }
+    }
+    for l in 3..6 {
+        for i in l..6 {
+            add(m, i, l, gyro.clone());
         }
     }
 }
@@ -561,8 +652,8 @@ impl Ekf {
         r: &Matrix3<Real>,
         threshold: Real,
     ) -> bool {
-        let (pht, s) = innovation_covariance(&self.cov, h, cols, r);
-        let Some(s_inv) = s.try_inverse() else { return false };
+        let o = observe(&self.cov, h, cols, r);
+        let Some(s_inv) = o.s.try_inverse() else { return false };
         let d2 = (e.transpose() * s_inv * e)[0];
         // The magnetometer and the accelerometer measure a direction: their innovation lies in
         // the plane across it, two degrees of freedom; a landmark fix has three.
@@ -575,7 +666,7 @@ impl Ekf {
         match self.gates[g].check(t_nanos, d2, threshold) {
             Verdict::Gated => false,
             Verdict::Use => {
-                self.update_with(e, &pht, &s_inv);
+                self.update_with(e, h, &o, &s_inv);
                 true
             }
             Verdict::Reaccept => {
@@ -599,7 +690,8 @@ impl Ekf {
             return false;
         }
         let y = g / n;
-        let (h_x, h) = Self::gravity_model(&self.x);
+        let (sc_roll, sc_pitch) = (self.trig[0].of(self.x[IDX_ROLL]), self.trig[1].of(self.x[IDX_PITCH]));
+        let (h_x, h) = Self::gravity_model_sc(sc_roll, sc_pitch);
         let s2 = sq(rp.accel.rms_m_per_s2 / n);
         let (own_xy, own_z) = match own {
             Some(_) => (0.0, 0.0),
@@ -611,16 +703,16 @@ impl Ekf {
         };
         let e = y - h_x;
         let r0 = Vector3::new(s2 + own_xy, s2 + own_xy, s2 + own_z);
+        let tilt = [IDX_ROLL, IDX_PITCH];
         // Without odometry: the part of each squared innovation that S = H·P·Hᵀ + R does not
         // explain is taken as own acceleration and added to R.
         let robust = if own.is_none() && sp.accel_weight_by_innovation {
-            let s_pred = (h * self.cov * h.transpose()).diagonal() + r0;
+            let s_pred = observe(&self.cov, &h, tilt, &Matrix3::from_diagonal(&r0)).s.diagonal();
             Vector3::from_fn(|i, _| (e[i] * e[i] - s_pred[i]).max(0.0))
         } else {
             Vector3::zeros()
         };
         let r = Matrix3::from_diagonal(&(r0 + robust));
-        let tilt = [IDX_ROLL, IDX_PITCH];
         self.gated_update(2, t_nanos, &e, (&h, tilt), &r, gate::CHI2_3DOF * gate::TILT_MSE_UNDERESTIMATE)
     }
 }
@@ -651,13 +743,17 @@ impl Estimator for Ekf {
             } else {
                 (w, dt)
             };
-            let pr =
-                self.predict_blocks(&self.x, &Motion { ds, w, dt: dt_model, dyaw_from_wheels: from_wheels });
+            let sc = self.sin_cos();
+            let pr = self.predict_blocks(
+                &self.x,
+                &sc,
+                &Motion { ds, w, dt: dt_model, dyaw_from_wheels: from_wheels },
+            );
             let d2 =
                 rp.odometry.rel_error * rp.odometry.rel_error * input.wheels.map_or(1.0, |w| w.mse_scale);
             let q = rp.gyro.rms_rad_per_s * rp.gyro.rms_rad_per_s;
             let u = [d2 * ds.0 * ds.0, d2 * ds.1 * ds.1, q, q, q];
-            propagate_covariance(&mut self.cov, &pr.f, &pr.g, &u); // (76)
+            propagate_covariance(&mut self.cov, &pr.a, &pr.g, &u, from_wheels); // (76)
             let walk = sq(rp.gyro.bias_walk_rad_per_s_per_sqrt_s) * dt.max(0.0);
             for i in IDX_BIAS..STATE_DIM {
                 self.cov[(i, i)] += walk;
@@ -698,7 +794,8 @@ impl Estimator for Ekf {
         if let Some((b, age)) = input.mag {
             let n = b.norm();
             if n > 1e-6 {
-                let (h_x, h) = Self::direction_model(&self.x, &self.field_dir_world);
+                let sc = self.sin_cos();
+                let (h_x, h) = Self::direction_model_sc(&sc, &self.field_dir_world);
                 let s2 = sq(rp.mag.rms_ut / n) + sq(yaw_rate * age);
                 let (e, r) = (b / n - h_x, Matrix3::from_diagonal_element(s2));
                 if self.gated_update(0, input.t_nanos, &e, (&h, ANGLES), &r, gate::CHI2_3DOF) {
@@ -895,7 +992,8 @@ mod tests {
             let ekf = Ekf::new(params(), pose0(1e-4)).unwrap();
             let w = Vector3::new(wx, 0.2, wz);
             let (_, f, g) = ekf.predict_model(&x, (l, r), &w, 0.005, from_wheels);
-            let pr = ekf.predict_blocks(&x, &Motion { ds: (l, r), w, dt: 0.005, dyaw_from_wheels: from_wheels });
+            let sc = SinCos::of(Euler::new(x[IDX_ROLL], x[IDX_PITCH], x[IDX_YAW]));
+            let pr = ekf.predict_blocks(&x, &sc, &Motion { ds: (l, r), w, dt: 0.005, dyaw_from_wheels: from_wheels });
             // A random symmetric positive definite P.
             let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
             let normal = rand_distr::Normal::new(0.0, 1.0).unwrap();
@@ -905,7 +1003,8 @@ mod tests {
             let dense = f * p * f.transpose()
                 + g * SMatrix::<f64, 5, 5>::from_diagonal(&nalgebra::Vector5::from(u)) * g.transpose();
             let mut fast = p;
-            propagate_covariance(&mut fast, &pr.f, &pr.g, &u);
+            propagate_covariance(&mut fast, &pr.a, &pr.g, &u, from_wheels);
+            symmetrise(&mut fast);
             prop_assert!((fast - dense).norm() <= 1e-12 * dense.norm(), "{}", (fast - dense).norm());
         }
 
@@ -959,6 +1058,42 @@ mod tests {
         }
 
         /// P stays symmetric positive semi-definite over random steps and updates.
+        /// The rank-N update of [`Ekf::update_with`] against the textbook one, `K = P·Hᵀ·S⁻¹`,
+        /// `x + K·e`, `P − K·H·P`, with dense products, for the column sets the filter uses.
+        #[test]
+        fn the_update_equals_the_dense_kalman_update(
+            seed in 0u64..1000, which in 0usize..3,
+            hs in proptest::array::uniform9(-1.0..1.0f64), es in proptest::array::uniform3(-0.1..0.1f64),
+            rs in proptest::array::uniform3(1e-4..1e-1f64),
+        ) {
+            let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+            let normal = rand_distr::Normal::new(0.0, 1.0).unwrap();
+            let b = StateCovariance::from_fn(|_, _| rand_distr::Distribution::sample(&normal, &mut rng));
+            let p = b * b.transpose() * 1e-2 + StateCovariance::identity() * 1e-3;
+            let x = StateVector::from_fn(|i, _| 0.01 * f64::from(u8::try_from(i).unwrap()));
+            let (e, r) = (Vector3::from(es), Matrix3::from_diagonal(&Vector3::from(rs)));
+            let cols: &[usize] = [&[IDX_ROLL, IDX_PITCH][..], &ANGLES[..], &[IDX_X, IDX_Y, IDX_YAW][..]][which];
+            let mut h = Mat3x9::zeros();
+            for (row, chunk) in hs.chunks(3).enumerate() {
+                for (&c, &v) in cols.iter().zip(chunk) {
+                    h[(row, c)] = v;
+                }
+            }
+            let mut ekf = Ekf::new(params(), pose0(1e-4)).unwrap();
+            (ekf.x, ekf.cov) = (x, p);
+            let applied = match which {
+                0 => ekf.update(&e, &h, [IDX_ROLL, IDX_PITCH], &r),
+                1 => ekf.update(&e, &h, ANGLES, &r),
+                _ => ekf.update(&e, &h, [IDX_X, IDX_Y, IDX_YAW], &r),
+            };
+            prop_assert!(applied);
+            let k = p * h.transpose() * (h * p * h.transpose() + r).try_inverse().unwrap();
+            let (x_dense, p_dense) = (x + k * e, p - k * h * p);
+            prop_assert!((ekf.x - x_dense).norm() <= 1e-12 * x_dense.norm(), "{}", (ekf.x - x_dense).norm());
+            prop_assert!((ekf.cov - p_dense).norm() <= 1e-12 * p_dense.norm(), "{}", (ekf.cov - p_dense).norm());
+            prop_assert_eq!(ekf.cov, ekf.cov.transpose());
+        }
+
         #[test]
         fn covariance_stays_symmetric_psd(
             steps in proptest::collection::vec(

@@ -146,12 +146,44 @@ pub fn atan2_near(y: Real, x: Real, r: Real, sc: (Real, Real)) -> Real {
 #[inline]
 pub fn sin_cos_near(x: Real, r: Real, sc: (Real, Real)) -> (Real, Real) {
     let d = x - r;
-    if abs(d) <= NEAR_BOUND {
-        let (s, c) = sc;
-        let (sd, cd) = sin_cos_small(d);
-        (s * cd + c * sd, c * cd - s * sd)
-    } else {
-        sin_cos(x)
+    if abs(d) <= NEAR_BOUND { sin_cos_of_sum(sc, d) } else { sin_cos(x) }
+}
+
+/// `(sin(r + d), cos(r + d))` from `sc = (sin r, cos r)` and the series of `d`, `|d| ≤ 1/16`.
+#[inline]
+fn sin_cos_of_sum((s, c): (Real, Real), d: Real) -> (Real, Real) {
+    let (sd, cd) = sin_cos_small(d);
+    (s * cd + c * sd, c * cd - s * sd)
+}
+
+/// The sine and cosine of an angle that moves little between calls, from an *anchor*: an angle
+/// whose sine and cosine `libm` gave. Within `1/16` rad of the anchor they come from its by the
+/// sum formulas ([`sin_cos_near`]); farther away `libm` gives them and the angle becomes the new
+/// anchor. The results are not chained: each is one sum formula away from `libm`'s values at the
+/// anchor, so it agrees with [`sin_cos`] to about an ulp however many calls came before (a
+/// caller that is copied and restored, or that asks twice for the same angle, gets the same
+/// bits). The first call after [`Self::ZERO`] anchors at 0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AnchoredSinCos {
+    anchor: Real,
+    sc: (Real, Real),
+}
+
+impl AnchoredSinCos {
+    /// Anchored at 0 rad (`sin 0 = 0`, `cos 0 = 1`, exact).
+    pub const ZERO: Self = Self { anchor: 0.0, sc: (0.0, 1.0) };
+
+    /// `(sin x, cos x)`; re-anchors at `x` when it is more than `1/16` rad from the anchor (or
+    /// not finite: then `libm`'s NaNs, and the next finite angle re-anchors).
+    #[inline]
+    pub fn of(&mut self, x: Real) -> (Real, Real) {
+        let d = x - self.anchor;
+        if abs(d) <= NEAR_BOUND {
+            sin_cos_of_sum(self.sc, d)
+        } else {
+            *self = Self { anchor: x, sc: sin_cos(x) };
+            self.sc
+        }
     }
 }
 
@@ -184,6 +216,28 @@ mod tests {
             prop_assert!(abs(s - s0) <= 2.0 * f64::EPSILON && abs(c - c0) <= 2.0 * f64::EPSILON,
                 "x = {x}, r = {r}: {} {}", s - s0, c - c0);
         }
+
+        /// Along a walk of any length the error stays that of one sum formula (it does not
+        /// chain), and a jump beyond the bound gives `libm`'s values bit for bit.
+        #[test]
+        fn anchored_sin_cos_does_not_drift_along_a_walk(
+            x0 in -PI..PI,
+            steps in proptest::collection::vec(-0.02_f64..0.02, 1..400),
+            jump in 0.13_f64..3.0,
+        ) {
+            let mut a = AnchoredSinCos::ZERO;
+            let mut x = x0;
+            for d in steps {
+                x = crate::fusion::wrap_angle(x + d);
+                let (s, c) = a.of(x);
+                let (s0, c0) = sin_cos(x);
+                prop_assert!(abs(s - s0) <= 2.0 * f64::EPSILON && abs(c - c0) <= 2.0 * f64::EPSILON,
+                    "x = {x}: {} {}", s - s0, c - c0);
+                let mut copy = a;
+                prop_assert_eq!(copy.of(x), (s, c));
+            }
+            prop_assert_eq!(a.of(x + jump), sin_cos(x + jump));
+        }
     }
 
     #[test]
@@ -205,5 +259,8 @@ mod tests {
         assert!(atan2_near(f64::NAN, 1.0, 0.0, (0.0, 1.0)).is_nan());
         assert!(sin_cos_near(f64::NAN, 0.0, (0.0, 1.0)).0.is_nan());
         assert_eq!(sin_cos_near(2.0, 0.0, (0.0, 1.0)), sin_cos(2.0));
+        let mut a = AnchoredSinCos::ZERO;
+        assert!(a.of(f64::NAN).0.is_nan());
+        assert_eq!(a.of(0.01), sin_cos(0.01));
     }
 }

@@ -165,7 +165,6 @@ fn output_back(o: &s::StepOutput) -> d::StepOutput {
 }
 
 /// Either single-precision estimator behind its stream.
-#[expect(clippy::large_enum_variant, reason = "one per run, stepped in place")]
 pub enum Stream32 {
     /// The paper's method.
     Mse(s::Stream<s::mse_fusion::MseFusion>),
