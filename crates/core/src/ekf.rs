@@ -595,7 +595,7 @@ fn propagate_covariance(
             *o = ci * a_cols[0][l];
         }
         // A range, not an iterator with `take` and `skip`: with those the compiler kept a
-        // loop at run time (measured: 6 897 instructions a step against 4 925).
+        // loop at run time (measured without LTO: 6 897 instructions a step against 4 925).
         #[expect(clippy::needless_range_loop, reason = "k indexes A's column and M's alike")]
         for k in 1..(if l < 3 { 3 } else { 7 }) {
             let alk = a_cols[k][l];

@@ -8,7 +8,7 @@
 use crate::Real;
 use nalgebra::Vector3;
 
-use crate::math::{TAU, abs, sin_cos};
+use crate::math::{TAU, abs, sin_cos_near};
 use crate::pose::{AngleEntries, ElementMse, Mat4, RotationEntries, Squared, mse_of_product};
 
 /// Distance travelled by a wheel for a count of encoder steps, Eqs. (12) and (69):
@@ -160,12 +160,14 @@ impl Default for OdometryParams {
 /// The MSEs of Δx' and Δy' are the paper's bounds (19)–(20) in both branches; the tests compare
 /// them with Monte Carlo estimates (they are exact to first order in the straight branch and
 /// over-estimate on tight turns, see `docs/equations.md`).
+#[inline]
 pub fn increment(ds_left_m: Real, ds_right_m: Real, p: &OdometryParams) -> OdometryIncrement {
     let b = p.axle_width_m;
     let (l, r) = (ds_left_m, ds_right_m);
     let dyaw = (l - r) / b; // Eq. (13)
-    // sin Δγ = 2·sin(Δγ/2)·cos(Δγ/2) and 1 − cos Δγ = 2·sin²(Δγ/2): one sincos, no cancellation.
-    let (sh, ch) = sin_cos(dyaw / 2.0);
+    // sin Δγ = 2·sin(Δγ/2)·cos(Δγ/2) and 1 − cos Δγ = 2·sin²(Δγ/2): one sincos, no cancellation;
+    // a step's Δγ/2 is small, where the series serve (`math::sin_cos_near` from 0).
+    let (sh, ch) = sin_cos_near(dyaw / 2.0, 0.0, (0.0, 1.0));
     let (s, one_minus_c) = (2.0 * sh * ch, 2.0 * sh * sh);
     let (dx, dy) = if abs(l - r) >= p.epsilon_m {
         let r_turn = (b / 2.0) * (l + r) / (l - r); // Eq. (14)
