@@ -426,8 +426,8 @@ impl Ekf {
     /// `P·Hᵀ = P_c·H_cᵀ`, with `P_c` the observed columns and `H_c` the same columns of H, so the
     /// gain (79) is `K = P_c·H_cᵀ·S⁻¹`, the state's correction (80) `K·e = P_c·v` with
     /// `v = H_cᵀ·S⁻¹·e`, and (81), written `P − K·S·Kᵀ`, is `P − P_c·W·P_cᵀ` with the N × N
-    /// `W = H_cᵀ·S⁻¹·H_c`: a rank-N correction, two for the gravity direction (which sees roll
-    /// and pitch only) where `K·(P·Hᵀ)ᵀ` would be of rank three. For the optimal gain this
+    /// `W = H_cᵀ·S⁻¹·H_c`: N terms, two for the gravity direction (which sees roll and pitch
+    /// only), where `K·(P·Hᵀ)ᵀ` sums one term per measurement row, three. For the optimal gain this
     /// equals the Joseph form `(I − KH)·P·(I − KH)ᵀ + K·R·Kᵀ` at a seventh of the cost; the
     /// property tests below hold it to the dense `P − K·H·P` and keep P symmetric positive
     /// semi-definite. Formed on the lower triangle (column j from row j down: contiguous, so
@@ -1057,7 +1057,6 @@ mod tests {
             prop_assert_eq!(Ekf::gravity_model(&x), Ekf::direction_model(&x, &Vector3::z()));
         }
 
-        /// P stays symmetric positive semi-definite over random steps and updates.
         /// The rank-N update of [`Ekf::update_with`] against the textbook one, `K = P·Hᵀ·S⁻¹`,
         /// `x + K·e`, `P − K·H·P`, with dense products, for the column sets the filter uses.
         #[test]
@@ -1094,6 +1093,7 @@ mod tests {
             prop_assert_eq!(ekf.cov, ekf.cov.transpose());
         }
 
+        /// P stays symmetric positive semi-definite over random steps and updates.
         #[test]
         fn covariance_stays_symmetric_psd(
             steps in proptest::collection::vec(

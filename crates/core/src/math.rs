@@ -160,9 +160,11 @@ fn sin_cos_of_sum((s, c): (Real, Real), d: Real) -> (Real, Real) {
 /// whose sine and cosine `libm` gave. Within `1/16` rad of the anchor they come from its by the
 /// sum formulas ([`sin_cos_near`]); farther away `libm` gives them and the angle becomes the new
 /// anchor. The results are not chained: each is one sum formula away from `libm`'s values at the
-/// anchor, so it agrees with [`sin_cos`] to about an ulp however many calls came before (a
+/// anchor, so it agrees with [`sin_cos`] to about an ulp of 1 (within 2·ε absolute, the property
+/// test) however many calls came before. The bits depend on which anchor a call starts from: a
 /// caller that is copied and restored, or that asks twice for the same angle, gets the same
-/// bits). The first call after [`Self::ZERO`] anchors at 0.
+/// bits, but two that reached the same angle along different paths may differ in the last one.
+/// The first call after [`Self::ZERO`] anchors at 0.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AnchoredSinCos {
     anchor: Real,
