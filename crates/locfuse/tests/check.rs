@@ -733,6 +733,63 @@ fn the_shipped_broad_recordings_check_without_convention_errors() {
     }
 }
 
+/// Replace field `col` (0: `t`) of data row `row` (0: the first after the header) of `file`.
+fn set_field(dir: &Path, file: &str, row: usize, col: usize, text: &str) {
+    let p = dir.join(file);
+    let mut lines: Vec<String> = std::fs::read_to_string(&p).unwrap().lines().map(str::to_owned).collect();
+    let mut fields: Vec<String> = lines[row + 1].split(',').map(str::to_owned).collect();
+    text.clone_into(&mut fields[col]);
+    lines[row + 1] = fields.join(",");
+    std::fs::write(&p, lines.join("\n") + "\n").unwrap();
+}
+
+/// A few samples beyond the physical limits (a corrupted line) are named with their line and
+/// column, and held, so the other checks see the log as it is: without the hold, az = 1e308 in
+/// one of 6 000 samples makes the mean specific force point up (`gravity_direction`), and the
+/// estimates move with it. Where every sample is beyond a limit (a unit), there is no
+/// `physical_limit` finding but the unit's.
+#[test]
+fn samples_beyond_the_physical_limits_are_named_and_do_not_mislead_the_other_checks() {
+    let clean = sim(Scenario::Flat, 30.0, 61, |_| ());
+    let dir = copy(clean.path());
+    // Rows 0 and 1 (no sample before them), 2 500 and 2 501 (one after the other).
+    for (row, col, text) in [(0, 6, "1e308"), (1, 1, "-1e9"), (2500, 6, "1e308"), (2501, 4, "-2000")] {
+        set_field(dir.path(), "imu.csv", row, col, text);
+    }
+    set_field(dir.path(), "magnetometer.csv", 100, 2, "6000");
+    let r = run(dir.path(), false);
+    let p = problems(&r);
+    assert_eq!(p.len(), 2, "{p:#?}");
+    let imu = r.findings.iter().find(|f| f.check == "physical_limit" && f.file.ends_with("imu.csv")).unwrap();
+    assert_eq!(imu.severity, Severity::Error);
+    assert!(imu.message.starts_with("4 of 6001 samples"), "{}", imu.message);
+    assert!(imu.message.contains("line 2: az = 1e308 m/s², beyond ±980.665 m/s²"), "{}", imu.message);
+    let mag = r
+        .findings
+        .iter()
+        .find(|f| f.check == "physical_limit" && f.file.ends_with("magnetometer.csv"))
+        .unwrap();
+    assert!(mag.message.contains("line 102: my = 6000 µT"), "{}", mag.message);
+    // The estimates of the log as read, against the clean log's: four held samples of 6 001.
+    let base = run(clean.path(), false);
+    let (a, b) =
+        (&r.estimates["accel.mean_m_per_s2"]["value"], &base.estimates["accel.mean_m_per_s2"]["value"]);
+    for k in 0..3 {
+        let (x, y) = (a[k].as_f64().unwrap(), b[k].as_f64().unwrap());
+        assert!((x - y).abs() < 0.01, "the mean specific force [{k}]: {x} against {y} m/s²");
+    }
+    for name in ["accel.lateral_slope_gyro", "gyro.turn_slope", "gyro.bias_z_from_turns_rad_per_s"] {
+        let ((x, se), (y, _)) = (scalar(&r, name), scalar(&base, name));
+        assert!((x - y).abs() < 0.5 * se, "{name}: {x} against {y} (SE {se})");
+    }
+    // The magnetometer in nT: every sample is beyond 5 000 µT; the unit is named, not a glitch.
+    let nt = copy(clean.path());
+    cols(nt.path(), "magnetometer.csv", &["mx", "my", "mz"], |x| x * 1000.0);
+    let r = run(nt.path(), false);
+    assert!(r.findings.iter().all(|f| f.check != "physical_limit"), "{:#?}", problems(&r));
+    assert!(r.findings.iter().any(|f| f.check == "magnetometer_units"), "{:#?}", problems(&r));
+}
+
 /// Two mistakes in one log (flat ground and hills, 40 s): `check` undoes a mistake whose
 /// correction is certain and checks again, so both are named, or, where two mistakes leave two
 /// rotation sensors against two, the finding says that it takes two and names both pairs. Every

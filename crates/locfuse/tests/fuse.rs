@@ -145,6 +145,8 @@ fn bad(file: &str, edit: impl Fn(&str) -> String, expect: &[&str]) {
     for e in expect {
         assert!(err.contains(e), "expected `{e}` in: {err}");
     }
+    let longest_digits = err.split(|c: char| !c.is_ascii_digit()).map(str::len).max().unwrap_or(0);
+    assert!(longest_digits < 40, "a number written out in {longest_digits} digits: {err}");
     assert!(!out.exists(), "a failed run left {}", out.display());
     let leftovers: Vec<_> = fs::read_dir(dir.path())
         .expect("the log directory")
@@ -206,7 +208,19 @@ fn bad_csv_input_fails_cleanly_naming_file_line_and_column() {
     bad(
         "imu.csv",
         |t| replace_line(t, 9, "0.040000000,0.1,0,0,0,0,-1200"),
-        &["imu.csv:10", "column `az`", "physical limit"],
+        &["imu.csv:10", "column `az`", "-1200 m/s² is beyond the physical limit ±980.665 m/s²"],
+    );
+    // An absurd value is written in its shortest form, not in its 309 digits; `check`, which
+    // `fuse` runs first, names the glitch and is not misled by it (the mean of az).
+    bad(
+        "imu.csv",
+        |t| replace_line(t, 9, "0.040000000,1e308,0,0,0,0,-9.81"),
+        &[
+            "imu.csv:10",
+            "column `gx`",
+            "1e308 rad/s is beyond the physical limit ±100 rad/s",
+            "check [physical_limit]",
+        ],
     );
 }
 

@@ -420,7 +420,11 @@ impl Check<'_> {
         if v.is_finite() && (lo..=hi).contains(&v) {
             Ok(())
         } else {
-            Err(self.err(section, key, format!("{v} is out of range: must be in [{lo}, {hi}]")))
+            Err(self.err(
+                section,
+                key,
+                format!("{} is out of range: must be in [{lo}, {hi}]", crate::shortest(v)),
+            ))
         }
     }
 }

@@ -25,7 +25,7 @@ use serde_json::{Value, json};
 
 use crate::log::csvfile::CsvFile;
 use crate::log::robot::RobotConfig;
-use crate::log::{LogError, columns, input};
+use crate::log::{LogError, columns, input, limits};
 use stats::{Cumulative, HAC_LAG, median, ols, vector_slope};
 
 /// How bad a finding is.
@@ -274,19 +274,47 @@ struct Data {
     landmarks: Option<Series<3>>,
     /// Whether `landmarks` holds pose fixes (`landmarks.csv`).
     landmark_fixes: bool,
+    /// Samples beyond the physical limits, held (per file).
+    glitches: Vec<Glitches>,
 }
 
+/// Samples of one file with a value beyond the physical limit that `fuse`'s reader applies
+/// (`log::limits`), where they are at most 1 % of the file's samples (a corrupted line, a
+/// logger's glitch): [`Data::load`] holds each at the previous sample's values, so that one
+/// absurd value does not become the mean of a column and mislead the other checks. Where more
+/// are beyond the limit, a unit is likely wrong (a gyro in °/s beyond 100 °/s a quarter of the
+/// time), the samples stay as they are, and the unit checks say which.
+#[derive(Clone, Debug)]
+struct Glitches {
+    path: PathBuf,
+    /// How many samples, of how many.
+    count: usize,
+    total: usize,
+    /// The first: its line, column, value, and the column's limit and unit.
+    line: u64,
+    column: String,
+    value: f64,
+    limit: f64,
+    unit: &'static str,
+}
+
+/// `name` in `dir` (the first set of `sets` its header matches, by index), its first
+/// `max_seconds`; the samples beyond `limits` (per column after `t`: the limit and its unit;
+/// empty: none) held, and told in `glitches` ([`Glitches`]).
 fn read_series<const N: usize>(
     dir: &Path,
     name: &str,
     sets: &[&[&str]],
     offset_nanos: i64,
     max_seconds: Option<f64>,
+    (limits, glitches): (&[(f64, &'static str)], &mut Vec<Glitches>),
 ) -> Result<Option<(Series<N>, usize)>, LogError> {
     let Some(path) = input::find_in(dir, name)? else { return Ok(None) };
     let (mut f, which) = CsvFile::open(&path, sets)?;
     let mut s = Series { path, t_nanos: Vec::new(), t_s: Vec::new(), v: Vec::new() };
     let limit = max_seconds.and_then(crate::log::csvfile::nanos_from_secs);
+    // The rows beyond a limit, and the first one's line, column index and value.
+    let (mut beyond, mut first) = (Vec::new(), None);
     while let Some(row) = f.next_row()? {
         if let (Some(l), Some(&t0)) = (limit, s.t_nanos.first())
             && row.t_nanos - t0 > l
@@ -296,7 +324,30 @@ fn read_series<const N: usize>(
         s.t_nanos.push(row.t_nanos.saturating_add(offset_nanos));
         let mut v = [0.0; N];
         v.copy_from_slice(&row.values[..N]);
+        if let Some(j) = (0..N.min(limits.len())).find(|&j| v[j].abs() > limits[j].0) {
+            first.get_or_insert((f.line(), j, v[j]));
+            beyond.push(s.v.len());
+        }
         s.v.push(v);
+    }
+    if let Some((line, j, value)) = first
+        && 100 * beyond.len() <= s.v.len()
+    {
+        // `beyond` ascends: the previous sample is good or already held.
+        let first_good = (0..s.v.len()).find(|i| beyond.binary_search(i).is_err()).unwrap_or(0);
+        for &i in &beyond {
+            s.v[i] = s.v[if i < first_good { first_good } else { i - 1 }];
+        }
+        glitches.push(Glitches {
+            path: s.path.clone(),
+            count: beyond.len(),
+            total: s.v.len(),
+            line,
+            column: f.columns().get(j + 1).cloned().unwrap_or_default(),
+            value,
+            limit: limits[j].0,
+            unit: limits[j].1,
+        });
     }
     Ok(Some((s, which)))
 }
@@ -306,12 +357,14 @@ impl Data {
         let (robot_path, robot) = crate::log::load_robot(dir, opts.robot.as_deref())?;
         let off = robot.time_offsets.unwrap_or_default();
         let max = opts.max_seconds;
+        let mut glitches = Vec::new();
         let odo = read_series::<2>(
             dir,
             "odometry.csv",
             &[columns::ODOMETRY_M, columns::ODOMETRY_TICKS],
             off.nanos_for("odometry.csv"),
             max,
+            (&[], &mut glitches),
         )?;
         let (mut odo, odo_ticks) = match odo {
             Some((s, w)) => (Some(s), w == 1),
@@ -329,37 +382,11 @@ impl Data {
                 *v = [v[0] * kl, v[1] * kr * rs];
             }
         }
-        let mut imu =
-            read_series::<6>(dir, "imu.csv", &[columns::IMU], off.nanos_for("imu.csv"), max)?.map(|s| s.0);
-        if let Some(i) = imu.as_mut() {
-            // Into the body as fuse does: `[imu_mount]`, then the bias (in body axes).
-            let rot = robot.body_from_imu();
-            let b = Vector3::from(robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default());
-            for v in &mut i.v {
-                let g = rot * Vector3::new(v[0], v[1], v[2]) - b;
-                let a = rot * Vector3::new(v[3], v[4], v[5]);
-                *v = [g.x, g.y, g.z, a.x, a.y, a.z];
-            }
-        }
-        let mut mag = read_series::<3>(
-            dir,
-            "magnetometer.csv",
-            &[columns::MAG],
-            off.nanos_for("magnetometer.csv"),
-            max,
-        )?
-        .map(|s| s.0);
-        if let Some(m) = mag.as_mut() {
-            // Calibrated in the sensor frame, then into the body (`[magnetometer_mount]`).
-            let rot = robot.body_from_magnetometer();
-            for v in &mut m.v {
-                let raw = Vector3::from(*v);
-                let b = rot * robot.magnetometer.map_or(raw, |c| c.calibrate(raw));
-                *v = [b.x, b.y, b.z];
-            }
-        }
+        let imu = Self::read_imu(dir, &robot, off.nanos_for("imu.csv"), max, &mut glitches)?;
+        let mag = Self::read_mag(dir, &robot, off.nanos_for("magnetometer.csv"), max, &mut glitches)?;
         let lm_off = off.nanos_for("landmarks.csv");
-        let fixes = read_series::<3>(dir, "landmarks.csv", &[columns::LANDMARKS], lm_off, max)?;
+        let fixes =
+            read_series::<3>(dir, "landmarks.csv", &[columns::LANDMARKS], lm_off, max, (&[], &mut glitches))?;
         let landmark_fixes = fixes.is_some();
         let landmarks = match fixes {
             Some(s) => Some(s.0),
@@ -369,10 +396,22 @@ impl Data {
                 &[columns::MARKERS, columns::MARKERS_CORNERS],
                 lm_off,
                 max,
+                (&[], &mut glitches),
             )?
             .map(|s| s.0),
         };
-        let mut d = Self { robot, robot_path, odo, odo_ticks, odo_raw, imu, mag, landmarks, landmark_fixes };
+        let mut d = Self {
+            robot,
+            robot_path,
+            odo,
+            odo_ticks,
+            odo_raw,
+            imu,
+            mag,
+            landmarks,
+            landmark_fixes,
+            glitches,
+        };
         // One time origin for all files, so seconds stay precise.
         let t0 = [
             d.odo.as_ref().and_then(|s| s.t_nanos.first()),
@@ -400,6 +439,54 @@ impl Data {
         }
         Ok(d)
     }
+
+    /// `imu.csv` in the body as fuse turns it: `[imu_mount]`, then the bias (in body axes).
+    fn read_imu(
+        dir: &Path,
+        robot: &RobotConfig,
+        offset_nanos: i64,
+        max: Option<f64>,
+        glitches: &mut Vec<Glitches>,
+    ) -> Result<Option<Series<6>>, LogError> {
+        let (g, a) = ((limits::GYRO_RAD_PER_S, "rad/s"), (limits::ACCEL_M_PER_S2, "m/s²"));
+        let lim = (&[g, g, g, a, a, a][..], glitches);
+        let Some((mut i, _)) = read_series::<6>(dir, "imu.csv", &[columns::IMU], offset_nanos, max, lim)?
+        else {
+            return Ok(None);
+        };
+        let rot = robot.body_from_imu();
+        let b = Vector3::from(robot.gyro.and_then(|g| g.bias_rad_per_s).unwrap_or_default());
+        for v in &mut i.v {
+            let g = rot * Vector3::new(v[0], v[1], v[2]) - b;
+            let a = rot * Vector3::new(v[3], v[4], v[5]);
+            *v = [g.x, g.y, g.z, a.x, a.y, a.z];
+        }
+        Ok(Some(i))
+    }
+
+    /// `magnetometer.csv` calibrated in the sensor frame, then turned into the body
+    /// (`[magnetometer_mount]`).
+    fn read_mag(
+        dir: &Path,
+        robot: &RobotConfig,
+        offset_nanos: i64,
+        max: Option<f64>,
+        glitches: &mut Vec<Glitches>,
+    ) -> Result<Option<Series<3>>, LogError> {
+        let lim = (&[(limits::MAG_UT, "µT"); 3][..], glitches);
+        let Some((mut m, _)) =
+            read_series::<3>(dir, "magnetometer.csv", &[columns::MAG], offset_nanos, max, lim)?
+        else {
+            return Ok(None);
+        };
+        let rot = robot.body_from_magnetometer();
+        for v in &mut m.v {
+            let raw = Vector3::from(*v);
+            let b = rot * robot.magnetometer.map_or(raw, |c| c.calibrate(raw));
+            *v = [b.x, b.y, b.z];
+        }
+        Ok(Some(m))
+    }
 }
 
 /// Check the log in `dir`.
@@ -425,6 +512,8 @@ pub fn check(dir: &Path, opts: &Options) -> Result<Report, LogError> {
         let next = check_data(&d, opts);
         report = merge(report, next);
     }
+    glitch_findings(&mut report, &d);
+    sort(&mut report);
     Ok(report)
 }
 
@@ -463,6 +552,24 @@ fn merge(earlier: Report, next: Report) -> Report {
 
 /// Appended to a finding of a later pass.
 const AFTER_UNDO: &str = " (found with the mistakes above undone)";
+
+/// The [`Glitches`] of `d`, once: they were found in the log as read, before any pass.
+fn glitch_findings(r: &mut Report, d: &Data) {
+    for g in &d.glitches {
+        let v = crate::log::shortest(g.value);
+        r.add(
+            "physical_limit",
+            Severity::Error,
+            &g.path,
+            format!(
+                "{} of {} samples beyond the physical limit (the first at line {}: {} = {v} {}, beyond ±{} {}); fuse refuses the file at the first; the other checks ran with each held at the sample before",
+                g.count, g.total, g.line, g.column, g.unit, g.limit, g.unit
+            ),
+            json!({"samples": g.count, "of": g.total, "first_line": g.line, "column": g.column, "value": g.value, "limit": g.limit}),
+            "repair or remove those lines (a corrupted line or a logger's glitch)".into(),
+        );
+    }
+}
 
 /// One pass of every check over `d`.
 fn check_data(d: &Data, opts: &Options) -> Report {
