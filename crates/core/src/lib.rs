@@ -69,6 +69,23 @@ const fn str_eq(a: &str, b: &str) -> bool {
     true
 }
 
+/// A number for a message, in the fewest digits that read back as it: as Rust writes it
+/// (`-1200`, `0.0205`), with an exponent where that would take more than about 20 digits
+/// (`1e308`, not its 309 digits; `1e-300`). No allocation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Short(pub f64);
+
+impl core::fmt::Display for Short {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let v = self.0;
+        if v == 0.0 || !v.is_finite() || (1e-5..1e16).contains(&v.abs()) {
+            write!(f, "{v}")
+        } else {
+            write!(f, "{v:e}")
+        }
+    }
+}
+
 pub mod accel;
 pub mod attitude;
 pub mod camera;
@@ -97,3 +114,37 @@ pub use estimator::{
 pub use fusion::Estimate;
 pub use params::RobotParams;
 pub use pose::{Euler, PoseMse};
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+    use std::string::ToString;
+
+    use super::Short;
+
+    proptest! {
+        /// A number in a message reads back as itself and is short, however large or small.
+        #[test]
+        fn a_short_number_reads_back_and_is_short(bits in any::<u64>()) {
+            let v = f64::from_bits(bits);
+            prop_assume!(v.is_finite());
+            let s = Short(v).to_string();
+            prop_assert_eq!(s.parse::<f64>().map(f64::to_bits), Ok(v.to_bits()), "{}", s);
+            prop_assert!(s.len() <= 24, "{}", s);
+        }
+    }
+
+    #[test]
+    fn short_numbers_are_written_as_rust_writes_them_or_with_an_exponent() {
+        for (v, text) in [
+            (-1200.0, "-1200"),
+            (0.0205, "0.0205"),
+            (1e9, "1000000000"),
+            (1e308, "1e308"),
+            (-1e-300, "-1e-300"),
+            (f64::NAN, "NaN"),
+        ] {
+            assert_eq!(Short(v).to_string(), text);
+        }
+    }
+}

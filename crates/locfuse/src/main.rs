@@ -52,7 +52,7 @@ enum Command {
         /// Terrain.
         #[arg(long, value_enum, default_value = "flat")]
         scenario: ScenarioArg,
-        /// Duration (s).
+        /// Duration (s), at most 1e6.
         #[arg(long, default_value_t = 100.0)]
         duration: f64,
         /// Seed of every random process; the same seed gives byte-identical files.
@@ -115,7 +115,7 @@ enum Command {
         gap_limit: f64,
         /// How long IMU samples wait for an odometry sample of their time (s): odometry that
         /// arrives later than this is rejected as late and reported (its distance then enters
-        /// with the next sample in time).
+        /// with the next sample in time). At most 128 IMU samples wait, whatever this says.
         #[arg(long, default_value_t = 0.25)]
         odometry_latency: f64,
         /// Read the robot description from this file instead of DIR/robot.toml.
@@ -306,13 +306,13 @@ enum Command {
         /// Random trajectories per table cell (the paper: 20).
         #[arg(long, default_value_t = 20)]
         trajectories: u64,
-        /// Duration of each trajectory (s) (the paper: 100).
+        /// Duration of each trajectory (s) (the paper: 100), at most 1e6.
         #[arg(long, default_value_t = 100.0)]
         duration: f64,
         /// Base seed: trajectory k uses seed + k.
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Length of the record timed for Table 6 (s); 0 skips it.
+        /// Length of the record timed for Table 6 (s), at most 1e5 (it is held in memory); 0 skips it.
         #[arg(long, default_value_t = 10_000.0)]
         record: f64,
         /// Print one JSON object instead of the tables (docs/reproduction.md has the schema).
@@ -335,7 +335,7 @@ enum Command {
     },
     /// Time both methods over a simulated record held in memory (the simulation is not timed).
     Bench {
-        /// Length of the record (s).
+        /// Length of the record (s), at most 1e5 (it is held in memory).
         #[arg(long, default_value_t = 10_000.0)]
         duration: f64,
         /// Which methods.
@@ -453,15 +453,32 @@ fn progress_bar(len: u64, unit: &str) -> ProgressBar {
     bar
 }
 
+/// The longest simulation (s): 11.6 days of robot time, far beyond any use, short of a run that
+/// would not end (a mistyped `1e8`).
+const MAX_SIM_S: f64 = 1e6;
+const SIM_WHY: &str = "11.6 days of robot time; a longer run would take hours and fill the disk";
+/// The longest record held in memory (`bench`, Table 6's): about 18 kB per simulated second.
+const MAX_RECORD_S: f64 = 1e5;
+const RECORD_WHY: &str = "the record is held in memory, about 18 kB per second: 1.8 GB at the limit";
+
+/// `value` of option `flag` as a duration: positive and at most `max` seconds (`why` says why).
+fn seconds(flag: &str, value: f64, max: f64, why: &str) -> Result<()> {
+    if !(value.is_finite() && value > 0.0) {
+        bail!("{flag} {}: must be a positive number of seconds", locfuse_core::Short(value));
+    }
+    if value > max {
+        bail!("{flag} {} s: at most {} s ({why})", locfuse_core::Short(value), locfuse_core::Short(max));
+    }
+    Ok(())
+}
+
 fn sim_config(
     scenario: ScenarioArg,
     duration: f64,
     landmarks: LandmarkArg,
     set: &[String],
 ) -> Result<locfuse_sim::SimConfig> {
-    if !(duration.is_finite() && duration > 0.0) {
-        bail!("--duration must be a positive number of seconds, not {duration}");
-    }
+    seconds("--duration", duration, MAX_SIM_S, SIM_WHY)?;
     let scenario = match scenario {
         ScenarioArg::Flat => locfuse_sim::Scenario::Flat,
         ScenarioArg::Slope30 => locfuse_sim::Scenario::Slope30,
@@ -719,8 +736,9 @@ fn reproduce(
     if trajectories == 0 {
         bail!("--trajectories must be at least 1");
     }
-    if !(duration.is_finite() && duration > 0.0 && record.is_finite() && record >= 0.0) {
-        bail!("--duration must be > 0 and --record ≥ 0 seconds");
+    seconds("--duration", duration, MAX_SIM_S, SIM_WHY)?;
+    if record != 0.0 {
+        seconds("--record", record, MAX_RECORD_S, RECORD_WHY)?;
     }
     let overrides = parse_sets(&set)?;
     let opts = locfuse::reproduce::Options {
@@ -852,9 +870,7 @@ fn bench(
     precision: locfuse::run::Precision,
     json: bool,
 ) -> Result<()> {
-    if !(duration.is_finite() && duration > 0.0) {
-        bail!("--duration must be a positive number of seconds");
-    }
+    seconds("--duration", duration, MAX_RECORD_S, RECORD_WHY)?;
     let cfg = locfuse_sim::SimConfig::new(locfuse_sim::Scenario::Flat, duration);
     eprintln!("simulating a {duration} s record (not timed)…");
     let rec = locfuse::reproduce::record(&cfg, seed, duration);

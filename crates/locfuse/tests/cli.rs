@@ -37,6 +37,36 @@ fn simulate_refuses_a_non_empty_directory_and_prints_its_parameters() {
     assert!(err.contains("--duration"), "{err}");
 }
 
+/// A mistyped duration (`1e308`) ran without end, filling the disk (`simulate`) or the memory
+/// (`bench`, Table 6's record); now each is refused at once, with its limit and why, and the
+/// value written short.
+#[test]
+fn durations_beyond_their_limits_are_refused_at_once() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let d = dir.path().join("log");
+    let d = d.to_str().expect("UTF-8 path");
+    for (args, expected) in [
+        (
+            vec!["simulate", "--duration", "1e308", "--out", d],
+            "--duration 1e308 s: at most 1000000 s (11.6 days",
+        ),
+        (
+            vec!["bench", "--duration", "2e5"],
+            "--duration 200000 s: at most 100000 s (the record is held in memory",
+        ),
+        (vec!["reproduce", "--record", "1e6"], "--record 1000000 s: at most 100000 s"),
+        (vec!["reproduce", "--duration", "inf"], "--duration inf: must be a positive number of seconds"),
+        (
+            vec!["simulate", "--duration", "1", "--out", d, "--set", "gyro_rate=1e308"],
+            "gyro_rate = 1e308 Hz exceeds",
+        ),
+    ] {
+        let err = fails(&args);
+        assert!(err.contains(expected), "{args:?}: {err}");
+    }
+    assert!(!dir.path().join("log").exists(), "a refused simulation created its directory");
+}
+
 /// `--set` takes every name `--print-params` lists (issue #17: `gyro_rate` did not) and refuses
 /// values out of range instead of clamping them (`field_inclination=7` was clamped to π/2).
 #[test]

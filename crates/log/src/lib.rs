@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use locfuse_core::camera::ImageDetection;
 use locfuse_core::landmark::{CameraParams, Detection, LandmarkError, LandmarkFix, Mark, fix_from_detection};
 use locfuse_core::odometry::TickCounter;
-use locfuse_core::{Measurement, SensorKind, SensorSet};
+use locfuse_core::{Measurement, SensorKind, SensorSet, Short};
 use nalgebra::Vector3;
 
 pub use csvfile::{CsvFile, Row};
@@ -139,18 +139,6 @@ pub mod limits {
     pub const GYRO_RAD_PER_S: f64 = 100.0;
     /// |field| per axis (µT): 5 mT, a hundred times the Earth field.
     pub const MAG_UT: f64 = 5000.0;
-}
-
-/// `v` for a message, in the fewest digits that read back as `v`: as Rust writes it (`-1200`,
-/// `0.0205`), but with an exponent where that would take more than about 20 digits (`1e308`,
-/// not its 309 digits; `1e-300`).
-pub fn shortest(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() || (1e-5..1e16).contains(&v.abs()) {
-        return v.to_string();
-    }
-    let mut s = String::new();
-    write::push_f64(&mut s, &mut zmij::Buffer::new(), v);
-    s
 }
 
 /// Cumulative wheel distances (m) from the encoder counts of a row, `(k_left, k_right)` metres
@@ -416,7 +404,7 @@ impl Converter {
                 ] {
                     if v[j].abs() > lim {
                         let reason =
-                            format!("{} {unit} is beyond the physical limit ±{lim} {unit}", shortest(v[j]));
+                            format!("{} {unit} is beyond the physical limit ±{lim} {unit}", Short(v[j]));
                         return Err(at.field_error(j + 1, reason));
                     }
                 }
@@ -429,11 +417,8 @@ impl Converter {
             Kind::Mag => {
                 for (j, b) in v.iter().take(3).enumerate() {
                     if b.abs() > limits::MAG_UT {
-                        let reason = format!(
-                            "{} µT is beyond the physical limit ±{} µT",
-                            shortest(*b),
-                            limits::MAG_UT
-                        );
+                        let reason =
+                            format!("{} µT is beyond the physical limit ±{} µT", Short(*b), limits::MAG_UT);
                         return Err(at.field_error(j + 1, reason));
                     }
                 }
@@ -693,31 +678,6 @@ mod tests {
     use std::fmt::Write as _;
 
     const ROBOT: &str = "[robot]\nwheel_radius_m = 0.02\naxle_width_m = 0.05\nticks_per_turn = 1000\n[odometry]\nrelative_error = 0.03\n[gyro]\nrms_rad_per_s = 0.01\n[accelerometer]\nrms_m_per_s2 = 0.1\n[magnetometer]\nrms_ut = 2.0\ninclination_rad = 1.1\ndeclination_rad = 0.0\n[landmarks]\nposition_rms_m = 0.005\nheading_rms_rad = 0.1\n[initial]\nx_m = 0.0\ny_m = 0.0\nz_m = 0.0\nroll_rad = 0.0\npitch_rad = 0.0\nyaw_rad = 0.0\n";
-
-    proptest! {
-        /// A number in a message reads back as itself and is short, however large or small.
-        #[test]
-        fn a_number_in_a_message_reads_back_and_is_short(bits in any::<u64>()) {
-            let v = f64::from_bits(bits);
-            prop_assume!(v.is_finite());
-            let s = shortest(v);
-            prop_assert_eq!(s.parse::<f64>().map(f64::to_bits), Ok(v.to_bits()), "{}", s);
-            prop_assert!(s.len() <= 24, "{}", s);
-        }
-    }
-
-    #[test]
-    fn numbers_in_messages_are_written_as_rust_writes_them_or_with_an_exponent() {
-        for (v, text) in [
-            (-1200.0, "-1200"),
-            (0.0205, "0.0205"),
-            (1e9, "1000000000"),
-            (1e308, "1e308"),
-            (-1e-300, "-1e-300"),
-        ] {
-            assert_eq!(shortest(v), text);
-        }
-    }
 
     /// Text that looks almost like the format: digits, separators, signs, letters, line ends.
     fn near_csv() -> impl Strategy<Value = String> {

@@ -423,7 +423,7 @@ impl Check<'_> {
             Err(self.err(
                 section,
                 key,
-                format!("{} is out of range: must be in [{lo}, {hi}]", crate::shortest(v)),
+                format!("{} is out of range: must be in [{lo}, {hi}]", locfuse_core::Short(v)),
             ))
         }
     }

@@ -991,11 +991,12 @@ impl SimConfig {
             let names: Vec<&str> = descriptors().map(|d| d.name).collect();
             return Err(format!("unknown parameter `{name}`; the parameters are {}", names.join(", ")));
         };
+        let shown = locfuse_core::Short(value);
         if !value.is_finite() {
-            return Err(format!("{name} = {value}: not a finite number (valid: {} {})", d.range, d.unit));
+            return Err(format!("{name} = {shown}: not a finite number (valid: {} {})", d.range, d.unit));
         }
         if !d.range.contains(value) {
-            return Err(format!("{name} = {value} {}: out of range (valid: {} {})", d.unit, d.range, d.unit));
+            return Err(format!("{name} = {shown} {}: out of range (valid: {} {})", d.unit, d.range, d.unit));
         }
         (d.set)(self, value);
         Ok(())
@@ -1017,10 +1018,10 @@ impl SimConfig {
         ];
         for (name, rate) in rates {
             if rate > self.tick_hz {
+                let (rate, tick) = (locfuse_core::Short(rate), locfuse_core::Short(self.tick_hz));
                 return Err(format!(
-                    "{name} = {rate} Hz exceeds tick_rate = {} Hz: every sample lands on a simulator tick, so \
-                     it would silently run at {} Hz; raise tick_rate (--set tick_rate=...) or lower {name}",
-                    self.tick_hz, self.tick_hz
+                    "{name} = {rate} Hz exceeds tick_rate = {tick} Hz: every sample lands on a simulator tick, so \
+                     it would silently run at {tick} Hz; raise tick_rate (--set tick_rate=...) or lower {name}"
                 ));
             }
         }

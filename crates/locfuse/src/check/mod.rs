@@ -556,7 +556,7 @@ const AFTER_UNDO: &str = " (found with the mistakes above undone)";
 /// The [`Glitches`] of `d`, once: they were found in the log as read, before any pass.
 fn glitch_findings(r: &mut Report, d: &Data) {
     for g in &d.glitches {
-        let v = crate::log::shortest(g.value);
+        let v = locfuse_core::Short(g.value);
         r.add(
             "physical_limit",
             Severity::Error,
