@@ -17,7 +17,7 @@
 //! single-precision one (`Real = f32`), which is what a Cortex-M4F's FPU computes:
 //!
 //!     cargo run --release -p locfuse-core --example embedded_loop
-//!     cargo run --release -p locfuse-core-f32 --example embedded_loop
+//!     cargo run --release -p locfuse-core-f32 --example embedded_loop_f32
 
 #[cfg(not(feature = "f32"))]
 use locfuse_core as lf;
