@@ -746,8 +746,8 @@ fn set_field(dir: &Path, file: &str, row: usize, col: usize, text: &str) {
 /// A few samples beyond the physical limits (a corrupted line) are named with their line and
 /// column, and held, so the other checks see the log as it is: without the hold, az = 1e308 in
 /// one of 6 000 samples makes the mean specific force point up (`gravity_direction`), and the
-/// estimates move with it. Where every sample is beyond a limit (a unit), there is no
-/// `physical_limit` finding but the unit's.
+/// estimates move with it. Where more are beyond a limit (2 %, or every sample: a unit), they
+/// are still named, but not held, and a unit is the likely cause.
 #[test]
 fn samples_beyond_the_physical_limits_are_named_and_do_not_mislead_the_other_checks() {
     let clean = sim(Scenario::Flat, 30.0, 61, |_| ());
@@ -782,11 +782,24 @@ fn samples_beyond_the_physical_limits_are_named_and_do_not_mislead_the_other_che
         let ((x, se), (y, _)) = (scalar(&r, name), scalar(&base, name));
         assert!((x - y).abs() < 0.5 * se, "{name}: {x} against {y} (SE {se})");
     }
-    // The magnetometer in nT: every sample is beyond 5 000 µT; the unit is named, not a glitch.
+    assert_eq!(imu.evidence["held"], true);
+    // 2 % of the rows beyond: named, not held, so the mean is theirs.
+    let many = copy(clean.path());
+    for row in (0..120).map(|k| 40 + 50 * k) {
+        set_field(many.path(), "imu.csv", row, 6, "1e308");
+    }
+    let r = run(many.path(), false);
+    let f = r.findings.iter().find(|f| f.check == "physical_limit").expect("a physical_limit finding");
+    assert!(f.message.starts_with("120 of 6001 samples"), "{}", f.message);
+    assert!(f.message.contains("too many to be glitches"), "{}", f.message);
+    assert_eq!(f.evidence["held"], false);
+    // The magnetometer in nT: every sample is beyond 5 000 µT; named, not held, and the unit
+    // found.
     let nt = copy(clean.path());
     cols(nt.path(), "magnetometer.csv", &["mx", "my", "mz"], |x| x * 1000.0);
     let r = run(nt.path(), false);
-    assert!(r.findings.iter().all(|f| f.check != "physical_limit"), "{:#?}", problems(&r));
+    let f = r.findings.iter().find(|f| f.check == "physical_limit").expect("a physical_limit finding");
+    assert_eq!(f.evidence["held"], false, "{}", f.message);
     assert!(r.findings.iter().any(|f| f.check == "magnetometer_units"), "{:#?}", problems(&r));
 }
 

@@ -279,11 +279,12 @@ struct Data {
 }
 
 /// Samples of one file with a value beyond the physical limit that `fuse`'s reader applies
-/// (`log::limits`), where they are at most 1 % of the file's samples (a corrupted line, a
-/// logger's glitch): [`Data::load`] holds each at the previous sample's values, so that one
-/// absurd value does not become the mean of a column and mislead the other checks. Where more
-/// are beyond the limit, a unit is likely wrong (a gyro in °/s beyond 100 °/s a quarter of the
-/// time), the samples stay as they are, and the unit checks say which.
+/// (`log::limits`): `fuse` refuses the file at the first, so they are always reported. Where they
+/// are few ([`few_glitches`]: a corrupted line, a logger's glitch), [`Data::load`] holds each at
+/// the nearest good sample before it (after it, for those at the start), so that one absurd value
+/// does not become the mean of a column and mislead the other checks. Where more are beyond the
+/// limit, a unit is likely wrong (a gyro in °/s beyond 100 °/s a quarter of the time), the samples
+/// stay as they are, and the unit checks say which.
 #[derive(Clone, Debug)]
 struct Glitches {
     path: PathBuf,
@@ -296,6 +297,16 @@ struct Glitches {
     value: f64,
     limit: f64,
     unit: &'static str,
+    /// Whether they were held for the other checks.
+    held: bool,
+}
+
+/// Whether `n` samples of `total` beyond a physical limit are few enough to be glitches, held for
+/// the other checks: at most 1 % of them, or, in a short file or window, at most 3 and under a
+/// tenth (one `1e308` among 99 samples is a glitch; every sample of a file beyond is a unit).
+/// Few means fewer than `total`, so a good sample is there to hold them at.
+fn few_glitches(n: usize, total: usize) -> bool {
+    n <= (total / 100).max((total / 10).min(3))
 }
 
 /// `name` in `dir` (the first set of `sets` its header matches, by index), its first
@@ -313,12 +324,13 @@ fn read_series<const N: usize>(
     let (mut f, which) = CsvFile::open(&path, sets)?;
     let mut s = Series { path, t_nanos: Vec::new(), t_s: Vec::new(), v: Vec::new() };
     let limit = max_seconds.and_then(crate::log::csvfile::nanos_from_secs);
+    // The file's first stamp as written (before its offset), for the window of `max_seconds`.
+    let mut t0 = None;
     // The rows beyond a limit, and the first one's line, column index and value.
     let (mut beyond, mut first) = (Vec::new(), None);
     while let Some(row) = f.next_row()? {
-        if let (Some(l), Some(&t0)) = (limit, s.t_nanos.first())
-            && row.t_nanos - t0 > l
-        {
+        let t0 = *t0.get_or_insert(row.t_nanos);
+        if limit.is_some_and(|l| row.t_nanos.saturating_sub(t0) > l) {
             break;
         }
         s.t_nanos.push(row.t_nanos.saturating_add(offset_nanos));
@@ -330,13 +342,14 @@ fn read_series<const N: usize>(
         }
         s.v.push(v);
     }
-    if let Some((line, j, value)) = first
-        && 100 * beyond.len() <= s.v.len()
-    {
-        // `beyond` ascends: the previous sample is good or already held.
-        let first_good = (0..s.v.len()).find(|i| beyond.binary_search(i).is_err()).unwrap_or(0);
-        for &i in &beyond {
-            s.v[i] = s.v[if i < first_good { first_good } else { i - 1 }];
+    if let Some((line, j, value)) = first {
+        let held = few_glitches(beyond.len(), s.v.len());
+        if held {
+            // `beyond` ascends: the previous sample is good or already held; a good one exists.
+            let first_good = (0..s.v.len()).find(|i| beyond.binary_search(i).is_err()).unwrap_or(0);
+            for &i in &beyond {
+                s.v[i] = s.v[if i < first_good { first_good } else { i - 1 }];
+            }
         }
         glitches.push(Glitches {
             path: s.path.clone(),
@@ -347,6 +360,7 @@ fn read_series<const N: usize>(
             value,
             limit: limits[j].0,
             unit: limits[j].1,
+            held,
         });
     }
     Ok(Some((s, which)))
@@ -557,16 +571,31 @@ const AFTER_UNDO: &str = " (found with the mistakes above undone)";
 fn glitch_findings(r: &mut Report, d: &Data) {
     for g in &d.glitches {
         let v = locfuse_core::Short(g.value);
+        let (ran, suggest) = if g.held {
+            (
+                "the other checks ran with each held at the nearest good sample before it (after it, at the \
+                 file's start)",
+                "repair or remove those lines (a corrupted line or a logger's glitch); if a unit \
+                 finding names this file, its unit is the cause",
+            )
+        } else {
+            (
+                "too many to be glitches: the other checks ran with them as they are, so a unit is \
+                 likely wrong (see the unit findings)",
+                "check the column's unit (a gyro in °/s exceeds 100 rad/s above 100 °/s, a \
+                 magnetometer in nT exceeds 5 000 µT), or repair those lines",
+            )
+        };
         r.add(
             "physical_limit",
             Severity::Error,
             &g.path,
             format!(
-                "{} of {} samples beyond the physical limit (the first at line {}: {} = {v} {}, beyond ±{} {}); fuse refuses the file at the first; the other checks ran with each held at the sample before",
+                "{} of {} samples beyond the physical limit (the first at line {}: {} = {v} {}, beyond ±{} {}); fuse refuses the file at the first; {ran}",
                 g.count, g.total, g.line, g.column, g.unit, g.limit, g.unit
             ),
-            json!({"samples": g.count, "of": g.total, "first_line": g.line, "column": g.column, "value": g.value, "limit": g.limit}),
-            "repair or remove those lines (a corrupted line or a logger's glitch)".into(),
+            json!({"samples": g.count, "of": g.total, "first_line": g.line, "column": g.column, "value": g.value, "limit": g.limit, "held": g.held}),
+            suggest.into(),
         );
     }
 }
@@ -2473,6 +2502,27 @@ fn odometry_units(r: &mut Report, d: &Data, odo: &Odo<'_>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Few glitches: 1 % of a long file, at most 3 (under a tenth) of a short one, never all.
+    #[test]
+    fn few_glitches_are_a_hundredth_or_three_and_never_the_whole_file() {
+        for (n, total, few) in [
+            (60, 6001, true),
+            (61, 6001, false),
+            (1, 99, true),
+            (3, 99, true),
+            (4, 99, false),
+            (1, 10, true),
+            (1, 9, false),
+            (1, 1, false),
+            (0, 0, true),
+        ] {
+            assert_eq!(few_glitches(n, total), few, "{n} of {total}");
+        }
+        for total in 1..1000 {
+            assert!(!few_glitches(total, total), "all {total}");
+        }
+    }
 
     #[test]
     fn the_ellipse_fit_recovers_centre_and_shape() {
