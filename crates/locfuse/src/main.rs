@@ -52,7 +52,7 @@ enum Command {
         /// Terrain.
         #[arg(long, value_enum, default_value = "flat")]
         scenario: ScenarioArg,
-        /// Duration (s), at most 1e6.
+        /// Duration (s), at most 1e5.
         #[arg(long, default_value_t = 100.0)]
         duration: f64,
         /// Seed of every random process; the same seed gives byte-identical files.
@@ -306,7 +306,7 @@ enum Command {
         /// Random trajectories per table cell (the paper: 20).
         #[arg(long, default_value_t = 20)]
         trajectories: u64,
-        /// Duration of each trajectory (s) (the paper: 100), at most 1e6.
+        /// Duration of each trajectory (s) (the paper: 100), at most 1e5.
         #[arg(long, default_value_t = 100.0)]
         duration: f64,
         /// Base seed: trajectory k uses seed + k.
@@ -335,7 +335,7 @@ enum Command {
     },
     /// Time both methods over a simulated record held in memory (the simulation is not timed).
     Bench {
-        /// Length of the record (s), at most 1e5 (it is held in memory).
+        /// Length of the record (s), from 1 to 1e5 (it is held in memory).
         #[arg(long, default_value_t = 10_000.0)]
         duration: f64,
         /// Which methods.
@@ -361,7 +361,7 @@ enum Command {
         ros_import: Option<u64>,
         /// Instead: time `locfuse detect`'s AprilTag detector on N rendered 640×480 frames of a
         /// tag36h11 tag 52 px wide (pixel noise 2, blur 0.8 px; rendering not timed), single
-        /// threaded: the median and the slowest frame.
+        /// threaded: the median and the slowest frame. At most 1000 (rendered into memory first).
         #[arg(long, value_name = "N")]
         detect: Option<usize>,
     },
@@ -453,21 +453,33 @@ fn progress_bar(len: u64, unit: &str) -> ProgressBar {
     bar
 }
 
-/// The longest simulation (s): 11.6 days of robot time, far beyond any use, short of a run that
-/// would not end (a mistyped `1e8`).
-const MAX_SIM_S: f64 = 1e6;
-const SIM_WHY: &str = "11.6 days of robot time; a longer run would take hours and fill the disk";
-/// The longest record held in memory (`bench`, Table 6's): about 18 kB per simulated second.
+/// The longest simulation (s): 27.8 hours of robot time, the simulator's limit of ticks
+/// (`locfuse_sim::MAX_TICKS`) at its default tick rate, short of a run that would not end (a
+/// mistyped `1e8`). `simulate` writes about 40 kB a simulated second (docs/evaluation.md).
+const MAX_SIM_S: f64 = locfuse_sim::MAX_TICKS / locfuse_sim::DEFAULT_TICK_HZ;
+const SIM_WHY: &str = "27.8 hours of robot time; simulate writes about 40 kB a second, 4 GB at the limit";
+/// The longest record held in memory (`bench`, Table 6's): about 19 kB a simulated second, 30 kB
+/// with `--precision f32` (docs/reliability.md).
 const MAX_RECORD_S: f64 = 1e5;
-const RECORD_WHY: &str = "the record is held in memory, about 18 kB per second: 1.8 GB at the limit";
+const RECORD_WHY: &str =
+    "the record is held in memory, about 19 kB a second (30 kB in f32): 3 GB at the limit";
+/// `bench --duration`'s shortest record (s): 200 IMU steps, so that a time per step is a figure.
+const MIN_BENCH_S: f64 = 1.0;
+/// `bench --detect`'s most frames: they are rendered into memory first, 307 kB each.
+const MAX_DETECT_FRAMES: usize = 1000;
 
-/// `value` of option `flag` as a duration: positive and at most `max` seconds (`why` says why).
-fn seconds(flag: &str, value: f64, max: f64, why: &str) -> Result<()> {
+/// `value` of option `flag` as a duration: positive, at least `min` and at most `max` seconds
+/// (`why` says why).
+fn seconds(flag: &str, value: f64, (min, max): (f64, f64), why: &str) -> Result<()> {
+    use locfuse_core::Short;
     if !(value.is_finite() && value > 0.0) {
-        bail!("{flag} {}: must be a positive number of seconds", locfuse_core::Short(value));
+        bail!("{flag} {}: must be a positive number of seconds", Short(value));
+    }
+    if value < min {
+        bail!("{flag} {} s: at least {} s", Short(value), Short(min));
     }
     if value > max {
-        bail!("{flag} {} s: at most {} s ({why})", locfuse_core::Short(value), locfuse_core::Short(max));
+        bail!("{flag} {} s: at most {} s ({why})", Short(value), Short(max));
     }
     Ok(())
 }
@@ -478,7 +490,7 @@ fn sim_config(
     landmarks: LandmarkArg,
     set: &[String],
 ) -> Result<locfuse_sim::SimConfig> {
-    seconds("--duration", duration, MAX_SIM_S, SIM_WHY)?;
+    seconds("--duration", duration, (0.0, MAX_SIM_S), SIM_WHY)?;
     let scenario = match scenario {
         ScenarioArg::Flat => locfuse_sim::Scenario::Flat,
         ScenarioArg::Slope30 => locfuse_sim::Scenario::Slope30,
@@ -736,9 +748,9 @@ fn reproduce(
     if trajectories == 0 {
         bail!("--trajectories must be at least 1");
     }
-    seconds("--duration", duration, MAX_SIM_S, SIM_WHY)?;
+    seconds("--duration", duration, (0.0, MAX_SIM_S), SIM_WHY)?;
     if record != 0.0 {
-        seconds("--record", record, MAX_RECORD_S, RECORD_WHY)?;
+        seconds("--record", record, (0.0, MAX_RECORD_S), RECORD_WHY)?;
     }
     let overrides = parse_sets(&set)?;
     let opts = locfuse::reproduce::Options {
@@ -771,11 +783,16 @@ fn reproduce(
 }
 
 fn bench_detect(n: usize, seed: u64, json: bool) -> Result<()> {
-    if n == 0 {
-        bail!("--detect must be at least 1");
+    if !(1..=MAX_DETECT_FRAMES).contains(&n) {
+        bail!(
+            "--detect {n}: from 1 to {MAX_DETECT_FRAMES} frames (they are rendered into memory first, 307 kB each)"
+        );
     }
     eprintln!("rendering {n} frames (not timed)…");
     let frames = locfuse::camera::bench_frames(n, seed);
+    if frames.is_empty() {
+        bail!("--detect: the benchmark's tag could not be rendered");
+    }
     let mut detector = locfuse::camera::Detector::new().map_err(|e| anyhow::anyhow!(e))?;
     let (mut ms, mut found) = (Vec::with_capacity(n), 0usize);
     for f in &frames {
@@ -870,7 +887,7 @@ fn bench(
     precision: locfuse::run::Precision,
     json: bool,
 ) -> Result<()> {
-    seconds("--duration", duration, MAX_RECORD_S, RECORD_WHY)?;
+    seconds("--duration", duration, (MIN_BENCH_S, MAX_RECORD_S), RECORD_WHY)?;
     let cfg = locfuse_sim::SimConfig::new(locfuse_sim::Scenario::Flat, duration);
     eprintln!("simulating a {duration} s record (not timed)…");
     let rec = locfuse::reproduce::record(&cfg, seed, duration);

@@ -38,8 +38,9 @@ fn simulate_refuses_a_non_empty_directory_and_prints_its_parameters() {
 }
 
 /// A mistyped duration (`1e308`) ran without end, filling the disk (`simulate`) or the memory
-/// (`bench`, Table 6's record); now each is refused at once, with its limit and why, and the
-/// value written short.
+/// (`bench`, Table 6's record); so did a tick rate of 10¹⁵ Hz; and `bench --duration 1e-12` timed
+/// one step as if it were a figure. Now each is refused at once, with its limit and why, and the value
+/// written short.
 #[test]
 fn durations_beyond_their_limits_are_refused_at_once() {
     let dir = tempfile::tempdir().expect("a temporary directory");
@@ -48,12 +49,19 @@ fn durations_beyond_their_limits_are_refused_at_once() {
     for (args, expected) in [
         (
             vec!["simulate", "--duration", "1e308", "--out", d],
-            "--duration 1e308 s: at most 1000000 s (11.6 days",
+            "--duration 1e308 s: at most 100000 s (27.8 hours",
         ),
+        (
+            vec!["simulate", "--duration", "1", "--out", d, "--set", "tick_rate=1e15"],
+            "1 s × 1000000000000000 Hz = 1000000000000000 ticks, more than the 60000000",
+        ),
+        (vec!["simulate", "--out", d, "--set", "duration=1e308"], "= inf ticks, more than"),
         (
             vec!["bench", "--duration", "2e5"],
             "--duration 200000 s: at most 100000 s (the record is held in memory",
         ),
+        (vec!["bench", "--duration", "1e-12"], "--duration 1e-12 s: at least 1 s"),
+        (vec!["bench", "--detect", "1000000"], "--detect 1000000: from 1 to 1000 frames"),
         (vec!["reproduce", "--record", "1e6"], "--record 1000000 s: at most 100000 s"),
         (vec!["reproduce", "--duration", "inf"], "--duration inf: must be a positive number of seconds"),
         (

@@ -206,6 +206,13 @@ pub struct SimConfig {
     pub image_blur_px: f64,
 }
 
+/// The simulator's default tick rate (Hz): the rate of its integration and of the truth.
+pub const DEFAULT_TICK_HZ: f64 = 600.0;
+/// The most ticks a run may take ([`SimConfig::check`]): 10⁵ s (27.8 hours of robot time) at
+/// [`DEFAULT_TICK_HZ`]. A run has a cost per tick, so a longer one (a mistyped `1e8` s, or a
+/// `tick_rate` of 10¹⁵ Hz) would not end in any useful time.
+pub const MAX_TICKS: f64 = 6e7;
+
 impl SimConfig {
     /// The defaults for a scenario and duration.
     pub fn new(scenario: Scenario, duration_s: f64) -> Self {
@@ -215,7 +222,7 @@ impl SimConfig {
             hills_max_slope_rad: 15f64.to_radians(),
             hills_wavelength_m: 1.5,
             duration_s,
-            tick_hz: 600.0,
+            tick_hz: DEFAULT_TICK_HZ,
             wheel_radius_m: 0.0205,
             axle_width_m: 0.053,
             ticks_per_turn: 1000,
@@ -1004,11 +1011,28 @@ impl SimConfig {
 
     /// The checks between parameters that [`Self::set`] cannot make one value at a time (call it
     /// after the last `set`): every sample lands on a simulator tick, so no sensor's rate may
-    /// exceed `tick_rate`; a faster one would silently run at the tick rate.
+    /// exceed `tick_rate`, where it would silently run at the tick rate; and the run has at most
+    /// [`MAX_TICKS`] ticks.
     ///
     /// # Errors
-    /// The first rate above `tick_rate`, named with both values.
+    /// A run of more than [`MAX_TICKS`] ticks, or the first rate above `tick_rate`, named with
+    /// both values.
     pub fn check(&self) -> Result<(), String> {
+        // NaN where the fields were written directly (`set` keeps them finite and positive).
+        let ticks = self.duration_s * self.tick_hz;
+        if ticks.is_nan() || ticks > MAX_TICKS {
+            let short = locfuse_core::Short;
+            return Err(format!(
+                "duration × tick_rate = {} s × {} Hz = {} ticks, more than the {} a run may take \
+                 ({} s at the default {} Hz): it would run for hours; shorten duration or lower tick_rate",
+                short(self.duration_s),
+                short(self.tick_hz),
+                short(ticks),
+                short(MAX_TICKS),
+                short(MAX_TICKS / DEFAULT_TICK_HZ),
+                short(DEFAULT_TICK_HZ),
+            ));
+        }
         let rates = [
             ("gyro_rate", self.gyro.rate_hz),
             ("accel_rate", self.accel.rate_hz),
@@ -1047,6 +1071,26 @@ mod tests {
         assert!(c.check().is_ok());
         c.set("landmark_rate", 3000.0).unwrap();
         assert!(c.check().unwrap_err().starts_with("landmark_rate"));
+    }
+
+    /// A run of more ticks than [`MAX_TICKS`] is refused, by duration or by tick rate: each
+    /// would not end in any useful time. The limit itself is allowed.
+    #[test]
+    fn a_run_of_too_many_ticks_is_refused() {
+        let mut c = SimConfig::new(Scenario::Flat, 1e5);
+        assert!(c.check().is_ok());
+        c.set("duration", 1e308).unwrap();
+        let e = c.check().unwrap_err();
+        assert!(
+            e.starts_with("duration × tick_rate = 1e308 s × 600 Hz = inf ticks, more than the 60000000"),
+            "{e}"
+        );
+        c.set("duration", 1.0).unwrap();
+        c.set("tick_rate", 1e15).unwrap();
+        let e = c.check().unwrap_err();
+        assert!(e.contains("1 s × 1000000000000000 Hz"), "{e}");
+        c.set("tick_rate", 6e7).unwrap();
+        assert!(c.check().is_ok());
     }
 
     /// Every scenario with every landmark mode: together they list every parameter.

@@ -21,5 +21,5 @@ pub mod sensors;
 pub mod terrain;
 pub mod trajectory;
 
-pub use config::{LandmarkMode, Scenario, SimConfig};
+pub use config::{DEFAULT_TICK_HZ, LandmarkMode, MAX_TICKS, Scenario, SimConfig};
 pub use trajectory::{Event, Simulator, TruthSample};
