@@ -951,3 +951,37 @@ fn a_field_turned_through_every_direction_gives_the_3d_iron() {
     }
     assert!(!again.findings.iter().any(|f| f.check == "magnetometer_iron"), "{:#?}", problems(&again));
 }
+
+/// The quick checks' window (`max_seconds`, `fuse`'s pre-check) runs from each file's own first
+/// stamp, whatever `[time_offsets]` adds: with the same offset on every file the report is the
+/// one of the log without. The window was measured from the first stamp plus the offset, so
+/// −100 s read one sample of each file and +100 s read all of them.
+#[test]
+fn the_quick_window_starts_at_each_files_first_stamp_whatever_its_offset() {
+    let clean = sim(Scenario::Flat, 40.0, 71, |_| ());
+    let opts = Options { robot: None, max_seconds: Some(20.0), quick: true };
+    let base = check(clean.path(), &opts).unwrap();
+    let mean = |r: &Report| -> Vec<f64> {
+        let v = &r.estimates["accel.mean_m_per_s2"]["value"];
+        (0..3).map(|k| v[k].as_f64().unwrap()).collect()
+    };
+    for off in [-100.0, 100.0] {
+        let d = copy(clean.path());
+        edit_robot(d.path(), |s| {
+            s + &format!(
+                "\n[time_offsets]\nodometry_s = {off}\nimu_s = {off}\nmagnetometer_s = {off}\nlandmarks_s = {off}\n"
+            )
+        });
+        let r = check(d.path(), &opts).unwrap();
+        assert_eq!(problems(&r), problems(&base), "offset {off} s");
+        let (a, b) = (mean(&r), mean(&base));
+        for k in 0..3 {
+            assert!(
+                (a[k] - b[k]).abs() < 1e-9,
+                "offset {off} s, mean specific force [{k}]: {} against {}",
+                a[k],
+                b[k]
+            );
+        }
+    }
+}
