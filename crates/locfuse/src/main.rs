@@ -1096,15 +1096,16 @@ fn live_cmd(
 fn detect(dir: &Path, out: Option<&Path>) -> Result<()> {
     const SHOWN: usize = 20;
     let robot_path = dir.join("robot.toml");
-    let known = if robot_path.exists() {
+    let (known, size) = if robot_path.exists() {
         let robot = locfuse::log::RobotConfig::load(&robot_path)?;
-        Some(robot.marks.iter().map(|m| m.id).collect::<std::collections::BTreeSet<u32>>())
+        let size = robot.camera.as_ref().and_then(|c| c.width_px.zip(c.height_px));
+        (Some(robot.marks.iter().map(|m| m.id).collect::<std::collections::BTreeSet<u32>>()), size)
     } else {
-        None
+        (None, None)
     };
     let default_out = dir.join("markers.csv");
     let out = out.unwrap_or(&default_out);
-    let s = locfuse::camera::detect_dir(dir, out, known.as_ref())?;
+    let s = locfuse::camera::detect_dir(dir, out, known.as_ref(), size)?;
     for w in s.warnings.iter().take(SHOWN) {
         eprintln!("warning: {w}");
     }

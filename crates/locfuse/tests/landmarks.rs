@@ -14,7 +14,7 @@ use locfuse_core::landmark::Mark;
 use locfuse_core::mse_fusion::Variant;
 use locfuse_core::pose::{Euler, rotation_from_euler};
 use locfuse_core::{Measurement, Rejection, SensorSet, Stream};
-use locfuse_sim::camera::{RenderParams, Renderer};
+use locfuse_sim::camera::{GreyImage, RenderParams, Renderer};
 use locfuse_sim::{Event, LandmarkMode, Scenario, SimConfig, Simulator};
 use nalgebra::Vector3;
 
@@ -206,8 +206,16 @@ fn detect_reports_bad_frames_and_goes_on_and_fuse_detects_by_itself() {
     let cam = d.join("camera");
     // A missing image, one listed twice, an unreadable one.
     std::fs::write(cam.join("broken.png"), b"not a png").unwrap();
+    // Frames of the wrong size: 4×4 px (the C library's segmentation fault), 320×240 px where
+    // [camera] says 640×480, and a header that declares 100 000 × 100 000 px (40 GB).
+    for (name, w, h) in [("tiny.png", 4, 4), ("small.png", 320, 240)] {
+        let img = GreyImage { width_px: w, height_px: h, data: vec![128; (w * h) as usize] };
+        locfuse::camera::write_png(&cam.join(name), &img).unwrap();
+    }
+    std::fs::write(cam.join("huge.png"), png_header_only(100_000, 100_000)).unwrap();
     let mut list = std::fs::read_to_string(cam.join("frames.csv")).unwrap();
     list.push_str("10.0,missing.png\n11.0,000001.png\n12.0,broken.png\nnot-a-time,000002.png\n");
+    list.push_str("13.0,tiny.png\n14.0,small.png\n15.0,huge.png\n");
     std::fs::write(cam.join("frames.csv"), list).unwrap();
     // A tag not in the map: drop every mark from robot.toml but one.
     let robot = std::fs::read_to_string(d.join("robot.toml")).unwrap();
@@ -223,6 +231,9 @@ fn detect_reports_bad_frames_and_goes_on_and_fuse_detects_by_itself() {
     assert!(err.contains("frames.csv:8: column `file`: 000001.png is listed twice"), "{err}");
     assert!(err.contains("frames.csv:9:") && err.contains("broken.png: not a readable PNG"), "{err}");
     assert!(err.contains("frames.csv:10: column `t`"), "{err}");
+    assert!(err.contains("tiny.png: a 4×4 px frame, where robot.toml's [camera] says 640×480 px"), "{err}");
+    assert!(err.contains("small.png: a 320×240 px frame, where robot.toml's [camera] says 640×480"), "{err}");
+    assert!(err.contains("huge.png: a 100000×100000 px frame, where"), "{err}");
     assert!(err.contains("is not in robot.toml's [[marks]]; detection dropped"), "{err}");
     // Nothing is fused from a map that lacks the seen tags, but the run goes on; with the map
     // back, `fuse` detects by itself when markers.csv is missing.
@@ -236,6 +247,46 @@ fn detect_reports_bad_frames_and_goes_on_and_fuse_detects_by_itself() {
     let markers = std::fs::read_to_string(d.join("markers.csv")).unwrap();
     assert!(markers.starts_with("t,id,u,v,psi,u0,v0") && markers.lines().count() >= 5, "{markers}");
     assert!(err.contains("landmarks 5 used"), "{err}");
+}
+
+/// A PNG whose header declares an 8-bit grey `w`×`h` px frame, followed by the first bytes of
+/// a zlib stream and its end: what a corrupted header looks like to a reader that trusts it.
+fn png_header_only(w: u32, h: u32) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, w, h);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header().expect("a PNG header in memory");
+    writer.write_chunk(png::chunk::IDAT, &[0x78, 0x01]).expect("a chunk in memory");
+    drop(writer); // writes IEND
+    out
+}
+
+/// The detector refuses frames too small for a tag, or whose bytes do not fill their size,
+/// instead of handing them to the C library (a 4 px high frame was a segmentation fault), and
+/// a frame beyond 8192² px is refused before it is decoded.
+#[test]
+fn frames_too_small_or_too_large_are_refused_not_crashed_on() {
+    let mut det = Detector::new().unwrap();
+    for (w, h) in [(1, 1), (4, 4), (640, 4), (480, 1), (2, 480), (15, 640)] {
+        let img = GreyImage { width_px: w, height_px: h, data: vec![0; (w * h) as usize] };
+        let e = det.detect(&img).unwrap_err();
+        assert!(e.contains("too small for a tag"), "{w}×{h}: {e}");
+    }
+    let short = GreyImage { width_px: 640, height_px: 480, data: vec![0; 640 * 479] };
+    assert!(det.detect(&short).unwrap_err().contains("bytes for a 640×480 px frame"));
+    let ok = GreyImage { width_px: 16, height_px: 16, data: vec![0; 256] };
+    assert_eq!(det.detect(&ok).unwrap(), vec![]);
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("huge.png");
+    std::fs::write(&p, png_header_only(100_000, 100_000)).unwrap();
+    let e = locfuse::camera::read_png(&p, None).unwrap_err();
+    assert!(e.contains("a 100000×100000 px frame: more than 67108864 pixels"), "{e}");
+    let e = locfuse::camera::read_png(&p, Some((100_000, 100_000))).unwrap_err();
+    assert!(e.contains("more than 67108864 pixels"), "{e}");
+    std::fs::write(&p, png_header_only(640, 480)).unwrap();
+    let e = locfuse::camera::read_png(&p, None).unwrap_err();
+    assert!(e.contains("not a readable PNG"), "{e}");
 }
 
 #[test]

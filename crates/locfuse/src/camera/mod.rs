@@ -72,17 +72,45 @@ pub fn write_png(path: &Path, img: &GreyImage) -> Result<(), LogError> {
     result.map_err(io)
 }
 
+/// The most pixels of a frame that [`read_png`] decodes: 8192 × 8192, beyond a ceiling camera's
+/// frame (64 MB grey, 256 MB as RGBA while decoding). A header declares the size before the data,
+/// so a corrupted one (100 000 × 100 000 px) is refused before memory is taken for it.
+pub const MAX_FRAME_PIXELS: u64 = 8192 * 8192;
+/// The smallest side of a frame (px) given to the detector: a tag36h11 tag is 10 cells across,
+/// and the AprilTag C library fails without a word on frames 4 px high (a segmentation fault).
+pub const MIN_FRAME_SIDE_PX: u32 = 16;
+
 /// Read a PNG, grey or colour (RGB, RGBA, grey with alpha: converted to grey by the Rec. 601
 /// luma weights; alpha ignored); 16-bit samples keep their high byte, palettes and fewer bits
-/// are expanded.
+/// are expanded. `expected`: the frame size `[camera]` gives (`width_px`, `height_px`); a frame
+/// of another size is refused, since the intrinsics would not be its own.
 ///
 /// # Errors
-/// A missing or unreadable file, a PNG that is not 8-bit, or a palette image, in words.
-pub fn read_png(path: &Path) -> Result<GreyImage, String> {
+/// A missing or unreadable file, a PNG that is not 8-bit, or a palette image; a frame of another
+/// size than `expected`, smaller than [`MIN_FRAME_SIDE_PX`] a side or larger than
+/// [`MAX_FRAME_PIXELS`]: in words, before the image data is decoded.
+pub fn read_png(path: &Path, expected: Option<(u32, u32)>) -> Result<GreyImage, String> {
     let file = std::fs::File::open(path).map_err(|e| format!("cannot open the image: {e}"))?;
     let mut dec = png::Decoder::new(std::io::BufReader::new(file));
     dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
     let mut reader = dec.read_info().map_err(|e| format!("not a readable PNG: {e}"))?;
+    let (w, h) = (reader.info().width, reader.info().height);
+    if let Some((ew, eh)) = expected
+        && (w, h) != (ew, eh)
+    {
+        return Err(format!("a {w}×{h} px frame, where robot.toml's [camera] says {ew}×{eh} px"));
+    }
+    if w.min(h) < MIN_FRAME_SIDE_PX {
+        return Err(format!(
+            "a {w}×{h} px frame: too small for a tag (at least {MIN_FRAME_SIDE_PX} px a side)"
+        ));
+    }
+    if u64::from(w) * u64::from(h) > MAX_FRAME_PIXELS {
+        return Err(format!(
+            "a {w}×{h} px frame: more than {MAX_FRAME_PIXELS} pixels (8192 × 8192), beyond a ceiling \
+             camera's (a corrupted header?)"
+        ));
+    }
     let size = reader.output_buffer_size().ok_or("the PNG is too large")?;
     let mut buf = vec![0u8; size];
     let info = reader.next_frame(&mut buf).map_err(|e| format!("not a readable PNG: {e}"))?;
@@ -244,7 +272,16 @@ impl Detector {
     /// # Errors
     /// An image the C library cannot hold.
     pub fn detect(&mut self, img: &GreyImage) -> Result<Vec<TagSighting>, String> {
+        if img.width_px.min(img.height_px) < MIN_FRAME_SIDE_PX {
+            return Err(format!(
+                "a {}×{} px frame: too small for a tag (at least {MIN_FRAME_SIDE_PX} px a side)",
+                img.width_px, img.height_px
+            ));
+        }
         let (w, h) = (img.width_px as usize, img.height_px as usize);
+        if img.data.len() != w * h {
+            return Err(format!("{} bytes for a {w}×{h} px frame", img.data.len()));
+        }
         let mut buf = apriltag::Image::zeros_with_alignment(w, h, apriltag::image_buf::DEFAULT_ALIGNMENT_U8)
             .map_err(|e| format!("cannot allocate a {w}×{h} image: {e}"))?;
         let stride = buf.stride();
@@ -331,11 +368,18 @@ pub struct DetectSummary {
 /// Detect tags in the frames of `DIR/camera/` and write them to `out` in the `markers.csv`
 /// format, plus the corner columns (`docs/log-format.md`), written through a temporary file.
 /// `known` is the map's ids: a tag not in it is reported and dropped; `None` keeps every id.
+/// `size`: the frame size of `robot.toml`'s `[camera]` (`width_px`, `height_px`), if it gives
+/// one; a frame of another size is skipped (see [`read_png`]).
 ///
 /// # Errors
 /// A missing or malformed `frames.csv` header, or an output that cannot be written; a bad
 /// frame or detection is a warning, and the run goes on.
-pub fn detect_dir(dir: &Path, out: &Path, known: Option<&BTreeSet<u32>>) -> Result<DetectSummary, LogError> {
+pub fn detect_dir(
+    dir: &Path,
+    out: &Path,
+    known: Option<&BTreeSet<u32>>,
+    size: Option<(u32, u32)>,
+) -> Result<DetectSummary, LogError> {
     let (frames, mut warnings) = read_frame_list(dir)?;
     let mut s = DetectSummary { skipped_frames: warnings.len() as u64, ..DetectSummary::default() };
     let mut detector = Detector::new().map_err(|e| LogError::Path { path: dir.join("camera"), reason: e })?;
@@ -343,7 +387,7 @@ pub fn detect_dir(dir: &Path, out: &Path, known: Option<&BTreeSet<u32>>) -> Resu
     let list = dir.join("camera").join("frames.csv");
     for f in &frames {
         let at = |what: String| format!("{}:{}: {}: {what}", list.display(), f.line, f.path.display());
-        let img = match read_png(&f.path) {
+        let img = match read_png(&f.path, size) {
             Ok(i) => i,
             Err(e) => {
                 warnings.push(at(format!("{e}; frame skipped")));
