@@ -1252,7 +1252,7 @@ fn ros_import(
         eprintln!("warning: {w}");
     }
     eprintln!("imported {} messages of {} into {}", r.messages, bag.display(), out.display());
-    let c = locfuse::ros::import::sign_checks(out)?;
+    let c = r.checks;
     if c.samples_at_rest > 0 || c.intervals > 0 {
         let [x, y, z] = c.specific_force_body_m_per_s2;
         eprintln!(

@@ -545,3 +545,91 @@ fn husky_imports_fuses_and_fits_gnss() {
     ]);
     assert!(mcap_out.exists());
 }
+
+/// Messages with impossible values are skipped with a warning that counts them, instead of
+/// reaching the log: an IMU sample of 1e308 m/s² (the import left a whole log behind and failed
+/// on reading it back), a twist of 1.7e308 m/s (distances of 1e307 m, written with exit 0), a
+/// first odometry pose of 1e308 m (the start), GNSS fixes at latitude 1000° (one was the origin
+/// of every position) and an altitude of 1e308 m. Every value written is finite and below 10⁷.
+#[test]
+fn impossible_values_in_messages_are_skipped_and_counted() {
+    let work = tempfile::tempdir().unwrap();
+    let (bag, out) = (work.path().join("bad.mcap"), work.path().join("out"));
+    let mut w = BagWriter::create(&bag, None).unwrap();
+    let t0 = 1_700_000_000_000_000_000_i64;
+    let q = msg::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 };
+    for k in 0..400_i64 {
+        let t = t0 + k * 10_000_000;
+        let a = match k {
+            50 => 1e308,
+            _ => 9.81,
+        };
+        let g = if k == 60 { 1e300 } else { 0.01 };
+        let m = msg::Imu {
+            header: header(t, "base_link"),
+            angular_velocity: msg::Vector3 { x: 0.0, y: 0.0, z: g },
+            linear_acceleration: msg::Vector3 { x: 0.0, y: 0.0, z: a },
+            orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..msg::Imu::default()
+        };
+        w.write("/imu", types::IMU, t, &m).unwrap();
+        if k % 2 == 0 {
+            let x = if k == 0 { 1e308 } else { 0.001 * k as f64 };
+            let v = if k == 100 { 1.7e308 } else { 0.1 };
+            let m = msg::Odometry {
+                header: header(t, "odom"),
+                child_frame_id: "base_link".into(),
+                pose: msg::PoseWithCovariance {
+                    pose: msg::Pose { position: msg::Vector3 { x, y: 0.0, z: 0.0 }, orientation: q },
+                    ..msg::PoseWithCovariance::default()
+                },
+                twist: msg::TwistWithCovariance {
+                    twist: msg::Twist {
+                        linear: msg::Vector3 { x: v, y: 0.0, z: 0.0 },
+                        ..msg::Twist::default()
+                    },
+                    ..msg::TwistWithCovariance::default()
+                },
+            };
+            w.write("/odom", types::ODOMETRY, t, &m).unwrap();
+        }
+        if k % 20 == 0 {
+            let (lat, alt) = match k {
+                0 | 200 => (1000.0, 10.0),
+                100 => (46.05, 1e308),
+                _ => (46.05 + 1e-7 * k as f64, 300.0),
+            };
+            let m = msg::NavSatFix {
+                header: header(t, "gps"),
+                latitude: lat,
+                longitude: 14.5,
+                altitude: alt,
+                ..msg::NavSatFix::default()
+            };
+            w.write("/fix", types::NAV_SAT_FIX, t, &m).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    let o = crate::util::locfuse(&["ros-import", s(&bag), "--out", s(&out), "--track-m", "0.5"], None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("/imu: 2 samples with NaN, infinite or impossible values"), "{err}");
+    assert!(err.contains("/odom: 1 twists with NaN, infinite or impossible values"), "{err}");
+    assert!(err.contains("/odom: the first 1 poses are not usable"), "{err}");
+    assert!(err.contains("/fix: 3 fixes without a fix (status < 0) or with a latitude"), "{err}");
+    for e in std::fs::read_dir(&out).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "csv") {
+            let text = std::fs::read_to_string(&p).unwrap();
+            for (i, line) in text.lines().enumerate().skip(1) {
+                for x in line.split(',').skip(1) {
+                    let v: f64 = x.parse().unwrap();
+                    assert!(v.abs() < 1e7, "{}:{}: {x}", p.display(), i + 1);
+                }
+            }
+        }
+    }
+    let robot = RobotConfig::load(&out.join("robot.toml")).unwrap();
+    let start = robot.initial;
+    assert!(start.x_m.abs() < 1.0 && start.y_m.abs() < 1.0, "{start:?}");
+}

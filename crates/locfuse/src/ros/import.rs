@@ -32,8 +32,8 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::msg::{self, types};
 use super::{RosError, bag_files, for_each_message, type_of};
-use crate::log::RobotConfig;
 use crate::log::write::AtomicFile;
+use crate::log::{RobotConfig, limits};
 
 /// The default track for wheels from a twist (m); it cancels out of the heading (the wheels
 /// are made from ω with the same b that Eq. (13) divides by) and enters only the error model.
@@ -86,6 +86,8 @@ pub struct Report {
     pub warnings: Vec<String>,
     /// Messages read.
     pub messages: u64,
+    /// The sign checks of the log written, read back before it was moved into place.
+    pub checks: SignChecks,
 }
 
 #[derive(Clone, Copy)]
@@ -422,8 +424,50 @@ fn rate_text(dt: Option<f64>) -> String {
     dt.map_or_else(|| "one sample".to_owned(), |d| format!("{:.1} Hz", 1.0 / d))
 }
 
-fn finite(v: &[f64]) -> bool {
-    v.iter().all(|x| x.is_finite())
+/// Every value of `v` within ±`limit` (so finite).
+fn within(v: &[f64], limit: f64) -> bool {
+    v.iter().all(|x| x.abs() <= limit)
+}
+
+/// The farthest position (m) a pose may give, from the origin of its frame: the stream's bound
+/// on a landmark fix. Beyond it a pose is a corrupted message, not a place.
+const MAX_POSITION_M: f64 = 1e7;
+/// The fastest body twist taken from wheel odometry, |v| (m/s) and |ω| (rad/s): far beyond a
+/// wheeled robot, short of a corrupted message whose distances would overflow.
+const MAX_TWIST: f64 = 100.0;
+/// The highest and lowest altitude (m) of a GNSS fix taken.
+const MAX_ALTITUDE_M: f64 = 1e5;
+
+/// A pose that can be used: a position within [`MAX_POSITION_M`] and a quaternion that is one.
+fn usable_pose(p: &msg::Pose) -> bool {
+    within(&[p.position.x, p.position.y, p.position.z], MAX_POSITION_M) && p.orientation.rotation().is_ok()
+}
+
+/// The start from the first usable pose of `poses` (of topic `name`), in time order; a warning
+/// when poses before it were not usable (their position would have become the start).
+fn first_usable_pose<'a>(
+    poses: impl Iterator<Item = &'a msg::Pose>,
+    name: &str,
+    warnings: &mut Vec<String>,
+) -> Option<(msg::Pose, String)> {
+    let (skipped, p) = poses.enumerate().find(|(_, p)| usable_pose(p))?;
+    if skipped > 0 {
+        warnings.push(format!(
+            "{name}: the first {skipped} poses are not usable (a position not finite or beyond \
+             {MAX_POSITION_M} m, or a zero quaternion): the start is the first usable one"
+        ));
+    }
+    let which = if skipped > 0 { "first usable" } else { "first" };
+    Some((*p, format!("the {which} pose of {name}")))
+}
+
+/// A GNSS fix that can be used: a fix (status ≥ 0), latitude in ±90°, longitude in ±180°, and
+/// an altitude within ±[`MAX_ALTITUDE_M`].
+fn usable_fix(f: &FixRow) -> bool {
+    f.status >= 0
+        && within(&[f.lat_deg], 90.0)
+        && within(&[f.lon_deg], 180.0)
+        && within(&[f.alt_m], MAX_ALTITUDE_M)
 }
 
 /// Import `bag` into the log directory `out` (which must not exist, or be empty).
@@ -587,12 +631,14 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
         let mut rows = rows.clone();
         rows.sort_by_key(|r| r.t);
         let before = rows.len();
-        rows.retain(|r| finite(&r.gyro) && finite(&r.accel));
+        rows.retain(|r| within(&r.gyro, limits::GYRO_RAD_PER_S) && within(&r.accel, limits::ACCEL_M_PER_S2));
         if rows.len() < before {
             report.warnings.push(format!(
-                "{}: {} samples with NaN or infinite values skipped",
+                "{}: {} samples with NaN, infinite or impossible values (beyond ±{} rad/s or ±{} m/s²) skipped",
                 t.name,
-                before - rows.len()
+                before - rows.len(),
+                limits::GYRO_RAD_PER_S,
+                limits::ACCEL_M_PER_S2
             ));
         }
         let (mount, how) = mount_for(&t.frame_id, "IMU", &mut report.warnings);
@@ -657,12 +703,13 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
         let mut rows = rows.clone();
         rows.sort_by_key(|r| r.0);
         let before = rows.len();
-        rows.retain(|r| finite(&r.1));
+        rows.retain(|r| within(&r.1, limits::MAG_UT));
         if rows.len() < before {
             report.warnings.push(format!(
-                "{}: {} samples with NaN or infinite values skipped",
+                "{}: {} samples with NaN, infinite or impossible values (beyond ±{} µT) skipped",
                 t.name,
-                before - rows.len()
+                before - rows.len(),
+                limits::MAG_UT
             ));
         }
         let mut f = AtomicFile::create(&dir.join("magnetometer.csv"), &crate::log::columns::MAG.join(","))?;
@@ -708,10 +755,10 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
                 let mut odo = odo.clone();
                 odo.sort_by_key(|r| r.t);
                 let before = odo.len();
-                odo.retain(|r| r.v_m_per_s.is_finite() && r.omega_flu_rad_per_s.is_finite());
+                odo.retain(|r| within(&[r.v_m_per_s, r.omega_flu_rad_per_s], MAX_TWIST));
                 if odo.len() < before {
                     report.warnings.push(format!(
-                        "{}: {} twists with NaN or infinite values skipped",
+                        "{}: {} twists with NaN, infinite or impossible values (beyond ±{MAX_TWIST} m/s or rad/s) skipped",
                         w.name,
                         before - odo.len()
                     ));
@@ -731,9 +778,7 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
                     }
                     rows.push((o.t, l, r));
                 }
-                if let Some(o) = odo.first() {
-                    initial = Some((o.pose, format!("the first pose of {}", w.name)));
-                }
+                initial = first_usable_pose(odo.iter().map(|o| &o.pose), &w.name, &mut report.warnings);
                 format!(
                     "left/right wheel distances integrated from the body twist (v, ω) with the track {track_m} m{}",
                     if opts.track_m.is_some() { " (--track-m)" } else { " (the default; --track-m sets it)" }
@@ -871,11 +916,16 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
     if let Some(t) = truth {
         let (how, n) = match &t.data {
             Data::Fix(fixes) => {
-                let mut fixes: Vec<FixRow> = fixes
-                    .iter()
-                    .filter(|f| f.status >= 0 && finite(&[f.lat_deg, f.lon_deg, f.alt_m]))
-                    .copied()
-                    .collect();
+                let total = fixes.len();
+                let mut fixes: Vec<FixRow> = fixes.iter().filter(|f| usable_fix(f)).copied().collect();
+                let unusable = total - fixes.len();
+                if unusable > 0 {
+                    report.warnings.push(format!(
+                        "{}: {unusable} fixes without a fix (status < 0) or with a latitude, longitude or altitude \
+                         out of range (±90°, ±180°, ±{MAX_ALTITUDE_M} m) skipped",
+                        t.name
+                    ));
+                }
                 fixes.sort_by_key(|f| f.t);
                 let mut f = AtomicFile::create(
                     &dir.join("ground_truth.csv"),
@@ -915,9 +965,7 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
                 let mut n = 0;
                 let mut bad = 0u64;
                 for (tt, p) in &poses {
-                    let (Ok(r), true) =
-                        (p.orientation.rotation(), finite(&[p.position.x, p.position.y, p.position.z]))
-                    else {
+                    let (Ok(r), true) = (p.orientation.rotation(), usable_pose(p)) else {
                         bad += 1;
                         continue;
                     };
@@ -929,14 +977,12 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
                 f.finish()?;
                 if bad > 0 {
                     report.warnings.push(format!(
-                        "{}: {bad} poses with a non-finite position or a zero quaternion skipped",
+                        "{}: {bad} poses with a position that is not finite or beyond {MAX_POSITION_M} m, or a zero quaternion, skipped",
                         t.name
                     ));
                 }
-                if initial.is_none()
-                    && let Some((_, p)) = poses.first()
-                {
-                    initial = Some((*p, format!("the first pose of {}", t.name)));
+                if initial.is_none() {
+                    initial = first_usable_pose(poses.iter().map(|(_, p)| p), &t.name, &mut report.warnings);
                 }
                 ("poses, ENU/FLU → NED/FRD".to_owned(), n)
             }
@@ -968,7 +1014,8 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
     );
     let text = format!("{comments}{toml}");
     let robot_path = dir.join("robot.toml");
-    RobotConfig::parse(&text, &robot_path)?;
+    // Named as it will be: the temporary directory is gone when the error is read.
+    RobotConfig::parse(&text, &out.join("robot.toml"))?;
     crate::log::write::write_text(&robot_path, &text)?;
     let _ = body_from_imu;
     let _ = first_t;
@@ -976,6 +1023,12 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
         "robot.toml: a skeleton (frames, rates, mounts, the start); the values marked GUESS are generic"
             .into(),
     );
+    // The log read back as `fuse` reads it, before it is moved into place: what does not read
+    // back is an error, and nothing is left at `out`.
+    report.checks = sign_checks(dir).map_err(|e| {
+        let e = e.to_string().replace(&dir.display().to_string(), &out.display().to_string());
+        RosError::Usage(format!("the imported log does not read back, so nothing was written: {e}"))
+    })?;
     if out.exists() {
         std::fs::remove_dir(out).map_err(|e| RosError::Usage(format!("{}: {e}", out.display())))?;
     }

@@ -568,6 +568,10 @@ pub fn schema_text(type_name: &str) -> Option<String> {
                 QUATERNION,
             ],
         ),
+        types::NAV_SAT_FIX => schema(
+            "std_msgs/Header header\nsensor_msgs/NavSatStatus status\nfloat64 latitude\nfloat64 longitude\nfloat64 altitude\nfloat64[9] position_covariance\nuint8 position_covariance_type\n",
+            &[HEADER, TIME, ("sensor_msgs/NavSatStatus", "int8 status\nuint16 service\n")],
+        ),
         _ => return None,
     })
 }
@@ -736,6 +740,7 @@ mod tests {
             types::MAGNETIC_FIELD,
             types::JOINT_STATE,
             types::POSE_STAMPED,
+            types::NAV_SAT_FIX,
         ] {
             let s = schema_text(t).unwrap();
             for line in s.lines().filter(|l| !l.starts_with('=') && !l.starts_with("MSG:")) {
