@@ -401,6 +401,9 @@ pub(crate) struct Fusion {
     /// The magnetometer's source: the estimator's own verdicts on its samples arrive with the
     /// sample that completed the step (an IMU sample); their episodes are reported under it.
     mag_src: Option<usize>,
+    /// The latest pushes: stamp, sensor, source, line. A step that a later push completes
+    /// (an IMU sample waits for odometry) rejects its sample there; this names its own line.
+    recent: std::collections::VecDeque<(i64, SensorKind, usize, u64)>,
     sp: StreamParams,
     speed_window_default: bool,
     calibrated: bool,
@@ -449,12 +452,31 @@ impl Fusion {
             summary,
             paths,
             mag_src,
+            recent: std::collections::VecDeque::with_capacity(RECENT),
             sp,
             speed_window_default: robot.odometry.is_some_and(|o| o.speed_window.is_none()),
             calibrated: robot
                 .gyro
                 .is_some_and(|g| g.bias_rad_per_s.is_some() || g.rest_calibration_s.is_some()),
         })
+    }
+
+    /// `file:line: ` of the sample `rej` is about: the pushed one (`src`, `line`) when it has no
+    /// stamp of its own, else the latest push of its stamp and sensor; empty when that push has
+    /// left [`Self::recent`].
+    fn place_of(&self, rej: &Rejection, src: usize, line: u64) -> String {
+        let Some(t) = rej.t_nanos() else { return format!("{}:{line}: ", self.paths[src].display()) };
+        let same = |k: SensorKind| match (k, rejected_sensor(rej)) {
+            // One IMU row holds both; a step's own refusal has no sensor.
+            (SensorKind::Gyro | SensorKind::Accel, Some(SensorKind::Gyro | SensorKind::Accel))
+            | (_, None) => true,
+            (k, Some(r)) => k == r,
+        };
+        self.recent
+            .iter()
+            .rev()
+            .find(|&&(tt, k, _, _)| tt == t && same(k))
+            .map_or_else(String::new, |&(_, _, s, l)| format!("{}:{l}: ", self.paths[s].display()))
     }
 
     /// Rows written so far.
@@ -477,6 +499,10 @@ impl Fusion {
         if let Some(w) = self.gaps.see(m, t, &self.paths[src]) {
             push_warning(&mut self.summary, "gap", w);
         }
+        if self.recent.len() == RECENT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((t, m.kind(), src, line));
         let out = &mut self.out;
         let r = self.stream.push(t, m, |o| out.write(sink, o));
         if let Some(e) = self.out.err.take() {
@@ -499,11 +525,14 @@ impl Fusion {
                     };
                     self.episodes.see(rej.reason(), t, &self.paths[file]);
                 }
-                _ => push_warning(
-                    &mut self.summary,
-                    rej.reason(),
-                    format!("{}:{line}: {}: {rej}", self.paths[src].display(), rej_word(&rej)),
-                ),
+                _ => {
+                    let place = self.place_of(&rej, src, line);
+                    push_warning(
+                        &mut self.summary,
+                        rej.reason(),
+                        format!("{place}{}: {rej}", rej_word(&rej)),
+                    );
+                }
             }
         }
         Ok(())
@@ -645,6 +674,27 @@ struct Batch {
     items: Vec<crate::log::Located>,
     read: u64,
     total: u64,
+}
+
+/// Pushes [`Fusion::recent`] remembers: more than the stream holds back (128 IMU samples
+/// waiting for odometry, with the other sensors' samples between them).
+const RECENT: usize = 1024;
+
+/// The sensor whose sample `r` is about; `None` for a step (its result not finite).
+fn rejected_sensor(r: &Rejection) -> Option<SensorKind> {
+    match *r {
+        Rejection::NonFinite(k)
+        | Rejection::NotNewer { sensor: k, .. }
+        | Rejection::Late { sensor: k, .. }
+        | Rejection::TimeJump { sensor: k, .. }
+        | Rejection::Gated { sensor: k, .. }
+        | Rejection::Overflow { sensor: k, .. } => Some(k),
+        Rejection::BeforeEstimatorTime { .. } | Rejection::GyroSaturated { .. } => Some(SensorKind::Gyro),
+        Rejection::WheelSpeed { .. } => Some(SensorKind::Odometry),
+        Rejection::NoFix { .. } | Rejection::FixOutOfBounds { .. } => Some(SensorKind::Landmarks),
+        Rejection::MagDisturbed { .. } => Some(SensorKind::Mag),
+        _ => None,
+    }
 }
 
 /// "gated" for samples an estimator did not use, "rejected" for the others.

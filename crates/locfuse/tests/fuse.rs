@@ -541,3 +541,37 @@ fn eval_refuses_overflow_and_little_overlap_and_reads_every_estimate_row() {
     let err = fails(&["eval", "--truth", p(&truth), "--estimate", p(&long)]);
     assert!(err.contains("long.csv") && err.contains("`zero` is not a number"), "{err}");
 }
+
+/// A sample that a later push's step rejects is named by its own file and line: an IMU sample
+/// waits for the odometry of its time, so an accelerometer sample gated there was reported at
+/// the odometry's line (`odometry.csv:302: gated: accel sample at 14.995 s`), with both methods.
+#[test]
+fn a_gated_sample_is_named_by_its_own_line_not_the_one_that_completed_its_step() {
+    let dir = simulated_log("30", &[]);
+    let imu = dir.path().join("imu.csv");
+    let text = std::fs::read_to_string(&imu).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    // Lines 3001–3003 (14.995, 15.0, 15.005 s): az = +60 m/s², within the physical limit.
+    for l in &mut lines[3000..3003] {
+        let mut f: Vec<&str> = l.split(',').collect();
+        f[6] = "60";
+        *l = f.join(",");
+    }
+    std::fs::write(&imu, lines.join("\n") + "\n").unwrap();
+    for method in ["mse", "ekf"] {
+        let out = dir.path().join(format!("est-{method}.csv"));
+        let o = locfuse(
+            &["fuse", dir.path().to_str().unwrap(), "--method", method, "--out", out.to_str().unwrap()],
+            None,
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{method}: {err}");
+        for (line, t) in [(3001, "14.995"), (3002, "15.0"), (3003, "15.005")] {
+            assert!(
+                err.contains(&format!("imu.csv:{line}: gated: accel sample at {t} s gated")),
+                "{method}: {err}"
+            );
+        }
+        assert!(!err.contains("odometry.csv:30"), "{method}: {err}");
+    }
+}
