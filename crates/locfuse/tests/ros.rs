@@ -550,7 +550,8 @@ fn husky_imports_fuses_and_fits_gnss() {
 /// reaching the log: an IMU sample of 1e308 m/s² (the import left a whole log behind and failed
 /// on reading it back), a twist of 1.7e308 m/s (distances of 1e307 m, written with exit 0), a
 /// first odometry pose of 1e308 m (the start), GNSS fixes at latitude 1000° (one was the origin
-/// of every position) and an altitude of 1e308 m. Every value written is finite and below 10⁷.
+/// of every position), an altitude of 1e308 m, and an IMU header stamp of 1 000 s in a bag of
+/// 2023 (off its topic's clock). Every value written is finite and below 10⁷.
 #[test]
 fn impossible_values_in_messages_are_skipped_and_counted() {
     let work = tempfile::tempdir().unwrap();
@@ -565,8 +566,11 @@ fn impossible_values_in_messages_are_skipped_and_counted() {
             _ => 9.81,
         };
         let g = if k == 60 { 1e300 } else { 0.01 };
+        // One stamp of 1 000 s in a bag of 2023: sorted first, it made every later sample a
+        // clock jump in `fuse`.
+        let stamped = if k == 300 { 1_000_000_000_000 } else { t };
         let m = msg::Imu {
-            header: header(t, "base_link"),
+            header: header(stamped, "base_link"),
             angular_velocity: msg::Vector3 { x: 0.0, y: 0.0, z: g },
             linear_acceleration: msg::Vector3 { x: 0.0, y: 0.0, z: a },
             orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
@@ -614,6 +618,11 @@ fn impossible_values_in_messages_are_skipped_and_counted() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("/imu: 2 samples with NaN, infinite or impossible values"), "{err}");
+    assert!(err.contains("/imu: 1 messages skipped whose header stamp is more than 60 s off"), "{err}");
+    let imu = std::fs::read_to_string(out.join("imu.csv")).unwrap();
+    let first: f64 = imu.lines().nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!(first > 1.6e9, "the first IMU stamp: {first} s");
+    assert_eq!(imu.lines().count(), 1 + 400 - 3);
     assert!(err.contains("/odom: 1 twists with NaN, infinite or impossible values"), "{err}");
     assert!(err.contains("/odom: the first 1 poses are not usable"), "{err}");
     assert!(err.contains("/fix: 3 fixes without a fix (status < 0) or with a latitude"), "{err}");

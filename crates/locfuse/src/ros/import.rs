@@ -140,6 +140,8 @@ struct Topic {
     frame_id: String,
     child_frame_id: String,
     data: Data,
+    /// Per row of `data`, in bag order: its stamp minus the message's log time (ns).
+    lags: Vec<i64>,
 }
 
 impl Topic {
@@ -236,7 +238,72 @@ fn decode_into(topic: &mut Topic, data: &[u8], log_time: u64) -> Result<(), Stri
         }
         Data::Other => {}
     }
+    let last_t = match &topic.data {
+        Data::Imu(r) => r.last().map(|r| r.t),
+        Data::Mag(r) => r.last().map(|r| r.0),
+        Data::Joint(r) => r.last().map(|r| r.0),
+        Data::Odom(r) => r.last().map(|r| r.t),
+        Data::Pose(r) => r.last().map(|r| r.0),
+        Data::Fix(r) => r.last().map(|r| r.t),
+        Data::Tf(_) | Data::Other => None,
+    };
+    if let Some(t) = last_t {
+        topic.lags.push(t.saturating_sub(i64::try_from(log_time).unwrap_or(i64::MAX)));
+    }
     Ok(())
+}
+
+/// How far (s) a message's lag behind the bag's log time may stray from its topic's median
+/// lag: a publisher's clock keeps a steady lag (transport, or a clock of its own), within a
+/// second; a stamp minutes off it is a glitch that would sort the sample out of its place.
+const OFF_CLOCK_S: i64 = 60;
+
+/// Drop the rows of `topic` whose stamp is off the topic's clock: its lag behind the log time
+/// more than [`OFF_CLOCK_S`] from the median lag (one stamp of 1 000 s in a bag of 2015 became
+/// the log's first sample, and `fuse` refused every later one as a clock jump). Counted in a
+/// warning.
+fn drop_off_clock(topic: &mut Topic, warnings: &mut Vec<String>) {
+    fn keep<T>(rows: &mut Vec<T>, keep: &[bool]) {
+        let mut i = 0;
+        rows.retain(|_| {
+            i += 1;
+            keep[i - 1]
+        });
+    }
+    let mut sorted = topic.lags.clone();
+    sorted.sort_unstable();
+    let Some(&median) = sorted.get(sorted.len() / 2) else { return };
+    let limit = OFF_CLOCK_S.unsigned_abs() * 1_000_000_000;
+    let on: Vec<bool> = topic.lags.iter().map(|&d| d.abs_diff(median) <= limit).collect();
+    let off = on.iter().filter(|&&k| !k).count();
+    let rows = match &topic.data {
+        Data::Imu(r) => r.len(),
+        Data::Mag(r) => r.len(),
+        Data::Joint(r) => r.len(),
+        Data::Odom(r) => r.len(),
+        Data::Pose(r) => r.len(),
+        Data::Fix(r) => r.len(),
+        Data::Tf(_) | Data::Other => 0,
+    };
+    if off == 0 || rows != on.len() {
+        return;
+    }
+    match &mut topic.data {
+        Data::Imu(r) => keep(r, &on),
+        Data::Mag(r) => keep(r, &on),
+        Data::Joint(r) => keep(r, &on),
+        Data::Odom(r) => keep(r, &on),
+        Data::Pose(r) => keep(r, &on),
+        Data::Fix(r) => keep(r, &on),
+        Data::Tf(_) | Data::Other => {}
+    }
+    topic.lags.retain(|d| d.abs_diff(median) <= limit);
+    warnings.push(format!(
+        "{}: {off} messages skipped whose header stamp is more than {OFF_CLOCK_S} s off the topic's clock \
+         (its usual lag behind the bag's log time, {:.3} s)",
+        topic.name,
+        median as f64 * 1e-9
+    ));
 }
 
 fn new_topic(name: &str, type_name: &str, tf_topic: &str) -> Topic {
@@ -258,6 +325,7 @@ fn new_topic(name: &str, type_name: &str, tf_topic: &str) -> Topic {
         frame_id: String::new(),
         child_frame_id: String::new(),
         data,
+        lags: Vec::new(),
     }
 }
 
@@ -501,9 +569,12 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
         )));
     }
     let explicit = |kind: &str| opts.topics.iter().rev().find(|(k, _)| k == kind).map(|(_, v)| v.as_str());
-    let decoded = read_bag(bag, explicit("tf").unwrap_or("/tf_static"))?;
-    let all = &decoded.topics;
+    let mut decoded = read_bag(bag, explicit("tf").unwrap_or("/tf_static"))?;
     let mut report = Report { messages: decoded.messages, ..Report::default() };
+    for t in &mut decoded.topics {
+        drop_off_clock(t, &mut report.warnings);
+    }
+    let all = &decoded.topics;
     let of_type = |ty: &str| all.iter().filter(|t| t.type_name == ty && t.count > 0).collect::<Vec<_>>();
 
     let imu = choose(bag, all, "imu", &of_type(types::IMU), explicit("imu"), &[types::IMU])?;
