@@ -170,7 +170,7 @@ pub fn live(
     let mut text = String::new();
     loop {
         text.clear();
-        let n = input.read_line(&mut text).map_err(|e| LogError::Io { path: stdin.clone(), source: e })?;
+        let n = input.read_line(&mut text).map_err(|e| LogError::Io { path: stdin.clone(), error: e })?;
         if n == 0 {
             break;
         }

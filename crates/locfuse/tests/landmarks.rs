@@ -289,6 +289,24 @@ fn frames_too_small_or_too_large_are_refused_not_crashed_on() {
     assert!(e.contains("not a readable PNG"), "{e}");
 }
 
+/// When no frame listed can be read, `detect` fails and writes no `markers.csv` (an empty one
+/// read as "no mark seen", with exit 0); a missing `frames.csv` is named once.
+#[test]
+fn detect_fails_without_a_readable_frame_and_leaves_no_markers() {
+    let dir = crate::util::simulated_log("2", &["--camera", "--set", "mark_size=0.25"]);
+    let d = dir.path();
+    let cam = d.join("camera");
+    std::fs::write(cam.join("frames.csv"), "t,file\n0.5,gone1.png\n1.0,gone2.png\n").unwrap();
+    let _ = std::fs::remove_file(d.join("markers.csv"));
+    let e = crate::util::fails(&["detect", d.to_str().unwrap()]);
+    assert!(e.contains("frames.csv: none of the 2 frames listed could be read"), "{e}");
+    assert!(e.contains("gone1.png: cannot open the image"), "{e}");
+    assert!(!d.join("markers.csv").exists());
+    std::fs::remove_file(cam.join("frames.csv")).unwrap();
+    let e = crate::util::fails(&["detect", d.to_str().unwrap()]);
+    assert_eq!(e.matches("No such file or directory").count(), 1, "{e}");
+}
+
 #[test]
 fn a_bad_camera_section_is_an_error_naming_key_and_line() {
     let dir = crate::util::simulated_log("2", &["--camera"]);

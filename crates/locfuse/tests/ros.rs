@@ -462,6 +462,19 @@ fn bad_bags_are_clear_errors() {
     let _ = imp(&p, &["--wheel-radius-m", "0.02", "--track-m", "0.05"]);
     assert_no_output(&out);
 
+    // A ROS 1 bag, a device, and an output that is a file: each named for what it is.
+    let ros1 = d.join("old.bag");
+    std::fs::write(&ros1, b"#ROSBAG V2.0\nE\0\0\0").unwrap();
+    let e = imp(&ros1, &[]);
+    assert!(e.contains("old.bag: a ROS 1 bag") && e.contains("MCAP storage"), "{e}");
+    let e = imp(Path::new("/dev/null"), &[]);
+    assert!(e.contains("/dev/null: not a regular file or a directory"), "{e}");
+    let file_out = d.join("a-file");
+    std::fs::write(&file_out, "x").unwrap();
+    let e = fails(&["ros-import", s(&ros1), "--out", s(&file_out)]);
+    assert!(e.contains("a-file: exists and is not a directory"), "{e}");
+    assert_no_output(&out);
+
     // Export: a TUM estimate or a missing file is an error, and no partial file is left.
     let est = d.join("est.tum");
     std::fs::write(&est, "0 0 0 0 0 0 0 1\n").unwrap();

@@ -55,15 +55,25 @@ pub fn nanos_from_secs(t: f64) -> Option<i64> {
 /// the column `t` is in seconds, and stamps in ms, µs or ns read as seconds are this large, so
 /// the message gives each reading of it and the factor that undoes it.
 fn out_of_range(text: &str) -> String {
-    let mut msg = format!("{text} s is out of range (beyond ±9.2e9 s: t is in seconds)");
-    if let Ok(v) = text.parse::<f64>().map(f64::abs)
+    let value = text.parse::<f64>().ok();
+    // A long text (a thousand digits) is written short.
+    let shown = match value {
+        Some(v) if text.len() > 24 => locfuse_core::Short(v).to_string(),
+        _ => text.to_owned(),
+    };
+    let mut msg = format!("{shown} s is out of range (beyond ±9.2e9 s: t is in seconds)");
+    if let Some(v) = value.map(f64::abs)
         && v.is_finite()
     {
+        // Only the readings that are stamps themselves (within ±9.2e9 s).
         let readings: Vec<String> = [("ns", 1e9), ("µs", 1e6), ("ms", 1e3)]
             .iter()
+            .filter(|(_, f)| v / f < 9.2e9)
             .map(|(unit, f)| format!("as {unit}, {} (divide the column by {f:e})", human_secs(v / f)))
             .collect();
-        let _ = write!(msg, "; if the stamps are not seconds: {}", readings.join("; "));
+        if !readings.is_empty() {
+            let _ = write!(msg, "; if the stamps are not seconds: {}", readings.join("; "));
+        }
     }
     msg
 }
@@ -349,7 +359,7 @@ impl CsvFile {
     pub fn open(path: &Path, accepted: &[&[&str]]) -> Result<(Self, usize), LogError> {
         let input = Input::open(path)?;
         let len =
-            std::fs::metadata(path).map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })?.len();
+            std::fs::metadata(path).map_err(|e| LogError::Io { path: path.to_path_buf(), error: e })?.len();
         let mut reader =
             csv::ReaderBuilder::new().has_headers(true).buffer_capacity(1 << 16).from_reader(input);
         let header = read_header(&mut reader, path)?;
@@ -654,6 +664,12 @@ mod tests {
             let e = parse_stamp_nanos(text).unwrap_err();
             assert!(e.contains(reading), "{text}: {e}");
         }
+        // Beyond every reading: none is offered (as ns, 1e300 s was an 80-digit count of
+        // years), and a long text is written short.
+        let e = parse_stamp_nanos("1e300").unwrap_err();
+        assert_eq!(e, "1e300 s is out of range (beyond ±9.2e9 s: t is in seconds)");
+        let e = parse_stamp_nanos("99999999999999999999999999999999999999999").unwrap_err();
+        assert!(e.starts_with("1e41 s is out of range") && !e.contains("as ns"), "{e}");
     }
 }
 

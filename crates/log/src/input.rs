@@ -42,7 +42,7 @@ impl Input {
     /// # Errors
     /// It cannot be opened or read.
     pub fn open(path: &Path) -> Result<Self, LogError> {
-        let io = |e| LogError::Io { path: path.to_path_buf(), source: e };
+        let io = |e| LogError::Io { path: path.to_path_buf(), error: e };
         let mut f = File::open(path).map_err(io)?;
         if f.metadata().map_err(io)?.is_dir() {
             return Err(LogError::Path {

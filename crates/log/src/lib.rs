@@ -24,12 +24,13 @@ pub use tum::PoseSample;
 #[derive(Debug, thiserror::Error)]
 pub enum LogError {
     /// The file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// Why.
-        source: std::io::Error,
+        /// Why. Not the error's `source`: the message says it already, and a chain printed
+        /// with its sources (`{:#}`) said it twice.
+        error: std::io::Error,
     },
     /// `robot.toml` is malformed or a value is out of range.
     #[error("{}{}: {}{reason}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default(), if key.is_empty() { String::new() } else { format!("key `{key}`: ") })]

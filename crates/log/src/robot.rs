@@ -729,8 +729,8 @@ impl RobotConfig {
     /// A missing file, a TOML syntax error, an unknown or missing key (with its line), or a
     /// value out of physical range (with its key and line).
     pub fn load(path: &Path) -> Result<Self, LogError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| LogError::Io { path: path.to_path_buf(), error: e })?;
         Self::parse(&text, path)
     }
 

@@ -50,7 +50,7 @@ impl TumFile {
         loop {
             let Some(l) = self.lines.next() else { return Ok(None) };
             self.line += 1;
-            let l = l.map_err(|e| LogError::Io { path: self.path.clone(), source: e })?;
+            let l = l.map_err(|e| LogError::Io { path: self.path.clone(), error: e })?;
             let l = l.trim();
             if l.is_empty() || l.starts_with('#') {
                 continue;

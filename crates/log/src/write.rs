@@ -164,7 +164,7 @@ impl AtomicFile {
     /// A bad path ([`check_output`]), or the file cannot be created.
     pub fn create(dest: &Path, header: &str) -> Result<Self, LogError> {
         check_output(dest)?;
-        let io = |e| LogError::Io { path: dest.to_path_buf(), source: e };
+        let io = |e| LogError::Io { path: dest.to_path_buf(), error: e };
         // Follow a symbolic link to the file it names (which may not exist yet).
         let target = match std::fs::symlink_metadata(dest) {
             Ok(m) if m.file_type().is_symlink() => {
@@ -214,7 +214,7 @@ impl AtomicFile {
     }
 
     fn io(&self, e: std::io::Error) -> LogError {
-        LogError::Io { path: self.dest.clone(), source: e }
+        LogError::Io { path: self.dest.clone(), error: e }
     }
 
     /// Write one line (the line end is added).
@@ -290,7 +290,7 @@ impl AtomicFile {
     /// A write or rename error (the temporary file is then removed).
     pub fn finish(self) -> Result<PathBuf, LogError> {
         let dest = self.dest.clone();
-        let io = |e| LogError::Io { path: dest.clone(), source: e };
+        let io = |e| LogError::Io { path: dest.clone(), error: e };
         match self.sink {
             Sink::InPlace(mut f) => f.flush().map_err(io)?,
             Sink::Temp(w, _registered) => {
@@ -394,7 +394,7 @@ pub fn is_non_empty_dir(dir: &Path) -> bool {
 /// # Errors
 /// It cannot be created.
 pub fn create_dir(dir: &Path) -> Result<(), LogError> {
-    std::fs::create_dir_all(dir).map_err(|e| LogError::Io { path: dir.to_path_buf(), source: e })
+    std::fs::create_dir_all(dir).map_err(|e| LogError::Io { path: dir.to_path_buf(), error: e })
 }
 
 /// Open a file for reading, with the error naming it.
@@ -402,7 +402,7 @@ pub fn create_dir(dir: &Path) -> Result<(), LogError> {
 /// # Errors
 /// It cannot be opened.
 pub fn open(path: &Path) -> Result<File, LogError> {
-    File::open(path).map_err(|e| LogError::Io { path: path.to_path_buf(), source: e })
+    File::open(path).map_err(|e| LogError::Io { path: path.to_path_buf(), error: e })
 }
 
 #[cfg(test)]

@@ -51,7 +51,7 @@ pub fn tag_image(id: u32) -> Option<TagImage> {
 /// # Errors
 /// The file cannot be written.
 pub fn write_png(path: &Path, img: &GreyImage) -> Result<(), LogError> {
-    let io = |e: std::io::Error| LogError::Io { path: path.to_path_buf(), source: e };
+    let io = |e: std::io::Error| LogError::Io { path: path.to_path_buf(), error: e };
     let mut tmp_name = path.as_os_str().to_owned();
     tmp_name.push(".partial");
     let tmp = PathBuf::from(tmp_name);
@@ -158,7 +158,7 @@ pub struct FrameRow {
 /// A missing or unreadable `frames.csv`, or one whose header is not `t,file`.
 pub fn read_frame_list(dir: &Path) -> Result<(Vec<FrameRow>, Vec<String>), LogError> {
     let path = dir.join("camera").join("frames.csv");
-    let file = std::fs::File::open(&path).map_err(|e| LogError::Io { path: path.clone(), source: e })?;
+    let file = std::fs::File::open(&path).map_err(|e| LogError::Io { path: path.clone(), error: e })?;
     let mut reader = csv::ReaderBuilder::new().has_headers(true).flexible(true).from_reader(file);
     let header = read_header(&mut reader, &path)?;
     if header != FRAME_COLUMNS {
@@ -372,8 +372,8 @@ pub struct DetectSummary {
 /// one; a frame of another size is skipped (see [`read_png`]).
 ///
 /// # Errors
-/// A missing or malformed `frames.csv` header, or an output that cannot be written; a bad
-/// frame or detection is a warning, and the run goes on.
+/// A missing or malformed `frames.csv` header, no frame listed that can be read, or an output
+/// that cannot be written; a bad frame or detection is a warning, and the run goes on.
 pub fn detect_dir(
     dir: &Path,
     out: &Path,
@@ -450,6 +450,19 @@ pub fn detect_dir(
             file.write_row(f.t_nanos, &values)?;
             s.detections += 1;
         }
+    }
+    if s.frames == 0 && s.skipped_frames > 0 {
+        // Nothing to detect in: an empty markers.csv would read as "no mark seen".
+        let shown: Vec<&str> = warnings.iter().take(3).map(String::as_str).collect();
+        return Err(LogError::Path {
+            path: list,
+            reason: format!(
+                "none of the {} frames listed could be read, so no markers.csv was written: {}{}",
+                s.skipped_frames,
+                shown.join("; "),
+                if warnings.len() > 3 { "; …" } else { "" }
+            ),
+        });
     }
     file.finish()?;
     s.warnings = warnings;

@@ -554,7 +554,10 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
             )));
         }
     }
-    if out.exists() && (!out.is_dir() || crate::log::write::is_non_empty_dir(out)) {
+    if out.exists() && !out.is_dir() {
+        return Err(RosError::Usage(format!("{}: exists and is not a directory", out.display())));
+    }
+    if crate::log::write::is_non_empty_dir(out) {
         return Err(RosError::Usage(format!(
             "{}: the output directory exists and is not empty",
             out.display()

@@ -70,7 +70,19 @@ pub fn bag_files(bag: &Path) -> Result<Vec<PathBuf>, RosError> {
         if ext(bag, "db3") {
             return Err(db3(bag));
         }
+        if is_ros1_bag(bag) {
+            return Err(err(
+                "a ROS 1 bag (`#ROSBAG V2.0`), which locfuse does not read; convert it to a ROS 2 bag in \
+                 MCAP storage first (for example with `rosbags-convert` of the Python package `rosbags`)"
+                    .into(),
+            ));
+        }
         return Ok(vec![bag.to_path_buf()]);
+    }
+    if bag.exists() && !bag.is_dir() {
+        return Err(err(
+            "not a regular file or a directory (a rosbag2 directory or an .mcap file is needed)".into(),
+        ));
     }
     if !bag.is_dir() {
         return Err(err("no such bag (a rosbag2 directory or an .mcap file)".into()));
@@ -102,6 +114,13 @@ pub fn bag_files(bag: &Path) -> Result<Vec<PathBuf>, RosError> {
     };
     files.sort_by(|a, b| index(a).cmp(&index(b)).then_with(|| a.cmp(b)));
     Ok(files)
+}
+
+/// Whether `path` starts as a ROS 1 bag does (`#ROSBAG V2.0`).
+fn is_ros1_bag(path: &Path) -> bool {
+    use std::io::Read as _;
+    let mut head = [0u8; 13];
+    std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut head)).is_ok() && head == *b"#ROSBAG V2.0\n"
 }
 
 /// Every message of the bag's files in file order, handed to `f` with the index of its file
