@@ -655,3 +655,58 @@ fn impossible_values_in_messages_are_skipped_and_counted() {
     let start = robot.initial;
     assert!(start.x_m.abs() < 1.0 && start.y_m.abs() < 1.0, "{start:?}");
 }
+
+/// A rosbag2 directory's `metadata.yaml` says which split files the bag holds: a listed file
+/// that is missing is an error naming it (the rest was imported without a word), files it does
+/// not list are not read, the paths of older rosbag2 versions (with the directory's name in
+/// front) are found, and a `metadata.yaml` that is not YAML, or not rosbag2's, is an error.
+#[test]
+fn a_bags_metadata_lists_its_files() {
+    let log = simulated_log("5", &[]);
+    let work = tempfile::tempdir().unwrap();
+    let dir = work.path().join("b");
+    std::fs::create_dir(&dir).unwrap();
+    let (radius, track) = bag_of_log(log.path(), &dir.join("b_0.mcap"));
+    let out = work.path().join("out");
+    let meta = |paths: &[&str]| {
+        let list = paths.iter().fold(String::new(), |mut l, p| {
+            let _ = writeln!(l, "  - {p}");
+            l
+        });
+        std::fs::write(
+            dir.join("metadata.yaml"),
+            format!("rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n  relative_file_paths:\n{list}"),
+        )
+        .unwrap();
+    };
+    let args = |o: &Path| {
+        let (r, t) = (radius.to_string(), track.to_string());
+        let v: Vec<String> = ["ros-import", s(&dir), "--out", s(o), "--wheel-radius-m", &r, "--track-m", &t]
+            .iter()
+            .map(|x| (*x).to_owned())
+            .collect();
+        v
+    };
+    let run_fails = |what: &str| {
+        let a = args(&out);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let e = fails(&a);
+        assert!(e.contains("metadata.yaml") && e.contains(what), "{e}");
+        assert_no_output(&out);
+    };
+    meta(&["b_0.mcap", "b_1.mcap"]);
+    run_fails("lists b_1.mcap, which is not in");
+    std::fs::write(dir.join("metadata.yaml"), "just text\n").unwrap();
+    run_fails("not a rosbag2 metadata file");
+    std::fs::write(dir.join("metadata.yaml"), "rosbag2_bagfile_information: [\n").unwrap();
+    run_fails("not YAML");
+    // Listed by the older form; a stray copy beside it is not read (no sample twice).
+    meta(&["b/b_0.mcap"]);
+    std::fs::copy(dir.join("b_0.mcap"), dir.join("stray.mcap")).unwrap();
+    let a = args(&out);
+    let a: Vec<&str> = a.iter().map(String::as_str).collect();
+    let _ = ok(&a);
+    let imu = std::fs::read_to_string(out.join("imu.csv")).unwrap();
+    let original = std::fs::read_to_string(log.path().join("imu.csv")).unwrap();
+    assert_eq!(imu.lines().count(), original.lines().count());
+}

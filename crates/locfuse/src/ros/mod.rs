@@ -104,6 +104,9 @@ pub fn bag_files(bag: &Path) -> Result<Vec<PathBuf>, RosError> {
             files.push(p);
         }
     }
+    if let Some(listed) = listed_files(bag)? {
+        return Ok(listed);
+    }
     if files.is_empty() {
         return Err(err("the directory holds no .mcap file (is it a rosbag2 directory?)".into()));
     }
@@ -114,6 +117,55 @@ pub fn bag_files(bag: &Path) -> Result<Vec<PathBuf>, RosError> {
     };
     files.sort_by(|a, b| index(a).cmp(&index(b)).then_with(|| a.cmp(b)));
     Ok(files)
+}
+
+/// The split files that the rosbag2 directory `bag`'s `metadata.yaml` lists, in its order, as
+/// rosbag2 reads them (`None` without a `metadata.yaml`). A listed file that is missing makes the
+/// bag incomplete: an error, not an import of the rest without a word. Files it does not list
+/// are not read, as by rosbag2. Older rosbag2 versions list the paths with the bag directory's
+/// name in front: a path is also looked for by its file name alone.
+///
+/// # Errors
+/// An unreadable `metadata.yaml`, one that is not YAML or not rosbag2's, or a listed file that
+/// is not there.
+fn listed_files(bag: &Path) -> Result<Option<Vec<PathBuf>>, RosError> {
+    let path = bag.join("metadata.yaml");
+    let err = |reason: String| RosError::Bag { path: path.clone(), reason };
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(err(format!("cannot read it: {e}"))),
+    };
+    let docs = yaml_rust2::YamlLoader::load_from_str(&text).map_err(|e| err(format!("not YAML: {e}")))?;
+    let info = docs.first().map(|d| &d["rosbag2_bagfile_information"]);
+    let Some(info) = info.filter(|i| i.as_hash().is_some()) else {
+        return Err(err(
+            "not a rosbag2 metadata file (no `rosbag2_bagfile_information`); fix or remove it".into()
+        ));
+    };
+    let Some(list) = info["relative_file_paths"].as_vec() else {
+        return Err(err("no `relative_file_paths` list: which files the bag holds is not known".into()));
+    };
+    let mut files = Vec::with_capacity(list.len());
+    for (i, entry) in list.iter().enumerate() {
+        let Some(rel) = entry.as_str() else {
+            return Err(err(format!("`relative_file_paths` entry {i} is not a file name")));
+        };
+        let direct = bag.join(rel);
+        let by_name = Path::new(rel).file_name().map(|n| bag.join(n));
+        let Some(found) = [Some(direct), by_name].into_iter().flatten().find(|p| p.is_file()) else {
+            return Err(err(format!(
+                "lists {rel}, which is not in {}: the bag is incomplete (copy the missing file, or remove it \
+                 from `relative_file_paths` to import the rest)",
+                bag.display()
+            )));
+        };
+        files.push(found);
+    }
+    if files.is_empty() {
+        return Err(err("`relative_file_paths` is empty: the bag holds no file".into()));
+    }
+    Ok(Some(files))
 }
 
 /// Whether `path` starts as a ROS 1 bag does (`#ROSBAG V2.0`).
