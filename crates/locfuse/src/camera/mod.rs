@@ -87,8 +87,8 @@ pub const MIN_FRAME_SIDE_PX: u32 = 16;
 ///
 /// # Errors
 /// A missing or unreadable file, a PNG that is not 8-bit, or a palette image; a frame of another
-/// size than `expected`, smaller than [`MIN_FRAME_SIDE_PX`] a side or larger than
-/// [`MAX_FRAME_PIXELS`]: in words, before the image data is decoded.
+/// size than `expected` or larger than [`MAX_FRAME_PIXELS`]: in words, before the image data is
+/// decoded. (A frame too small for a tag is the detector's to refuse: [`Detector::detect`].)
 pub fn read_png(path: &Path, expected: Option<(u32, u32)>) -> Result<GreyImage, String> {
     let file = std::fs::File::open(path).map_err(|e| format!("cannot open the image: {e}"))?;
     let mut dec = png::Decoder::new(std::io::BufReader::new(file));
@@ -99,11 +99,6 @@ pub fn read_png(path: &Path, expected: Option<(u32, u32)>) -> Result<GreyImage, 
         && (w, h) != (ew, eh)
     {
         return Err(format!("a {w}×{h} px frame, where robot.toml's [camera] says {ew}×{eh} px"));
-    }
-    if w.min(h) < MIN_FRAME_SIDE_PX {
-        return Err(format!(
-            "a {w}×{h} px frame: too small for a tag (at least {MIN_FRAME_SIDE_PX} px a side)"
-        ));
     }
     if u64::from(w) * u64::from(h) > MAX_FRAME_PIXELS {
         return Err(format!(

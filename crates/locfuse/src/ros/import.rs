@@ -133,6 +133,43 @@ enum Data {
     Other,
 }
 
+impl Data {
+    /// The stamp of the last row; `None` for the kinds without rows of their own.
+    fn last_t(&self) -> Option<i64> {
+        match self {
+            Self::Imu(r) => r.last().map(|r| r.t),
+            Self::Mag(r) => r.last().map(|r| r.0),
+            Self::Joint(r) => r.last().map(|r| r.0),
+            Self::Odom(r) => r.last().map(|r| r.t),
+            Self::Pose(r) => r.last().map(|r| r.0),
+            Self::Fix(r) => r.last().map(|r| r.t),
+            Self::Tf(_) | Self::Other => None,
+        }
+    }
+
+    /// Keep row `i` where `keep[i]`; `false`, and nothing changed, where `keep` is not one flag
+    /// a row.
+    fn keep_rows(&mut self, keep: &[bool]) -> bool {
+        fn filter<T>(rows: &mut Vec<T>, keep: &[bool]) -> bool {
+            if rows.len() != keep.len() {
+                return false;
+            }
+            let mut flags = keep.iter();
+            rows.retain(|_| flags.next().copied().unwrap_or(true));
+            true
+        }
+        match self {
+            Self::Imu(r) => filter(r, keep),
+            Self::Mag(r) => filter(r, keep),
+            Self::Joint(r) => filter(r, keep),
+            Self::Odom(r) => filter(r, keep),
+            Self::Pose(r) => filter(r, keep),
+            Self::Fix(r) => filter(r, keep),
+            Self::Tf(_) | Self::Other => false,
+        }
+    }
+}
+
 struct Topic {
     name: String,
     type_name: String,
@@ -238,16 +275,7 @@ fn decode_into(topic: &mut Topic, data: &[u8], log_time: u64) -> Result<(), Stri
         }
         Data::Other => {}
     }
-    let last_t = match &topic.data {
-        Data::Imu(r) => r.last().map(|r| r.t),
-        Data::Mag(r) => r.last().map(|r| r.0),
-        Data::Joint(r) => r.last().map(|r| r.0),
-        Data::Odom(r) => r.last().map(|r| r.t),
-        Data::Pose(r) => r.last().map(|r| r.0),
-        Data::Fix(r) => r.last().map(|r| r.t),
-        Data::Tf(_) | Data::Other => None,
-    };
-    if let Some(t) = last_t {
+    if let Some(t) = topic.data.last_t() {
         topic.lags.push(t.saturating_sub(i64::try_from(log_time).unwrap_or(i64::MAX)));
     }
     Ok(())
@@ -263,41 +291,15 @@ const OFF_CLOCK_S: i64 = 60;
 /// the log's first sample, and `fuse` refused every later one as a clock jump). Counted in a
 /// warning.
 fn drop_off_clock(topic: &mut Topic, warnings: &mut Vec<String>) {
-    fn keep<T>(rows: &mut Vec<T>, keep: &[bool]) {
-        let mut i = 0;
-        rows.retain(|_| {
-            i += 1;
-            keep[i - 1]
-        });
-    }
     let mut sorted = topic.lags.clone();
     sorted.sort_unstable();
     let Some(&median) = sorted.get(sorted.len() / 2) else { return };
     let limit = OFF_CLOCK_S.unsigned_abs() * 1_000_000_000;
     let on: Vec<bool> = topic.lags.iter().map(|&d| d.abs_diff(median) <= limit).collect();
     let off = on.iter().filter(|&&k| !k).count();
-    let rows = match &topic.data {
-        Data::Imu(r) => r.len(),
-        Data::Mag(r) => r.len(),
-        Data::Joint(r) => r.len(),
-        Data::Odom(r) => r.len(),
-        Data::Pose(r) => r.len(),
-        Data::Fix(r) => r.len(),
-        Data::Tf(_) | Data::Other => 0,
-    };
-    if off == 0 || rows != on.len() {
+    if off == 0 || !topic.data.keep_rows(&on) {
         return;
     }
-    match &mut topic.data {
-        Data::Imu(r) => keep(r, &on),
-        Data::Mag(r) => keep(r, &on),
-        Data::Joint(r) => keep(r, &on),
-        Data::Odom(r) => keep(r, &on),
-        Data::Pose(r) => keep(r, &on),
-        Data::Fix(r) => keep(r, &on),
-        Data::Tf(_) | Data::Other => {}
-    }
-    topic.lags.retain(|d| d.abs_diff(median) <= limit);
     warnings.push(format!(
         "{}: {off} messages skipped whose header stamp is more than {OFF_CLOCK_S} s off the topic's clock \
          (its usual lag behind the bag's log time, {:.3} s)",
