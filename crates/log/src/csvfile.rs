@@ -166,9 +166,18 @@ fn trim(field: &str) -> &str {
     }
 }
 
+/// A field of a plain line ([`Plain`]: visible ASCII and spaces) without its leading and
+/// trailing spaces: what [`trim`] gives for such a field.
+fn trim_plain(field: &[u8]) -> &[u8] {
+    match (field.first(), field.last()) {
+        (Some(a), Some(b)) if a.is_ascii_graphic() && b.is_ascii_graphic() => field,
+        _ => field.trim_ascii(),
+    }
+}
+
 /// A number as [`str::parse::<f64>`] reads it (the same grammar, `inf` and `nan` included, and
 /// the same correctly rounded value), by `fast-float2`, which takes about two thirds of the time.
-fn parse_f64(field: &str) -> Result<f64, ()> {
+fn parse_f64(field: &[u8]) -> Result<f64, ()> {
     fast_float2::parse(field).map_err(|_| ())
 }
 
@@ -184,20 +193,35 @@ pub fn parse_row<'a>(
     last_t: &mut Option<i64>,
     err: &dyn Fn(usize, String) -> LogError,
 ) -> Result<Row, LogError> {
+    parse_fields(fields.map(|f| trim(f).as_bytes()), allow_empty, last_t, err)
+}
+
+/// [`parse_row`] of fields already trimmed, as bytes of UTF-8 text (a plain line's are read
+/// without checking that they are: they are ASCII).
+fn parse_fields<'a>(
+    fields: impl Iterator<Item = &'a [u8]>,
+    allow_empty: bool,
+    last_t: &mut Option<i64>,
+    err: &dyn Fn(usize, String) -> LogError,
+) -> Result<Row, LogError> {
+    let text = |field: &[u8]| String::from_utf8_lossy(field).into_owned();
     let mut values = [0.0; MAX_COLUMNS];
     let mut t_nanos = 0;
-    for (i, field) in fields.map(trim).enumerate() {
+    for (i, field) in fields.enumerate() {
         if i == 0 {
-            t_nanos = parse_stamp_nanos(field).map_err(|e| err(0, e))?;
+            t_nanos = match plain_stamp_nanos(field) {
+                Some(ns) => ns,
+                None => parse_stamp_nanos(&text(field)).map_err(|e| err(0, e))?,
+            };
             continue;
         }
         if allow_empty && field.is_empty() {
             values[i - 1] = f64::NAN;
             continue;
         }
-        let v = parse_f64(field).map_err(|()| err(i, format!("`{field}` is not a number")))?;
+        let v = parse_f64(field).map_err(|()| err(i, format!("`{}` is not a number", text(field))))?;
         if !v.is_finite() {
-            return Err(err(i, format!("`{field}` is not finite")));
+            return Err(err(i, format!("`{}` is not finite", text(field))));
         }
         values[i - 1] = v;
     }
@@ -254,18 +278,37 @@ fn scan_line(text: &[u8], n: usize) -> Option<Scan> {
     }
     let mut ends = [0; MAX_COLUMNS];
     let mut k = 0;
-    for i in memchr::memchr_iter(b',', line) {
-        if k + 1 >= n {
-            return Some(Scan::Odd);
+    // The commas, eight bytes at a time (the fields are short: a search per comma would cost
+    // more than this pass).
+    let (words, tail) = line.as_chunks::<8>();
+    let mut last = [0; 8];
+    last[..tail.len()].copy_from_slice(tail);
+    for (j, w) in words.iter().chain(core::iter::once(&last)).enumerate() {
+        let mut commas = bytes_equal(u64::from_le_bytes(*w), b',');
+        while commas != 0 {
+            if k + 1 >= n {
+                return Some(Scan::Odd);
+            }
+            ends[k] = 8 * j + (commas.trailing_zeros() / 8) as usize;
+            k += 1;
+            commas &= commas - 1;
         }
-        ends[k] = i;
-        k += 1;
     }
     if k + 1 != n {
         return Some(Scan::Odd);
     }
     ends[k] = len;
     Some(Scan::Line(len, ends))
+}
+
+/// The bytes of `w` that equal `b`: bit 7 of each such byte set, every other bit clear (no
+/// carry crosses a byte, so there are no false positives).
+fn bytes_equal(w: u64, b: u8) -> u64 {
+    const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+    let x = w ^ (u64::from(b) * 0x0101_0101_0101_0101);
+    // A byte's bit 7 ends up clear iff the byte of `x` is non-zero: its low seven bits carry
+    // into bit 7 when added to 0x7f, or bit 7 is set already.
+    !(((x & LOW7) + LOW7) | x | LOW7)
 }
 
 impl Plain {
@@ -524,15 +567,15 @@ impl CsvFile {
         }
         self.line = p.line;
         let p = self.plain.as_ref()?;
-        let text = std::str::from_utf8(&p.buf[p.start..p.start + len]).ok()?;
+        let text = &p.buf[p.start..p.start + len];
         let mut from = 0;
         let fields = ends[..n].iter().map(|&end| {
-            let field = &text[from..end];
+            let field = trim_plain(&text[from..end]);
             from = end + 1;
             field
         });
         let mut last_t = self.last_t;
-        let row = parse_row(fields, self.allow_empty, &mut last_t, &|i, e| self.field_error(i, e));
+        let row = parse_fields(fields, self.allow_empty, &mut last_t, &|i, e| self.field_error(i, e));
         let p = self.plain.as_mut()?;
         p.start += len + 1;
         p.line += 1;
@@ -588,7 +631,7 @@ mod tests {
     /// `parse_f64` and `str::parse::<f64>` agree on `text`: the same bits, or both refuse it.
     fn reads_as_std(text: &str) -> Result<(), TestCaseError> {
         let std = text.parse::<f64>().map(f64::to_bits).map_err(|_| ());
-        prop_assert_eq!(super::parse_f64(text).map(f64::to_bits), std, "{:?}", text);
+        prop_assert_eq!(super::parse_f64(text.as_bytes()).map(f64::to_bits), std, "{:?}", text);
         Ok(())
     }
 
@@ -745,6 +788,55 @@ mod plain_tests {
             2 => (0u32..50, -9.0..9.0f64).prop_map(|(t, a)| format!("{t}.5,{a},-1e-3\n")),
             1 => proptest::sample::select(&ODD[..]).prop_map(str::to_owned),
         ]
+    }
+
+    #[test]
+    fn bytes_equal_marks_exactly_the_equal_bytes() {
+        // Every byte value against every target, at every place of the word, beside bytes
+        // that differ from the target by one bit (where a carry would show).
+        for b in 0..=255u8 {
+            for x in 0..=255u8 {
+                for at in 0..8 {
+                    let mut w = [b ^ 1; 8];
+                    w[(at + 1) % 8] = b ^ 0x80;
+                    w[at] = x;
+                    let want =
+                        w.iter().enumerate().fold(0u64, |m, (i, &y)| m | (u64::from(y == b) << (8 * i + 7)));
+                    assert_eq!(super::bytes_equal(u64::from_le_bytes(w), b), want, "{b:#x} {x:#x} {at}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn plain_lines_split_where_the_commas_are() {
+        // Fields of 0 to 17 bytes: commas at every place of the eight-byte words and in the
+        // last, partial one.
+        for n in 1..=super::MAX_COLUMNS {
+            for len in 0..18 {
+                let fields: Vec<String> = (0..n).map(|i| "7".repeat((len + 3 * i) % 18)).collect();
+                let line = format!("{}\n", fields.join(","));
+                let want: Vec<usize> = fields
+                    .iter()
+                    .scan(0, |at, f| {
+                        *at += f.len() + 1;
+                        Some(*at - 1)
+                    })
+                    .collect();
+                match super::scan_line(line.as_bytes(), n) {
+                    Some(super::Scan::Line(l, ends)) if l + 1 == line.len() => {
+                        assert_eq!(&ends[..n], &want[..], "{line:?}");
+                    }
+                    _ if line == "\n" => {}
+                    _ => panic!("{line:?} is a plain line of {n} fields"),
+                }
+                // One field more or fewer than the header's is not a plain line of it.
+                assert!(!matches!(super::scan_line(line.as_bytes(), n + 1), Some(super::Scan::Line(..))));
+                if n > 1 {
+                    assert!(!matches!(super::scan_line(line.as_bytes(), n - 1), Some(super::Scan::Line(..))));
+                }
+            }
+        }
     }
 
     #[test]

@@ -25,17 +25,13 @@ pub fn push_secs(s: &mut String, t_nanos: i64) {
         s.push('-');
     }
     let a = t_nanos.unsigned_abs();
-    let mut int = itoa::Buffer::new();
-    s.push_str(int.format(a / 1_000_000_000));
+    let mut digits = itoa::Buffer::new();
+    s.push_str(digits.format(a / 1_000_000_000));
     s.push('.');
-    let frac = a % 1_000_000_000;
-    let mut digits = [b'0'; 9];
-    let mut f = frac;
-    for d in digits.iter_mut().rev() {
-        *d = b'0' + u8::try_from(f % 10).unwrap_or(0);
-        f /= 10;
-    }
-    s.push_str(std::str::from_utf8(&digits).unwrap_or("000000000"));
+    // The nine digits of the fraction, with its leading zeros: those of 10⁹ + fraction after
+    // the leading 1.
+    let frac = digits.format(a % 1_000_000_000 + 1_000_000_000);
+    s.push_str(frac.get(1..).unwrap_or(frac));
 }
 
 /// Append `v` as the shortest text that reads back as the same `f64`, in the format of the `ryu`
@@ -408,6 +404,35 @@ pub fn open(path: &Path) -> Result<File, LogError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Stamps as seconds with nine decimals: cases by hand, then random stamps read back to the
+    /// nanosecond.
+    #[test]
+    fn stamps_are_written_to_the_nanosecond() {
+        for (ns, text) in [
+            (0, "0.000000000"),
+            (1, "0.000000001"),
+            (-1, "-0.000000001"),
+            (1_500_000_000, "1.500000000"),
+            (-2_000_000_007, "-2.000000007"),
+            (1_700_000_000_005_000_000, "1700000000.005000000"),
+            (i64::MAX, "9223372036.854775807"),
+            (i64::MIN, "-9223372036.854775808"),
+        ] {
+            assert_eq!(secs_text(ns), text);
+        }
+        let mut x = 0x2545_f491_4f6c_dd1d_u64;
+        for _ in 0..100_000 {
+            // xorshift64: stamps of every size and sign.
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let ns = i64::from_ne_bytes(x.to_ne_bytes()) >> (x % 64);
+            let text = secs_text(ns);
+            assert_eq!(crate::csvfile::parse_stamp_nanos(&text), Ok(ns), "{text}");
+            assert_eq!(text.split_once('.').map(|(_, f)| f.len()), Some(9), "{text}");
+        }
+    }
 
     /// `push_f64` writes what the `ryu` crate writes (which the logs and estimates were written
     /// with before), `−0` as `0.0`: edge cases, then random bit patterns of every exponent.
