@@ -586,6 +586,12 @@ impl Attitude {
         }
     }
 
+    /// The stamps restarted on another clock: the next magnetometer sample's interval from the
+    /// previous one is not known, and is taken as zero.
+    pub fn restart_clock(&mut self) {
+        self.mag_t_nanos = None;
+    }
+
     /// The hard-iron offset taken (µT, body; zero until a fit passes).
     pub fn hard_iron_ut(&self) -> Vector3<Real> {
         self.hard_iron.offset_ut

@@ -842,6 +842,11 @@ impl Estimator for Ekf {
         self.innovations
     }
 
+    /// The gates forget since when they refused samples.
+    fn restart_clock(&mut self) {
+        self.gates = [Gate::default(); 3];
+    }
+
     fn set_pose(&mut self, pose: PoseMse) {
         Ekf::set_pose(self, pose);
     }

@@ -225,6 +225,10 @@ pub trait Estimator: Clone {
             None
         }
     }
+    /// The stamps of the measurements have restarted on another clock ([`crate::stream::Stream`]
+    /// saw the clock jump): forget what is remembered by stamp (when a gate began to refuse
+    /// samples), keep the estimate. Nothing by default.
+    fn restart_clock(&mut self) {}
     /// The innovations of the last step ([`Innovations`]); none by default.
     fn innovations(&self) -> Innovations {
         Innovations::default()

@@ -465,6 +465,13 @@ impl Estimator for MseFusion {
         self.innovations
     }
 
+    /// The gates forget since when they refused samples; the attitude stage, when its last
+    /// magnetometer sample was.
+    fn restart_clock(&mut self) {
+        self.gates = [Gate::default(); 3];
+        self.stage.restart_clock();
+    }
+
     /// The paper's method as printed fuses every sample; the attitude stage, once it runs (no
     /// odometry), tests every sample itself after removing a hard-iron offset
     /// ([`crate::attitude`]), so it needs the samples that look disturbed before that.

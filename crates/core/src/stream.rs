@@ -34,6 +34,10 @@
 //!   the estimator has stepped past its stamp (late by more than
 //!   [`StreamParams::odometry_latency_secs`]), and any measurement whose step would make the
 //!   estimate non-finite (the estimator's state before the step is kept).
+//! - **A clock that jumps for good** is followed: after
+//!   [`StreamParams::clock_restart_samples`] samples in a row rejected for their stamps alone,
+//!   whose stamps agree with one another, the stream restarts on their clock
+//!   ([`Outcome::ClockRestarted`]) and the estimate goes on.
 //! - **Odometry that jumps** (a counter glitch: an increment no wheel could make) is rejected;
 //!   if the next sample agrees with the jumped one rather than with the last accepted one (the
 //!   counter was reset), that sample becomes the new reference, as after a failure.
@@ -57,6 +61,18 @@ pub enum Outcome {
     /// Its sensor is switched off in [`StreamParams::sensors`]: not used, by request, and not an
     /// error (the part of an IMU sample whose sensor is on is still taken: [`Self::Accepted`]).
     SwitchedOff,
+    /// Taken, on a new clock: this sample was the last of
+    /// [`StreamParams::clock_restart_samples`] in a row whose stamps agreed with one another but
+    /// not with the estimator's time (a sensor clock that was reset or set, or a first sample
+    /// stamped on another clock). The stream stepped what waited on the old clock, then
+    /// restarted its time from this sample; the estimate carries over. The samples of the run
+    /// before this one stay rejected.
+    ClockRestarted {
+        /// The estimator's time on the old clock (ns), if it had one.
+        from_nanos: Option<i64>,
+        /// This sample's stamp (ns), the first of the new clock.
+        to_nanos: i64,
+    },
 }
 
 /// Why a measurement was not used. The estimator's state is unchanged.
@@ -370,6 +386,13 @@ pub struct StreamParams {
     pub assume_level_camera: bool,
     /// One output per stamp, or one per step. Default [`Outputs::PerStamp`].
     pub outputs: Outputs,
+    /// After this many samples in a row rejected for their stamps alone (ahead of the
+    /// estimator by a clock jump, before its time, or not newer than their sensor's last),
+    /// with stamps within [`Self::max_time_jump_secs`] of one another, the stream restarts on
+    /// their clock ([`Outcome::ClockRestarted`]); one accepted sample in between ends the run.
+    /// 0: never. Default 10 (at 200 Hz about 0.05 s of samples lost; a single glitched stamp
+    /// does not move the clock).
+    pub clock_restart_samples: u32,
 }
 
 impl Default for StreamParams {
@@ -391,6 +414,7 @@ impl Default for StreamParams {
             camera: None,
             assume_level_camera: false,
             outputs: Outputs::PerStamp,
+            clock_restart_samples: 10,
         }
     }
 }
@@ -495,6 +519,8 @@ pub struct Stream<E> {
     counts: [SensorCounts; SensorKind::COUNT],
     /// The output of the latest stamp, held until a later stamp ([`Outputs::PerStamp`]).
     held: Option<StepOutput>,
+    /// The samples rejected in a row for their stamps alone: the latest stamp and how many.
+    off_clock: Option<(i64, u32)>,
 }
 
 /// What became of one sensor's samples, and how well the estimate predicted them.
@@ -549,6 +575,7 @@ impl<E: Estimator> Stream<E> {
             gated: (None, None, None),
             counts: [SensorCounts::default(); SensorKind::COUNT],
             held: None,
+            off_clock: None,
         }
     }
 
@@ -556,6 +583,11 @@ impl<E: Estimator> Stream<E> {
     /// rejected so far.
     pub fn counts(&self) -> [SensorCounts; SensorKind::COUNT] {
         self.counts
+    }
+
+    /// The stream's settings.
+    pub fn params(&self) -> &StreamParams {
+        &self.params
     }
 
     /// The estimator.
@@ -601,14 +633,19 @@ impl<E: Estimator> Stream<E> {
         let r = self.push_inner(t_nanos, m, on_step);
         let c = &mut self.counts[kind];
         match r {
-            Ok(()) => c.used += 1,
+            Ok(_) => {
+                c.used += 1;
+                if self.off_clock.is_some() {
+                    self.off_clock = None;
+                }
+            }
             Err(Rejection::MagDisturbed { .. } | Rejection::GyroSaturated { .. }) => c.gated += 1,
             Err(_) => c.rejected += 1,
         }
         // Samples an estimator gated in the steps this push completed (they were counted as
         // used when they arrived).
         if self.gated == (None, None, None) {
-            return r.map(|()| Outcome::Accepted);
+            return r;
         }
         let (gm, gl, ga) = (self.gated.0.take(), self.gated.1.take(), self.gated.2.take());
         for (g, k) in [(gm, SensorKind::Mag), (gl, SensorKind::Landmarks), (ga, SensorKind::Accel)] {
@@ -623,9 +660,71 @@ impl<E: Estimator> Stream<E> {
             .find_map(|(g, sensor)| g.map(|t_nanos| Rejection::Gated { sensor, t_nanos }));
         match (r, gated) {
             (Err(e), _) => Err(e),
-            (Ok(()), Some(g)) => Err(g),
-            (Ok(()), None) => Ok(Outcome::Accepted),
+            // A restart is told before a gated sample of the steps it completed.
+            (Ok(o @ Outcome::ClockRestarted { .. }), _) | (Ok(o), None) => Ok(o),
+            (Ok(_), Some(g)) => Err(g),
         }
+    }
+
+    /// Whether rejection `e` of the sample stamped `t_nanos` completes a run of
+    /// [`StreamParams::clock_restart_samples`] rejected for their stamps alone (and counts it).
+    fn restarts_clock(&mut self, t_nanos: i64, e: &Rejection) -> bool {
+        let n = self.params.clock_restart_samples;
+        if n == 0
+            || !matches!(
+                e,
+                Rejection::TimeJump { .. }
+                    | Rejection::BeforeEstimatorTime { .. }
+                    | Rejection::NotNewer { .. }
+            )
+        {
+            return false;
+        }
+        let agrees =
+            |last: i64| secs(t_nanos.saturating_sub(last).saturating_abs()) <= self.params.max_time_jump_secs;
+        let count = match self.off_clock {
+            Some((last, k)) if agrees(last) => k + 1,
+            _ => 1,
+        };
+        self.off_clock = Some((t_nanos, count));
+        count >= n
+    }
+
+    /// Restart the stream's time for a new clock whose first sample is stamped `t_nanos`: the
+    /// IMU steps that waited are stepped on the old clock and the held output given; the
+    /// samples waiting for a step of the old clock are dropped (counted as rejected); the
+    /// odometer's reference, the gyro's previous sample and the sensors' last stamps are
+    /// forgotten, as at the start. The estimate, the learned biases and the counts stay; a rest
+    /// calibration still running goes on for the rest of its window.
+    fn restart_clock(&mut self, t_nanos: i64, on_step: &mut impl FnMut(&StepOutput)) {
+        while let Some(s) = self.pop() {
+            let wheels = self.wheels_to(s.t_nanos);
+            self.emit(s.t_nanos, wheels, s.gyro, s.accel, on_step);
+        }
+        self.release(&mut *on_step);
+        for (n, kind) in
+            [(self.pending_mag.len, SensorKind::Mag), (self.pending_landmark.len, SensorKind::Landmarks)]
+        {
+            let c = &mut self.counts[kind.index()];
+            let n = u64::try_from(n).unwrap_or(u64::MAX);
+            c.used = c.used.saturating_sub(n);
+            c.rejected += n;
+        }
+        self.pending_mag = Pending::EMPTY;
+        self.pending_landmark = Pending::EMPTY;
+        if let (Some((t0, _, _)), Some(old)) = (&mut self.gyro_rest, self.t_state) {
+            *t0 = t0.saturating_add(t_nanos.saturating_sub(old));
+        }
+        self.t_state = None;
+        self.last = [None; SensorKind::COUNT];
+        self.odo_prev = None;
+        self.odo_last = None;
+        self.odo_jumped = None;
+        self.imu_last = None;
+        self.gyro_prev = None;
+        self.own.reset();
+        self.off_clock = None;
+        self.estimator.restart_clock();
     }
 
     fn push_inner(
@@ -633,7 +732,7 @@ impl<E: Estimator> Stream<E> {
         t_nanos: i64,
         m: &Measurement,
         mut on_step: impl FnMut(&StepOutput),
-    ) -> Result<(), Rejection> {
+    ) -> Result<Outcome, Rejection> {
         let fix;
         let m = if let Measurement::Sighting { mark, detection } = m {
             fix = Measurement::Landmark(self.sighting_fix(t_nanos, mark, detection)?);
@@ -646,24 +745,9 @@ impl<E: Estimator> Stream<E> {
             return Err(Rejection::NonFinite(kind));
         }
         let slot = kind.index();
-        if let Some(last) = self.last[slot]
-            && t_nanos <= last
-        {
-            return Err(Rejection::NotNewer { sensor: kind, t_nanos, last_nanos: last });
-        }
-        if let Some(ts) = self.t_state {
-            if secs(t_nanos.saturating_sub(ts)) > self.params.max_time_jump_secs {
-                return Err(Rejection::TimeJump { sensor: kind, t_nanos, state_nanos: ts });
-            }
-            match m {
-                Measurement::Imu { .. } if t_nanos < ts => {
-                    return Err(Rejection::BeforeEstimatorTime { t_nanos, state_nanos: ts });
-                }
-                Measurement::Odometry { .. } if t_nanos < ts && self.odo_last.is_some() => {
-                    return Err(Rejection::Late { sensor: kind, t_nanos, state_nanos: ts });
-                }
-                _ => {}
-            }
+        let mut outcome = Outcome::Accepted;
+        if let Err(e) = self.on_the_clock(t_nanos, m) {
+            outcome = self.restart_or(e, t_nanos, &mut on_step)?;
         }
         match *m {
             Measurement::Odometry { left_m, right_m } => {
@@ -711,8 +795,54 @@ impl<E: Estimator> Stream<E> {
         }
         match self.refused.take() {
             Some(t) => Err(Rejection::NonFiniteResult { t_nanos: t }),
-            None => Ok(()),
+            None => Ok(outcome),
         }
+    }
+
+    /// Whether the stamp of `m` fits the clock: newer than its sensor's last sample, not more
+    /// than [`StreamParams::max_time_jump_secs`] ahead of the estimator, and, for an IMU sample
+    /// (or an odometry sample once the odometer has a reference), not behind it.
+    #[inline]
+    fn on_the_clock(&self, t_nanos: i64, m: &Measurement) -> Result<(), Rejection> {
+        let kind = m.kind();
+        if let Some(last) = self.last[kind.index()]
+            && t_nanos <= last
+        {
+            return Err(Rejection::NotNewer { sensor: kind, t_nanos, last_nanos: last });
+        }
+        if let Some(ts) = self.t_state {
+            if secs(t_nanos.saturating_sub(ts)) > self.params.max_time_jump_secs {
+                return Err(Rejection::TimeJump { sensor: kind, t_nanos, state_nanos: ts });
+            }
+            match m {
+                Measurement::Imu { .. } if t_nanos < ts => {
+                    return Err(Rejection::BeforeEstimatorTime { t_nanos, state_nanos: ts });
+                }
+                Measurement::Odometry { .. } if t_nanos < ts && self.odo_last.is_some() => {
+                    return Err(Rejection::Late { sensor: kind, t_nanos, state_nanos: ts });
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// The rejection `e` of a sample stamped `t_nanos` off the clock, or, if it completes the
+    /// run of [`StreamParams::clock_restart_samples`], the stream restarted on its clock.
+    #[cold]
+    #[inline(never)]
+    fn restart_or(
+        &mut self,
+        e: Rejection,
+        t_nanos: i64,
+        on_step: &mut impl FnMut(&StepOutput),
+    ) -> Result<Outcome, Rejection> {
+        if !self.restarts_clock(t_nanos, &e) {
+            return Err(e);
+        }
+        let restarted = Outcome::ClockRestarted { from_nanos: self.t_state, to_nanos: t_nanos };
+        self.restart_clock(t_nanos, on_step);
+        Ok(restarted)
     }
 
     /// A rejection if magnetometer sample `b` is not of the Earth field: its magnitude far from
@@ -1099,17 +1229,22 @@ mod tests {
     use crate::params::RobotParams;
     use crate::pose::Euler;
 
-    /// An estimator that keeps the last input it was given.
+    /// An estimator that keeps the last input it was given (and fuses all of it).
     #[derive(Clone, Debug, Default)]
     struct LastInput {
         robot: RobotParams,
         last: Option<StepInput>,
+        /// The largest wheel increment of any step (m).
+        max_ds_m: Real,
     }
 
     impl Estimator for LastInput {
         fn step(&mut self, input: &StepInput) -> SensorSet {
             self.last = Some(*input);
-            SensorSet::NONE
+            if let Some(w) = input.wheels {
+                self.max_ds_m = self.max_ds_m.max(w.ds_left_m.abs()).max(w.ds_right_m.abs());
+            }
+            crate::estimator::present(input)
         }
         fn set_pose(&mut self, _: PoseMse) {}
         fn pose(&self) -> PoseMse {
@@ -1134,7 +1269,7 @@ mod tests {
         let (b, radius, v) = (0.5, 2.0, 1.0);
         let mut robot = RobotParams::default();
         robot.odometry.axle_width_m = b;
-        let mut s = Stream::new(LastInput { robot, last: None }, StreamParams::default());
+        let mut s = Stream::new(LastInput { robot, ..LastInput::default() }, StreamParams::default());
         for k in 0..200i64 {
             let t = k as f64 * 0.005;
             let th = v * t / radius;
@@ -1151,6 +1286,119 @@ mod tests {
         let own = s.estimator().last.and_then(|i| i.own_accel).unwrap();
         assert!((own.radial_m_per_s2 - v * v / radius).abs() < 1e-9, "{own:?}");
         assert!((own.yaw_rate_rad_per_s - v / radius).abs() < 1e-9, "{own:?}");
+    }
+
+    const MS: i64 = 1_000_000;
+
+    fn imu() -> Measurement {
+        Measurement::Imu {
+            gyro_rad_per_s: Some(Vector3::new(0.0, 0.0, 0.1)),
+            accel_m_per_s2: Some(Vector3::new(0.0, 0.0, 9.81)),
+        }
+    }
+
+    /// Feed IMU samples every 5 ms from `t0` and odometry every 50 ms (the robot at 0.2 m/s);
+    /// the results and the stamps of the outputs.
+    fn feed(
+        s: &mut Stream<LastInput>,
+        t0: i64,
+        n: i64,
+    ) -> (std::vec::Vec<Result<Outcome, Rejection>>, std::vec::Vec<i64>) {
+        let (mut results, mut outs) = (std::vec::Vec::new(), std::vec::Vec::new());
+        for k in 0..n {
+            let t = t0 + 5 * MS * k;
+            if k % 10 == 0 {
+                let d = 0.2 * 0.005 * k as Real;
+                let odo = Measurement::Odometry { left_m: d, right_m: d };
+                results.push(s.push(t, &odo, |o| outs.push(o.t_nanos)));
+            }
+            results.push(s.push(t, &imu(), |o| outs.push(o.t_nanos)));
+        }
+        s.flush(|o| outs.push(o.t_nanos));
+        (results, outs)
+    }
+
+    fn params(n: u32) -> StreamParams {
+        StreamParams { clock_restart_samples: n, ..StreamParams::default() }
+    }
+
+    /// A log whose first sample is stamped on another clock (0 s, the rest at 1.7·10⁹ s): the
+    /// stream restarts on the clock of the rest after `clock_restart_samples` of them, and its
+    /// steps there are the usual 5 ms with the wheels' increments of 5 ms, not of the jump.
+    #[test]
+    fn a_first_sample_on_another_clock_restarts_the_stream() {
+        let t0 = 1_700_000_000 * 1000 * MS;
+        let mut s = Stream::new(LastInput::default(), params(10));
+        assert_eq!(s.push(0, &imu(), |_| ()), Ok(Outcome::Accepted));
+        let (results, outs) = feed(&mut s, t0, 400);
+        let rejected = results.iter().take_while(|r| r.is_err()).count();
+        assert_eq!(rejected, 9, "{results:?}");
+        assert!(results[..9].iter().all(|r| matches!(r, Err(Rejection::TimeJump { .. }))));
+        let to = t0 + 5 * MS * 8; // the tenth sample: odometry and IMU at 0, 5, …, 40 ms
+        assert_eq!(results[9], Ok(Outcome::ClockRestarted { from_nanos: Some(0), to_nanos: to }));
+        assert!(results[10..].iter().all(|r| *r == Ok(Outcome::Accepted)), "{results:?}");
+        // The output of the first sample, then one per IMU stamp of the new clock from the
+        // restart on.
+        assert_eq!(outs[0], 0);
+        assert_eq!(outs[1..].len(), 400 - 8, "{outs:?}");
+        assert!(outs[1..].windows(2).all(|w| w[1] - w[0] == 5 * MS));
+        let last = s.estimator().last.expect("a step");
+        assert!((last.dt_secs - 0.005).abs() < 1e-12, "{last:?}");
+        // No step carries more than 5 ms of the wheels' travel (0.2 m/s).
+        assert!(s.estimator().max_ds_m <= 0.2 * 0.005 + 1e-9, "{}", s.estimator().max_ds_m);
+        assert!(s.counts()[SensorKind::Odometry.index()].used > 30);
+        // The samples before the restart stay rejected, the rest used.
+        let c = s.counts();
+        assert_eq!(c[SensorKind::Gyro.index()].rejected + c[SensorKind::Odometry.index()].rejected, 9);
+    }
+
+    /// The negative control: with `clock_restart_samples = 0` every sample of the new clock is
+    /// rejected, as before the restart existed.
+    #[test]
+    fn without_restarts_a_clock_jump_rejects_the_rest() {
+        let mut s = Stream::new(LastInput::default(), params(0));
+        s.push(0, &imu(), |_| ()).expect("the first sample");
+        let (results, outs) = feed(&mut s, 1_700_000_000 * 1000 * MS, 400);
+        assert!(results.iter().all(|r| matches!(r, Err(Rejection::TimeJump { .. }))));
+        assert_eq!(outs, [0]);
+    }
+
+    /// A sensor clock reset mid-run (the stamps start again from 0 after 2 s): the samples are
+    /// not newer than their sensors' last ones, and after ten of them the stream restarts.
+    #[test]
+    fn a_clock_reset_mid_run_restarts_the_stream() {
+        let mut s = Stream::new(LastInput::default(), params(10));
+        let (before, _) = feed(&mut s, 0, 400);
+        assert!(before.iter().all(|r| *r == Ok(Outcome::Accepted)));
+        let (after, outs) = feed(&mut s, 0, 400);
+        assert!(after[..9].iter().all(|r| matches!(r, Err(Rejection::NotNewer { .. }))), "{after:?}");
+        assert_eq!(after[9], Ok(Outcome::ClockRestarted { from_nanos: Some(1995 * MS), to_nanos: 40 * MS }));
+        assert!(after[10..].iter().all(|r| *r == Ok(Outcome::Accepted)));
+        assert_eq!(outs.first(), Some(&(40 * MS)));
+        assert_eq!(outs.last(), Some(&(1995 * MS)));
+    }
+
+    /// Stamps of another clock between good samples, even many that agree with one another, or
+    /// a run of them one short of the limit, do not move the clock.
+    #[test]
+    fn stray_stamps_do_not_restart_the_clock() {
+        let far = 1_700_000_000 * 1000 * MS;
+        let mut s = Stream::new(LastInput::default(), params(10));
+        for k in 0..400 {
+            let t = 5 * MS * k;
+            assert_eq!(s.push(t, &imu(), |_| ()), Ok(Outcome::Accepted));
+            if k % 2 == 0 {
+                assert!(matches!(s.push(far + t, &imu(), |_| ()), Err(Rejection::TimeJump { .. })));
+            }
+            if k == 200 {
+                // With the one above, nine in a row.
+                for j in 1..9 {
+                    let r = s.push(far + t + j, &imu(), |_| ());
+                    assert!(matches!(r, Err(Rejection::TimeJump { .. })), "{r:?}");
+                }
+            }
+        }
+        assert_eq!(s.time_nanos(), Some(5 * MS * 399));
     }
 
     #[test]

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use locfuse_core::estimator::Secs;
 use locfuse_core::estimator::{Outputs, StreamParams};
-use locfuse_core::{Measurement, Rejection, SensorKind, SensorSet, StepOutput, Stream};
+use locfuse_core::{Measurement, Outcome, Rejection, SensorKind, SensorSet, StepOutput, Stream};
 
 use crate::log::write::{AtomicFile, push_f64, push_secs, secs_text};
 use crate::log::{LogDir, LogError, columns};
@@ -507,6 +507,21 @@ impl Fusion {
         let r = self.stream.push(t, m, |o| out.write(sink, o));
         if let Some(e) = self.out.err.take() {
             return Err(e.into());
+        }
+        if let Ok(Outcome::ClockRestarted { from_nanos, to_nanos }) = r {
+            let from = from_nanos.map_or_else(String::new, |f| format!(" from {} s", Secs(f)));
+            let n = self.stream.params().clock_restart_samples;
+            push_warning(
+                &mut self.summary,
+                "clock restart",
+                format!(
+                    "{}:{line}: the stamps moved to another clock{from} to {} s; the estimate goes on from here on \
+                     the new clock (the {} samples in a row before this one, off the old clock, stay rejected)",
+                    self.paths[src].display(),
+                    Secs(to_nanos),
+                    n.saturating_sub(1)
+                ),
+            );
         }
         if let Err(rej) = r {
             // A disturbed field comes in intervals: the stream's screen or the estimator's own

@@ -120,6 +120,7 @@ fn stream_params(p: &d::estimator::StreamParams) -> s::estimator::StreamParams {
             d::estimator::Outputs::PerStamp => s::estimator::Outputs::PerStamp,
             d::estimator::Outputs::PerStep => s::estimator::Outputs::PerStep,
         },
+        clock_restart_samples: p.clock_restart_samples,
     }
 }
 

@@ -239,3 +239,67 @@ fn faults_are_reported_and_ridden_through() {
     println!("{table}");
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// Every stamp of the log's files `by_s` whole seconds later (on the text: exact).
+fn shift_stamps(dir: &Path, by_s: u64) {
+    for file in ["imu.csv", "odometry.csv", "magnetometer.csv", "landmarks.csv", "ground_truth.csv"] {
+        let path = dir.join(file);
+        let text = fs::read_to_string(&path).expect("the file");
+        let mut out = String::new();
+        for (i, l) in text.lines().enumerate() {
+            if i == 0 {
+                writeln!(out, "{l}").expect("a test step");
+                continue;
+            }
+            let (whole, rest) = l.split_once('.').expect("a stamp with decimals");
+            let whole: u64 = whole.parse().expect("whole seconds");
+            writeln!(out, "{}.{rest}", whole + by_s).expect("a test step");
+        }
+        fs::write(&path, out).expect("written");
+    }
+}
+
+/// The IMU's first row stamped on another clock (0 s) than the rest of the log (10⁹ s on): the
+/// stream restarts on the log's clock after ten samples, the warning says where, and the
+/// estimate over the run is within 2× the clean log's error + 20 mm / 20 mrad, for both
+/// estimators. Before the restart existed, every later sample was rejected and the estimate had
+/// one row.
+#[test]
+fn a_first_row_on_another_clock_restarts_the_stream() {
+    let clean = simulated_log_with("60", &["--scenario", "slope30"], 5);
+    shift_stamps(clean.path(), 1_000_000_000);
+    let dir = simulated_log_with("60", &["--scenario", "slope30"], 5);
+    shift_stamps(dir.path(), 1_000_000_000);
+    let imu = dir.path().join("imu.csv");
+    let text = fs::read_to_string(&imu).expect("the file");
+    let mut lines: Vec<&str> = text.lines().collect();
+    let first = lines[1].split_once(',').expect("a row").1.to_owned();
+    let first = format!("0.000000000,{first}");
+    lines[1] = &first;
+    fs::write(&imu, lines.join("\n") + "\n").expect("written");
+    for method in ["mse", "ekf"] {
+        let (_, _, base, _) = run(clean.path(), method);
+        let (_, _, (x, y), warnings) = run(dir.path(), method);
+        assert!(
+            warnings.contains("imu.csv:")
+                && warnings.contains("the stamps moved to another clock from 0.0 s"),
+            "{method}: {warnings}"
+        );
+        let rows = |d: &Path| {
+            fs::read_to_string(d.join(format!("est-{method}.csv"))).expect("a test step").lines().count()
+        };
+        // The first row, then all but the nine rejected samples' stamps.
+        assert!(
+            rows(dir.path()) + 9 >= rows(clean.path()),
+            "{method}: {} rows of {}",
+            rows(dir.path()),
+            rows(clean.path())
+        );
+        assert!(
+            x <= 2.0 * base.0 + 0.020 && y <= 2.0 * base.1 + 0.020,
+            "{method}: {x:.4} m, {y:.4} rad against {:.4} m, {:.4} rad",
+            base.0,
+            base.1
+        );
+    }
+}
