@@ -17,8 +17,8 @@ use crate::pose::PoseMse;
 
 pub use crate::measurement::{Measurement, SensorKind, SensorSet};
 pub use crate::stream::{
-    IMU_QUEUE_LEN, MAG_LEARN_SAMPLES, Outcome, Outputs, PENDING_LEN, Rejection, Secs, SensorCounts, Stream,
-    StreamParams,
+    CLOCK_RESET_MIN_SECS, ClockRestart, IMU_QUEUE_LEN, MAG_LEARN_SAMPLES, Outcome, Outputs, PENDING_LEN,
+    Rejection, Secs, SensorCounts, Stream, StreamParams,
 };
 
 /// Wheel distances travelled during one step (m).

@@ -466,10 +466,11 @@ impl Estimator for MseFusion {
     }
 
     /// The gates forget since when they refused samples; the attitude stage, when its last
-    /// magnetometer sample was.
+    /// magnetometer sample was; the next step takes its sines and cosines from `libm`.
     fn restart_clock(&mut self) {
         self.gates = [Gate::default(); 3];
         self.stage.restart_clock();
+        self.sc_period = i64::MIN;
     }
 
     /// The paper's method as printed fuses every sample; the attitude stage, once it runs (no

@@ -68,7 +68,8 @@ pub enum Outcome {
     /// restarted its time from this sample; the estimate carries over. The samples of the run
     /// before this one stay rejected.
     ClockRestarted {
-        /// The estimator's time on the old clock (ns), if it had one.
+        /// The estimator's time on the old clock (ns), after the steps that waited on it, if it
+        /// had one.
         from_nanos: Option<i64>,
         /// This sample's stamp (ns), the first of the new clock.
         to_nanos: i64,
@@ -387,9 +388,10 @@ pub struct StreamParams {
     /// One output per stamp, or one per step. Default [`Outputs::PerStamp`].
     pub outputs: Outputs,
     /// After this many samples in a row rejected for their stamps alone (ahead of the
-    /// estimator by a clock jump, before its time, or not newer than their sensor's last),
-    /// with stamps within [`Self::max_time_jump_secs`] of one another, the stream restarts on
-    /// their clock ([`Outcome::ClockRestarted`]); one accepted sample in between ends the run.
+    /// estimator by a clock jump, or at least [`CLOCK_RESET_MIN_SECS`] behind its time or their
+    /// sensor's last sample), with stamps within [`Self::max_time_jump_secs`] of one another,
+    /// the stream restarts on their clock ([`Outcome::ClockRestarted`],
+    /// [`Stream::clock_restarts`]); one accepted sample in between ends the run.
     /// 0: never. Default 10 (at 200 Hz about 0.05 s of samples lost; a single glitched stamp
     /// does not move the clock).
     pub clock_restart_samples: u32,
@@ -418,6 +420,11 @@ impl Default for StreamParams {
         }
     }
 }
+
+/// A sample stamped at least this far behind its sensor's last one or the estimator's time
+/// counts towards a restart of the clock ([`StreamParams::clock_restart_samples`]); closer, it is
+/// a repeated, late or reordered sample (s).
+pub const CLOCK_RESET_MIN_SECS: Real = 1.0;
 
 /// Magnetometer samples averaged for the field's magnitude when it is not configured.
 pub const MAG_LEARN_SAMPLES: u32 = 20;
@@ -521,6 +528,17 @@ pub struct Stream<E> {
     held: Option<StepOutput>,
     /// The samples rejected in a row for their stamps alone: the latest stamp and how many.
     off_clock: Option<(i64, u32)>,
+    /// How many times the clock was restarted, and the last restart.
+    restarts: (u64, Option<ClockRestart>),
+}
+
+/// A restart of the stream's clock ([`Outcome::ClockRestarted`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ClockRestart {
+    /// The estimator's time on the old clock (ns), after the steps that waited on it.
+    pub from_nanos: Option<i64>,
+    /// The stamp of the first sample of the new clock (ns).
+    pub to_nanos: i64,
 }
 
 /// What became of one sensor's samples, and how well the estimate predicted them.
@@ -576,6 +594,7 @@ impl<E: Estimator> Stream<E> {
             counts: [SensorCounts::default(); SensorKind::COUNT],
             held: None,
             off_clock: None,
+            restarts: (0, None),
         }
     }
 
@@ -583,6 +602,14 @@ impl<E: Estimator> Stream<E> {
     /// rejected so far.
     pub fn counts(&self) -> [SensorCounts; SensorKind::COUNT] {
         self.counts
+    }
+
+    /// How many times the stream restarted on a new clock, and the last restart. Each restart
+    /// is also the [`Outcome::ClockRestarted`] of its push, unless that push is rejected for
+    /// another reason (the sample that completed the run fails a check of its own, or a step
+    /// that waited is refused or gated).
+    pub fn clock_restarts(&self) -> (u64, Option<ClockRestart>) {
+        self.restarts
     }
 
     /// The stream's settings.
@@ -670,14 +697,15 @@ impl<E: Estimator> Stream<E> {
     /// [`StreamParams::clock_restart_samples`] rejected for their stamps alone (and counts it).
     fn restarts_clock(&mut self, t_nanos: i64, e: &Rejection) -> bool {
         let n = self.params.clock_restart_samples;
-        if n == 0
-            || !matches!(
-                e,
-                Rejection::TimeJump { .. }
-                    | Rejection::BeforeEstimatorTime { .. }
-                    | Rejection::NotNewer { .. }
-            )
-        {
+        // Behind the clock by less than a second: a repeated, late or reordered sample.
+        let behind = |by: i64| secs(by) >= CLOCK_RESET_MIN_SECS;
+        let off = match *e {
+            Rejection::TimeJump { .. } => true,
+            Rejection::BeforeEstimatorTime { t_nanos, state_nanos } => behind(state_nanos - t_nanos),
+            Rejection::NotNewer { t_nanos, last_nanos, .. } => behind(last_nanos - t_nanos),
+            _ => false,
+        };
+        if n == 0 || !off {
             return false;
         }
         let agrees =
@@ -695,13 +723,15 @@ impl<E: Estimator> Stream<E> {
     /// samples waiting for a step of the old clock are dropped (counted as rejected); the
     /// odometer's reference, the gyro's previous sample and the sensors' last stamps are
     /// forgotten, as at the start. The estimate, the learned biases and the counts stay; a rest
-    /// calibration still running goes on for the rest of its window.
-    fn restart_clock(&mut self, t_nanos: i64, on_step: &mut impl FnMut(&StepOutput)) {
+    /// calibration still running goes on for the rest of its window. Returns the estimator's
+    /// time on the old clock, after those steps.
+    fn restart_clock(&mut self, t_nanos: i64, on_step: &mut impl FnMut(&StepOutput)) -> Option<i64> {
         while let Some(s) = self.pop() {
             let wheels = self.wheels_to(s.t_nanos);
             self.emit(s.t_nanos, wheels, s.gyro, s.accel, on_step);
         }
         self.release(&mut *on_step);
+        let from = self.t_state;
         for (n, kind) in
             [(self.pending_mag.len, SensorKind::Mag), (self.pending_landmark.len, SensorKind::Landmarks)]
         {
@@ -725,6 +755,7 @@ impl<E: Estimator> Stream<E> {
         self.own.reset();
         self.off_clock = None;
         self.estimator.restart_clock();
+        from
     }
 
     fn push_inner(
@@ -840,9 +871,9 @@ impl<E: Estimator> Stream<E> {
         if !self.restarts_clock(t_nanos, &e) {
             return Err(e);
         }
-        let restarted = Outcome::ClockRestarted { from_nanos: self.t_state, to_nanos: t_nanos };
-        self.restart_clock(t_nanos, on_step);
-        Ok(restarted)
+        let from_nanos = self.restart_clock(t_nanos, on_step);
+        self.restarts = (self.restarts.0 + 1, Some(ClockRestart { from_nanos, to_nanos: t_nanos }));
+        Ok(Outcome::ClockRestarted { from_nanos, to_nanos: t_nanos })
     }
 
     /// A rejection if magnetometer sample `b` is not of the Earth field: its magnitude far from
@@ -1236,6 +1267,8 @@ mod tests {
         last: Option<StepInput>,
         /// The largest wheel increment of any step (m).
         max_ds_m: Real,
+        /// How many times the stream told it that the clock restarted.
+        restarts: u32,
     }
 
     impl Estimator for LastInput {
@@ -1247,6 +1280,9 @@ mod tests {
             crate::estimator::present(input)
         }
         fn set_pose(&mut self, _: PoseMse) {}
+        fn restart_clock(&mut self) {
+            self.restarts += 1;
+        }
         fn pose(&self) -> PoseMse {
             let zero = Euler::default();
             PoseMse {
@@ -1336,6 +1372,8 @@ mod tests {
         assert!(results[..9].iter().all(|r| matches!(r, Err(Rejection::TimeJump { .. }))));
         let to = t0 + 5 * MS * 8; // the tenth sample: odometry and IMU at 0, 5, …, 40 ms
         assert_eq!(results[9], Ok(Outcome::ClockRestarted { from_nanos: Some(0), to_nanos: to }));
+        assert_eq!(s.clock_restarts(), (1, Some(ClockRestart { from_nanos: Some(0), to_nanos: to })));
+        assert_eq!(s.estimator().restarts, 1, "the estimator is told");
         assert!(results[10..].iter().all(|r| *r == Ok(Outcome::Accepted)), "{results:?}");
         // The output of the first sample, then one per IMU stamp of the new clock from the
         // restart on.
@@ -1376,6 +1414,26 @@ mod tests {
         assert!(after[10..].iter().all(|r| *r == Ok(Outcome::Accepted)));
         assert_eq!(outs.first(), Some(&(40 * MS)));
         assert_eq!(outs.last(), Some(&(1995 * MS)));
+    }
+
+    /// Repeated stamps (a stuck clock: the same stamp on many samples in a row) and samples a
+    /// little late (half a second behind) are rejected, and do not restart the clock however
+    /// many come in a row.
+    #[test]
+    fn repeated_or_late_stamps_do_not_restart_the_clock() {
+        let mut s = Stream::new(LastInput::default(), params(10));
+        let (before, _) = feed(&mut s, 0, 400);
+        assert!(before.iter().all(|r| *r == Ok(Outcome::Accepted)));
+        let t = 1995 * MS;
+        for _ in 0..50 {
+            assert!(matches!(s.push(t, &imu(), |_| ()), Err(Rejection::NotNewer { .. })));
+        }
+        for k in 0..50 {
+            let r = s.push(t - 500 * MS + k, &imu(), |_| ());
+            assert!(matches!(r, Err(Rejection::NotNewer { .. })), "{r:?}");
+        }
+        assert_eq!(s.clock_restarts(), (0, None));
+        assert_eq!(s.push(t + 5 * MS, &imu(), |_| ()), Ok(Outcome::Accepted));
     }
 
     /// Stamps of another clock between good samples, even many that agree with one another, or

@@ -6,8 +6,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use locfuse_core::estimator::Secs;
-use locfuse_core::estimator::{Outputs, StreamParams};
-use locfuse_core::{Measurement, Outcome, Rejection, SensorKind, SensorSet, StepOutput, Stream};
+use locfuse_core::estimator::{ClockRestart, Outputs, StreamParams};
+use locfuse_core::{Measurement, Rejection, SensorKind, SensorSet, StepOutput, Stream};
 
 use crate::log::write::{AtomicFile, push_f64, push_secs, secs_text};
 use crate::log::{LogDir, LogError, columns};
@@ -407,6 +407,8 @@ pub(crate) struct Fusion {
     sp: StreamParams,
     speed_window_default: bool,
     calibrated: bool,
+    /// The stream's clock restarts reported so far.
+    clock_restarts: u64,
 }
 
 impl Fusion {
@@ -458,6 +460,7 @@ impl Fusion {
             calibrated: robot
                 .gyro
                 .is_some_and(|g| g.bias_rad_per_s.is_some() || g.rest_calibration_s.is_some()),
+            clock_restarts: 0,
         })
     }
 
@@ -508,7 +511,11 @@ impl Fusion {
         if let Some(e) = self.out.err.take() {
             return Err(e.into());
         }
-        if let Ok(Outcome::ClockRestarted { from_nanos, to_nanos }) = r {
+        // Every restart, also one whose push was rejected for another reason.
+        if let (n, Some(ClockRestart { from_nanos, to_nanos })) = self.stream.clock_restarts()
+            && n > self.clock_restarts
+        {
+            self.clock_restarts = n;
             let from = from_nanos.map_or_else(String::new, |f| format!(" from {} s", Secs(f)));
             let n = self.stream.params().clock_restart_samples;
             push_warning(

@@ -85,6 +85,12 @@ impl Estimator for AnyEstimator {
             Self::Ekf(e) => e.innovations(),
         }
     }
+    fn restart_clock(&mut self) {
+        match self {
+            Self::Mse(e) => e.restart_clock(),
+            Self::Ekf(e) => e.restart_clock(),
+        }
+    }
 }
 
 /// The fusion method's parameters from `robot.toml`.
@@ -156,4 +162,43 @@ pub fn estimator(robot: &RobotConfig, method: Method) -> Result<AnyEstimator, Pa
         Method::Mse(v) => AnyEstimator::Mse(MseFusion::new(mse_params(robot, v), init)?),
         Method::Ekf => AnyEstimator::Ekf(Ekf::new(ekf_params(robot), init)?),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    /// `AnyEstimator` hands the clock restart on to its estimator (the trait's default, which
+    /// does nothing, would leave the gates' timers of the old clock): both estimators end up as
+    /// their own `restart_clock` leaves them, and that differs from before it.
+    #[test]
+    fn any_estimator_forwards_the_clock_restart() {
+        let text =
+            "[initial]\nx_m = 0.0\ny_m = 0.0\nz_m = 0.0\nroll_rad = 0.0\npitch_rad = 0.0\nyaw_rad = 0.0\n";
+        let robot = RobotConfig::parse(text, Path::new("robot.toml")).expect("a robot description");
+        let input = StepInput {
+            t_nanos: 1_000_000_000,
+            dt_secs: 0.005,
+            gyro_rad_per_s: Some(Vector3::new(0.0, 0.0, 0.1)),
+            accel_m_per_s2: Some(Vector3::new(0.0, 0.0, 9.81)),
+            // A heading far from the estimate's: the EKF's gate refuses it and starts its timer.
+            mag: Some((Vector3::new(-20.0, 0.0, 40.0), 0.0)),
+            ..StepInput::default()
+        };
+        for method in [Method::Mse(Variant::Consistent), Method::Ekf] {
+            let mut any = estimator(&robot, method).expect("an estimator");
+            any.step(&input);
+            let before = format!("{any:?}");
+            let mut own = any.clone();
+            match &mut own {
+                AnyEstimator::Mse(e) => e.restart_clock(),
+                AnyEstimator::Ekf(e) => e.restart_clock(),
+            }
+            any.restart_clock();
+            assert_eq!(format!("{any:?}"), format!("{own:?}"));
+            assert_ne!(format!("{any:?}"), before, "the restart changes something");
+        }
+    }
 }

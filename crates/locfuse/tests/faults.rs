@@ -280,11 +280,7 @@ fn a_first_row_on_another_clock_restarts_the_stream() {
     for method in ["mse", "ekf"] {
         let (_, _, base, _) = run(clean.path(), method);
         let (_, _, (x, y), warnings) = run(dir.path(), method);
-        assert!(
-            warnings.contains("imu.csv:")
-                && warnings.contains("the stamps moved to another clock from 0.0 s"),
-            "{method}: {warnings}"
-        );
+        assert!(warnings.contains("the stamps moved to another clock from 0.0 s"), "{method}: {warnings}");
         let rows = |d: &Path| {
             fs::read_to_string(d.join(format!("est-{method}.csv"))).expect("a test step").lines().count()
         };
