@@ -66,7 +66,8 @@ pub enum Outcome {
     /// not with the estimator's time (a sensor clock that was reset or set, or a first sample
     /// stamped on another clock). The stream stepped what waited on the old clock, then
     /// restarted its time from this sample; the estimate carries over. The samples of the run
-    /// before this one stay rejected.
+    /// before this one stay rejected. A restart whose push is rejected after all (a step that
+    /// waited is gated or refused) is told by [`Stream::clock_restarts`] only.
     ClockRestarted {
         /// The estimator's time on the old clock (ns), after the steps that waited on it, if it
         /// had one.
@@ -687,9 +688,9 @@ impl<E: Estimator> Stream<E> {
             .find_map(|(g, sensor)| g.map(|t_nanos| Rejection::Gated { sensor, t_nanos }));
         match (r, gated) {
             (Err(e), _) => Err(e),
-            // A restart is told before a gated sample of the steps it completed.
-            (Ok(o @ Outcome::ClockRestarted { .. }), _) | (Ok(o), None) => Ok(o),
+            // A restart is then told by `clock_restarts` only.
             (Ok(_), Some(g)) => Err(g),
+            (Ok(o), None) => Ok(o),
         }
     }
 
