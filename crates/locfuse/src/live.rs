@@ -106,10 +106,9 @@ fn field_error(path: &Path, line: u64, columns: &[&str], index: usize, reason: S
     }
 }
 
-/// Per sensor file kind: the column set in use, the last stamp, the `[time_offsets]` offset.
+/// Per sensor file kind: the column set in use, the `[time_offsets]` offset.
 struct Lanes {
     set: [usize; FILE_KINDS.len()],
-    last_t: [Option<i64>; FILE_KINDS.len()],
     offset_nanos: [i64; FILE_KINDS.len()],
 }
 
@@ -158,7 +157,6 @@ pub fn live(
     let offsets = robot.time_offsets.unwrap_or_default();
     let mut lanes = Lanes {
         set: [0; FILE_KINDS.len()],
-        last_t: [None; FILE_KINDS.len()],
         offset_nanos: FILE_KINDS.map(|(stem, _)| offsets.nanos_for(&format!("{stem}.csv"))),
     };
     if opts.format == crate::fuse::Format::Csv {
@@ -253,8 +251,11 @@ fn line(
     if !wanted(stem, sensors) {
         return Ok(None);
     }
-    let row =
-        parse_row(fields, false, &mut lanes.last_t[fi], &|i, e| field_error(stdin, number, cols, i, e))?;
+    // A stamp before its sensor's previous one is not the line's fault here, as it is in a
+    // file: a sensor board restarts, a clock is set. The stream rejects such a sample as not
+    // newer (a warning naming the line) and follows a clock that was reset
+    // (`StreamParams::clock_restart_samples`).
+    let row = parse_row(fields, false, &mut None, &|i, e| field_error(stdin, number, cols, i, e))?;
     let at = LineAt { path: stdin, line: number, columns: cols, t_nanos: row.t_nanos };
     let Some(m) = conv.convert(robot, kind, &row.values, &at)? else { return Ok(None) };
     Ok(Some((row.t_nanos.saturating_add(lanes.offset_nanos[fi]), m)))

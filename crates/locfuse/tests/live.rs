@@ -1,6 +1,7 @@
 //! `locfuse fuse --live`: the rows of the batch run, errors naming stdin and the line, and a
 //! pose before the input ends.
 
+use std::fmt::Write as _;
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
 
@@ -81,10 +82,6 @@ fn a_bad_line_is_an_error_naming_stdin_the_line_and_the_column() {
             "stdin:3: 6 fields after `imu` where its columns t,gx,gy,gz,ax,ay,az are 7",
         ),
         ("lidar,0.005,1,2\n", "stdin:3: unknown sensor `lidar`"),
-        (
-            "magnetometer,-0.5,20,0,40\nmagnetometer,-0.6,20,0,40\n",
-            "stdin:4: column `t`: time goes backwards",
-        ),
         ("imu,0.005,0,0,0,0,0,inf\n", "stdin:3: column `az`: `inf` is not finite"),
         (
             "odometry,t,left,rihgt\n",
@@ -103,6 +100,40 @@ fn a_bad_line_is_an_error_naming_stdin_the_line_and_the_column() {
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("skipped: stdin:3: column `gy`") && err.contains("1 × bad line"), "{err}");
     assert!(out.lines().any(|l| l.starts_with("0.010000000,")), "the row after the bad line: {out}");
+}
+
+/// A sensor board that restarts mid-run (every sensor's stamps start again from 0 after 10 s):
+/// the samples of the new clock are rejected as not newer, with warnings naming their lines and
+/// exit 0, until the stream follows the new clock and the rows go on. (A line stamped before
+/// its sensor's previous one was a bad line that ended the run.)
+#[test]
+fn a_sensor_clock_reset_in_the_live_stream_is_ridden_through() {
+    let dir = simulated_log("1", &[]);
+    let robot = dir.path().join("robot.toml");
+    let robot = robot.to_str().expect("UTF-8 path");
+    let mut input = String::new();
+    for k in 0..400u32 {
+        // 10.000–10.995 s, then 0.000–0.995 s.
+        let t = f64::from(k % 200) * 0.005 + if k < 200 { 10.0 } else { 0.0 };
+        writeln!(input, "imu,{t:.3},0,0,0,0,0,-9.81").expect("a test step");
+        if k % 10 == 0 {
+            writeln!(input, "odometry,{t:.3},0,0").expect("a test step");
+        }
+    }
+    let (code, out, err) = with_stdin(&["fuse", "--live", "--robot", robot], &input);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("stdin:221: rejected") && err.contains("not newer"), "{err}");
+    assert!(err.contains("the stamps moved to another clock from 10.995 s to 0.04 s"), "{err}");
+    let stamps: Vec<f64> = out
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().and_then(|t| t.parse().ok()).expect("a stamp"))
+        .collect();
+    let restart = stamps.iter().position(|&t| t < 5.0).expect("rows on the new clock");
+    assert!(stamps[..restart].iter().all(|&t| t >= 10.0), "{stamps:?}");
+    // Every IMU stamp of the new clock from the restart at 0.04 s on.
+    let new: Vec<f64> = stamps[restart..].to_vec();
+    assert!(new.len() >= 192 && new.iter().all(|&t| (0.04 - 1e-9..1.0).contains(&t)), "{new:?}");
 }
 
 #[test]
