@@ -392,7 +392,9 @@ pub struct StreamParams {
     /// estimator by a clock jump, or at least [`CLOCK_RESET_MIN_SECS`] behind its time or their
     /// sensor's last sample), with stamps within [`Self::max_time_jump_secs`] of one another,
     /// the stream restarts on their clock ([`Outcome::ClockRestarted`],
-    /// [`Stream::clock_restarts`]); one accepted sample in between ends the run.
+    /// [`Stream::clock_restarts`]), once the run holds a sample of every sensor heard in the
+    /// last [`CLOCK_RESET_MIN_SECS`] of the old clock; one accepted sample in between ends the
+    /// run.
     /// 0: never. Default 10 (at 200 Hz about 0.05 s of samples lost; a single glitched stamp
     /// does not move the clock).
     pub clock_restart_samples: u32,
@@ -527,8 +529,9 @@ pub struct Stream<E> {
     counts: [SensorCounts; SensorKind::COUNT],
     /// The output of the latest stamp, held until a later stamp ([`Outputs::PerStamp`]).
     held: Option<StepOutput>,
-    /// The samples rejected in a row for their stamps alone: the latest stamp and how many.
-    off_clock: Option<(i64, u32)>,
+    /// The samples rejected in a row for their stamps alone: the latest stamp, how many, and
+    /// of which sensors.
+    off_clock: Option<(i64, u32, SensorSet)>,
     /// How many times the clock was restarted, and the last restart.
     restarts: (u64, Option<ClockRestart>),
 }
@@ -696,7 +699,7 @@ impl<E: Estimator> Stream<E> {
 
     /// Whether rejection `e` of the sample stamped `t_nanos` completes a run of
     /// [`StreamParams::clock_restart_samples`] rejected for their stamps alone (and counts it).
-    fn restarts_clock(&mut self, t_nanos: i64, e: &Rejection) -> bool {
+    fn restarts_clock(&mut self, t_nanos: i64, kind: SensorKind, e: &Rejection) -> bool {
         let n = self.params.clock_restart_samples;
         // Behind the clock by less than a second: a repeated, late or reordered sample.
         let behind = |by: i64| secs(by) >= CLOCK_RESET_MIN_SECS;
@@ -711,12 +714,19 @@ impl<E: Estimator> Stream<E> {
         }
         let agrees =
             |last: i64| secs(t_nanos.saturating_sub(last).saturating_abs()) <= self.params.max_time_jump_secs;
-        let count = match self.off_clock {
-            Some((last, k)) if agrees(last) => k + 1,
-            _ => 1,
+        let (count, kinds) = match self.off_clock {
+            Some((last, k, kinds)) if agrees(last) => (k + 1, kinds.with(kind)),
+            _ => (1, SensorSet::NONE.with(kind)),
         };
-        self.off_clock = Some((t_nanos, count));
-        count >= n
+        self.off_clock = Some((t_nanos, count, kinds));
+        // Every sensor heard in the last second of the old clock must have moved: one sensor
+        // whose clock alone went back (an IMU ten times as fast as the odometer sends ten
+        // samples between two odometry samples) stays rejected, the others fuse on.
+        let heard = |k: &SensorKind| {
+            self.last[k.index()]
+                .is_some_and(|l| self.t_state.is_none_or(|ts| secs(ts - l) <= CLOCK_RESET_MIN_SECS))
+        };
+        count >= n && SensorKind::ALL.iter().filter(|k| heard(k)).all(|&k| kinds.contains(k))
     }
 
     /// Restart the stream's time for a new clock whose first sample is stamped `t_nanos`: the
@@ -779,7 +789,7 @@ impl<E: Estimator> Stream<E> {
         let slot = kind.index();
         let mut outcome = Outcome::Accepted;
         if let Err(e) = self.on_the_clock(t_nanos, m) {
-            outcome = self.restart_or(e, t_nanos, &mut on_step)?;
+            outcome = self.restart_or(e, t_nanos, kind, &mut on_step)?;
         }
         match *m {
             Measurement::Odometry { left_m, right_m } => {
@@ -867,9 +877,10 @@ impl<E: Estimator> Stream<E> {
         &mut self,
         e: Rejection,
         t_nanos: i64,
+        kind: SensorKind,
         on_step: &mut impl FnMut(&StepOutput),
     ) -> Result<Outcome, Rejection> {
-        if !self.restarts_clock(t_nanos, &e) {
+        if !self.restarts_clock(t_nanos, kind, &e) {
             return Err(e);
         }
         let from_nanos = self.restart_clock(t_nanos, on_step);
@@ -1415,6 +1426,28 @@ mod tests {
         assert!(after[10..].iter().all(|r| *r == Ok(Outcome::Accepted)));
         assert_eq!(outs.first(), Some(&(40 * MS)));
         assert_eq!(outs.last(), Some(&(1995 * MS)));
+    }
+
+    /// One sensor's clock alone goes back (the IMU's stamps start again from 0 while the
+    /// odometer's go on): the IMU's samples are rejected, ten and more of them in a row between
+    /// two odometry samples, but the clock stays, and the odometry is fused on it.
+    #[test]
+    fn one_sensors_clock_going_back_does_not_restart_the_stream() {
+        let mut s = Stream::new(LastInput::default(), params(10));
+        let (before, _) = feed(&mut s, 0, 400);
+        assert!(before.iter().all(|r| *r == Ok(Outcome::Accepted)));
+        for k in 0..400i64 {
+            let r = s.push(5 * MS * k, &imu(), |_| ());
+            assert!(matches!(r, Err(Rejection::NotNewer { sensor: SensorKind::Gyro, .. })), "{r:?}");
+            if k % 10 == 0 {
+                let t = 2000 * MS + 5 * MS * k;
+                let d = 0.2 * 0.005 * (400 + k) as Real;
+                let odo = Measurement::Odometry { left_m: d, right_m: d };
+                assert_eq!(s.push(t, &odo, |_| ()), Ok(Outcome::Accepted), "{k}");
+            }
+        }
+        assert_eq!(s.clock_restarts(), (0, None));
+        assert!(s.time_nanos().is_some_and(|t| t >= 3900 * MS), "{:?}", s.time_nanos());
     }
 
     /// Repeated stamps (a stuck clock: the same stamp on many samples in a row) and samples a

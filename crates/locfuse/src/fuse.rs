@@ -788,6 +788,11 @@ impl GapWatch {
             Measurement::Landmark(_) | Measurement::Sighting { .. } => 3,
         };
         let prev = self.last[i].replace(t)?;
+        if t <= prev {
+            // A repeated or earlier stamp (a live stream's reordered line, a clock that went
+            // back) is not an interval: the stream judges the sample.
+            return None;
+        }
         let gap = (t - prev) as f64 * 1e-9;
         let usual = *self.usual_s[i].get_or_insert(gap);
         if gap < usual {
@@ -802,5 +807,31 @@ impl GapWatch {
             let what = if i < 2 { "; the sensor is treated as failed during it" } else { "" };
             format!("{}: a gap of {gap:.3} s before t = {} s{what}", path.display(), secs_text(t))
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A stamp that goes back (a reordered live line, a clock set back) is no interval: it
+    /// neither reports a gap nor spoils the usual interval by which later gaps are judged.
+    #[test]
+    fn stamps_that_go_back_are_not_intervals() {
+        let mut g = GapWatch::new(0.25);
+        let mag = Measurement::Mag { field_ut: nalgebra::Vector3::new(20.0, 0.0, 40.0) };
+        let path = Path::new("magnetometer.csv");
+        let s = 1_000_000_000;
+        for k in 0..10 {
+            assert_eq!(g.see(&mag, k * s, path), None);
+        }
+        // Back by 9 s, then on from there at 1 Hz: no gap, and the usual interval stays 1 s.
+        assert_eq!(g.see(&mag, 0, path), None);
+        for k in 1..5 {
+            assert_eq!(g.see(&mag, k * s, path), None, "{k}");
+        }
+        assert_eq!(g.usual_s[2], Some(1.0));
+        // A real gap still shows: 10 s without a sample.
+        assert!(g.see(&mag, 14 * s, path).is_some_and(|w| w.contains("a gap of 10.000 s")));
     }
 }
