@@ -656,17 +656,24 @@ fn impossible_values_in_messages_are_skipped_and_counted() {
     assert!(start.x_m.abs() < 1.0 && start.y_m.abs() < 1.0, "{start:?}");
 }
 
+/// A 5 s simulated log, a temporary directory, and in it the bag directory `b` holding the log
+/// as `b_0.mcap`; the wheel radius and track of the bag.
+fn bag_directory() -> (tempfile::TempDir, tempfile::TempDir, std::path::PathBuf, (f64, f64)) {
+    let log = simulated_log("5", &[]);
+    let work = tempfile::tempdir().unwrap();
+    let dir = work.path().join("b");
+    std::fs::create_dir(&dir).unwrap();
+    let geometry = bag_of_log(log.path(), &dir.join("b_0.mcap"));
+    (log, work, dir, geometry)
+}
+
 /// A rosbag2 directory's `metadata.yaml` says which split files the bag holds: a listed file
 /// that is missing is an error naming it (the rest was imported without a word), files it does
 /// not list are not read, the paths of older rosbag2 versions (with the directory's name in
 /// front) are found, and a `metadata.yaml` that is not YAML, or not rosbag2's, is an error.
 #[test]
 fn a_bags_metadata_lists_its_files() {
-    let log = simulated_log("5", &[]);
-    let work = tempfile::tempdir().unwrap();
-    let dir = work.path().join("b");
-    std::fs::create_dir(&dir).unwrap();
-    let (radius, track) = bag_of_log(log.path(), &dir.join("b_0.mcap"));
+    let (log, work, dir, (radius, track)) = bag_directory();
     let out = work.path().join("out");
     let meta = |paths: &[&str]| {
         let list = paths.iter().fold(String::new(), |mut l, p| {
@@ -709,4 +716,36 @@ fn a_bags_metadata_lists_its_files() {
     let imu = std::fs::read_to_string(out.join("imu.csv")).unwrap();
     let original = std::fs::read_to_string(log.path().join("imu.csv")).unwrap();
     assert_eq!(imu.lines().count(), original.lines().count());
+}
+
+/// A bag whose split files hold the same messages twice (its `metadata.yaml` lists a copy of
+/// its file beside the file): each message is imported once, the repeats counted in a warning,
+/// and the log is the one bag file's. Before, every sample was written twice.
+#[test]
+fn messages_read_twice_are_imported_once() {
+    let (_log, work, dir, (radius, track)) = bag_directory();
+    let once = work.path().join("once");
+    let _ = import_sim(&dir.join("b_0.mcap"), &once, radius, track);
+    std::fs::copy(dir.join("b_0.mcap"), dir.join("b_1.mcap")).unwrap();
+    std::fs::write(
+        dir.join("metadata.yaml"),
+        "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n  relative_file_paths:\n  - b_0.mcap\n  - b_1.mcap\n",
+    )
+    .unwrap();
+    let twice = work.path().join("twice");
+    let err = import_sim(&dir, &twice, radius, track);
+    assert!(err.contains("messages skipped that repeat one of the same stamp and values"), "{err}");
+    let mut files: Vec<String> = std::fs::read_dir(&once)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    assert!(files.iter().any(|f| f == "imu.csv") && files.iter().any(|f| f == "odometry.csv"), "{files:?}");
+    for f in &files {
+        let a = std::fs::read_to_string(once.join(f)).unwrap();
+        let b = std::fs::read_to_string(twice.join(f)).unwrap();
+        assert!(a == b, "{f}: {} rows against {}", b.lines().count(), a.lines().count());
+    }
 }

@@ -90,7 +90,7 @@ pub struct Report {
     pub checks: SignChecks,
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq)]
 struct ImuRow {
     t: i64,
     gyro: [f64; 3],
@@ -98,7 +98,7 @@ struct ImuRow {
     orientation: Option<msg::Quaternion>,
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq)]
 struct OdomRow {
     t: i64,
     v_m_per_s: f64,
@@ -106,7 +106,7 @@ struct OdomRow {
     pose: msg::Pose,
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq)]
 struct FixRow {
     t: i64,
     lat_deg: f64,
@@ -144,6 +144,37 @@ impl Data {
             Self::Pose(r) => r.last().map(|r| r.0),
             Self::Fix(r) => r.last().map(|r| r.t),
             Self::Tf(_) | Self::Other => None,
+        }
+    }
+
+    /// Sort the rows by stamp and drop each row equal to one before it at the same stamp: a
+    /// message read twice (a split file listed or copied twice, files that overlap). Returns
+    /// how many were dropped.
+    fn drop_repeats(&mut self) -> usize {
+        fn dedup<T: PartialEq>(rows: &mut Vec<T>, t: impl Fn(&T) -> i64) -> usize {
+            rows.sort_by_key(&t);
+            let before = rows.len();
+            let mut kept: Vec<T> = Vec::with_capacity(before);
+            let mut stamp_from = 0;
+            for r in rows.drain(..) {
+                if kept.last().is_some_and(|l| t(l) != t(&r)) {
+                    stamp_from = kept.len();
+                }
+                if !kept[stamp_from..].contains(&r) {
+                    kept.push(r);
+                }
+            }
+            *rows = kept;
+            before - rows.len()
+        }
+        match self {
+            Self::Imu(r) => dedup(r, |r| r.t),
+            Self::Mag(r) => dedup(r, |r| r.0),
+            Self::Joint(r) => dedup(r, |r| r.0),
+            Self::Odom(r) => dedup(r, |r| r.t),
+            Self::Pose(r) => dedup(r, |r| r.0),
+            Self::Fix(r) => dedup(r, |r| r.t),
+            Self::Tf(_) | Self::Other => 0,
         }
     }
 
@@ -578,6 +609,14 @@ pub fn import(bag: &Path, out: &Path, opts: &Options) -> Result<Report, RosError
     let mut report = Report { messages: decoded.messages, ..Report::default() };
     for t in &mut decoded.topics {
         drop_off_clock(t, &mut report.warnings);
+        let repeated = t.data.drop_repeats();
+        if repeated > 0 {
+            report.warnings.push(format!(
+                "{}: {repeated} messages skipped that repeat one of the same stamp and values (read twice: \
+                 a split file listed or copied twice, or files that overlap?)",
+                t.name
+            ));
+        }
     }
     let all = &decoded.topics;
     let of_type = |ty: &str| all.iter().filter(|t| t.type_name == ty && t.count > 0).collect::<Vec<_>>();
