@@ -543,6 +543,10 @@ pub struct ClockRestart {
     pub from_nanos: Option<i64>,
     /// The stamp of the first sample of the new clock (ns).
     pub to_nanos: i64,
+    /// The samples of the run before it, rejected (at least
+    /// [`StreamParams::clock_restart_samples`] − 1; more while a sensor heard in the old
+    /// clock's last second had not yet sent one).
+    pub rejected_before: u32,
 }
 
 /// What became of one sensor's samples, and how well the estimate predicted them.
@@ -883,8 +887,10 @@ impl<E: Estimator> Stream<E> {
         if !self.restarts_clock(t_nanos, kind, &e) {
             return Err(e);
         }
+        let rejected_before = self.off_clock.map_or(0, |(_, n, _)| n.saturating_sub(1));
         let from_nanos = self.restart_clock(t_nanos, on_step);
-        self.restarts = (self.restarts.0 + 1, Some(ClockRestart { from_nanos, to_nanos: t_nanos }));
+        let restart = ClockRestart { from_nanos, to_nanos: t_nanos, rejected_before };
+        self.restarts = (self.restarts.0 + 1, Some(restart));
         Ok(Outcome::ClockRestarted { from_nanos, to_nanos: t_nanos })
     }
 
@@ -1384,7 +1390,8 @@ mod tests {
         assert!(results[..9].iter().all(|r| matches!(r, Err(Rejection::TimeJump { .. }))));
         let to = t0 + 5 * MS * 8; // the tenth sample: odometry and IMU at 0, 5, …, 40 ms
         assert_eq!(results[9], Ok(Outcome::ClockRestarted { from_nanos: Some(0), to_nanos: to }));
-        assert_eq!(s.clock_restarts(), (1, Some(ClockRestart { from_nanos: Some(0), to_nanos: to })));
+        let restart = ClockRestart { from_nanos: Some(0), to_nanos: to, rejected_before: 9 };
+        assert_eq!(s.clock_restarts(), (1, Some(restart)));
         assert_eq!(s.estimator().restarts, 1, "the estimator is told");
         assert!(results[10..].iter().all(|r| *r == Ok(Outcome::Accepted)), "{results:?}");
         // The output of the first sample, then one per IMU stamp of the new clock from the

@@ -512,12 +512,12 @@ impl Fusion {
             return Err(e.into());
         }
         // Every restart, also one whose push was rejected for another reason.
-        if let (n, Some(ClockRestart { from_nanos, to_nanos })) = self.stream.clock_restarts()
+        if let (n, Some(ClockRestart { from_nanos, to_nanos, rejected_before })) =
+            self.stream.clock_restarts()
             && n > self.clock_restarts
         {
             self.clock_restarts = n;
             let from = from_nanos.map_or_else(String::new, |f| format!(" from {} s", Secs(f)));
-            let n = self.stream.params().clock_restart_samples;
             push_warning(
                 &mut self.summary,
                 "clock restart",
@@ -526,7 +526,7 @@ impl Fusion {
                      the new clock (the {} samples in a row before this one, off the old clock, stay rejected)",
                     self.paths[src].display(),
                     Secs(to_nanos),
-                    n.saturating_sub(1)
+                    rejected_before
                 ),
             );
         }
