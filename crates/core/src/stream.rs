@@ -1435,6 +1435,34 @@ mod tests {
         assert_eq!(outs.last(), Some(&(1995 * MS)));
     }
 
+    /// Every sensor's clock goes back, and the magnetometer (2 Hz), heard 0.2 s before, sends its
+    /// first sample of the new clock 0.3 s after it: the stream restarts only there, with the
+    /// 68 samples before it rejected.
+    #[test]
+    fn a_restart_waits_for_every_sensor_heard_on_the_old_clock() {
+        let mut s = Stream::new(LastInput::default(), params(10));
+        let (before, _) = feed(&mut s, 0, 400);
+        assert!(before.iter().all(|r| *r == Ok(Outcome::Accepted)));
+        let mag = Measurement::Mag { field_ut: Vector3::new(20.0, 0.0, 40.0) };
+        let _ = s.push(1800 * MS, &mag, |_| ());
+        let mut results = std::vec::Vec::new();
+        for k in 0..=60i64 {
+            let t = 5 * MS * k;
+            if k % 10 == 0 {
+                let d = 0.2 * 0.005 * k as Real;
+                results.push(s.push(t, &Measurement::Odometry { left_m: d, right_m: d }, |_| ()));
+            }
+            results.push(s.push(t, &imu(), |_| ()));
+        }
+        assert_eq!(results.len(), 68);
+        assert!(results.iter().all(|r| matches!(r, Err(Rejection::NotNewer { .. }))), "{results:?}");
+        assert_eq!(s.clock_restarts(), (0, None));
+        let r = s.push(300 * MS, &mag, |_| ());
+        assert_eq!(r, Ok(Outcome::ClockRestarted { from_nanos: Some(1995 * MS), to_nanos: 300 * MS }));
+        let restart = ClockRestart { from_nanos: Some(1995 * MS), to_nanos: 300 * MS, rejected_before: 68 };
+        assert_eq!(s.clock_restarts(), (1, Some(restart)));
+    }
+
     /// One sensor's clock alone goes back (the IMU's stamps start again from 0 while the
     /// odometer's go on): the IMU's samples are rejected, ten and more of them in a row between
     /// two odometry samples, but the clock stays, and the odometry is fused on it.
