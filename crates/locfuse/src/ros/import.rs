@@ -90,7 +90,7 @@ pub struct Report {
     pub checks: SignChecks,
 }
 
-#[derive(Clone, Copy, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct ImuRow {
     t: i64,
     gyro: [f64; 3],
@@ -98,7 +98,7 @@ struct ImuRow {
     orientation: Option<msg::Quaternion>,
 }
 
-#[derive(Clone, Copy, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct OdomRow {
     t: i64,
     v_m_per_s: f64,
@@ -106,7 +106,7 @@ struct OdomRow {
     pose: msg::Pose,
 }
 
-#[derive(Clone, Copy, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct FixRow {
     t: i64,
     lat_deg: f64,
@@ -133,6 +133,41 @@ enum Data {
     Other,
 }
 
+/// Sort `rows` by stamp `t` (stably: rows of one stamp keep their order) and drop each row equal
+/// to one before it at the same stamp; returns how many. A stamp's rows are compared one by one
+/// while they are few, and by their text in a set beyond [`FEW_AT_ONE_STAMP`] (a driver whose
+/// clock is stuck stamps every message alike: one by one, that would be quadratic).
+fn drop_repeated_rows<T: PartialEq + std::fmt::Debug>(rows: &mut Vec<T>, t: impl Fn(&T) -> i64) -> usize {
+    rows.sort_by_key(&t);
+    let before = rows.len();
+    let mut kept: Vec<T> = Vec::with_capacity(before);
+    let mut stamp_from = 0;
+    let mut texts = std::collections::HashSet::new();
+    for r in rows.drain(..) {
+        if kept.last().is_some_and(|l| t(l) != t(&r)) {
+            stamp_from = kept.len();
+            texts.clear();
+        }
+        let same_stamp = &kept[stamp_from..];
+        let seen = if same_stamp.len() < FEW_AT_ONE_STAMP {
+            same_stamp.contains(&r)
+        } else {
+            if texts.is_empty() {
+                texts.extend(same_stamp.iter().map(|k| format!("{k:?}")));
+            }
+            !texts.insert(format!("{r:?}"))
+        };
+        if !seen {
+            kept.push(r);
+        }
+    }
+    *rows = kept;
+    before - rows.len()
+}
+
+/// How many rows of one stamp [`drop_repeated_rows`] compares one by one.
+const FEW_AT_ONE_STAMP: usize = 16;
+
 impl Data {
     /// The stamp of the last row; `None` for the kinds without rows of their own.
     fn last_t(&self) -> Option<i64> {
@@ -147,33 +182,17 @@ impl Data {
         }
     }
 
-    /// Sort the rows by stamp and drop each row equal to one before it at the same stamp: a
-    /// message read twice (a split file listed or copied twice, files that overlap). Returns
-    /// how many were dropped.
+    /// Sort the rows by stamp and drop each row equal to one before it at the same stamp
+    /// ([`drop_repeated_rows`]): a message read twice (a split file listed or copied twice,
+    /// files that overlap). Returns how many were dropped.
     fn drop_repeats(&mut self) -> usize {
-        fn dedup<T: PartialEq>(rows: &mut Vec<T>, t: impl Fn(&T) -> i64) -> usize {
-            rows.sort_by_key(&t);
-            let before = rows.len();
-            let mut kept: Vec<T> = Vec::with_capacity(before);
-            let mut stamp_from = 0;
-            for r in rows.drain(..) {
-                if kept.last().is_some_and(|l| t(l) != t(&r)) {
-                    stamp_from = kept.len();
-                }
-                if !kept[stamp_from..].contains(&r) {
-                    kept.push(r);
-                }
-            }
-            *rows = kept;
-            before - rows.len()
-        }
         match self {
-            Self::Imu(r) => dedup(r, |r| r.t),
-            Self::Mag(r) => dedup(r, |r| r.0),
-            Self::Joint(r) => dedup(r, |r| r.0),
-            Self::Odom(r) => dedup(r, |r| r.t),
-            Self::Pose(r) => dedup(r, |r| r.0),
-            Self::Fix(r) => dedup(r, |r| r.t),
+            Self::Imu(r) => drop_repeated_rows(r, |r| r.t),
+            Self::Mag(r) => drop_repeated_rows(r, |r| r.0),
+            Self::Joint(r) => drop_repeated_rows(r, |r| r.0),
+            Self::Odom(r) => drop_repeated_rows(r, |r| r.t),
+            Self::Pose(r) => drop_repeated_rows(r, |r| r.0),
+            Self::Fix(r) => drop_repeated_rows(r, |r| r.t),
             Self::Tf(_) | Self::Other => 0,
         }
     }
@@ -1241,4 +1260,26 @@ pub fn sign_checks(dir: &Path) -> Result<SignChecks, crate::log::LogError> {
         yaw_rate_correlation: corr.filter(|c| c.is_finite()),
         intervals: pairs.len() as u64,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::drop_repeated_rows;
+
+    /// Rows read twice are dropped, whatever the size of their stamp's group (one by one for a
+    /// few, by a set beyond): the first of each kept, in its order; rows that differ in a value
+    /// are all kept.
+    #[test]
+    fn repeated_rows_are_dropped_and_the_rest_kept_in_order() {
+        for per_stamp in [1, 3, 15, 16, 17, 200] {
+            let once: Vec<(i64, [f64; 2])> = (0..4i32)
+                .flat_map(|t| (0..per_stamp).map(move |i| (i64::from(t), [f64::from(i), 0.5 * f64::from(t)])))
+                .collect();
+            // The whole list twice, as from a copy of a split file read after it.
+            let mut rows: Vec<(i64, [f64; 2])> = once.iter().chain(once.iter()).copied().collect();
+            let dropped = drop_repeated_rows(&mut rows, |r| r.0);
+            assert_eq!(dropped, once.len(), "{per_stamp}");
+            assert_eq!(rows, once, "{per_stamp}");
+        }
+    }
 }
