@@ -61,20 +61,14 @@ pub enum Outcome {
     /// Its sensor is switched off in [`StreamParams::sensors`]: not used, by request, and not an
     /// error (the part of an IMU sample whose sensor is on is still taken: [`Self::Accepted`]).
     SwitchedOff,
-    /// Taken, on a new clock: this sample was the last of
+    /// Taken, on a new clock: this sample completed a run of at least
     /// [`StreamParams::clock_restart_samples`] in a row whose stamps agreed with one another but
     /// not with the estimator's time (a sensor clock that was reset or set, or a first sample
     /// stamped on another clock). The stream stepped what waited on the old clock, then
     /// restarted its time from this sample; the estimate carries over. The samples of the run
     /// before this one stay rejected. A restart whose push is rejected after all (a step that
     /// waited is gated or refused) is told by [`Stream::clock_restarts`] only.
-    ClockRestarted {
-        /// The estimator's time on the old clock (ns), after the steps that waited on it, if it
-        /// had one.
-        from_nanos: Option<i64>,
-        /// This sample's stamp (ns), the first of the new clock.
-        to_nanos: i64,
-    },
+    ClockRestarted(ClockRestart),
 }
 
 /// Why a measurement was not used. The estimator's state is unchanged.
@@ -620,11 +614,6 @@ impl<E: Estimator> Stream<E> {
         self.restarts
     }
 
-    /// The stream's settings.
-    pub fn params(&self) -> &StreamParams {
-        &self.params
-    }
-
     /// The estimator.
     pub fn estimator(&self) -> &E {
         &self.estimator
@@ -891,7 +880,7 @@ impl<E: Estimator> Stream<E> {
         let from_nanos = self.restart_clock(t_nanos, on_step);
         let restart = ClockRestart { from_nanos, to_nanos: t_nanos, rejected_before };
         self.restarts = (self.restarts.0 + 1, Some(restart));
-        Ok(Outcome::ClockRestarted { from_nanos, to_nanos: t_nanos })
+        Ok(Outcome::ClockRestarted(restart))
     }
 
     /// A rejection if magnetometer sample `b` is not of the Earth field: its magnitude far from
@@ -1389,8 +1378,8 @@ mod tests {
         assert_eq!(rejected, 9, "{results:?}");
         assert!(results[..9].iter().all(|r| matches!(r, Err(Rejection::TimeJump { .. }))));
         let to = t0 + 5 * MS * 8; // the tenth sample: odometry and IMU at 0, 5, …, 40 ms
-        assert_eq!(results[9], Ok(Outcome::ClockRestarted { from_nanos: Some(0), to_nanos: to }));
         let restart = ClockRestart { from_nanos: Some(0), to_nanos: to, rejected_before: 9 };
+        assert_eq!(results[9], Ok(Outcome::ClockRestarted(restart)));
         assert_eq!(s.clock_restarts(), (1, Some(restart)));
         assert_eq!(s.estimator().restarts, 1, "the estimator is told");
         assert!(results[10..].iter().all(|r| *r == Ok(Outcome::Accepted)), "{results:?}");
@@ -1429,7 +1418,8 @@ mod tests {
         assert!(before.iter().all(|r| *r == Ok(Outcome::Accepted)));
         let (after, outs) = feed(&mut s, 0, 400);
         assert!(after[..9].iter().all(|r| matches!(r, Err(Rejection::NotNewer { .. }))), "{after:?}");
-        assert_eq!(after[9], Ok(Outcome::ClockRestarted { from_nanos: Some(1995 * MS), to_nanos: 40 * MS }));
+        let restart = ClockRestart { from_nanos: Some(1995 * MS), to_nanos: 40 * MS, rejected_before: 9 };
+        assert_eq!(after[9], Ok(Outcome::ClockRestarted(restart)));
         assert!(after[10..].iter().all(|r| *r == Ok(Outcome::Accepted)));
         assert_eq!(outs.first(), Some(&(40 * MS)));
         assert_eq!(outs.last(), Some(&(1995 * MS)));
@@ -1458,8 +1448,8 @@ mod tests {
         assert!(results.iter().all(|r| matches!(r, Err(Rejection::NotNewer { .. }))), "{results:?}");
         assert_eq!(s.clock_restarts(), (0, None));
         let r = s.push(300 * MS, &mag, |_| ());
-        assert_eq!(r, Ok(Outcome::ClockRestarted { from_nanos: Some(1995 * MS), to_nanos: 300 * MS }));
         let restart = ClockRestart { from_nanos: Some(1995 * MS), to_nanos: 300 * MS, rejected_before: 68 };
+        assert_eq!(r, Ok(Outcome::ClockRestarted(restart)));
         assert_eq!(s.clock_restarts(), (1, Some(restart)));
     }
 
