@@ -154,6 +154,8 @@ impl CameraOut {
     fn new(cfg: &SimConfig, sim: &Simulator, seed: u64, out: &Path) -> Result<Self, LogError> {
         let dir = out.join("camera");
         crate::log::write::create_dir(&dir)?;
+        // The unfinished frames of a killed run, before this run's temporary files exist.
+        crate::log::write::remove_stale_partials(&dir);
         let cam = cfg.pinhole();
         let tags = sim.marks().iter().filter_map(|m| Some((*m, crate::camera::tag_image(m.id)?))).collect();
         let params = RenderParams {

@@ -277,6 +277,15 @@ fn frames_too_small_or_too_large_are_refused_not_crashed_on() {
     assert!(det.detect(&short).unwrap_err().contains("bytes for a 640×480 px frame"));
     let ok = GreyImage { width_px: 16, height_px: 16, data: vec![0; 256] };
     assert_eq!(det.detect(&ok).unwrap(), vec![]);
+    // A side of 65 536 px within the pixel limit: the C library aborted the process
+    // (`Assertion 'h < 32768' failed`); refused in words, by the detector and by the reader.
+    for (w, h) in [(16, 65_536), (65_536, 16), (16, 16_385)] {
+        let img = GreyImage { width_px: w, height_px: h, data: vec![0; (w * h) as usize] };
+        let e = det.detect(&img).unwrap_err();
+        assert!(e.contains("a side longer than 16384 px"), "{w}×{h}: {e}");
+    }
+    let tall = GreyImage { width_px: 16, height_px: 16_384, data: vec![0; 16 * 16_384] };
+    assert_eq!(det.detect(&tall).unwrap(), vec![]);
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("huge.png");
     std::fs::write(&p, png_header_only(100_000, 100_000)).unwrap();
@@ -287,6 +296,9 @@ fn frames_too_small_or_too_large_are_refused_not_crashed_on() {
     std::fs::write(&p, png_header_only(640, 480)).unwrap();
     let e = locfuse::camera::read_png(&p, None).unwrap_err();
     assert!(e.contains("not a readable PNG"), "{e}");
+    std::fs::write(&p, png_header_only(16, 65_536)).unwrap();
+    let e = locfuse::camera::read_png(&p, None).unwrap_err();
+    assert!(e.contains("a 16×65536 px frame: a side longer than 16384 px"), "{e}");
 }
 
 /// When no frame listed can be read, `detect` fails and writes no `markers.csv` (an empty one
@@ -301,6 +313,23 @@ fn detect_fails_without_a_readable_frame_and_leaves_no_markers() {
     let e = crate::util::fails(&["detect", d.to_str().unwrap()]);
     assert!(e.contains("frames.csv: none of the 2 frames listed could be read"), "{e}");
     assert!(e.contains("gone1.png: cannot open the image"), "{e}");
+    assert!(!d.join("markers.csv").exists());
+    // Frames that read but that the detector refuses (too small for a tag) are no frame to
+    // detect in either (the run wrote an empty markers.csv, with exit 0), nor is a list of none.
+    // (Without robot.toml, whose [camera] size would refuse the frame first.)
+    std::fs::remove_file(d.join("robot.toml")).unwrap();
+    let tiny = GreyImage { width_px: 1, height_px: 1, data: vec![128] };
+    locfuse::camera::write_png(&cam.join("tiny.png"), &tiny).unwrap();
+    std::fs::write(cam.join("frames.csv"), "t,file\n0.5,tiny.png\n").unwrap();
+    let e = crate::util::fails(&["detect", d.to_str().unwrap()]);
+    assert!(
+        e.contains("none of the 1 frames listed could be read") && e.contains("too small for a tag"),
+        "{e}"
+    );
+    assert!(!d.join("markers.csv").exists());
+    std::fs::write(cam.join("frames.csv"), "t,file\n").unwrap();
+    let e = crate::util::fails(&["detect", d.to_str().unwrap()]);
+    assert!(e.contains("frames.csv: lists no frame (a header only)"), "{e}");
     assert!(!d.join("markers.csv").exists());
     std::fs::remove_file(cam.join("frames.csv")).unwrap();
     let e = crate::util::fails(&["detect", d.to_str().unwrap()]);

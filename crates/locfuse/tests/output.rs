@@ -166,4 +166,28 @@ fn signals_remove_the_temporary_files() {
     assert_eq!(got, Some(143));
     assert!(partials(out.path()).is_empty(), "{:?}", partials(out.path()));
     ok(&["simulate", "--duration", "1", "--out", p(out.path())]);
+    // simulate's camera frames too: interrupted while a frame is being written (its temporary
+    // file seen in camera/), it leaves no unfinished frame (each was `NAME.partial`, which the
+    // signal left behind).
+    let out = tempfile::tempdir().unwrap();
+    let cam = out.path().join("camera");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_locfuse"))
+        .args(["simulate", "--camera", "--duration", "3000", "--out", p(out.path())])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the binary runs");
+    // A bound on the wait (a tight poll, to catch a frame's short-lived temporary file), not a
+    // timing assertion.
+    let mut polls = 0u32;
+    while !cam.is_dir() || partials(&cam).iter().all(|f| !f.to_string_lossy().contains(".png.")) {
+        polls += 1;
+        assert!(polls < 2_000_000, "no frame's temporary file appeared");
+        assert!(child.try_wait().expect("waitable").is_none(), "finished before it could be interrupted");
+    }
+    let sent = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    assert!(sent.expect("kill runs").success());
+    assert_eq!(child.wait().expect("waitable").code(), Some(143));
+    assert!(partials(&cam).is_empty(), "{:?}", partials(&cam));
+    assert!(partials(out.path()).is_empty(), "{:?}", partials(out.path()));
 }

@@ -121,7 +121,10 @@ pub fn remove_partial_files_on_signals() -> std::io::Result<()> {
     let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP])?;
     std::thread::spawn(move || {
         if let Some(sig) = signals.forever().next() {
-            for p in live().iter() {
+            // The registry stays locked until the exit: a file is created under the same lock,
+            // so none can appear after the removal (a frame of `simulate` every few ms).
+            let files = live();
+            for p in files.iter() {
                 let _ = std::fs::remove_file(p);
             }
             std::process::exit(128 + sig);
@@ -133,12 +136,31 @@ pub fn remove_partial_files_on_signals() -> std::io::Result<()> {
 /// Remove `NAME.XXXXXX.partial` files of `dest` left by runs that were killed.
 fn remove_stale(dir: &Path, dest: &Path) {
     let Some(name) = dest.file_name().and_then(|n| n.to_str()) else { return };
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
     let prefix = format!("{name}.");
+    remove_stale_where(dir, |f| f.strip_prefix(&prefix).and_then(|r| r.strip_suffix(".partial")));
+}
+
+/// Remove every `NAME.XXXXXX.partial` file in `dir`, whatever `NAME`, left by runs that were
+/// killed (each removal a notice): once for a directory of many outputs that are then created
+/// by [`AtomicFile::create_in_swept_dir`] (a search of the directory for each of them would
+/// take time in the square of their number).
+pub fn remove_stale_partials(dir: &Path) {
+    remove_stale_where(dir, |f| {
+        f.strip_suffix(".partial")
+            .and_then(|r| r.rsplit_once('.'))
+            .filter(|(name, _)| !name.is_empty())
+            .map(|(_, mid)| mid)
+    });
+}
+
+/// Remove the files of `dir` for whose names `random` gives a part of `PARTIAL_RANDOM_LEN`
+/// letters and digits (the random part of a temporary file's name).
+fn remove_stale_where(dir: &Path, random: impl Fn(&str) -> Option<&str>) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
     for e in entries.flatten() {
         let f = e.file_name();
         let Some(f) = f.to_str() else { continue };
-        let stale = f.strip_prefix(&prefix).and_then(|r| r.strip_suffix(".partial")).is_some_and(|mid| {
+        let stale = random(f).is_some_and(|mid| {
             mid.len() == PARTIAL_RANDOM_LEN && mid.bytes().all(|b| b.is_ascii_alphanumeric())
         });
         if stale && std::fs::remove_file(e.path()).is_ok() {
@@ -159,6 +181,19 @@ impl AtomicFile {
     /// # Errors
     /// A bad path ([`check_output`]), or the file cannot be created.
     pub fn create(dest: &Path, header: &str) -> Result<Self, LogError> {
+        Self::create_sweeping(dest, header, true)
+    }
+
+    /// [`Self::create`] without looking for the unfinished outputs of killed runs beside
+    /// `dest`: for one of many outputs in a directory swept once by [`remove_stale_partials`].
+    ///
+    /// # Errors
+    /// As [`Self::create`].
+    pub fn create_in_swept_dir(dest: &Path, header: &str) -> Result<Self, LogError> {
+        Self::create_sweeping(dest, header, false)
+    }
+
+    fn create_sweeping(dest: &Path, header: &str, sweep: bool) -> Result<Self, LogError> {
         check_output(dest)?;
         let io = |e| LogError::Io { path: dest.to_path_buf(), error: e };
         // Follow a symbolic link to the file it names (which may not exist yet).
@@ -178,7 +213,9 @@ impl AtomicFile {
             }
             _ => {
                 let dir = check_output(&target)?;
-                remove_stale(&dir, &target);
+                if sweep {
+                    remove_stale(&dir, &target);
+                }
                 let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
                 let prefix = format!("{name}.");
                 let mut builder = tempfile::Builder::new();
@@ -383,6 +420,15 @@ pub fn check_output(dest: &Path) -> Result<PathBuf, LogError> {
 /// # Errors
 /// `dest` is one of the inputs.
 pub fn check_not_an_input(dest: &Path, inputs: &[&Path]) -> Result<(), LogError> {
+    check_not_one_of(dest, inputs, "an input of this run")
+}
+
+/// [`check_not_an_input`] for `files` that are `what` (e.g. "a file of the log": its ground
+/// truth, which a run does not read but an output over it would destroy).
+///
+/// # Errors
+/// `dest` is one of `files`.
+pub fn check_not_one_of(dest: &Path, files: &[&Path], what: &str) -> Result<(), LogError> {
     #[cfg(unix)]
     let id = |p: &Path| {
         use std::os::unix::fs::MetadataExt;
@@ -391,12 +437,12 @@ pub fn check_not_an_input(dest: &Path, inputs: &[&Path]) -> Result<(), LogError>
     #[cfg(not(unix))]
     let id = |p: &Path| std::fs::canonicalize(p).ok();
     let Some(d) = id(dest) else { return Ok(()) };
-    for input in inputs {
+    for input in files {
         if id(input).is_some_and(|i| i == d) {
             return Err(LogError::Path {
                 path: dest.to_path_buf(),
                 reason: format!(
-                    "is an input of this run ({}): writing the output there would destroy it; give another output path",
+                    "is {what} ({}): writing the output there would destroy it; give another output path",
                     input.display()
                 ),
             });

@@ -46,30 +46,28 @@ pub fn tag_image(id: u32) -> Option<TagImage> {
     Some(TagImage { cells: TAG_CELLS, black_cells: TAG_BLACK_CELLS, grey })
 }
 
-/// Write an 8-bit grey PNG, through a temporary file renamed when complete.
+/// Write an 8-bit grey PNG as every other output ([`AtomicFile`]): a temporary file beside it,
+/// renamed when complete, removed on an error or on SIGINT, SIGTERM and SIGHUP. The directory
+/// is not searched for the unfinished frames of killed runs: the caller sweeps it once
+/// ([`crate::log::write::remove_stale_partials`]) before its frames.
 ///
 /// # Errors
 /// The file cannot be written.
 pub fn write_png(path: &Path, img: &GreyImage) -> Result<(), LogError> {
-    let io = |e: std::io::Error| LogError::Io { path: path.to_path_buf(), error: e };
-    let mut tmp_name = path.as_os_str().to_owned();
-    tmp_name.push(".partial");
-    let tmp = PathBuf::from(tmp_name);
-    let result = (|| {
-        let file = std::fs::File::create(&tmp)?;
-        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), img.width_px, img.height_px);
-        enc.set_color(png::ColorType::Grayscale);
-        enc.set_depth(png::BitDepth::Eight);
-        enc.set_compression(png::Compression::Fast);
-        let mut writer = enc.write_header().map_err(std::io::Error::other)?;
-        writer.write_image_data(&img.data).map_err(std::io::Error::other)?;
-        writer.finish().map_err(std::io::Error::other)?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+    let mut file = AtomicFile::create_in_swept_dir(path, "")?;
+    let io =
+        |e: png::EncodingError| LogError::Io { path: path.to_path_buf(), error: std::io::Error::other(e) };
+    // The encoder writes through `&mut file`, so the file is still ours to finish (a dropped
+    // unfinished `AtomicFile` removes its temporary file).
+    let mut enc = png::Encoder::new(&mut file, img.width_px, img.height_px);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Fast);
+    let mut writer = enc.write_header().map_err(io)?;
+    writer.write_image_data(&img.data).map_err(io)?;
+    writer.finish().map_err(io)?;
+    file.finish()?;
+    Ok(())
 }
 
 /// The most pixels of a frame that [`read_png`] decodes: 8192 × 8192, beyond a ceiling camera's
@@ -79,6 +77,11 @@ pub const MAX_FRAME_PIXELS: u64 = 8192 * 8192;
 /// The smallest side of a frame (px) given to the detector: a tag36h11 tag is 10 cells across,
 /// and the AprilTag C library fails without a word on frames 4 px high (a segmentation fault).
 pub const MIN_FRAME_SIDE_PX: u32 = 16;
+/// The longest side of a frame (px) given to the detector: the AprilTag C library aborts the
+/// process on a side of 65 536 px (`Assertion 'h < 32768' failed` after its decimation by 2),
+/// and a 16 × 65 536 frame is within [`MAX_FRAME_PIXELS`]; no ceiling camera's side is longer
+/// than this.
+pub const MAX_FRAME_SIDE_PX: u32 = 16_384;
 
 /// Read a PNG, grey or colour (RGB, RGBA, grey with alpha: converted to grey by the Rec. 601
 /// luma weights; alpha ignored); 16-bit samples keep their high byte, palettes and fewer bits
@@ -104,6 +107,12 @@ pub fn read_png(path: &Path, expected: Option<(u32, u32)>) -> Result<GreyImage, 
         return Err(format!(
             "a {w}×{h} px frame: more than {MAX_FRAME_PIXELS} pixels (8192 × 8192), beyond a ceiling \
              camera's (a corrupted header?)"
+        ));
+    }
+    if w.max(h) > MAX_FRAME_SIDE_PX {
+        return Err(format!(
+            "a {w}×{h} px frame: a side longer than {MAX_FRAME_SIDE_PX} px, beyond a ceiling camera's (a \
+             corrupted header?)"
         ));
     }
     let size = reader.output_buffer_size().ok_or("the PNG is too large")?;
@@ -273,6 +282,12 @@ impl Detector {
                 img.width_px, img.height_px
             ));
         }
+        if img.width_px.max(img.height_px) > MAX_FRAME_SIDE_PX {
+            return Err(format!(
+                "a {}×{} px frame: a side longer than {MAX_FRAME_SIDE_PX} px, which the detector cannot hold",
+                img.width_px, img.height_px
+            ));
+        }
         let (w, h) = (img.width_px as usize, img.height_px as usize);
         if img.data.len() != w * h {
             return Err(format!("{} bytes for a {w}×{h} px frame", img.data.len()));
@@ -346,7 +361,7 @@ pub const MIN_DECISION_MARGIN: f64 = 20.0;
 /// What `detect` did.
 #[derive(Clone, Debug, Default)]
 pub struct DetectSummary {
-    /// Frames listed and read.
+    /// Frames listed, read and given to the detector.
     pub frames: u64,
     /// Detections written.
     pub detections: u64,
@@ -390,7 +405,6 @@ pub fn detect_dir(
                 continue;
             }
         };
-        s.frames += 1;
         let t0 = std::time::Instant::now();
         let found = match detector.detect(&img) {
             Ok(v) => v,
@@ -401,6 +415,8 @@ pub fn detect_dir(
             }
         };
         s.detect_secs += t0.elapsed().as_secs_f64();
+        // A frame the detector looked at (one it refused is a skipped frame).
+        s.frames += 1;
         let mut seen = HashSet::new();
         for d in &found {
             let problem = if known.is_some_and(|k| !k.contains(&d.id)) {
@@ -446,8 +462,14 @@ pub fn detect_dir(
             s.detections += 1;
         }
     }
-    if s.frames == 0 && s.skipped_frames > 0 {
+    if s.frames == 0 {
         // Nothing to detect in: an empty markers.csv would read as "no mark seen".
+        if s.skipped_frames == 0 {
+            return Err(LogError::Path {
+                path: list,
+                reason: "lists no frame (a header only), so no markers.csv was written".into(),
+            });
+        }
         let shown: Vec<&str> = warnings.iter().take(3).map(String::as_str).collect();
         return Err(LogError::Path {
             path: list,
