@@ -4,8 +4,10 @@
 //! For every truth sample whose time lies within the estimate's time span, the estimate is
 //! interpolated at the truth's time: position linearly, each Euler angle linearly along the
 //! shorter way round the circle (Eq. (58)), between the two estimate rows around it (an estimate
-//! row at the very same stamp is used as is). Truth samples outside the span are not counted.
-//! Both files are read once, in step, so memory does not grow with their length.
+//! row at the very same stamp is used as is; of rows with the same stamp, the last). Truth
+//! samples outside the span are not compared, nor those in a gap of the estimate longer than
+//! [`MAX_GAP_S`] (interpolation across it would make up the poses). Both files are read once, in
+//! step and to their ends, so memory does not grow with their length and every row is checked.
 //!
 //! ## Metrics
 //! - `rmse_xyz_m`: Eq. (82); `rmse_roll_rad`, `rmse_pitch_rad`, `rmse_yaw_rad`: the same with
@@ -74,6 +76,14 @@ impl PoseReader {
         !matches!(self, Self::Csv(_, 3))
     }
 
+    /// The 1-based line of the last sample read.
+    pub fn line(&self) -> u64 {
+        match self {
+            Self::Csv(f, _) => f.line(),
+            Self::Tum(f) => f.line(),
+        }
+    }
+
     /// The next sample.
     ///
     /// # Errors
@@ -113,15 +123,24 @@ impl PoseReader {
     }
 }
 
+/// The longest interval between two estimate rows across which the estimate is interpolated
+/// (s): truth samples in a longer gap are not compared (an estimate at 1 Hz is still
+/// interpolated).
+pub const MAX_GAP_S: f64 = 1.0;
+
 /// The result of an evaluation (the `--json` object).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Metrics {
-    /// Truth samples compared (those within the estimate's time span).
+    /// Truth samples compared (those within the estimate's time span and not in a gap of it).
     pub samples: u64,
     /// Truth samples in the file.
     pub truth_samples: u64,
-    /// The share of the truth's time span that the compared samples cover (0–1); below 0.5
-    /// the evaluation is refused.
+    /// Truth samples within the estimate's time span that fall in a gap of the estimate longer
+    /// than [`MAX_GAP_S`], not compared.
+    pub samples_in_gaps: u64,
+    /// The share of the truth's time span (its first to its last sample) that the compared
+    /// samples cover: the intervals between consecutive truth samples that were both compared
+    /// (0–1); below 0.5 the evaluation is refused.
     pub overlap_fraction: f64,
     /// Eq. (82) (m); `null` without position truth or estimate.
     pub rmse_xyz_m: Option<f64>,
@@ -200,6 +219,8 @@ enum At {
     Before,
     /// Interpolated between the two rows around the stamp.
     Pose(PoseSample),
+    /// Between two rows more than [`MAX_GAP_S`] apart.
+    Gap,
     /// After its last row.
     After,
 }
@@ -209,13 +230,36 @@ struct EstimateCursor {
     reader: PoseReader,
     a: Option<PoseSample>,
     b: Option<PoseSample>,
+    /// The row read after `b` to see whether it repeats `b`'s stamp.
+    ahead: Option<PoseSample>,
 }
 
 impl EstimateCursor {
-    fn new(mut reader: PoseReader) -> Result<Self, LogError> {
-        let a = reader.next_sample()?;
-        let b = reader.next_sample()?;
-        Ok(Self { reader, a, b })
+    fn new(reader: PoseReader) -> Result<Self, LogError> {
+        let mut c = Self { reader, a: None, b: None, ahead: None };
+        c.a = c.next_stamp()?;
+        c.b = c.next_stamp()?;
+        Ok(c)
+    }
+
+    /// The next row of a later stamp than `b`'s: of rows with the same stamp (an estimate
+    /// written per step, `fuse --live`), the last supersedes the others.
+    fn next_stamp(&mut self) -> Result<Option<PoseSample>, LogError> {
+        let Some(mut row) = (match self.ahead.take() {
+            Some(r) => Some(r),
+            None => self.reader.next_sample()?,
+        }) else {
+            return Ok(None);
+        };
+        loop {
+            match self.reader.next_sample()? {
+                Some(n) if n.t_nanos == row.t_nanos => row = n,
+                next => {
+                    self.ahead = next;
+                    return Ok(Some(row));
+                }
+            }
+        }
     }
 
     /// The estimate at `t_nanos`, not before the previous call's stamp. `a` stays for the next
@@ -225,15 +269,17 @@ impl EstimateCursor {
             && b.t_nanos < t_nanos
         {
             self.a = self.b.take();
-            self.b = self.reader.next_sample()?;
+            self.b = self.next_stamp()?;
         }
         let Some(a) = self.a.as_ref() else { return Ok(At::Before) };
         if a.t_nanos > t_nanos {
             return Ok(At::Before);
         }
         Ok(match self.b.as_ref() {
+            _ if a.t_nanos == t_nanos => At::Pose(*a),
+            Some(b) if b.t_nanos == t_nanos => At::Pose(*b),
+            Some(b) if (b.t_nanos - a.t_nanos) as f64 * 1e-9 > MAX_GAP_S => At::Gap,
             Some(b) => At::Pose(interpolate(a, b, t_nanos)),
-            None if a.t_nanos == t_nanos => At::Pose(*a),
             None => At::After,
         })
     }
@@ -241,7 +287,7 @@ impl EstimateCursor {
     /// Read the rows left, so that a malformed one after the reference ends is an error too.
     fn finish(mut self) -> Result<(), LogError> {
         while self.b.is_some() {
-            self.b = self.reader.next_sample()?;
+            self.b = self.next_stamp()?;
         }
         Ok(())
     }
@@ -261,19 +307,30 @@ pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogE
     let mut n_xyz = 0u64;
     let mut max_xyz: f64 = 0.0;
     let (mut truth_first, mut truth_last) = (None, None);
-    let (mut cmp_first, mut cmp_last) = (None, None);
+    // The stamp of the previous truth sample if it was compared, and the time covered.
+    let (mut prev_compared, mut covered_nanos) = (None::<i64>, 0i128);
+    // Every truth row is read (and checked), also after the estimate's end.
     while let Some(tr) = truth.next_sample()? {
         m.truth_samples += 1;
         truth_first.get_or_insert(tr.t_nanos);
         truth_last = Some(tr.t_nanos);
         let e = match est.at(tr.t_nanos)? {
-            At::Before => continue,
             At::Pose(e) => e,
-            At::After => break,
+            At::Gap => {
+                m.samples_in_gaps += 1;
+                prev_compared = None;
+                continue;
+            }
+            At::Before | At::After => {
+                prev_compared = None;
+                continue;
+            }
         };
         m.samples += 1;
-        cmp_first.get_or_insert(tr.t_nanos);
-        cmp_last = Some(tr.t_nanos);
+        if let Some(p) = prev_compared {
+            covered_nanos += i128::from(tr.t_nanos) - i128::from(p);
+        }
+        prev_compared = Some(tr.t_nanos);
         let d = [
             angle_diff(e.attitude.roll_rad, tr.attitude.roll_rad),
             angle_diff(e.attitude.pitch_rad, tr.attitude.pitch_rad),
@@ -305,13 +362,19 @@ pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogE
     if m.samples == 0 {
         return refuse(format!("no sample of {} lies within the estimate's time span", truth_path.display()));
     }
-    let span = |a: Option<i64>, b: Option<i64>| a.zip(b).map_or(0.0, |(a, b)| (b - a) as f64 * 1e-9);
-    let (truth_span, cmp_span) = (span(truth_first, truth_last), span(cmp_first, cmp_last));
+    let truth_span =
+        truth_first.zip(truth_last).map_or(0.0, |(a, b)| (i128::from(b) - i128::from(a)) as f64 * 1e-9);
+    let cmp_span = covered_nanos as f64 * 1e-9;
     m.overlap_fraction = if truth_span > 0.0 { cmp_span / truth_span } else { 1.0 };
     if m.overlap_fraction < MIN_OVERLAP {
+        let gaps = if m.samples_in_gaps > 0 {
+            format!(" ({} more fall in gaps of the estimate longer than {MAX_GAP_S} s)", m.samples_in_gaps)
+        } else {
+            String::new()
+        };
         return refuse(format!(
-            "only {} of {} samples of {} ({cmp_span:.3} s of its {truth_span:.3} s) lie within the estimate's \
-             time span, less than half: are both stamped in seconds on the same clock?",
+            "only {} of {} samples of {} ({cmp_span:.3} s of its {truth_span:.3} s) are compared{gaps}, less \
+             than half: does the estimate cover the truth's time, both stamped in seconds on the same clock?",
             m.samples,
             m.truth_samples,
             truth_path.display()
@@ -362,6 +425,10 @@ fn check_finite(m: &Metrics, truth_path: &Path, estimate_path: &Path) -> Result<
 
 /// The share of the truth's time span the estimate must cover.
 pub const MIN_OVERLAP: f64 = 0.5;
+
+/// The fewest positions `--fit-2d` fits a track to: a rotation and a translation fit two points
+/// exactly, so a residual of two says nothing.
+pub const MIN_FIT_POINTS: usize = 10;
 
 /// The result of a rigid 2-D fit (`locfuse eval --fit-2d`, its `--json` object).
 #[derive(Clone, Debug, Default, Serialize)]
@@ -435,11 +502,13 @@ pub fn evaluate_fit_2d(reference_path: &Path, estimate_path: &Path) -> Result<Fi
     }
     let (mut a_pts, mut b_pts) = (Vec::new(), Vec::new());
     let mut est = EstimateCursor::new(est)?;
+    let mut n_reference = 0u64;
+    // Every reference row is read (and checked), also after the estimate's end.
     while let Some(tr) = reference.next_sample()? {
+        n_reference += u64::from(tr.position.is_some());
         let e = match est.at(tr.t_nanos)? {
-            At::Before => continue,
             At::Pose(e) => e,
-            At::After => break,
+            At::Before | At::Gap | At::After => continue,
         };
         if let (Some(p), Some(q)) = (e.position, tr.position) {
             a_pts.push([p.x, p.y]);
@@ -452,6 +521,20 @@ pub fn evaluate_fit_2d(reference_path: &Path, estimate_path: &Path) -> Result<Fi
             path: estimate_path.to_path_buf(),
             line: 1,
             reason: format!("no sample of {} lies within the estimate's time span", reference_path.display()),
+        });
+    }
+    // A fit to a few points fits them whatever the track (two points exactly).
+    if a_pts.len() < MIN_FIT_POINTS || (a_pts.len() as f64) < MIN_OVERLAP * n_reference as f64 {
+        return Err(LogError::Row {
+            path: estimate_path.to_path_buf(),
+            line: 1,
+            reason: format!(
+                "only {} of the {} positions of {} are compared (within the estimate's time span and not in \
+                 a gap of it longer than {MAX_GAP_S} s): a fit needs at least {MIN_FIT_POINTS} and half of them",
+                a_pts.len(),
+                n_reference,
+                reference_path.display()
+            ),
         });
     }
     Ok(fit_rigid_2d(&a_pts, &b_pts))

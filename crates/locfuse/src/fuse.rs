@@ -89,6 +89,9 @@ pub enum FuseError {
         /// The log.
         dir: PathBuf,
     },
+    /// The output format cannot hold the estimate (`--format tum` without positions).
+    #[error("--format tum: {0}")]
+    Format(String),
     /// Writing the output failed.
     #[error("writing the estimate to {}", to.as_deref().unwrap_or("the output"))]
     Write {
@@ -284,7 +287,8 @@ impl RowWriter {
             }
             Format::Tum => {
                 let q = locfuse_core::pose::quaternion_from_euler(p.attitude);
-                let pos = if self.attitude_only { nalgebra::Vector3::zeros() } else { p.position_m };
+                // (Refused without positions: `Fusion::new`.)
+                let pos = p.position_m;
                 for v in [pos.x, pos.y, pos.z, q.i, q.j, q.k, q.w] {
                     self.num(' ', v);
                 }
@@ -338,6 +342,18 @@ fn fuse_to(
         let files = log.files();
         let inputs: Vec<&Path> = files.iter().map(PathBuf::as_path).chain([robot.as_path()]).collect();
         crate::log::write::check_not_an_input(p, &inputs)?;
+        // The log's other files (its truth, the sensors not fused, the camera's list): not
+        // read, but an output over them would destroy the log.
+        let others: Vec<PathBuf> = crate::log::FILE_KINDS
+            .iter()
+            .map(|(stem, _)| *stem)
+            .chain(["ground_truth"])
+            .flat_map(|stem| [format!("{stem}.csv"), format!("{stem}.csv.gz")])
+            .map(|name| dir.join(name))
+            .chain([dir.join("robot.toml"), dir.join("camera").join("frames.csv")])
+            .collect();
+        let others: Vec<&Path> = others.iter().map(PathBuf::as_path).collect();
+        crate::log::write::check_not_one_of(p, &others, "a file of the log")?;
     }
     let sensors = log.present;
     if log.robot.initial.align_from_sensors {
@@ -468,11 +484,17 @@ impl Fusion {
             ..stream_params(robot, sensors)
         };
         let attitude_only = !sensors.contains(SensorKind::Odometry);
+        if attitude_only && opts.format == Format::Tum {
+            // TUM has no empty field: a position of 0 would be read as real (by `eval` too).
+            return Err(FuseError::Format(
+                "no odometry, so only the attitude is estimated, and every row of the TUM format holds a \
+                 position: write CSV (its position columns are left empty)"
+                    .into(),
+            ));
+        }
         let mut summary = Summary { sensors, attitude_only, ..Summary::default() };
         if attitude_only {
-            summary.warnings.push(
-                "no odometry: attitude only; the position columns are left empty (CSV) or 0 (TUM)".into(),
-            );
+            summary.warnings.push("no odometry: attitude only; the position columns are left empty".into());
         }
         let mag_src = paths
             .iter()

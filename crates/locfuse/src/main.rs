@@ -90,7 +90,7 @@ enum Command {
     /// (memory does not grow with the log's length), and writes one row per output step (the
     /// IMU rate): t,x,y,z,roll,pitch,yaw,mse_x,mse_y,mse_z,mse_roll,mse_pitch,mse_yaw, or the
     /// TUM format. Without odometry only the attitude is estimated: the position columns are
-    /// left empty (CSV) or 0 (TUM).
+    /// left empty (CSV; TUM, which has no empty field, is refused then).
     Fuse {
         /// The log directory (with --live: optional, for its robot.toml).
         #[arg(required_unless_present = "live")]
@@ -972,9 +972,18 @@ fn report_summary(summary: &locfuse::fuse::Summary, input: &str, method: &str, o
         .map(|(k, c)| {
             // The NIS (normalised innovation squared): about its dof when the MSEs are honest.
             let nis = c.mean_nis().map(|m| format!("mean NIS {m:.2} ({} dof)", c.nis_dof));
+            // The accelerometer's samples are counted with the gyro's (one IMU sample): its own
+            // counts are those the estimator gated (its "0 used" read as none used).
+            let with_gyro = *k == locfuse_core::SensorKind::Accel
+                && summary.sensors.contains(locfuse_core::SensorKind::Gyro)
+                && c.used == 0
+                && c.rejected == 0;
             match nis {
-                // The accelerometer's samples are counted with the gyro's (one IMU sample).
                 Some(nis) if c.used + c.gated + c.rejected == 0 => format!("{k} {nis}"),
+                _ if with_gyro => {
+                    let nis = nis.map_or_else(String::new, |n| format!(", {n}"));
+                    format!("{k} {} gated (of the IMU samples counted with the gyro's){nis}", c.gated)
+                }
                 Some(nis) => {
                     format!("{k} {} used, {} gated, {} rejected, {nis}", c.used, c.gated, c.rejected)
                 }
@@ -1141,10 +1150,19 @@ fn eval(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
     let mr = |v: f64| format!("{:.2} mrad ({:.3}°)", 1e3 * v, v.to_degrees());
     writeln!(
         out,
-        "samples compared: {} of {} truth samples ({:.1} % of the truth's time span)",
+        "samples compared: {} of {} truth samples ({:.1} % of the truth's time span){}",
         m.samples,
         m.truth_samples,
-        100.0 * m.overlap_fraction
+        100.0 * m.overlap_fraction,
+        if m.samples_in_gaps > 0 {
+            format!(
+                "; {} in gaps of the estimate longer than {} s not compared",
+                m.samples_in_gaps,
+                locfuse::eval::MAX_GAP_S
+            )
+        } else {
+            String::new()
+        }
     )?;
     writeln!(
         out,
@@ -1288,13 +1306,31 @@ fn to_tum(input: &Path, out: &Path) -> Result<()> {
         locfuse::log::write::check_not_an_input(out, &[input])?;
     }
     let mut r = locfuse::eval::PoseReader::open(input)?;
+    // TUM has a position and an attitude in every row: one that is not in the input would be
+    // made up (0 and the identity), and read as real by every tool and by `eval`.
+    let missing = |what: &str, line: u64| -> anyhow::Error {
+        locfuse::log::LogError::Row {
+            path: input.to_path_buf(),
+            line,
+            reason: format!("has no {what}, which every row of the TUM format holds: not converted"),
+        }
+        .into()
+    };
+    if !r.has_attitude() {
+        return Err(missing("attitude (a position-only reference, t,x,y,z)", 1));
+    }
     let mut f = if to_stdout { None } else { Some(locfuse::log::write::AtomicFile::create(out, "")?) };
     let mut stdout = std::io::stdout().lock();
     let mut line = String::new();
     let mut n = 0u64;
     while let Some(s) = r.next_sample()? {
         let q = locfuse_core::pose::quaternion_from_euler(s.attitude);
-        let p = s.position.unwrap_or_else(nalgebra::Vector3::zeros);
+        let Some(p) = s.position else {
+            return Err(missing(
+                "position (an attitude-only estimate or truth)",
+                if r.has_position() { r.line() } else { 1 },
+            ));
+        };
         let row = [p.x, p.y, p.z, q.i, q.j, q.k, q.w];
         if let Some(f) = f.as_mut() {
             f.write_row_sep(s.t_nanos, &row, ' ')?;

@@ -95,6 +95,26 @@ fn without_odometry_only_the_attitude_is_estimated() {
     ok(&["fuse", p(d), "--out", p(&est_full)]);
     let m = eval_json(&att_path, &est_full);
     assert!(m["rmse_xyz_m"].is_null() && m["rmse_yaw_rad"].as_f64().unwrap() > 0.0);
+
+    // TUM holds a position and an attitude in every row: what the input lacks is not made up
+    // (0 and the identity quaternion were written, with exit 0, and `eval` scored them: a
+    // position RMSE of 165 mm for an attitude-only run), and no output is left.
+    let tum = d.join("att.tum");
+    let err = fails(&["fuse", p(d), "--sensors", "gyro,accel,mag", "--format", "tum", "--out", p(&tum)]);
+    assert!(err.contains("--format tum: no odometry") && err.contains("write CSV"), "{err}");
+    assert!(!tum.exists());
+    let err = fails(&["to-tum", p(&est), "--out", p(&tum)]);
+    assert!(err.contains("att.csv:2: has no position") && err.contains("not converted"), "{err}");
+    assert!(!tum.exists());
+    let err = fails(&["to-tum", p(&att_path), "--out", p(&tum)]);
+    assert!(err.contains("attitude_truth.csv:1: has no position"), "{err}");
+    let position_truth: Vec<String> =
+        truth.lines().map(|l| l.split(',').take(4).collect::<Vec<_>>().join(",")).collect();
+    let pos_path = d.join("position_truth.csv");
+    fs::write(&pos_path, position_truth.join("\n") + "\n").unwrap();
+    let err = fails(&["to-tum", p(&pos_path), "--out", p(&tum)]);
+    assert!(err.contains("position_truth.csv:1: has no attitude (a position-only reference"), "{err}");
+    assert!(!tum.exists());
 }
 
 #[test]
@@ -293,6 +313,16 @@ fn an_output_that_is_an_input_is_refused() {
     let err = fails(&["to-tum", p(&truth), "--out", p(&truth)]);
     assert!(err.contains("is an input of this run"), "{err}");
     assert_eq!(fs::read(&truth).unwrap(), truth_before);
+    // The log's files that a run does not read: its truth (overwritten with exit 0), a sensor
+    // left out by --sensors.
+    let err = fails(&["fuse", p(dir.path()), "--out", p(&truth)]);
+    assert!(err.contains("ground_truth.csv: is a file of the log"), "{err}");
+    let mag = dir.path().join("magnetometer.csv");
+    let mag_before = fs::read(&mag).unwrap();
+    let err = fails(&["fuse", p(dir.path()), "--sensors", "gyro,accel,odometry", "--out", p(&mag)]);
+    assert!(err.contains("magnetometer.csv: is a file of the log"), "{err}");
+    assert_eq!(fs::read(&truth).unwrap(), truth_before);
+    assert_eq!(fs::read(&mag).unwrap(), mag_before);
 }
 
 #[test]
@@ -630,9 +660,15 @@ fn eval_refuses_overflow_and_little_overlap_and_reads_every_estimate_row() {
         writeln!(ns, "{t},{rest}").unwrap();
     }
     let ns_truth = d.join("ns_truth.csv");
-    fs::write(&ns_truth, ns).unwrap();
+    let first_5_s: Vec<&str> = ns.lines().take(1001).collect();
+    fs::write(&ns_truth, first_5_s.join("\n") + "\n").unwrap();
     let err = fails(&["eval", "--truth", p(&ns_truth), "--estimate", p(&est)]);
     assert!(err.contains("less than half") && err.contains("same clock"), "{err}");
+    // Every truth row is read: of a 10 s log, the stamps beyond 9.2 s read as ns are beyond
+    // the range of seconds, and the error says how to read them.
+    fs::write(&ns_truth, ns).unwrap();
+    let err = fails(&["eval", "--truth", p(&ns_truth), "--estimate", p(&est)]);
+    assert!(err.contains("ns_truth.csv:1847: column `t`") && err.contains("as ns, 9.225 s"), "{err}");
 
     // A malformed estimate row after the truth's end is found.
     let est_text = fs::read_to_string(&est).unwrap();
@@ -640,6 +676,63 @@ fn eval_refuses_overflow_and_little_overlap_and_reads_every_estimate_row() {
     fs::write(&long, format!("{est_text}99.000000000,0,0,0,0,0,zero,0,0,0,0,0,0\n")).unwrap();
     let err = fails(&["eval", "--truth", p(&truth), "--estimate", p(&long)]);
     assert!(err.contains("long.csv") && err.contains("`zero` is not a number"), "{err}");
+}
+
+/// An estimate that ends early, or has a long gap, covers less of the truth than its first and
+/// last rows span: both were compared as a full overlap (an estimate of the first 2 s of 10 s,
+/// or of its first and last rows only, passed with exit 0). Every truth row is read, also after
+/// the estimate's end; of estimate rows with the same stamp the last is compared.
+#[test]
+fn eval_counts_only_what_the_estimate_covers_and_reads_every_truth_row() {
+    let dir = simulated_log("10", &[]);
+    let d = dir.path();
+    let (truth, est) = (d.join("ground_truth.csv"), d.join("e.csv"));
+    ok(&["fuse", p(d), "--out", p(&est)]);
+    let est_text = fs::read_to_string(&est).unwrap();
+    let lines: Vec<&str> = est_text.lines().collect();
+    let write = |name: &str, rows: &[&str]| {
+        let f = d.join(name);
+        fs::write(&f, rows.join("\n") + "\n").unwrap();
+        f
+    };
+    // The first 2 s of 10 s (401 of 2 001 rows at 200 Hz).
+    let short = write("short.csv", &lines[..402]);
+    let err = fails(&["eval", "--truth", p(&truth), "--estimate", p(&short)]);
+    assert!(err.contains("only 401 of 2001 samples") && err.contains("less than half"), "{err}");
+    // The first and last rows only: every truth sample between them lies in a gap.
+    let ends = write("ends.csv", &[lines[0], lines[1], lines[lines.len() - 1]]);
+    let err = fails(&["eval", "--truth", p(&truth), "--estimate", p(&ends)]);
+    assert!(err.contains("1999 more fall in gaps of the estimate longer than 1 s"), "{err}");
+    // A gap of 1.5 s in the middle: its samples are not compared, the rest is.
+    let gapped: Vec<&str> =
+        lines.iter().enumerate().filter(|(i, _)| !(1000..1300).contains(i)).map(|(_, l)| *l).collect();
+    let gapped = write("gapped.csv", &gapped);
+    let m = eval_json(&truth, &gapped);
+    assert_eq!(m["samples_in_gaps"], 300, "{m}");
+    assert_eq!(m["samples"].as_u64().unwrap() + 300, m["truth_samples"].as_u64().unwrap(), "{m}");
+    // A malformed truth row after the estimate's end is an error (it was never read).
+    let truth_text = fs::read_to_string(&truth).unwrap();
+    let bad_truth = d.join("bad_truth.csv");
+    fs::write(&bad_truth, replace_line(&truth_text, 1900, "9.495000000,0,0,0,0,0,zero")).unwrap();
+    let err = fails(&["eval", "--truth", p(&bad_truth), "--estimate", p(&short)]);
+    assert!(err.contains("bad_truth.csv:1901") && err.contains("`zero` is not a number"), "{err}");
+    // Each row repeated with a yaw 0.5 rad off before it, at the same stamp: the later row
+    // supersedes, so the result is that of the estimate itself (the earlier was compared).
+    let mut repeated = vec![lines[0].to_owned()];
+    for l in &lines[1..] {
+        let mut f: Vec<String> = l.split(',').map(str::to_owned).collect();
+        let yaw: f64 = f[6].parse().unwrap();
+        f[6] = format!("{}", locfuse_core::fusion::wrap_angle(yaw + 0.5));
+        repeated.push(f.join(","));
+        repeated.push((*l).to_owned());
+    }
+    let repeated_refs: Vec<&str> = repeated.iter().map(String::as_str).collect();
+    let repeated = write("repeated.csv", &repeated_refs);
+    assert_eq!(eval_json(&truth, &repeated), eval_json(&truth, &est));
+    // --fit-2d on a few rows: two points fit exactly (rms 6e-6 m, exit 0); refused.
+    let tiny = write("tiny.csv", &lines[..3]);
+    let err = fails(&["eval", "--fit-2d", "--truth", p(&truth), "--estimate", p(&tiny)]);
+    assert!(err.contains("only 2 of the 2001 positions") && err.contains("at least 10"), "{err}");
 }
 
 /// A sample that a later push's step rejects is named by its own file and line: an IMU sample
@@ -673,5 +766,9 @@ fn a_gated_sample_is_named_by_its_own_line_not_the_one_that_completed_its_step()
             );
         }
         assert!(!err.contains("odometry.csv:30"), "{method}: {err}");
+        // The accelerometer's own counts are those gated ("accel 0 used, 3 gated" read as none
+        // used): its used samples are the gyro's.
+        assert!(err.contains(" gated (of the IMU samples counted with the gyro's)"), "{method}: {err}");
+        assert!(!err.contains("accel 0 used"), "{method}: {err}");
     }
 }

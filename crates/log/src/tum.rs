@@ -42,6 +42,11 @@ impl TumFile {
         LogError::Row { path: self.path.clone(), line: self.line, reason }
     }
 
+    /// The 1-based line of the last sample read.
+    pub fn line(&self) -> u64 {
+        self.line
+    }
+
     /// The next pose.
     ///
     /// # Errors
