@@ -570,6 +570,7 @@ impl Fusion {
             && n > self.clock_restarts
         {
             self.clock_restarts = n;
+            self.gaps.forget();
             let from = from_nanos.map_or_else(String::new, |f| format!(" from {} s", Secs(f)));
             push_warning(
                 &mut self.summary,
@@ -818,6 +819,11 @@ impl GapWatch {
     }
 
     /// The mean interval of the odometry stream (s) outside its gaps.
+    /// The stream restarted on another clock: its intervals start again.
+    fn forget(&mut self) {
+        self.last = [None; 4];
+    }
+
     fn odometry_interval_s(&self) -> Option<f64> {
         let (sum, n) = self.intervals[0];
         (n > 0 && sum > 0.0).then(|| sum / n as f64)
@@ -830,12 +836,18 @@ impl GapWatch {
             Measurement::Mag { .. } => 2,
             Measurement::Landmark(_) | Measurement::Sighting { .. } => 3,
         };
-        let prev = self.last[i].replace(t)?;
+        let Some(prev) = self.last[i] else {
+            self.last[i] = Some(t);
+            return None;
+        };
         if t <= prev {
             // A repeated or earlier stamp (a live stream's reordered line, a clock that went
-            // back) is not an interval: the stream judges the sample.
+            // back) is not an interval, and the intervals go on from the latest stamp (taking
+            // it made the next sample's interval look like a gap): the stream judges the
+            // sample. A clock that went back for good is followed by [`Self::forget`].
             return None;
         }
+        self.last[i] = Some(t);
         let gap = (t - prev) as f64 * 1e-9;
         let usual = *self.usual_s[i].get_or_insert(gap);
         if gap < usual {
@@ -868,13 +880,20 @@ mod tests {
         for k in 0..10 {
             assert_eq!(g.see(&mag, k * s, path), None);
         }
-        // Back by 9 s, then on from there at 1 Hz: no gap, and the usual interval stays 1 s.
+        // Back by 9 s, then on from there at 1 Hz: no gap while behind the latest stamp, and
+        // the usual interval stays 1 s.
         assert_eq!(g.see(&mag, 0, path), None);
         for k in 1..5 {
             assert_eq!(g.see(&mag, k * s, path), None, "{k}");
         }
         assert_eq!(g.usual_s[2], Some(1.0));
-        // A real gap still shows: 10 s without a sample.
-        assert!(g.see(&mag, 14 * s, path).is_some_and(|w| w.contains("a gap of 10.000 s")));
+        // The intervals go on from the latest stamp (9 s), not from a late one: the next at
+        // 10 s is none (it was 10 s − 4 s, a gap after a late line); a real gap still shows.
+        assert_eq!(g.see(&mag, 10 * s, path), None);
+        assert!(g.see(&mag, 20 * s, path).is_some_and(|w| w.contains("a gap of 10.000 s")));
+        // After a restart of the stream's clock, the intervals start again.
+        g.forget();
+        assert_eq!(g.see(&mag, 0, path), None);
+        assert_eq!(g.see(&mag, s, path), None);
     }
 }

@@ -112,6 +112,48 @@ struct Lanes {
     offset_nanos: [i64; FILE_KINDS.len()],
 }
 
+/// The longest line of the live stream (bytes): a sample's line is about a hundred.
+pub const MAX_LINE_BYTES: u64 = 1 << 16;
+
+/// How a line read by [`read_line`] ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum LineEnd {
+    /// With its line end.
+    Newline,
+    /// Without one: the input ended within it.
+    CutOff,
+    /// Longer than [`MAX_LINE_BYTES`]: its length (bytes), the line read and dropped.
+    TooLong(u64),
+    /// No line: the end of the input.
+    Eof,
+}
+
+/// Read the next line into `bytes`, keeping at most [`MAX_LINE_BYTES`] of it: a serial line that
+/// glitches into bytes without a line end would grow the memory without bound.
+fn read_line(input: &mut dyn BufRead, bytes: &mut Vec<u8>) -> std::io::Result<LineEnd> {
+    bytes.clear();
+    let n = std::io::Read::take(&mut *input, MAX_LINE_BYTES).read_until(b'\n', bytes)?;
+    if n == 0 {
+        return Ok(LineEnd::Eof);
+    }
+    if bytes.ends_with(b"\n") {
+        return Ok(LineEnd::Newline);
+    }
+    if (n as u64) < MAX_LINE_BYTES {
+        return Ok(LineEnd::CutOff);
+    }
+    let mut total = n as u64;
+    loop {
+        bytes.clear();
+        let m = std::io::Read::take(&mut *input, MAX_LINE_BYTES).read_until(b'\n', bytes)?;
+        total += m as u64;
+        if m == 0 || bytes.ends_with(b"\n") {
+            bytes.clear();
+            return Ok(LineEnd::TooLong(total));
+        }
+    }
+}
+
 /// Whether sensor file `stem`'s measurements are among `sensors`.
 fn wanted(stem: &str, sensors: SensorSet) -> bool {
     match stem {
@@ -167,15 +209,36 @@ pub fn live(
     let mut s = LiveSummary::default();
     let mut bytes = Vec::new();
     loop {
-        bytes.clear();
-        let n = input
-            .read_until(b'\n', &mut bytes)
-            .map_err(|e| LogError::Io { path: stdin.clone(), error: e })?;
-        if n == 0 {
+        let line_end =
+            read_line(input, &mut bytes).map_err(|e| LogError::Io { path: stdin.clone(), error: e })?;
+        if line_end == LineEnd::Eof {
             break;
         }
         let read_at = Instant::now();
         s.lines += 1;
+        let bad = |reason: String| LogError::Row { path: stdin.clone(), line: s.lines, reason };
+        match line_end {
+            LineEnd::TooLong(n) => {
+                let e = bad(format!("a line of {n} bytes, longer than {MAX_LINE_BYTES}: not a sample"));
+                if !skip_bad {
+                    return Err(e.into());
+                }
+                warn(&e);
+                s.skipped += 1;
+                continue;
+            }
+            LineEnd::CutOff => {
+                // The input ended within a line: its last number may be cut (`-10.0` read as `-1`).
+                if !bytes.iter().all(u8::is_ascii_whitespace) {
+                    warn(&bad("the input ended within this line (it has no line end): it may be cut off, \
+                               so it is not used"
+                        .into()));
+                    s.skipped += 1;
+                }
+                break;
+            }
+            LineEnd::Eof | LineEnd::Newline => {}
+        }
         let rows = fusion.rows();
         // A line that is not text (a glitch on a serial line) is a bad line like any other.
         let res = match std::str::from_utf8(&bytes) {
@@ -234,7 +297,8 @@ fn line(
     let Some(fi) = FILE_KINDS.iter().position(|(n, _)| *n == stem) else {
         let names: Vec<&str> = FILE_KINDS.iter().map(|f| f.0).collect();
         return Err(row_error(format!(
-            "unknown sensor `{stem}` (a line is SENSOR,t,... with SENSOR one of {})",
+            "unknown sensor `{}` (a line is SENSOR,t,... with SENSOR one of {})",
+            crate::log::csvfile::shown_text(stem),
             names.join(", ")
         )));
     };
@@ -244,7 +308,11 @@ fn line(
         let k = sets.iter().position(|(cols, _)| cols.iter().copied().eq(fields.clone()));
         let Some(k) = k else {
             let want: Vec<String> = sets.iter().map(|(c, _)| format!("{stem},{}", c.join(","))).collect();
-            return Err(row_error(format!("header `{text}` is not {}", want.join(" or "))));
+            return Err(row_error(format!(
+                "header `{}` is not {}",
+                crate::log::csvfile::shown_text(text),
+                want.join(" or ")
+            )));
         };
         lanes.set[fi] = k;
         return Ok(None);

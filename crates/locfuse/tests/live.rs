@@ -86,6 +86,16 @@ fn a_bad_line_is_an_error_naming_stdin_the_line_and_the_column() {
             "stdin:3: 6 fields after `imu` where its columns t,gx,gy,gz,ax,ay,az are 7",
         ),
         ("lidar,0.005,1,2\n", "stdin:3: unknown sensor `lidar`"),
+        // Named short: the first 32 characters and the length (it was echoed whole).
+        (
+            &*format!("{}\n", "x".repeat(5000)),
+            "stdin:3: unknown sensor `xxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx… (5000 characters)`",
+        ),
+        // A line without a line end for 100 000 bytes (a glitching serial line): not kept whole.
+        (
+            &*format!("{}\n", "7".repeat(100_000)),
+            "stdin:3: a line of 100001 bytes, longer than 65536: not a sample",
+        ),
         ("imu,0.005,0,0,0,0,0,inf\n", "stdin:3: column `az`: `inf` is not finite"),
         (
             "odometry,t,left,rihgt\n",
@@ -139,6 +149,7 @@ fn a_sensor_clock_reset_in_the_live_stream_is_ridden_through() {
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("stdin:221: rejected") && err.contains("not newer"), "{err}");
     assert!(err.contains("the stamps moved to another clock from 10.995 s to 0.04 s"), "{err}");
+    assert!(!err.contains("gap"), "{err}");
     let stamps: Vec<f64> = out
         .lines()
         .skip(1)
@@ -149,6 +160,41 @@ fn a_sensor_clock_reset_in_the_live_stream_is_ridden_through() {
     // Every IMU stamp of the new clock from the restart at 0.04 s on.
     let new: Vec<f64> = stamps[restart..].to_vec();
     assert!(new.len() >= 192 && new.iter().all(|&t| (0.04 - 1e-9..1.0).contains(&t)), "{new:?}");
+}
+
+/// The input ending within a line: the line is reported and not used (its last number may be
+/// cut: `-10.0` read as `-1` was fused, with exit 0 and no word). A line stamped before its
+/// sensor's previous one does not make the next interval look like a gap (`a gap of 9.050 s`
+/// was reported for a stream at 20 Hz), nor does a clock restart.
+#[test]
+fn a_cut_off_last_line_is_not_used_and_a_late_line_is_no_gap() {
+    let dir = simulated_log("1", &[]);
+    let robot = dir.path().join("robot.toml");
+    let robot = robot.to_str().expect("UTF-8 path");
+    let mut input = String::new();
+    for k in 0..400u32 {
+        let t = f64::from(k) * 0.005;
+        writeln!(input, "imu,{t:.3},0,0,0,0,0,-9.81").expect("a test step");
+        if k % 10 == 0 {
+            writeln!(input, "odometry,{t:.3},0,0").expect("a test step");
+        }
+        if k == 300 {
+            // Late: stamped 1.45 s before the odometry's previous line (the next interval,
+            // 0.05 s, was taken from it: 1.5 s, beyond the gap limit of 0.5 s).
+            writeln!(input, "odometry,0.050,0,0").expect("a test step");
+        }
+    }
+    let (code, whole, err) = with_stdin(&["fuse", "--live", "--robot", robot], &input);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("not newer") && !err.contains("gap"), "{err}");
+    // Cut within the last line's last number.
+    let cut = format!("{input}imu,2.000,0,0,0,0,0,-1");
+    let (code, out, err) = with_stdin(&["fuse", "--live", "--robot", robot], &cut);
+    assert_eq!(code, Some(0), "{err}");
+    let lines = input.lines().count() + 1;
+    assert!(err.contains(&format!("stdin:{lines}: the input ended within this line")), "{err}");
+    assert!(err.contains("not used"), "{err}");
+    assert_eq!(out, whole, "the cut line gave a row");
 }
 
 #[test]

@@ -92,6 +92,19 @@ fn human_secs(s: f64) -> String {
     }
 }
 
+/// A field's text for a message: whole up to 40 characters, else its first 32 and its length
+/// (a glitching line of megabytes, or a number of a thousand digits, is not echoed whole).
+pub fn shown_text(text: &str) -> String {
+    const WHOLE: usize = 40;
+    const HEAD: usize = 32;
+    let n = text.chars().count();
+    if n <= WHOLE {
+        return text.to_owned();
+    }
+    let head: String = text.chars().take(HEAD).collect();
+    format!("{head}… ({n} characters)")
+}
+
 /// A decimal number of seconds (`12`, `-0.5`, `1700000000.005`, `1.5e-3`) as integer
 /// nanoseconds, exactly: the text is read digit by digit, never through `f64` (which would turn
 /// `1700000000.005` into `1700000000.005000192`). Digits below the nanosecond are rounded to the
@@ -103,7 +116,7 @@ pub fn parse_stamp_nanos(text: &str) -> Result<i64, String> {
     if let Some(ns) = plain_stamp_nanos(text.as_bytes()) {
         return Ok(ns);
     }
-    let bad = || format!("`{text}` is not a number of seconds");
+    let bad = || format!("`{}` is not a number of seconds", shown_text(text));
     let (neg, rest) = match text.as_bytes().first() {
         Some(b'-') => (true, &text[1..]),
         Some(b'+') => (false, &text[1..]),
@@ -206,14 +219,14 @@ fn parse_fields<'a>(
     last_t: &mut Option<i64>,
     err: &dyn Fn(usize, String) -> LogError,
 ) -> Result<Row, LogError> {
-    let text = |field: &[u8]| String::from_utf8_lossy(field).into_owned();
+    let text = |field: &[u8]| shown_text(&String::from_utf8_lossy(field));
     let mut values = [0.0; MAX_COLUMNS];
     let mut t_nanos = 0;
     for (i, field) in fields.enumerate() {
         if i == 0 {
             t_nanos = match plain_stamp_nanos(field) {
                 Some(ns) => ns,
-                None => parse_stamp_nanos(&text(field)).map_err(|e| err(0, e))?,
+                None => parse_stamp_nanos(&String::from_utf8_lossy(field)).map_err(|e| err(0, e))?,
             };
             continue;
         }
@@ -672,6 +685,29 @@ mod tests {
                 reads_as_std(&text)?;
             }
         }
+    }
+
+    /// A long field is named short in its error (a 400-digit number was echoed whole, and a
+    /// glitching line of megabytes would be); a long stamp is still read whole.
+    #[test]
+    fn long_fields_are_named_short() {
+        let err =
+            |i: usize, reason: String| super::LogError::Row { path: "f.csv".into(), line: i as u64, reason };
+        let digits = "9".repeat(400);
+        let mut last = None;
+        let e = super::parse_row(["1.0", digits.as_str()].into_iter(), false, &mut last, &err).unwrap_err();
+        let e = e.to_string();
+        assert!(e.contains(&format!("`{}… (400 characters)` is not finite", &digits[..32])), "{e}");
+        assert!(e.len() < 200, "{e}");
+        let e =
+            super::parse_row(["x".repeat(50).as_str(), "1"].into_iter(), false, &mut last, &err).unwrap_err();
+        assert!(e.to_string().contains("… (50 characters)` is not a number of seconds"), "{e}");
+        // 12 + 39 digits: beyond the one-pass reading, rounded to the nanosecond.
+        let long_stamp = format!("12.{}", "0".repeat(39));
+        assert!(long_stamp.len() > 40);
+        let row = super::parse_row([long_stamp.as_str(), "1"].into_iter(), false, &mut None, &err).unwrap();
+        assert_eq!(row.t_nanos, 12_000_000_000);
+        assert_eq!(super::shown_text("short"), "short");
     }
 
     #[test]
