@@ -803,6 +803,43 @@ fn samples_beyond_the_physical_limits_are_named_and_do_not_mislead_the_other_che
     assert!(r.findings.iter().any(|f| f.check == "magnetometer_units"), "{:#?}", problems(&r));
 }
 
+/// Odometry and landmark fixes are held to their limits too: one distance of 1e300 m made the
+/// wheels' speed 1e301 m/s in the report and silenced every check of the gyro against the
+/// wheels (a negated `gz` then passed with exit 0); a fix's heading in degrees passed, where
+/// `fuse` refuses the file.
+#[test]
+fn odometry_and_fixes_beyond_their_limits_are_named_and_held() {
+    let clean = sim(Scenario::Flat, 30.0, 61, |_| ());
+    let base = run(clean.path(), false);
+    let dir = copy(clean.path());
+    set_field(dir.path(), "odometry.csv", 300, 1, "1e300");
+    let r = run(dir.path(), false);
+    let p = problems(&r);
+    assert_eq!(p.len(), 1, "{p:#?}");
+    let f = r.findings.iter().find(|f| f.check == "physical_limit").expect("a physical_limit finding");
+    assert!(f.file.ends_with("odometry.csv"), "{}", f.file);
+    assert!(f.message.contains("line 302: left = 1e300 m, beyond ±1000000000 m"), "{}", f.message);
+    assert!(f.message.contains("fuse rejects each as an encoder glitch"), "{}", f.message);
+    // (A cumulative distance held at the sample before it doubles the next increment: within
+    // two standard errors of the clean log's, where the glitch made them absurd.)
+    for name in ["gyro.turn_slope", "gyro.bias_z_from_turns_rad_per_s"] {
+        let ((x, se), (y, _)) = (scalar(&r, name), scalar(&base, name));
+        assert!((x - y).abs() < 2.0 * se, "{name}: {x} against {y} (SE {se})");
+    }
+    // With gz negated beside the glitch, the gyro's sign is still found.
+    let neg = copy(dir.path());
+    cols(neg.path(), "imu.csv", &["gz"], |x| -x);
+    let p = problems(&run(neg.path(), false));
+    assert!(p.iter().any(|f| !f.starts_with("physical_limit")), "{p:#?}");
+    // A fix's heading in degrees: beyond ±100 rad where it turns past 100°.
+    let deg = copy(clean.path());
+    cols(deg.path(), "landmarks.csv", &["yaw"], f64::to_degrees);
+    let r = run(deg.path(), false);
+    let f = r.findings.iter().find(|f| f.check == "physical_limit").expect("a physical_limit finding");
+    assert!(f.file.ends_with("landmarks.csv") && f.message.contains("rad, beyond ±100 rad"), "{}", f.message);
+    assert!(f.message.contains("fuse refuses the file at the first"), "{}", f.message);
+}
+
 /// Two mistakes in one log (flat ground and hills, 40 s): `check` undoes a mistake whose
 /// correction is certain and checks again, so both are named, or, where two mistakes leave two
 /// rotation sensors against two, the finding says that it takes two and names both pairs. Every

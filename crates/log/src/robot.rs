@@ -465,6 +465,10 @@ pub mod ranges {
     pub const ACCEL_RMS_M_PER_S2: (f64, f64) = (1e-6, 100.0);
     /// `[accelerometer] own_accel_bound_m_per_s2`.
     pub const OWN_ACCEL_M_PER_S2: (f64, f64) = (0.0, 100.0);
+    /// `[accelerometer] gravity_m_per_s2`: from the Moon's 1.62 to beyond Jupiter's 24.8 m/s²
+    /// (Earth's surface: 9.78 at the equator to 9.83 at the poles); a value in g (1) or an
+    /// absurd one (1e300, with which every accelerometer sample was gated) is refused.
+    pub const GRAVITY_M_PER_S2: (f64, f64) = (1.5, 30.0);
     /// `[magnetometer] rms_ut`.
     pub const MAG_RMS_UT: (f64, f64) = (1e-4, 1000.0);
     /// `[landmarks] position_rms_m`.
@@ -841,6 +845,7 @@ impl RobotConfig {
             c.within("accelerometer", "rms_m_per_s2", p.rms_m_per_s2, r::ACCEL_RMS_M_PER_S2)?;
             let bound = p.own_accel_bound_m_per_s2;
             c.within("accelerometer", "own_accel_bound_m_per_s2", bound, r::OWN_ACCEL_M_PER_S2)?;
+            c.within("accelerometer", "gravity_m_per_s2", p.gravity_m_per_s2, r::GRAVITY_M_PER_S2)?;
         }
         if let Some(m) = &self.magnetometer {
             let p = &m.params;
@@ -1026,10 +1031,19 @@ mod tests {
                 "[gyro]\nrms_rad_per_s = -0.02\n",
                 "robot.toml:2: key `gyro.rms_rad_per_s`: -0.02 is out of range",
             ),
-            // The core's own check: no range of the file's covers gravity.
+            // Gravity within the file's range (a negative one, 1 in g, and 1e300, with which
+            // every accelerometer sample was gated).
             (
                 "[accelerometer]\nrms_m_per_s2 = 0.2\ngravity_m_per_s2 = -9.81\n",
-                "robot.toml:3: key `accelerometer.gravity_m_per_s2`: must be a finite number > 0",
+                "robot.toml:3: key `accelerometer.gravity_m_per_s2`: -9.81 is out of range",
+            ),
+            (
+                "[accelerometer]\nrms_m_per_s2 = 0.2\ngravity_m_per_s2 = 1.0\n",
+                "robot.toml:3: key `accelerometer.gravity_m_per_s2`: 1 is out of range",
+            ),
+            (
+                "[accelerometer]\nrms_m_per_s2 = 0.2\ngravity_m_per_s2 = 1e300\n",
+                "robot.toml:3: key `accelerometer.gravity_m_per_s2`: 1e300 is out of range",
             ),
             // A key the file requires.
             (

@@ -721,8 +721,8 @@ const REST: &[Descriptor] = &[
         "gravity",
         "m/s^2",
         Source::Chosen,
-        Range::POSITIVE,
-        "Gravity.",
+        Range::closed(1.5, 30.0),
+        "Gravity (robot.toml's range: the Moon's 1.62 to beyond Jupiter's 24.8).",
         |c| c.gravity_m_per_s2,
         |c, v| {
             c.gravity_m_per_s2 = v;

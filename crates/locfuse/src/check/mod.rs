@@ -299,7 +299,21 @@ struct Glitches {
     unit: &'static str,
     /// Whether they were held for the other checks.
     held: bool,
+    /// Whether `fuse` refuses the file at the first (the IMU, the magnetometer, a fix's
+    /// heading), or rejects each sample (odometry: as an encoder glitch).
+    refused: bool,
 }
+
+/// The physical limits of a file's columns after `t`, per accepted header ([`read_series`]):
+/// the limit, its unit, and whether `fuse` refuses the file beyond it.
+type Limits<'a> = &'a [&'a [(f64, &'static str)]];
+
+/// Odometry's cumulative distances (m) and counts: beyond any map, and beyond the counts an
+/// `f64` holds exactly (2⁵³); `fuse` rejects such a sample as an encoder glitch.
+const ODOMETRY_LIMITS: [&[(f64, &str)]; 2] = [
+    &[(limits::POSITION_M, "m"), (limits::POSITION_M, "m")],
+    &[(9_007_199_254_740_992.0, "ticks"), (9_007_199_254_740_992.0, "ticks")],
+];
 
 /// Whether `n` samples of `total` beyond a physical limit are few enough to be glitches, held for
 /// the other checks: at most 1 % of them, or, in a short file or window, at most 3 and under a
@@ -310,18 +324,20 @@ fn few_glitches(n: usize, total: usize) -> bool {
 }
 
 /// `name` in `dir` (the first set of `sets` its header matches, by index), its first
-/// `max_seconds`; the samples beyond `limits` (per column after `t`: the limit and its unit;
-/// empty: none) held, and told in `glitches` ([`Glitches`]).
+/// `max_seconds`; the samples beyond the limits of its header (`limits[which]`, per column
+/// after `t`: the limit and its unit; none for a header without: [`Limits`]) held, and told in
+/// `glitches` ([`Glitches`]), with whether `fuse` `refuses` the file at the first.
 fn read_series<const N: usize>(
     dir: &Path,
     name: &str,
     sets: &[&[&str]],
     offset_nanos: i64,
     max_seconds: Option<f64>,
-    (limits, glitches): (&[(f64, &'static str)], &mut Vec<Glitches>),
+    (limits, refused, glitches): (Limits<'_>, bool, &mut Vec<Glitches>),
 ) -> Result<Option<(Series<N>, usize)>, LogError> {
     let Some(path) = input::find_in(dir, name)? else { return Ok(None) };
     let (mut f, which) = CsvFile::open(&path, sets)?;
+    let limits: &[(f64, &str)] = limits.get(which).copied().unwrap_or_default();
     let mut s = Series { path, t_nanos: Vec::new(), t_s: Vec::new(), v: Vec::new() };
     let limit = max_seconds.and_then(crate::log::csvfile::nanos_from_secs);
     // The file's first stamp as written (before its offset), for the window of `max_seconds`.
@@ -361,6 +377,7 @@ fn read_series<const N: usize>(
             limit: limits[j].0,
             unit: limits[j].1,
             held,
+            refused,
         });
     }
     Ok(Some((s, which)))
@@ -378,7 +395,7 @@ impl Data {
             &[columns::ODOMETRY_M, columns::ODOMETRY_TICKS],
             off.nanos_for("odometry.csv"),
             max,
-            (&[], &mut glitches),
+            (&ODOMETRY_LIMITS, false, &mut glitches),
         )?;
         let (mut odo, odo_ticks) = match odo {
             Some((s, w)) => (Some(s), w == 1),
@@ -399,8 +416,18 @@ impl Data {
         let imu = Self::read_imu(dir, &robot, off.nanos_for("imu.csv"), max, &mut glitches)?;
         let mag = Self::read_mag(dir, &robot, off.nanos_for("magnetometer.csv"), max, &mut glitches)?;
         let lm_off = off.nanos_for("landmarks.csv");
-        let fixes =
-            read_series::<3>(dir, "landmarks.csv", &[columns::LANDMARKS], lm_off, max, (&[], &mut glitches))?;
+        // A fix's position beyond any map (the stream rejects it) and its heading beyond ±100
+        // rad (fuse refuses the file: not radians).
+        let fix_limits: &[(f64, &str)] =
+            &[(limits::POSITION_M, "m"), (limits::POSITION_M, "m"), (limits::ANGLE_RAD, "rad")];
+        let fixes = read_series::<3>(
+            dir,
+            "landmarks.csv",
+            &[columns::LANDMARKS],
+            lm_off,
+            max,
+            (&[fix_limits], true, &mut glitches),
+        )?;
         let landmark_fixes = fixes.is_some();
         let landmarks = match fixes {
             Some(s) => Some(s.0),
@@ -410,7 +437,7 @@ impl Data {
                 &[columns::MARKERS, columns::MARKERS_CORNERS],
                 lm_off,
                 max,
-                (&[], &mut glitches),
+                (&[], true, &mut glitches),
             )?
             .map(|s| s.0),
         };
@@ -463,7 +490,8 @@ impl Data {
         glitches: &mut Vec<Glitches>,
     ) -> Result<Option<Series<6>>, LogError> {
         let (g, a) = ((limits::GYRO_RAD_PER_S, "rad/s"), (limits::ACCEL_M_PER_S2, "m/s²"));
-        let lim = (&[g, g, g, a, a, a][..], glitches);
+        let columns_lim = [g, g, g, a, a, a];
+        let lim = (&[&columns_lim[..]][..], true, glitches);
         let Some((mut i, _)) = read_series::<6>(dir, "imu.csv", &[columns::IMU], offset_nanos, max, lim)?
         else {
             return Ok(None);
@@ -487,7 +515,8 @@ impl Data {
         max: Option<f64>,
         glitches: &mut Vec<Glitches>,
     ) -> Result<Option<Series<3>>, LogError> {
-        let lim = (&[(limits::MAG_UT, "µT"); 3][..], glitches);
+        let columns_lim = [(limits::MAG_UT, "µT"); 3];
+        let lim = (&[&columns_lim[..]][..], true, glitches);
         let Some((mut m, _)) =
             read_series::<3>(dir, "magnetometer.csv", &[columns::MAG], offset_nanos, max, lim)?
         else {
@@ -591,8 +620,9 @@ fn glitch_findings(r: &mut Report, d: &Data) {
             Severity::Error,
             &g.path,
             format!(
-                "{} of {} samples beyond the physical limit (the first at line {}: {} = {v} {}, beyond ±{} {}); fuse refuses the file at the first; {ran}",
-                g.count, g.total, g.line, g.column, g.unit, g.limit, g.unit
+                "{} of {} samples beyond the physical limit (the first at line {}: {} = {v} {}, beyond ±{} {}); {}; {ran}",
+                g.count, g.total, g.line, g.column, g.unit, g.limit, g.unit,
+                if g.refused { "fuse refuses the file at the first" } else { "fuse rejects each as an encoder glitch" }
             ),
             json!({"samples": g.count, "of": g.total, "first_line": g.line, "column": g.column, "value": g.value, "limit": g.limit, "held": g.held}),
             suggest.into(),
