@@ -803,6 +803,61 @@ fn samples_beyond_the_physical_limits_are_named_and_do_not_mislead_the_other_che
     assert!(r.findings.iter().any(|f| f.check == "magnetometer_units"), "{:#?}", problems(&r));
 }
 
+/// A yaw gyro that does not see the turns is an error: `gz` replaced by noise passed with exit
+/// 0 (fuse's heading then 93° off), and a gyro of zeros gave only a made-up clock offset of the
+/// magnetometer (−1.999 ± 0.004 s, the edge of a flat search).
+#[test]
+fn a_gyro_that_does_not_see_the_turns_is_named() {
+    let clean = sim(Scenario::Flat, 40.0, 1, |_| ());
+    assert!(problems(&run(clean.path(), false)).is_empty(), "{:#?}", problems(&run(clean.path(), false)));
+    let noise = copy(clean.path());
+    // A deterministic noise of σ ≈ 0.012 rad/s (a uniform spread of ±0.0208).
+    let state = std::cell::Cell::new(12_345_u64);
+    cols(noise.path(), "imu.csv", &["gz"], |_| {
+        let x = state.get().wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        state.set(x);
+        ((x >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.0416
+    });
+    let zeros = copy(clean.path());
+    cols(zeros.path(), "imu.csv", &["gx", "gy", "gz"], |_| 0.0);
+    for (dir, what) in [(&noise, "noise"), (&zeros, "zeros")] {
+        let r = run(dir.path(), false);
+        let f = r.findings.iter().find(|f| f.check == "gyro_sees_no_turns");
+        let f = f.unwrap_or_else(|| panic!("{what}: {:#?}", problems(&r)));
+        assert_eq!(f.severity, Severity::Error, "{what}");
+        assert!(f.message.contains("no gyro column follows it"), "{what}: {}", f.message);
+        assert!(!r.findings.iter().any(|f| f.check == "clock_offset"), "{what}: {:#?}", problems(&r));
+    }
+    // A dead odometer (both distances constant) while the robot turns: "at rest" by the
+    // wheels, the gyro's turns were taken for a bias (a z bias of −0.117 rad/s suggested).
+    let dead = copy(clean.path());
+    cols(dead.path(), "odometry.csv", &["left", "right"], |_| 0.0);
+    let r = run(dead.path(), false);
+    assert!(r.findings.iter().any(|f| f.check == "moving_at_rest"), "{:#?}", problems(&r));
+    assert!(!r.findings.iter().any(|f| f.check == "gyro_bias"), "{:#?}", problems(&r));
+}
+
+/// A section that fuse requires for a file present is required by check too, in fuse's words:
+/// without `[robot]` the wheels' distances were checked as they stood (a wrong `turn_scale`
+/// error, exit 2), without `[gyro]` the log passed (exit 0).
+#[test]
+fn check_requires_the_sections_fuse_requires() {
+    let clean = sim(Scenario::Flat, 10.0, 62, |_| ());
+    let robot = std::fs::read_to_string(clean.path().join("robot.toml")).unwrap();
+    for (section, file) in
+        [("robot", "odometry.csv"), ("gyro", "imu.csv"), ("magnetometer", "magnetometer.csv")]
+    {
+        let dir = copy(clean.path());
+        let start = robot.find(&format!("[{section}]\n")).unwrap();
+        let end = robot[start + 1..].find("\n[").map_or(robot.len(), |e| start + 1 + e + 1);
+        std::fs::write(dir.path().join("robot.toml"), format!("{}{}", &robot[..start], &robot[end..]))
+            .unwrap();
+        let e = check(dir.path(), &Options { robot: None, max_seconds: None, quick: false }).unwrap_err();
+        let want = format!("section [{section}] is required because {file} is present");
+        assert!(e.to_string().contains(&want), "{section}: {e}");
+    }
+}
+
 /// Odometry and landmark fixes are held to their limits too: one distance of 1e300 m made the
 /// wheels' speed 1e301 m/s in the report and silenced every check of the gyro against the
 /// wheels (a negated `gz` then passed with exit 0); a fix's heading in degrees passed, where

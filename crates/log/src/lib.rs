@@ -548,6 +548,42 @@ impl Converter {
     }
 }
 
+/// The sections of `robot` (read from `robot_path`) that the sensor files of `dir` among `wanted`
+/// need: `[odometry]` and `[robot]` for `odometry.csv`, `[gyro]` and `[accelerometer]` for
+/// `imu.csv`, `[magnetometer]`, `[landmarks]` for `landmarks.csv`, `[camera]` and `[[marks]]` for
+/// `markers.csv` (what `fuse` reads; `check` holds a log to the same).
+///
+/// # Errors
+/// The first section missing, naming the file that needs it.
+pub fn require_sections(
+    dir: &Path,
+    robot_path: &Path,
+    robot: &RobotConfig,
+    wanted: SensorSet,
+) -> Result<(), LogError> {
+    let needs: [(&str, SensorKind, &str, bool); 8] = [
+        ("odometry.csv", SensorKind::Odometry, "odometry", robot.odometry.is_some()),
+        ("odometry.csv", SensorKind::Odometry, "robot", robot.robot.is_some()),
+        ("imu.csv", SensorKind::Gyro, "gyro", robot.gyro.is_some()),
+        ("imu.csv", SensorKind::Accel, "accelerometer", robot.accelerometer.is_some()),
+        ("magnetometer.csv", SensorKind::Mag, "magnetometer", robot.magnetometer.is_some()),
+        ("landmarks.csv", SensorKind::Landmarks, "landmarks", robot.landmarks.is_some()),
+        ("markers.csv", SensorKind::Landmarks, "camera", robot.camera.is_some()),
+        ("markers.csv", SensorKind::Landmarks, "marks", !robot.marks.is_empty()),
+    ];
+    for (file, kind, section, ok) in needs {
+        if !ok && wanted.contains(kind) && input::find_in(dir, file)?.is_some() {
+            return Err(LogError::Config {
+                path: robot_path.to_path_buf(),
+                line: None,
+                key: section.to_owned(),
+                reason: format!("section [{section}] is required because {file} is present"),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// A batch of located measurements and the reader's progress then ([`LogDir::read_in_batches`]).
 pub struct Batch {
     /// The measurements, in time order.
@@ -620,18 +656,7 @@ impl LogDir {
     /// As [`Self::open`].
     pub fn open_with(dir: &Path, robot: Option<&Path>, wanted: SensorSet) -> Result<Self, LogError> {
         let (robot_path, robot) = load_robot(dir, robot)?;
-        let need = |section: &str, ok: bool, file: &str| -> Result<(), LogError> {
-            if ok {
-                Ok(())
-            } else {
-                Err(LogError::Config {
-                    path: robot_path.clone(),
-                    line: None,
-                    key: section.to_owned(),
-                    reason: format!("section [{section}] is required because {file} is present"),
-                })
-            }
-        };
+        require_sections(dir, &robot_path, &robot, wanted)?;
         let mut sources = Vec::new();
         let mut present = SensorSet::NONE;
         let open =
@@ -662,8 +687,6 @@ impl LogDir {
                 &[Kind::OdometryM, Kind::OdometryTicks],
             )?;
             if f.is_some() {
-                need("odometry", robot.odometry.is_some(), "odometry.csv")?;
-                need("robot", robot.robot.is_some(), "odometry.csv")?;
                 present = present.with(SensorKind::Odometry);
             }
             add(f, &mut sources);
@@ -671,13 +694,10 @@ impl LogDir {
         if has(SensorKind::Gyro) || has(SensorKind::Accel) {
             let f = open("imu.csv", &[columns::IMU], &[Kind::Imu])?;
             if f.is_some() {
-                if has(SensorKind::Gyro) {
-                    need("gyro", robot.gyro.is_some(), "imu.csv")?;
-                    present = present.with(SensorKind::Gyro);
-                }
-                if has(SensorKind::Accel) {
-                    need("accelerometer", robot.accelerometer.is_some(), "imu.csv")?;
-                    present = present.with(SensorKind::Accel);
+                for k in [SensorKind::Gyro, SensorKind::Accel] {
+                    if has(k) {
+                        present = present.with(k);
+                    }
                 }
             }
             add(f, &mut sources);
@@ -685,7 +705,6 @@ impl LogDir {
         if has(SensorKind::Mag) {
             let f = open("magnetometer.csv", &[columns::MAG], &[Kind::Mag])?;
             if f.is_some() {
-                need("magnetometer", robot.magnetometer.is_some(), "magnetometer.csv")?;
                 present = present.with(SensorKind::Mag);
             }
             add(f, &mut sources);
@@ -693,7 +712,6 @@ impl LogDir {
         if has(SensorKind::Landmarks) {
             let f = open("landmarks.csv", &[columns::LANDMARKS], &[Kind::Landmarks])?;
             if f.is_some() {
-                need("landmarks", robot.landmarks.is_some(), "landmarks.csv")?;
                 present = present.with(SensorKind::Landmarks);
             }
             add(f, &mut sources);
@@ -703,8 +721,6 @@ impl LogDir {
                 &[Kind::Markers, Kind::Markers],
             )?;
             if f.is_some() {
-                need("camera", robot.camera.is_some(), "markers.csv")?;
-                need("marks", !robot.marks.is_empty(), "markers.csv")?;
                 present = present.with(SensorKind::Landmarks);
             }
             add(f, &mut sources);

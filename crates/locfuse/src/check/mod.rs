@@ -386,6 +386,9 @@ fn read_series<const N: usize>(
 impl Data {
     fn load(dir: &Path, opts: &Options) -> Result<Self, LogError> {
         let (robot_path, robot) = crate::log::load_robot(dir, opts.robot.as_deref())?;
+        // The sections fuse needs for the files present, as fuse reports them (without
+        // `[robot]` the wheels' distances in ticks were taken as metres: a unit finding).
+        crate::log::require_sections(dir, &robot_path, &robot, locfuse_core::SensorSet::ALL)?;
         let off = robot.time_offsets.unwrap_or_default();
         let max = opts.max_seconds;
         let mut glitches = Vec::new();
@@ -1210,14 +1213,35 @@ fn turn_rate(
             .collect();
         fits.push(ols(&rows, HAC_LAG));
     }
+    // A column that does not vary has no t (0/0): the least.
+    let t_of = |f: &stats::Fit| if f.t(1).is_nan() { 0.0 } else { f.t(1).abs() };
     let (column, fit) = fits
         .iter()
         .enumerate()
         .filter_map(|(j, f)| f.as_ref().map(|f| (j, f)))
-        .max_by(|a, b| a.1.t(1).abs().total_cmp(&b.1.t(1).abs()))?;
+        .max_by(|a, b| t_of(a.1).total_cmp(&t_of(b.1)))?;
     let (k, k_se) = (fit.beta[1], fit.se(1));
     r.estimate("gyro.turn_slope", json!({"value": num(k), "se": num(k_se), "column": (["gx", "gy", "gz"][column]), "unit": "-", "r2": num(fit.r2)}));
-    if fit.t(1).abs() < SIGNIFICANCE {
+    if t_of(fit) < SIGNIFICANCE {
+        // The odometry turns, and no column follows it: with a slope surely below a half in
+        // every column, the gyro does not see the turns (dead, disconnected, a column of noise
+        // or zeros), or the odometry's turns are not the robot's. fuse would take the heading
+        // from the gyro alone between the magnetometer's and the fixes' corrections.
+        let sure = fits.iter().flatten().all(|f| f.beta[1].abs() + 3.0 * f.se(1) < 0.5);
+        if sure {
+            r.add(
+                "gyro_sees_no_turns",
+                Severity::Error,
+                path,
+                format!(
+                    "the odometry turns (RMS turn rate {:.3} rad/s), and no gyro column follows it (the closest, {}: slope {k:.3} ± {k_se:.3}): the gyro is dead or disconnected, or its columns hold noise or zeros; or the odometry's turns are not the robot's",
+                    odo.turn_rms(),
+                    ["gx", "gy", "gz"][column]
+                ),
+                json!({"turn_rms_rad_per_s": odo.turn_rms(), "column": (["gx", "gy", "gz"][column]), "slope": num(k), "se": num(k_se)}),
+                "check the gyro's wiring and the columns of imu.csv (rad/s, FRD); if the gyro is sound, the wheels' distances".into(),
+            );
+        }
         return None;
     }
     let col = ["gx", "gy", "gz"][column];
@@ -1449,6 +1473,10 @@ fn geometry(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>, tau: f64) {
     }
 }
 
+/// How many times its configured RMS a gyro axis may spread while the wheels stand still before
+/// the robot is taken to be moving (at rest the spread is the noise, about the RMS).
+const REST_SPREAD_RMS: f64 = 4.0;
+
 /// Gyro bias from the stretches where both wheels stand still for at least 1 s.
 fn gyro_bias_at_rest(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) {
     let s = odo.s;
@@ -1494,6 +1522,25 @@ fn gyro_bias_at_rest(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) {
                "unit": "rad/s", "rest_s": num(rest_s), "samples": samples.len()}),
     );
     let rms = d.robot.params().gyro.rms_rad_per_s;
+    // Still wheels with a gyro that turns: the robot moved on wheels that did not (a dead or
+    // lifted odometer, the wheels slipping); their mean is a turn, not a bias (a dead odometer
+    // while the robot turned suggested a z bias of −0.117 rad/s, which would corrupt fuse).
+    let spread = var.map(f64::sqrt);
+    if let Some(j) = (0..3).find(|&j| spread[j] > REST_SPREAD_RMS * rms) {
+        r.add(
+            "moving_at_rest",
+            Severity::Warning,
+            &s.path,
+            format!(
+                "both wheels stand still for {rest_s:.1} s while the gyro's {} spreads by {:.5} rad/s, more than {REST_SPREAD_RMS} times its configured RMS {rms} rad/s: the robot moved on wheels that did not (a dead or lifted odometer, slipping wheels); no gyro bias is taken from these stretches",
+                ["gx", "gy", "gz"][j],
+                spread[j]
+            ),
+            json!({"rest_s": rest_s, "column": (["gx", "gy", "gz"][j]), "spread_rad_per_s": spread[j], "rms_rad_per_s": rms}),
+            "check the odometer (its distances stay constant while the robot turns)".into(),
+        );
+        return;
+    }
     let big = (0..3).any(|i| mean[i].abs() > SIGNIFICANCE * se[i] && mean[i].abs() > 0.5 * rms);
     if big {
         let fix = r.gyro_bias_key(d, [Some(mean.x), Some(mean.y), Some(mean.z)]);
@@ -1514,8 +1561,16 @@ fn gyro_bias_at_rest(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) {
 // ---------------------------------------------------------------------------------------------
 // Clock offsets
 
+/// Why [`best_lag`] found none.
+const NO_LAG: &str = "not identifiable within ±2 s: too few overlapping samples, or no lag fits better than the \
+                      others (a flat cost, or its least at the edge)";
+
+/// The largest clock offset [`best_lag`] looks for (s).
+const MAX_LAG_S: f64 = 2.0;
+
 /// The lag `τ` (s) that best aligns `resid(τ)` (a sum of squares), scanned over ±2 s, refined
-/// by a parabola; the standard error from the spread over five segments of the log.
+/// by a parabola; the standard error from the spread over five segments of the log. `None`
+/// where the cost does not vary with the lag, or is least at ±2 s.
 fn best_lag(
     t_range: (f64, f64),
     resid: &dyn Fn(f64, (f64, f64)) -> Option<f64>,
@@ -1532,6 +1587,14 @@ fn best_lag(
         };
         let coarse = argmin(&mut (-100..=100).map(|i| f64::from(i) * 0.02))?;
         let c = coarse.iter().min_by(|a, b| a.1.total_cmp(&b.1))?.0;
+        // A cost that does not vary with the lag (a sensor of zeros) has its "minimum" at the
+        // first lag, the edge: no lag is told from the others. A minimum at the edge is not one
+        // within the search either.
+        let (lo, hi) =
+            coarse.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v.1), h.max(v.1)));
+        if hi - lo <= 1e-9 * hi.abs() || c.abs() >= MAX_LAG_S - 1e-9 {
+            return None;
+        }
         let step = 0.002;
         let fine = argmin(&mut (-15..=15).map(|i| c + f64::from(i) * step))?;
         let i = fine.iter().enumerate().min_by(|a, b| a.1.1.total_cmp(&b.1.1))?.0;
@@ -1584,7 +1647,7 @@ fn clock_offset_odometry(
         return None;
     }
     let Some((tau, se, _)) = best_lag(span, &resid) else {
-        r.estimate("time_offsets.odometry_s", none("not enough overlapping samples"));
+        r.estimate("time_offsets.odometry_s", none(NO_LAG));
         return None;
     };
     r.estimate("time_offsets.odometry_s", est(tau, se, "s"));
@@ -1685,7 +1748,7 @@ fn clock_offset_mag(r: &mut Report, d: &Data, imu: &Imu<'_>, m: &Series<3>) {
     }
     let span = (m.t_s[0] + 2.0, m.t_s[m.t_s.len() - 1] - 2.0);
     let Some((tau, se, _)) = best_lag(span, &resid) else {
-        r.estimate("time_offsets.magnetometer_s", none("not enough overlapping samples"));
+        r.estimate("time_offsets.magnetometer_s", none(NO_LAG));
         return;
     };
     let (Some(r0), Some(rt)) = (resid(0.0, span), resid(tau, span)) else { return };
