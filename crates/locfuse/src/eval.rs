@@ -34,7 +34,7 @@ pub use crate::log::PoseSample;
 /// estimate CSV (as `locfuse fuse` writes it), or TUM (`t x y z qx qy qz qw`).
 pub enum PoseReader {
     /// A CSV file and which column set it has.
-    Csv(CsvFile, usize),
+    Csv(Box<CsvFile>, usize),
     /// A TUM file.
     Tum(crate::log::tum::TumFile),
 }
@@ -59,7 +59,7 @@ impl PoseReader {
                 &[columns::TRUTH, columns::TRUTH_ATTITUDE, columns::ESTIMATE, columns::TRUTH_POSITION],
             )?;
             f.allow_empty(which == 2);
-            Ok(Self::Csv(f, which))
+            Ok(Self::Csv(Box::new(f), which))
         } else {
             Ok(Self::Tum(crate::log::tum::TumFile::open(path)?))
         }
@@ -109,7 +109,7 @@ impl PoseReader {
                 // the metrics would disagree (yaw's by the wrapped difference, the total's by the
                 // rotation).
                 for (k, &a) in angles.iter().enumerate() {
-                    crate::log::plausible_angle(a, if *which == 1 { 1 + k } else { 4 + k }, &*f)?;
+                    crate::log::plausible_angle(a, if *which == 1 { 1 + k } else { 4 + k }, &**f)?;
                 }
                 for (k, &c) in position.iter().flatten().enumerate() {
                     if let Some(reason) = crate::log::implausible_position(c) {

@@ -389,10 +389,56 @@ impl Plain {
     }
 }
 
+/// The input of the csv crate's reader, noting where its lines end: the crate's own line
+/// numbers lag by one after a line ended by `\r\n` (BurntSushi/rust-csv#395: every error of a
+/// CRLF file named the line before), so a record's line is taken from its byte offset here.
+struct Lines {
+    input: Input,
+    /// Bytes handed to the reader so far.
+    offset: u64,
+    /// The offsets of the `\r` and `\n` bytes handed over (and whether each is `\n`) that no
+    /// query has passed yet.
+    ends: std::collections::VecDeque<(u64, bool)>,
+    /// The `\n`s passed.
+    counted: u64,
+}
+
+impl std::io::Read for Lines {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.input.read(buf)?;
+        let (offset, text) = (self.offset, &buf[..n]);
+        self.ends
+            .extend(memchr::memchr2_iter(b'\r', b'\n', text).map(|i| (offset + i as u64, text[i] == b'\n')));
+        self.offset += n as u64;
+        Ok(n)
+    }
+}
+
+impl Lines {
+    /// The 1-based line of a record the csv crate places at byte `at` (at or after the last
+    /// such query's): the crate may place it on the line ends before it (the `\n` of a `\r\n`
+    /// line, a blank line), so its text starts at the first byte from `at` on that is neither
+    /// `\r` nor `\n`, and its line is one more than the `\n`s before that.
+    fn line_at(&mut self, at: u64) -> u64 {
+        let mut start = at;
+        while let Some(&(o, newline)) = self.ends.front() {
+            if o > start {
+                break;
+            }
+            if o == start {
+                start += 1;
+            }
+            self.counted += u64::from(newline);
+            self.ends.pop_front();
+        }
+        self.counted + 1
+    }
+}
+
 /// A CSV file of the log format, read one row at a time.
 pub struct CsvFile {
     path: PathBuf,
-    reader: csv::Reader<Input>,
+    reader: csv::Reader<Lines>,
     columns: Vec<String>,
     record: csv::StringRecord,
     /// The row after `record`, read ahead so that the last row is known to be the last (and its
@@ -415,7 +461,12 @@ impl CsvFile {
     /// # Errors
     /// A missing or empty file, or a header that is none of the accepted ones.
     pub fn open(path: &Path, accepted: &[&[&str]]) -> Result<(Self, usize), LogError> {
-        let input = Input::open(path)?;
+        let input = Lines {
+            input: Input::open(path)?,
+            offset: 0,
+            ends: std::collections::VecDeque::new(),
+            counted: 0,
+        };
         let len =
             std::fs::metadata(path).map_err(|e| LogError::Io { path: path.to_path_buf(), error: e })?.len();
         let mut reader =
@@ -499,7 +550,7 @@ impl CsvFile {
     pub fn position_bytes(&self) -> u64 {
         match &self.plain {
             Some(p) => p.input.disk_bytes_read(),
-            None => self.reader.get_ref().disk_bytes_read(),
+            None => self.reader.get_ref().input.disk_bytes_read(),
         }
     }
 
@@ -547,9 +598,12 @@ impl CsvFile {
         }
         // The row handed out now is `record`; the one after it is read first.
         let spare = std::mem::replace(&mut self.record, record);
-        self.line = self.record.position().map_or(self.line + 1, csv::Position::line);
+        self.line = match self.record.position() {
+            Some(p) => self.reader.get_mut().line_at(p.byte()),
+            None => self.line + 1,
+        };
         let next = self.read_ahead_into(spare)?;
-        if !next.0 && self.reader.get_ref().last_byte() != Some(b'\n') {
+        if !next.0 && self.reader.get_ref().input.last_byte() != Some(b'\n') {
             return Err(self.row_error("the last line has no line end: the file looks truncated".into()));
         }
         self.ahead = Some(next);
@@ -623,7 +677,10 @@ impl CsvFile {
         mut record: csv::StringRecord,
     ) -> Result<(bool, csv::StringRecord), LogError> {
         let more = self.reader.read_record(&mut record).map_err(|e| {
-            let line = e.position().map_or(self.line + 1, csv::Position::line);
+            let line = match e.position() {
+                Some(p) => self.reader.get_mut().line_at(p.byte()),
+                None => self.line + 1,
+            };
             let reason = match e.kind() {
                 csv::ErrorKind::UnequalLengths { expected_len, len, .. } => {
                     format!(
@@ -684,6 +741,44 @@ mod tests {
             for text in [format!("{v}"), format!("{v:e}"), format!("{v:.digits$e}"), format!("{:.digits$}", v % 1e6)] {
                 reads_as_std(&text)?;
             }
+        }
+    }
+
+    /// Errors name the same line in a file with `\r\n` line ends as with `\n` (the csv crate's
+    /// line numbers lag by one after a `\r\n` line: every error of such a file named the line
+    /// before, a bad first row the header), for a bad field, a wrong number of fields, a stamp
+    /// going back, and a bad row after a blank line.
+    #[test]
+    fn errors_name_the_same_line_with_crlf_line_ends() {
+        let dir = tempfile::tempdir().unwrap();
+        let rows: Vec<String> = (0..1200).map(|i| format!("{i}.0,{i}")).collect();
+        let cases: [(usize, &str, u64); 4] =
+            [(999, "999.0,abc", 1001), (0, "0.0,abc", 2), (500, "500.0", 502), (700, "1.0,7", 702)];
+        for (row, text, line) in cases {
+            let mut lines = rows.clone();
+            lines[row] = text.to_owned();
+            for end in ["\n", "\r\n"] {
+                let path = dir.path().join("f.csv");
+                std::fs::write(&path, format!("t,a{end}{}{end}", lines.join(end))).unwrap();
+                let (mut f, _) = super::CsvFile::open(&path, &[&["t", "a"]]).unwrap();
+                let e = loop {
+                    match f.next_row() {
+                        Ok(Some(_)) => {}
+                        Ok(None) => panic!("{text:?} {end:?}: no error"),
+                        Err(e) => break e,
+                    }
+                };
+                let want = format!("f.csv:{line}:");
+                assert!(e.to_string().contains(&want), "{text:?} {end:?}: {e} (want line {line})");
+            }
+        }
+        // A blank line before the bad row.
+        for end in ["\n", "\r\n"] {
+            let path = dir.path().join("g.csv");
+            std::fs::write(&path, format!("t,a{end}1.0,1{end}{end}2.0,x{end}")).unwrap();
+            let (mut f, _) = super::CsvFile::open(&path, &[&["t", "a"]]).unwrap();
+            let e = std::iter::from_fn(|| Some(f.next_row())).find_map(Result::err).unwrap();
+            assert!(e.to_string().contains("g.csv:4:"), "{end:?}: {e}");
         }
     }
 
