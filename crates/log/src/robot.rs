@@ -416,16 +416,33 @@ impl Check<'_> {
         }
     }
     /// `v` must be finite and within `[lo, hi]`.
-    fn within(&self, section: &str, key: &str, v: f64, (lo, hi): (f64, f64)) -> Result<(), LogError> {
+    fn within(&self, section: &str, key: &str, v: f64, range: (f64, f64)) -> Result<(), LogError> {
+        self.within_entry(section, 0, key, v, range).map_err(|mut e| {
+            if let LogError::Config { key: k, .. } = &mut e {
+                *k = format!("{section}.{key}");
+            }
+            e
+        })
+    }
+    /// [`Self::within`] for `key` of the `entry`-th (0-based) `[[section]]` table, named
+    /// `section[entry].key` at that entry's line.
+    fn within_entry(
+        &self,
+        section: &str,
+        entry: usize,
+        key: &str,
+        v: f64,
+        (lo, hi): (f64, f64),
+    ) -> Result<(), LogError> {
         if v.is_finite() && (lo..=hi).contains(&v) {
-            Ok(())
-        } else {
-            Err(self.err(
-                section,
-                key,
-                format!("{} is out of range: must be in [{lo}, {hi}]", locfuse_core::Short(v)),
-            ))
+            return Ok(());
         }
+        Err(LogError::Config {
+            path: self.path.to_path_buf(),
+            line: find_key_line_in(self.text, section, key, entry),
+            key: format!("{section}[{entry}].{key}"),
+            reason: format!("{} is out of range: must be in [{lo}, {hi}]", locfuse_core::Short(v)),
+        })
     }
 }
 
@@ -663,15 +680,12 @@ fn toml_error(e: &toml::de::Error, text: &str, path: &Path) -> LogError {
     let mut line = e.span().map(|s| line_of(text, s.start));
     let mut key = line.map(|l| key_at_line(text, l)).unwrap_or_default();
     let unknown = e.message().strip_prefix("unknown field `").and_then(|m| m.split('`').next());
-    if key.is_empty()
-        && let (Some(l), Some(name)) = (line, unknown)
-        && let Some(header) = text.lines().nth(l - 1).filter(|h| h.trim_start().starts_with('['))
+    if let (Some(l), Some(name)) = (line, unknown)
+        && let Some((section, _)) = text.lines().nth(l - 1).and_then(header_of)
+        && let Some(at) = find_key_line(text, section, name)
     {
-        let section = header.trim().trim_matches(|c| c == '[' || c == ']').trim();
-        if let Some(at) = find_key_line(text, section, name) {
-            line = Some(at);
-            key = format!("{section}.{name}");
-        }
+        line = Some(at);
+        key = format!("{section}.{name}");
     }
     LogError::Config { path: path.to_path_buf(), line, key, reason: e.message().to_owned() }
 }
@@ -687,39 +701,70 @@ fn core_error(e: ParamError, c: &Check<'_>) -> LogError {
     c.err(section, key, reason.to_owned())
 }
 
-/// The 1-based line of the header of the `k`-th (0-based) `[[section]]` entry.
-fn find_nth_entry_line(text: &str, section: &str, k: usize) -> Option<usize> {
-    let header = format!("[[{section}]]");
-    text.lines().enumerate().filter(|(_, l)| l.trim() == header).nth(k).map(|(i, _)| i + 1)
+/// The table a header line names (`[gyro]`, `[[marks]]`, `[ gyro ]   # a comment`), with
+/// whether it is an entry of an array of tables; `None` for any other line.
+fn header_of(line: &str) -> Option<(&str, bool)> {
+    let l = line.trim_start();
+    let (rest, array) = match l.strip_prefix("[[") {
+        Some(r) => (r, true),
+        None => (l.strip_prefix('[')?, false),
+    };
+    let name = rest.split(']').next()?.trim();
+    Some((name.trim_matches(|c| c == '"' || c == '\''), array))
 }
 
-/// `section.key` of the assignment on 1-based `line` (empty if the line assigns nothing).
+/// The key a line assigns (`rms_rad_per_s = 0.02`, `"rms_rad_per_s" = 0.02`); `None` for a
+/// header, a comment or a blank line.
+fn key_of(line: &str) -> Option<&str> {
+    let l = line.trim_start();
+    if l.starts_with('[') || l.starts_with('#') {
+        return None;
+    }
+    let (k, _) = l.split_once('=')?;
+    Some(k.trim().trim_matches(|c| c == '"' || c == '\''))
+}
+
+/// The 1-based line of the header of the `k`-th (0-based) `[[section]]` entry.
+fn find_nth_entry_line(text: &str, section: &str, k: usize) -> Option<usize> {
+    text.lines().enumerate().filter(|(_, l)| header_of(l) == Some((section, true))).nth(k).map(|(i, _)| i + 1)
+}
+
+/// `section.key` of the assignment on 1-based `line`; the table's name on a header line (a
+/// duplicated table is reported there); empty otherwise.
 fn key_at_line(text: &str, line: usize) -> String {
-    let mut section = String::new();
+    let mut section = "";
     for (i, l) in text.lines().enumerate() {
-        let l = l.trim();
-        if l.starts_with('[') {
-            l.trim_matches(|c| c == '[' || c == ']').trim().clone_into(&mut section);
+        if let Some((name, _)) = header_of(l) {
+            section = name;
+            if i + 1 == line {
+                return name.to_owned();
+            }
         }
         if i + 1 == line {
-            return match l.split_once('=') {
-                Some((k, _)) if !l.starts_with('[') => format!("{section}.{}", k.trim()),
-                _ => String::new(),
-            };
+            return key_of(l).map_or_else(String::new, |k| format!("{section}.{k}"));
         }
     }
     String::new()
 }
 
-/// The 1-based line of `key = …` inside `[section]` (or `[[section]]`), if found.
+/// The 1-based line of `key = …` inside `[section]` (or the first `[[section]]` entry), if
+/// found.
 fn find_key_line(text: &str, section: &str, key: &str) -> Option<usize> {
+    find_key_line_in(text, section, key, 0)
+}
+
+/// The 1-based line of `key = …` inside the `entry`-th (0-based) table named `section` (for
+/// `[section]`, entry 0; for `[[section]]`, each entry in turn), if found.
+fn find_key_line_in(text: &str, section: &str, key: &str, entry: usize) -> Option<usize> {
+    let mut seen = 0;
     let mut in_section = false;
     for (i, line) in text.lines().enumerate() {
-        let l = line.trim();
-        if l.starts_with('[') {
-            let name = l.trim_matches(|c| c == '[' || c == ']').trim();
-            in_section = name == section;
-        } else if in_section && l.split('=').next().is_some_and(|k| k.trim() == key) {
+        if let Some((name, _)) = header_of(line) {
+            in_section = name == section && {
+                seen += 1;
+                seen == entry + 1
+            };
+        } else if in_section && key_of(line) == Some(key) {
             return Some(i + 1);
         }
     }
@@ -884,9 +929,9 @@ impl RobotConfig {
         }
         let mut ids = std::collections::BTreeMap::new();
         for (k, m) in self.marks.iter().enumerate() {
-            c.within("marks", "x_m", m.x_m, r::WORLD_M)?;
-            c.within("marks", "y_m", m.y_m, r::WORLD_M)?;
-            c.within("marks", "yaw_rad", m.yaw_rad, ranges::ANGLE_RAD)?;
+            c.within_entry("marks", k, "x_m", m.x_m, r::WORLD_M)?;
+            c.within_entry("marks", k, "y_m", m.y_m, r::WORLD_M)?;
+            c.within_entry("marks", k, "yaw_rad", m.yaw_rad, ranges::ANGLE_RAD)?;
             if let Some(first) = ids.insert(m.id, k) {
                 return Err(LogError::Config {
                     path: c.path.to_path_buf(),
@@ -1050,11 +1095,39 @@ mod tests {
                 "[magnetometer]\nrms_ut = 1.5\ndeclination_rad = 0.0\n",
                 "robot.toml:1: key `magnetometer.inclination_rad`: missing field `inclination_rad`",
             ),
+            // A comment after a section header (the docs' own style), a quoted key, a
+            // duplicated table: the line and key as without them (they named no line, or the
+            // key `gyro] # x.range_rad_per_sx`).
+            (
+                "[gyro]   # the IMU's\nrms_rad_per_s = -0.02\n",
+                "robot.toml:2: key `gyro.rms_rad_per_s`: -0.02 is out of range",
+            ),
+            (
+                "[gyro] # x\nrms_rad_per_s = 0.02\nrange_rad_per_sx = 1.0\n",
+                "robot.toml:3: key `gyro.range_rad_per_sx`: unknown field `range_rad_per_sx`",
+            ),
+            (
+                "[gyro]\n\"rms_rad_per_s\" = -0.02\n",
+                "robot.toml:2: key `gyro.rms_rad_per_s`: -0.02 is out of range",
+            ),
+            (
+                "[gyro]\nrms_rad_per_s = 0.02\n[gyro]\nrms_rad_per_s = 0.02\n",
+                "robot.toml:3: key `gyro`: duplicate key",
+            ),
         ];
         for (section, want) in cases {
             let err = parse(&format!("{section}{INITIAL}")).unwrap_err();
             assert!(err.starts_with(want), "{err}\nwanted: {want}");
         }
+        // A value of the fourth of four [[marks]]: at its own line, named by its entry (it was
+        // named at the first entry's line).
+        let mark = |id: u32, x: &str| {
+            format!("[[marks]]   # mark {id}\nid = {id}\nx_m = {x}\ny_m = 0.0\nyaw_rad = 0.0\n")
+        };
+        let text =
+            format!("{}{}{}{}{INITIAL}", mark(1, "0.0"), mark(2, "1.0"), mark(3, "2.0"), mark(4, "nan"));
+        let err = parse(&text).unwrap_err();
+        assert!(err.starts_with("robot.toml:18: key `marks[3].x_m`: NaN is out of range"), "{err}");
     }
 
     #[test]
