@@ -348,7 +348,9 @@ pub struct StreamParams {
     pub gyro_bias_rad_per_s: Vector3<Real>,
     /// If > 0: the robot is at rest for this long from its first gyro sample (s), and the mean
     /// gyro reading over that time is its bias (on top of [`Self::gyro_bias_rad_per_s`]). The
-    /// running mean so far is subtracted meanwhile, so the estimate is causal. Default 0 (off).
+    /// running mean so far is subtracted meanwhile, so the estimate is causal. A window in
+    /// which the robot moved is refused ([`RestRefusal`], [`Stream::rest_refusal`]): from then
+    /// on only the known bias is subtracted. Default 0 (off).
     pub gyro_rest_calibration_secs: Real,
     /// How long IMU steps wait for a late odometry sample (s): up to this, odometry that
     /// arrives after the IMU samples of its time is still used; later, it is rejected as late.
@@ -509,6 +511,11 @@ pub struct Stream<E> {
     gyro_prev: Option<(i64, Vector3<Real>)>,
     /// Rest calibration: first gyro stamp, sum and count of the samples in the window.
     gyro_rest: Option<(i64, Vector3<Real>, u32)>,
+    /// The sum of the squares of the same samples, whether the window was judged, and why it
+    /// was refused.
+    gyro_rest_sq: Vector3<Real>,
+    gyro_rest_judged: bool,
+    rest_refusal: Option<RestRefusal>,
     pending_mag: Pending<Vector3<Real>>,
     pending_landmark: Pending<LandmarkFix>,
     /// An odometry sample rejected as a jump, kept to tell a glitch from a counter reset.
@@ -529,6 +536,46 @@ pub struct Stream<E> {
     /// How many times the clock was restarted, and the last restart.
     restarts: (u64, Option<ClockRestart>),
 }
+
+/// Why a rest calibration ([`StreamParams::gyro_rest_calibration_secs`]) was refused: the robot
+/// was not at rest in its window, so the mean gyro reading there is a turn, not a bias (a robot
+/// that drove off at once learned a bias of 0.88 rad/s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RestRefusal {
+    /// A gyro axis (0–2) spread by more than [`REST_SPREAD_RMS`] times the gyro's RMS (rad/s).
+    Spread {
+        /// The axis.
+        axis: usize,
+        /// Its standard deviation in the window (rad/s).
+        spread_rad_per_s: Real,
+    },
+    /// The mean reading of an axis beyond [`REST_BIAS_MAX_RAD_PER_S`]: a steady turn (rad/s).
+    Turning {
+        /// The axis.
+        axis: usize,
+        /// Its mean in the window (rad/s).
+        mean_rad_per_s: Real,
+    },
+    /// The wheels moved in the window, at the odometry sample stamped `t_nanos`.
+    WheelsMoved {
+        /// The stamp (ns).
+        t_nanos: i64,
+    },
+}
+
+/// How many times the gyro's RMS an axis may spread in a rest window: at rest the spread is
+/// the noise, about the RMS.
+pub const REST_SPREAD_RMS: Real = 4.0;
+
+/// The largest mean gyro reading taken for a bias in a rest window (rad/s): 5.7 °/s, about ten
+/// times a MEMS gyro's turn-on bias; beyond it the robot was turning.
+pub const REST_BIAS_MAX_RAD_PER_S: Real = 0.1;
+
+/// The samples of a rest window from which on it is judged as they come.
+const REST_JUDGED_FROM: u32 = 20;
+
+/// Wheel travel in a rest window beyond which the robot moved (m).
+const REST_WHEEL_TRAVEL_M: Real = 1e-3;
 
 /// A restart of the stream's clock ([`Outcome::ClockRestarted`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -587,6 +634,9 @@ impl<E: Estimator> Stream<E> {
             imu_last: None,
             gyro_prev: None,
             gyro_rest: None,
+            gyro_rest_sq: Vector3::zeros(),
+            gyro_rest_judged: false,
+            rest_refusal: None,
             pending_mag: Pending::EMPTY,
             pending_landmark: Pending::EMPTY,
             odo_jumped: None,
@@ -1025,6 +1075,12 @@ impl<E: Estimator> Stream<E> {
             Some(l) => secs(s.t_nanos - l.t_nanos) > self.params.odometry_timeout_secs,
         };
         self.odo_prev = if restart { None } else { self.odo_last };
+        if let (Some(p), Some((t0, _, _)), None) = (self.odo_prev, self.gyro_rest, self.rest_refusal)
+            && secs(s.t_nanos - t0) <= self.params.gyro_rest_calibration_secs
+            && (s.left_m - p.left_m).abs() + (s.right_m - p.right_m).abs() > REST_WHEEL_TRAVEL_M
+        {
+            self.rest_refusal = Some(RestRefusal::WheelsMoved { t_nanos: s.t_nanos });
+        }
         self.odo_last = Some(s);
         if restart {
             // The first sample, or the first after a failure: the new reference.
@@ -1054,16 +1110,64 @@ impl<E: Estimator> Stream<E> {
         }
         let (t0, sum, n) = self.gyro_rest.get_or_insert((t_nanos, Vector3::zeros(), 0));
         if secs(t_nanos - *t0) <= self.params.gyro_rest_calibration_secs {
-            *sum += w - fixed;
-            *n += 1;
+            if self.rest_refusal.is_none() {
+                let d = w - fixed;
+                *sum += d;
+                self.gyro_rest_sq += d.component_mul(&d);
+                *n += 1;
+                // Judged as the samples come (the running mean is subtracted meanwhile).
+                if *n >= REST_JUDGED_FROM {
+                    self.rest_refusal = self.judge_rest();
+                }
+            }
+        } else if !self.gyro_rest_judged {
+            self.gyro_rest_judged = true;
+            if self.rest_refusal.is_none() {
+                self.rest_refusal = self.judge_rest();
+            }
         }
-        fixed + *sum / crate::math::real_of_u32((*n).max(1))
+        if self.rest_refusal.is_some() {
+            return fixed;
+        }
+        let (_, sum, n) = self.gyro_rest.unwrap_or_default();
+        fixed + sum / crate::math::real_of_u32(n.max(1))
     }
 
-    /// The learned gyro bias so far (rad/s), configured plus rest calibration.
+    /// Whether the gyro says that the robot moved in the rest window (its samples so far).
+    #[cold]
+    fn judge_rest(&self) -> Option<RestRefusal> {
+        let (_, sum, n) = self.gyro_rest?;
+        if n < 2 {
+            return None;
+        }
+        let k = crate::math::real_of_u32(n);
+        let mean = sum / k;
+        let rms = self.estimator.robot().gyro.rms_rad_per_s;
+        (0..3).find_map(|axis| {
+            let var = ((self.gyro_rest_sq[axis] - k * mean[axis] * mean[axis]) / (k - 1.0)).max(0.0);
+            let spread = crate::math::sqrt(var);
+            if spread > REST_SPREAD_RMS * rms {
+                Some(RestRefusal::Spread { axis, spread_rad_per_s: spread })
+            } else if mean[axis].abs() > REST_BIAS_MAX_RAD_PER_S {
+                Some(RestRefusal::Turning { axis, mean_rad_per_s: mean[axis] })
+            } else {
+                None
+            }
+        })
+    }
+
+    /// Why the rest calibration was refused, if it was (only the known bias is subtracted from
+    /// then on); a window still open (the input ended within it) is judged as it stands.
+    pub fn rest_refusal(&self) -> Option<RestRefusal> {
+        self.rest_refusal.or_else(|| if self.gyro_rest_judged { None } else { self.judge_rest() })
+    }
+
+    /// The learned gyro bias so far (rad/s), configured plus rest calibration (none if refused).
     pub fn gyro_bias_estimate(&self) -> Vector3<Real> {
-        let learned =
-            self.gyro_rest.map_or(Vector3::zeros(), |(_, s, n)| s / crate::math::real_of_u32(n.max(1)));
+        let learned = match (self.rest_refusal(), self.gyro_rest) {
+            (None, Some((_, s, n))) => s / crate::math::real_of_u32(n.max(1)),
+            _ => Vector3::zeros(),
+        };
         self.params.gyro_bias_rad_per_s + learned
     }
 
@@ -1306,6 +1410,45 @@ mod tests {
         fn robot(&self) -> &RobotParams {
             &self.robot
         }
+    }
+
+    /// A rest window in which the robot moved is refused, and only the known bias subtracted
+    /// from then on (a robot that drove off at once learned its turn as a bias of 0.88 rad/s):
+    /// a gyro that spreads, a steady turn, wheels that move. At rest the mean is the bias.
+    #[test]
+    fn a_rest_window_in_which_the_robot_moved_is_refused() {
+        let run = |gyro: &dyn Fn(i64) -> Vector3<Real>, wheels: &dyn Fn(i64) -> Real| {
+            let params = StreamParams { gyro_rest_calibration_secs: 1.0, ..StreamParams::default() };
+            let mut s = Stream::new(LastInput::default(), params);
+            for k in 0..400i64 {
+                let tn = k * 5_000_000;
+                if k % 10 == 0 {
+                    let d = wheels(k);
+                    s.push(tn, &Measurement::Odometry { left_m: d, right_m: d }, |_| ()).unwrap();
+                }
+                let imu = Measurement::Imu { gyro_rad_per_s: Some(gyro(k)), accel_m_per_s2: None };
+                s.push(tn, &imu, |_| ()).unwrap();
+            }
+            let last = s.estimator().last.and_then(|i| i.gyro_rad_per_s).unwrap();
+            (s.rest_refusal(), s.gyro_bias_estimate(), last)
+        };
+        let rms = RobotParams::default().gyro.rms_rad_per_s;
+        // At rest: a bias of 0.01 rad/s on z and a noise of ±rms.
+        let noise = |k: i64| if k % 2 == 0 { rms } else { -rms };
+        let (r, b, _) = run(&|k| Vector3::new(0.0, 0.0, 0.01 + noise(k)), &|_| 0.0);
+        assert_eq!(r, None);
+        assert!((b.z - 0.01).abs() < 1e-4, "{b}");
+        // Turning at 0.5 rad/s from the start: a steady turn, refused; the rate is not biased.
+        let (r, b, last) = run(&|_| Vector3::new(0.0, 0.0, 0.5), &|_| 0.0);
+        assert!(matches!(r, Some(RestRefusal::Turning { axis: 2, .. })), "{r:?}");
+        assert_eq!(b, Vector3::zeros());
+        assert!((last.z - 0.5).abs() < 1e-12, "{last}");
+        // A gyro that swings by ±0.05 rad/s (ten times its noise): refused.
+        let (r, _, _) = run(&|k| Vector3::new(0.0, 0.0, if k % 2 == 0 { 0.05 } else { -0.05 }), &|_| 0.0);
+        assert!(matches!(r, Some(RestRefusal::Spread { axis: 2, .. })), "{r:?}");
+        // Wheels that roll 1 cm per odometry sample while the gyro is still: refused.
+        let (r, _, _) = run(&|_| Vector3::zeros(), &|k| 0.001 * k as f64);
+        assert!(matches!(r, Some(RestRefusal::WheelsMoved { .. })), "{r:?}");
     }
 
     /// The stream's own acceleration (Eq. (63)) uses the axle width of the estimator's robot:

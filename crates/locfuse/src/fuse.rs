@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use locfuse_core::estimator::Secs;
 use locfuse_core::estimator::{ClockRestart, Outputs, StreamParams};
+use locfuse_core::stream::{REST_BIAS_MAX_RAD_PER_S, REST_SPREAD_RMS, RestRefusal};
 use locfuse_core::{Measurement, Rejection, SensorKind, SensorSet, StepOutput, Stream};
 
 use crate::log::BATCH;
@@ -653,6 +654,27 @@ impl Fusion {
             self.gaps.odometry_interval_s(),
         ) {
             summary.warnings.push(w);
+        }
+        if let Some(r) = self.stream.rest_refusal() {
+            let axis = |a: usize| ["x", "y", "z"][a];
+            let why = match r {
+                RestRefusal::Spread { axis: a, spread_rad_per_s } => format!(
+                    "the gyro's {} spread by {spread_rad_per_s:.4} rad/s in it, more than {REST_SPREAD_RMS} times its RMS",
+                    axis(a)
+                ),
+                RestRefusal::Turning { axis: a, mean_rad_per_s } => format!(
+                    "the gyro's {} read {mean_rad_per_s:.4} rad/s on average in it, beyond {REST_BIAS_MAX_RAD_PER_S} rad/s: a turn",
+                    axis(a)
+                ),
+                RestRefusal::WheelsMoved { t_nanos } => {
+                    format!("the wheels moved in it (at {} s)", Secs(t_nanos))
+                }
+            };
+            summary.warnings.push(format!(
+                "[gyro] rest_calibration_s = {} s: refused, the robot was not at rest: {why}; only the configured bias was \
+                 subtracted from then on (the estimate before it used the window's running mean)",
+                self.sp.gyro_rest_calibration_secs
+            ));
         }
         if self.calibrated {
             let b = self.stream.gyro_bias_estimate();

@@ -678,6 +678,35 @@ fn eval_refuses_overflow_and_little_overlap_and_reads_every_estimate_row() {
     assert!(err.contains("long.csv") && err.contains("`zero` is not a number"), "{err}");
 }
 
+/// A rest calibration over a window in which the robot moved is refused, with a warning: the
+/// simulated robot drives off at once, and `rest_calibration_s = 2` learned a gyro bias of
+/// 0.88 rad/s (yaw RMSE 81°), `= 3600` on a 20 s log took the whole drive for rest; both silently.
+#[test]
+fn a_rest_calibration_while_moving_is_refused() {
+    let dir = simulated_log("20", &[]);
+    let d = dir.path();
+    let robot = fs::read_to_string(d.join("robot.toml")).unwrap();
+    for window in ["2.0", "3600.0"] {
+        let edited = robot.replacen("[gyro]\n", &format!("[gyro]\nrest_calibration_s = {window}\n"), 1);
+        assert_ne!(edited, robot);
+        fs::write(d.join("robot.toml"), edited).unwrap();
+        let est = d.join("e.csv");
+        let o = locfuse(&["fuse", p(d), "--out", p(&est)], None);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{err}");
+        assert!(
+            err.contains(&format!(
+                "rest_calibration_s = {} s: refused, the robot was not at rest",
+                window.trim_end_matches(".0")
+            )),
+            "{err}"
+        );
+        let m = eval_json(&d.join("ground_truth.csv"), &est);
+        let yaw = m["rmse_yaw_rad"].as_f64().unwrap();
+        assert!(yaw < 0.1, "{window}: yaw RMSE {yaw} rad");
+    }
+}
+
 /// An estimate that ends early, or has a long gap, covers less of the truth than its first and
 /// last rows span: both were compared as a full overlap (an estimate of the first 2 s of 10 s,
 /// or of its first and last rows only, passed with exit 0). Every truth row is read, also after
