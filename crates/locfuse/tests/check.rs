@@ -837,6 +837,35 @@ fn a_gyro_that_does_not_see_the_turns_is_named() {
     assert!(!r.findings.iter().any(|f| f.check == "gyro_bias"), "{:#?}", problems(&r));
 }
 
+/// Stamp mistakes and truncation are named on the file that has them: an IMU in ms named the
+/// odometry and the magnetometer too (their spans against the IMU's), an IMU cut to 25 samples
+/// the same, and one of 19 samples passed with exit 0.
+#[test]
+fn stamp_and_span_findings_name_the_file_at_fault() {
+    let clean = sim(Scenario::Flat, 40.0, 1, |_| ());
+    let ms = copy(clean.path());
+    cols(ms.path(), "imu.csv", &["t"], |x| x * 1000.0);
+    let cut = |rows: usize| {
+        let dir = copy(clean.path());
+        let text = std::fs::read_to_string(dir.path().join("imu.csv")).unwrap();
+        let kept: Vec<&str> = text.lines().take(rows + 1).collect();
+        std::fs::write(dir.path().join("imu.csv"), kept.join("\n") + "\n").unwrap();
+        dir
+    };
+    for (dir, what) in [(ms, "in ms"), (cut(25), "25 samples"), (cut(19), "19 samples")] {
+        let r = run(dir.path(), false);
+        let named: Vec<&str> = r
+            .findings
+            .iter()
+            .filter(|f| f.check == "stamp_units" || f.check == "coverage")
+            .map(|f| f.file.as_str())
+            .collect();
+        assert!(!named.is_empty(), "{what}: {:#?}", problems(&r));
+        assert!(named.iter().all(|f| f.ends_with("imu.csv")), "{what}: {named:?} {:#?}", problems(&r));
+        assert!(r.findings.iter().any(|f| f.severity == Severity::Error), "{what}: {:#?}", problems(&r));
+    }
+}
+
 /// A section that fuse requires for a file present is required by check too, in fuse's words:
 /// without `[robot]` the wheels' distances were checked as they stood (a wrong `turn_scale`
 /// error, exit 2), without `[gyro]` the log passed (exit 0).
@@ -885,7 +914,7 @@ fn odometry_and_fixes_beyond_their_limits_are_named_and_held() {
     let neg = copy(dir.path());
     cols(neg.path(), "imu.csv", &["gz"], |x| -x);
     let p = problems(&run(neg.path(), false));
-    assert!(p.iter().any(|f| !f.starts_with("physical_limit")), "{p:#?}");
+    assert!(p.iter().any(|f| f.starts_with("yaw_sign")), "{p:#?}");
     // A fix's heading in degrees: beyond ±100 rad where it turns past 100°.
     let deg = copy(clean.path());
     cols(deg.path(), "landmarks.csv", &["yaw"], f64::to_degrees);
@@ -893,6 +922,13 @@ fn odometry_and_fixes_beyond_their_limits_are_named_and_held() {
     let f = r.findings.iter().find(|f| f.check == "physical_limit").expect("a physical_limit finding");
     assert!(f.file.ends_with("landmarks.csv") && f.message.contains("rad, beyond ±100 rad"), "{}", f.message);
     assert!(f.message.contains("fuse refuses the file at the first"), "{}", f.message);
+    // A fix beyond the stream's plausible world (10⁷ m): fuse rejects the sample, not the file.
+    let far = copy(clean.path());
+    set_field(far.path(), "landmarks.csv", 3, 1, "5e7");
+    let r = run(far.path(), false);
+    let f = r.findings.iter().find(|f| f.check == "physical_limit").expect("a physical_limit finding");
+    assert!(f.message.contains("x = 50000000 m, beyond ±10000000 m"), "{}", f.message);
+    assert!(f.message.contains("fuse rejects each as outside the plausible world"), "{}", f.message);
 }
 
 /// Two mistakes in one log (flat ground and hills, 40 s): `check` undoes a mistake whose

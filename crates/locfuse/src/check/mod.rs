@@ -299,21 +299,24 @@ struct Glitches {
     unit: &'static str,
     /// Whether they were held for the other checks.
     held: bool,
-    /// Whether `fuse` refuses the file at the first (the IMU, the magnetometer, a fix's
-    /// heading), or rejects each sample (odometry: as an encoder glitch).
-    refused: bool,
+    /// What `fuse` does with the first ([`REFUSES`], or it rejects each sample).
+    fuse_does: &'static str,
 }
 
 /// The physical limits of a file's columns after `t`, per accepted header ([`read_series`]):
-/// the limit, its unit, and whether `fuse` refuses the file beyond it.
-type Limits<'a> = &'a [&'a [(f64, &'static str)]];
+/// the limit, its unit, and what `fuse` does beyond it.
+type Limits<'a> = &'a [&'a [(f64, &'static str, &'static str)]];
+
+/// What `fuse` does with a value beyond a limit of the IMU, the magnetometer, a fix's heading.
+const REFUSES: &str = "fuse refuses the file at the first";
 
 /// Odometry's cumulative distances (m) and counts: beyond any map, and beyond the counts an
 /// `f64` holds exactly (2⁵³); `fuse` rejects such a sample as an encoder glitch.
-const ODOMETRY_LIMITS: [&[(f64, &str)]; 2] = [
-    &[(limits::POSITION_M, "m"), (limits::POSITION_M, "m")],
-    &[(9_007_199_254_740_992.0, "ticks"), (9_007_199_254_740_992.0, "ticks")],
-];
+const ODOMETRY_LIMITS: [&[(f64, &str, &str)]; 2] = {
+    const GLITCH: &str = "fuse rejects each as an encoder glitch";
+    const TICKS: f64 = 9_007_199_254_740_992.0;
+    [&[(limits::POSITION_M, "m", GLITCH); 2], &[(TICKS, "ticks", GLITCH); 2]]
+};
 
 /// Whether `n` samples of `total` beyond a physical limit are few enough to be glitches, held for
 /// the other checks: at most 1 % of them, or, in a short file or window, at most 3 and under a
@@ -333,11 +336,11 @@ fn read_series<const N: usize>(
     sets: &[&[&str]],
     offset_nanos: i64,
     max_seconds: Option<f64>,
-    (limits, refused, glitches): (Limits<'_>, bool, &mut Vec<Glitches>),
+    (limits, glitches): (Limits<'_>, &mut Vec<Glitches>),
 ) -> Result<Option<(Series<N>, usize)>, LogError> {
     let Some(path) = input::find_in(dir, name)? else { return Ok(None) };
     let (mut f, which) = CsvFile::open(&path, sets)?;
-    let limits: &[(f64, &str)] = limits.get(which).copied().unwrap_or_default();
+    let limits: &[(f64, &str, &str)] = limits.get(which).copied().unwrap_or_default();
     let mut s = Series { path, t_nanos: Vec::new(), t_s: Vec::new(), v: Vec::new() };
     let limit = max_seconds.and_then(crate::log::csvfile::nanos_from_secs);
     // The file's first stamp as written (before its offset), for the window of `max_seconds`.
@@ -377,7 +380,7 @@ fn read_series<const N: usize>(
             limit: limits[j].0,
             unit: limits[j].1,
             held,
-            refused,
+            fuse_does: limits[j].2,
         });
     }
     Ok(Some((s, which)))
@@ -398,7 +401,7 @@ impl Data {
             &[columns::ODOMETRY_M, columns::ODOMETRY_TICKS],
             off.nanos_for("odometry.csv"),
             max,
-            (&ODOMETRY_LIMITS, false, &mut glitches),
+            (&ODOMETRY_LIMITS, &mut glitches),
         )?;
         let (mut odo, odo_ticks) = match odo {
             Some((s, w)) => (Some(s), w == 1),
@@ -421,15 +424,17 @@ impl Data {
         let lm_off = off.nanos_for("landmarks.csv");
         // A fix's position beyond any map (the stream rejects it) and its heading beyond ±100
         // rad (fuse refuses the file: not radians).
-        let fix_limits: &[(f64, &str)] =
-            &[(limits::POSITION_M, "m"), (limits::POSITION_M, "m"), (limits::ANGLE_RAD, "rad")];
+        let world = locfuse_core::estimator::StreamParams::default().max_abs_position_m;
+        let outside = "fuse rejects each as outside the plausible world";
+        let fix_limits: &[(f64, &str, &str)] =
+            &[(world, "m", outside), (world, "m", outside), (limits::ANGLE_RAD, "rad", REFUSES)];
         let fixes = read_series::<3>(
             dir,
             "landmarks.csv",
             &[columns::LANDMARKS],
             lm_off,
             max,
-            (&[fix_limits], true, &mut glitches),
+            (&[fix_limits], &mut glitches),
         )?;
         let landmark_fixes = fixes.is_some();
         let landmarks = match fixes {
@@ -440,7 +445,7 @@ impl Data {
                 &[columns::MARKERS, columns::MARKERS_CORNERS],
                 lm_off,
                 max,
-                (&[], true, &mut glitches),
+                (&[], &mut glitches),
             )?
             .map(|s| s.0),
         };
@@ -492,9 +497,9 @@ impl Data {
         max: Option<f64>,
         glitches: &mut Vec<Glitches>,
     ) -> Result<Option<Series<6>>, LogError> {
-        let (g, a) = ((limits::GYRO_RAD_PER_S, "rad/s"), (limits::ACCEL_M_PER_S2, "m/s²"));
+        let (g, a) = ((limits::GYRO_RAD_PER_S, "rad/s", REFUSES), (limits::ACCEL_M_PER_S2, "m/s²", REFUSES));
         let columns_lim = [g, g, g, a, a, a];
-        let lim = (&[&columns_lim[..]][..], true, glitches);
+        let lim = (&[&columns_lim[..]][..], glitches);
         let Some((mut i, _)) = read_series::<6>(dir, "imu.csv", &[columns::IMU], offset_nanos, max, lim)?
         else {
             return Ok(None);
@@ -518,8 +523,8 @@ impl Data {
         max: Option<f64>,
         glitches: &mut Vec<Glitches>,
     ) -> Result<Option<Series<3>>, LogError> {
-        let columns_lim = [(limits::MAG_UT, "µT"); 3];
-        let lim = (&[&columns_lim[..]][..], true, glitches);
+        let columns_lim = [(limits::MAG_UT, "µT", REFUSES); 3];
+        let lim = (&[&columns_lim[..]][..], glitches);
         let Some((mut m, _)) =
             read_series::<3>(dir, "magnetometer.csv", &[columns::MAG], offset_nanos, max, lim)?
         else {
@@ -625,7 +630,7 @@ fn glitch_findings(r: &mut Report, d: &Data) {
             format!(
                 "{} of {} samples beyond the physical limit (the first at line {}: {} = {v} {}, beyond ±{} {}); {}; {ran}",
                 g.count, g.total, g.line, g.column, g.unit, g.limit, g.unit,
-                if g.refused { "fuse refuses the file at the first" } else { "fuse rejects each as an encoder glitch" }
+                g.fuse_does
             ),
             json!({"samples": g.count, "of": g.total, "first_line": g.line, "column": g.column, "value": g.value, "limit": g.limit, "held": g.held}),
             suggest.into(),
@@ -637,6 +642,8 @@ fn glitch_findings(r: &mut Report, d: &Data) {
 fn check_data(d: &Data, opts: &Options) -> Report {
     let mut r = Report::default();
     let mut timing_ok = true;
+    // The files whose own rate says their stamps are not in seconds.
+    let mut unit_flagged: Vec<&Path> = Vec::new();
     for (name, t, path) in [
         ("odometry", d.odo.as_ref().map(|s| (&s.t_nanos, &s.path))),
         ("imu", d.imu.as_ref().map(|s| (&s.t_nanos, &s.path))),
@@ -646,9 +653,12 @@ fn check_data(d: &Data, opts: &Options) -> Report {
     .into_iter()
     .filter_map(|(n, x)| x.map(|(t, p)| (n, t, p)))
     {
-        timing_ok &= timing(&mut r, name, t, path);
+        if !timing(&mut r, name, t, path) {
+            timing_ok = false;
+            unit_flagged.push(path.as_path());
+        }
     }
-    timing_ok &= spans(&mut r, d);
+    timing_ok &= spans(&mut r, d, &unit_flagged);
     if !timing_ok {
         // Rates and units of time are wrong: the checks below would compare nonsense.
         sort(&mut r);
@@ -816,26 +826,35 @@ fn timing(r: &mut Report, name: &str, t: &[i64], path: &Path) -> bool {
 }
 
 /// Files of one log cover the same time: a span a thousand times another's is a unit mistake
-/// in one file's stamps.
-fn spans(r: &mut Report, d: &Data) -> bool {
-    let files: Vec<(&Path, f64, f64)> = [
+/// in one file's stamps, or a file cut short. The file compared against is the one whose span
+/// most others agree with (the IMU among equals), and files whose rate already said that their
+/// stamps are not seconds (`unit_flagged`) are left out: an IMU in ms named the odometry and
+/// the magnetometer, and a truncated IMU the same.
+fn spans(r: &mut Report, d: &Data, unit_flagged: &[&Path]) -> bool {
+    let files: Vec<(&Path, f64, f64, usize)> = [
         d.odo.as_ref().map(|s| (s.path.as_path(), &s.t_nanos)),
         d.imu.as_ref().map(|s| (s.path.as_path(), &s.t_nanos)),
         d.mag.as_ref().map(|s| (s.path.as_path(), &s.t_nanos)),
     ]
     .into_iter()
     .flatten()
-    .filter(|(_, t)| t.len() >= 20)
-    .map(|(p, t)| (p, t[0] as f64 * 1e-9, t[t.len() - 1] as f64 * 1e-9))
+    .filter(|(p, t)| t.len() >= 2 && !unit_flagged.contains(p))
+    .map(|(p, t)| (p, t[0] as f64 * 1e-9, t[t.len() - 1] as f64 * 1e-9, t.len()))
     .collect();
-    let Some(&(ref_path, a0, a1)) =
-        files.iter().max_by_key(|f| f.0 == d.imu.as_ref().map_or(f.0, |s| &s.path))
+    let agree = |a: &(&Path, f64, f64, usize), b: &(&Path, f64, f64, usize)| {
+        let ratio = (b.2 - b.1) / (a.2 - a.1);
+        ratio > 1.0 / 30.0 && ratio < 30.0
+    };
+    let is_imu = |p: &Path| d.imu.as_ref().is_some_and(|s| s.path == p);
+    let Some(&(ref_path, a0, a1, _)) = files
+        .iter()
+        .max_by_key(|f| (files.iter().filter(|g| g.0 != f.0 && agree(f, g)).count(), is_imu(f.0)))
     else {
         return true;
     };
     let mut ok = true;
-    coverage(r, &files);
-    for &(p, b0, b1) in &files {
+    coverage(r, &files.iter().map(|f| (f.0, f.1, f.2)).collect::<Vec<_>>());
+    for &(p, b0, b1, n) in &files {
         if p == ref_path {
             continue;
         }
@@ -846,13 +865,13 @@ fn spans(r: &mut Report, d: &Data) -> bool {
                 Severity::Error,
                 p,
                 format!(
-                    "the stamps span {:.3} s here but {:.3} s in {}: one of them is not in seconds (ms, µs or ns?)",
+                    "the stamps span {:.3} s here ({n} samples) but {:.3} s in {}: the file is cut short, or its stamps are not in seconds (ms, µs or ns?)",
                     b1 - b0,
                     a1 - a0,
                     ref_path.display()
                 ),
-                json!({"span_s": b1 - b0, "reference_span_s": a1 - a0, "ratio": ratio}),
-                "write t in seconds in every file".into(),
+                json!({"span_s": b1 - b0, "reference_span_s": a1 - a0, "ratio": ratio, "samples": n}),
+                "write t in seconds in every file, and log the whole run in each".into(),
             );
             ok = false;
         } else if b0 > a1 || b1 < a0 {
