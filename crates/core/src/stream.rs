@@ -516,6 +516,8 @@ pub struct Stream<E> {
     gyro_rest_sq: Vector3<Real>,
     gyro_rest_judged: bool,
     rest_refusal: Option<RestRefusal>,
+    /// The wheels' distances at the first odometry sample of the rest window.
+    rest_wheels0: Option<(Real, Real)>,
     pending_mag: Pending<Vector3<Real>>,
     pending_landmark: Pending<LandmarkFix>,
     /// An odometry sample rejected as a jump, kept to tell a glitch from a counter reset.
@@ -549,14 +551,8 @@ pub enum RestRefusal {
         /// Its standard deviation in the window (rad/s).
         spread_rad_per_s: Real,
     },
-    /// The mean reading of an axis beyond [`REST_BIAS_MAX_RAD_PER_S`]: a steady turn (rad/s).
-    Turning {
-        /// The axis.
-        axis: usize,
-        /// Its mean in the window (rad/s).
-        mean_rad_per_s: Real,
-    },
-    /// The wheels moved in the window, at the odometry sample stamped `t_nanos`.
+    /// The wheels moved more than [`REST_WHEEL_TRAVEL_M`] from where they were at the window's
+    /// first odometry sample, at the odometry sample stamped `t_nanos`.
     WheelsMoved {
         /// The stamp (ns).
         t_nanos: i64,
@@ -567,15 +563,14 @@ pub enum RestRefusal {
 /// the noise, about the RMS.
 pub const REST_SPREAD_RMS: Real = 4.0;
 
-/// The largest mean gyro reading taken for a bias in a rest window (rad/s): 5.7 °/s, about ten
-/// times a MEMS gyro's turn-on bias; beyond it the robot was turning.
-pub const REST_BIAS_MAX_RAD_PER_S: Real = 0.1;
-
 /// The samples of a rest window from which on it is judged as they come.
 const REST_JUDGED_FROM: u32 = 20;
 
-/// Wheel travel in a rest window beyond which the robot moved (m).
-const REST_WHEEL_TRAVEL_M: Real = 1e-3;
+/// The wheels' travel from the window's first odometry sample beyond which the robot moved
+/// (m, both wheels' together): more than a tick of any encoder's jitter, less than any drive
+/// off. (A steady turn on still wheels, with a gyro that does not spread, cannot be told from a
+/// bias: a large bias is what the calibration is for.)
+pub const REST_WHEEL_TRAVEL_M: Real = 0.01;
 
 /// A restart of the stream's clock ([`Outcome::ClockRestarted`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -637,6 +632,7 @@ impl<E: Estimator> Stream<E> {
             gyro_rest_sq: Vector3::zeros(),
             gyro_rest_judged: false,
             rest_refusal: None,
+            rest_wheels0: None,
             pending_mag: Pending::EMPTY,
             pending_landmark: Pending::EMPTY,
             odo_jumped: None,
@@ -1075,11 +1071,8 @@ impl<E: Estimator> Stream<E> {
             Some(l) => secs(s.t_nanos - l.t_nanos) > self.params.odometry_timeout_secs,
         };
         self.odo_prev = if restart { None } else { self.odo_last };
-        if let (Some(p), Some((t0, _, _)), None) = (self.odo_prev, self.gyro_rest, self.rest_refusal)
-            && secs(s.t_nanos - t0) <= self.params.gyro_rest_calibration_secs
-            && (s.left_m - p.left_m).abs() + (s.right_m - p.right_m).abs() > REST_WHEEL_TRAVEL_M
-        {
-            self.rest_refusal = Some(RestRefusal::WheelsMoved { t_nanos: s.t_nanos });
+        if self.gyro_rest.is_some() && !self.gyro_rest_judged {
+            self.rest_wheels(s);
         }
         self.odo_last = Some(s);
         if restart {
@@ -1104,10 +1097,30 @@ impl<E: Estimator> Stream<E> {
     /// The gyro bias to subtract at `t_nanos`, after learning from sample `w` (see
     /// [`StreamParams::gyro_rest_calibration_secs`]).
     fn gyro_bias(&mut self, t_nanos: i64, w: &Vector3<Real>) -> Vector3<Real> {
-        let fixed = self.params.gyro_bias_rad_per_s;
         if self.params.gyro_rest_calibration_secs <= 0.0 {
-            return fixed;
+            return self.params.gyro_bias_rad_per_s;
         }
+        self.rest_bias(t_nanos, w)
+    }
+
+    /// Refuse the rest window if the wheels moved in it (odometry sample `s`).
+    #[cold]
+    #[inline(never)]
+    fn rest_wheels(&mut self, s: OdoSample) {
+        let (Some((t0, _, _)), None) = (self.gyro_rest, self.rest_refusal) else { return };
+        if secs(s.t_nanos - t0) > self.params.gyro_rest_calibration_secs {
+            return;
+        }
+        let (l0, r0) = *self.rest_wheels0.get_or_insert((s.left_m, s.right_m));
+        if (s.left_m - l0).abs() + (s.right_m - r0).abs() > REST_WHEEL_TRAVEL_M {
+            self.rest_refusal = Some(RestRefusal::WheelsMoved { t_nanos: s.t_nanos });
+        }
+    }
+
+    /// [`Self::gyro_bias`] with a rest calibration: learned, judged, or refused.
+    #[inline(never)]
+    fn rest_bias(&mut self, t_nanos: i64, w: &Vector3<Real>) -> Vector3<Real> {
+        let fixed = self.params.gyro_bias_rad_per_s;
         let (t0, sum, n) = self.gyro_rest.get_or_insert((t_nanos, Vector3::zeros(), 0));
         if secs(t_nanos - *t0) <= self.params.gyro_rest_calibration_secs {
             if self.rest_refusal.is_none() {
@@ -1146,13 +1159,7 @@ impl<E: Estimator> Stream<E> {
         (0..3).find_map(|axis| {
             let var = ((self.gyro_rest_sq[axis] - k * mean[axis] * mean[axis]) / (k - 1.0)).max(0.0);
             let spread = crate::math::sqrt(var);
-            if spread > REST_SPREAD_RMS * rms {
-                Some(RestRefusal::Spread { axis, spread_rad_per_s: spread })
-            } else if mean[axis].abs() > REST_BIAS_MAX_RAD_PER_S {
-                Some(RestRefusal::Turning { axis, mean_rad_per_s: mean[axis] })
-            } else {
-                None
-            }
+            (spread > REST_SPREAD_RMS * rms).then_some(RestRefusal::Spread { axis, spread_rad_per_s: spread })
         })
     }
 
@@ -1414,7 +1421,7 @@ mod tests {
 
     /// A rest window in which the robot moved is refused, and only the known bias subtracted
     /// from then on (a robot that drove off at once learned its turn as a bias of 0.88 rad/s):
-    /// a gyro that spreads, a steady turn, wheels that move. At rest the mean is the bias.
+    /// a gyro that spreads, wheels that move. At rest the mean is the bias, a large one too.
     #[test]
     fn a_rest_window_in_which_the_robot_moved_is_refused() {
         let run = |gyro: &dyn Fn(i64) -> Vector3<Real>, wheels: &dyn Fn(i64) -> Real| {
@@ -1438,17 +1445,24 @@ mod tests {
         let (r, b, _) = run(&|k| Vector3::new(0.0, 0.0, 0.01 + noise(k)), &|_| 0.0);
         assert_eq!(r, None);
         assert!((b.z - 0.01).abs() < 1e-4, "{b}");
-        // Turning at 0.5 rad/s from the start: a steady turn, refused; the rate is not biased.
-        let (r, b, last) = run(&|_| Vector3::new(0.0, 0.0, 0.5), &|_| 0.0);
-        assert!(matches!(r, Some(RestRefusal::Turning { axis: 2, .. })), "{r:?}");
+        // A large bias (0.15 rad/s, a consumer MEMS gyro's) at rest is learned.
+        let (r, b, _) = run(&|k| Vector3::new(0.0, 0.0, 0.15 + noise(k)), &|_| 0.0);
+        assert_eq!(r, None);
+        assert!((b.z - 0.15).abs() < 1e-4, "{b}");
+        // Turning at 0.5 rad/s on wheels that roll: refused, and the rate then not biased.
+        let (r, b, last) = run(&|_| Vector3::new(0.0, 0.0, 0.5), &|k| 0.002 * k as f64);
+        assert!(matches!(r, Some(RestRefusal::WheelsMoved { .. })), "{r:?}");
         assert_eq!(b, Vector3::zeros());
         assert!((last.z - 0.5).abs() < 1e-12, "{last}");
         // A gyro that swings by ±0.05 rad/s (ten times its noise): refused.
         let (r, _, _) = run(&|k| Vector3::new(0.0, 0.0, if k % 2 == 0 { 0.05 } else { -0.05 }), &|_| 0.0);
         assert!(matches!(r, Some(RestRefusal::Spread { axis: 2, .. })), "{r:?}");
-        // Wheels that roll 1 cm per odometry sample while the gyro is still: refused.
-        let (r, _, _) = run(&|_| Vector3::zeros(), &|k| 0.001 * k as f64);
+        // Wheels that creep by 0.5 mm per odometry sample (under a millimetre each, 2 cm for
+        // both in the window) while the gyro is still: refused; a tick of jitter (3 mm) is not.
+        let (r, _, _) = run(&|_| Vector3::zeros(), &|k| 0.00005 * k as f64);
         assert!(matches!(r, Some(RestRefusal::WheelsMoved { .. })), "{r:?}");
+        let (r, _, _) = run(&|_| Vector3::zeros(), &|k| if (k / 10) % 2 == 0 { 0.0 } else { 0.003 });
+        assert_eq!(r, None);
     }
 
     /// The stream's own acceleration (Eq. (63)) uses the axle width of the estimator's robot:

@@ -5,8 +5,9 @@
 //! interpolated at the truth's time: position linearly, each Euler angle linearly along the
 //! shorter way round the circle (Eq. (58)), between the two estimate rows around it (an estimate
 //! row at the very same stamp is used as is; of rows with the same stamp, the last). Truth
-//! samples outside the span are not compared, nor those in a gap of the estimate longer than
-//! [`MAX_GAP_S`] (interpolation across it would make up the poses). Both files are read once, in
+//! samples outside the span are not compared, nor those in a gap of the estimate (longer than
+//! [`MAX_GAP_S`] and than [`GAP_INTERVALS`] of its usual intervals: interpolation across it
+//! would make up the poses). Both files are read once, in
 //! step and to their ends, so memory does not grow with their length and every row is checked.
 //!
 //! ## Metrics
@@ -123,10 +124,17 @@ impl PoseReader {
     }
 }
 
-/// The longest interval between two estimate rows across which the estimate is interpolated
-/// (s): truth samples in a longer gap are not compared (an estimate at 1 Hz is still
-/// interpolated).
+/// The longest interval between two estimate rows across which the estimate is always
+/// interpolated (s); a longer one is a gap if it is also more than [`GAP_INTERVALS`] of the
+/// estimate's usual intervals (the shortest of the last [`RECENT_INTERVALS`] and the next):
+/// truth samples in a gap are not compared. So an estimate at 1 Hz, with jitter, or of keyframes
+/// every 2 s is interpolated; a 200 Hz estimate with a pause of 1.5 s, or two rows 20 s apart, is
+/// not.
 pub const MAX_GAP_S: f64 = 1.0;
+/// See [`MAX_GAP_S`].
+pub const GAP_INTERVALS: f64 = 5.0;
+/// See [`MAX_GAP_S`].
+const RECENT_INTERVALS: usize = 8;
 
 /// The result of an evaluation (the `--json` object).
 #[derive(Clone, Debug, Default, Serialize)]
@@ -232,11 +240,15 @@ struct EstimateCursor {
     b: Option<PoseSample>,
     /// The row read after `b` to see whether it repeats `b`'s stamp.
     ahead: Option<PoseSample>,
+    /// The last intervals between rows (ns), for what a gap is ([`MAX_GAP_S`]).
+    recent: [i64; RECENT_INTERVALS],
+    n_recent: usize,
 }
 
 impl EstimateCursor {
     fn new(reader: PoseReader) -> Result<Self, LogError> {
-        let mut c = Self { reader, a: None, b: None, ahead: None };
+        let mut c =
+            Self { reader, a: None, b: None, ahead: None, recent: [0; RECENT_INTERVALS], n_recent: 0 };
         c.a = c.next_stamp()?;
         c.b = c.next_stamp()?;
         Ok(c)
@@ -268,6 +280,10 @@ impl EstimateCursor {
         while let Some(b) = self.b.as_ref()
             && b.t_nanos < t_nanos
         {
+            if let Some(a) = self.a.as_ref() {
+                self.recent[self.n_recent % RECENT_INTERVALS] = b.t_nanos - a.t_nanos;
+                self.n_recent += 1;
+            }
             self.a = self.b.take();
             self.b = self.next_stamp()?;
         }
@@ -275,10 +291,19 @@ impl EstimateCursor {
         if a.t_nanos > t_nanos {
             return Ok(At::Before);
         }
+        // The interval after `b` counts too (the first interval has no earlier one).
+        let next = self.b.as_ref().zip(self.ahead.as_ref()).map(|(b, n)| n.t_nanos - b.t_nanos);
+        let usual_s = self.recent[..self.n_recent.min(RECENT_INTERVALS)]
+            .iter()
+            .copied()
+            .chain(next)
+            .min()
+            .map(|d| d as f64 * 1e-9);
+        let gap = |d_s: f64| d_s > MAX_GAP_S && usual_s.is_none_or(|u| d_s > GAP_INTERVALS * u);
         Ok(match self.b.as_ref() {
             _ if a.t_nanos == t_nanos => At::Pose(*a),
             Some(b) if b.t_nanos == t_nanos => At::Pose(*b),
-            Some(b) if (b.t_nanos - a.t_nanos) as f64 * 1e-9 > MAX_GAP_S => At::Gap,
+            Some(b) if gap((b.t_nanos - a.t_nanos) as f64 * 1e-9) => At::Gap,
             Some(b) => At::Pose(interpolate(a, b, t_nanos)),
             None => At::After,
         })
@@ -368,7 +393,11 @@ pub fn evaluate(truth_path: &Path, estimate_path: &Path) -> Result<Metrics, LogE
     m.overlap_fraction = if truth_span > 0.0 { cmp_span / truth_span } else { 1.0 };
     if m.overlap_fraction < MIN_OVERLAP {
         let gaps = if m.samples_in_gaps > 0 {
-            format!(" ({} more fall in gaps of the estimate longer than {MAX_GAP_S} s)", m.samples_in_gaps)
+            format!(
+                " ({} more fall in gaps of the estimate, longer than {MAX_GAP_S} s and {GAP_INTERVALS} of its usual \
+                 intervals)",
+                m.samples_in_gaps
+            )
         } else {
             String::new()
         };
@@ -530,7 +559,7 @@ pub fn evaluate_fit_2d(reference_path: &Path, estimate_path: &Path) -> Result<Fi
             line: 1,
             reason: format!(
                 "only {} of the {} positions of {} are compared (within the estimate's time span and not in \
-                 a gap of it longer than {MAX_GAP_S} s): a fit needs at least {MIN_FIT_POINTS} and half of them",
+                 a gap of it): a fit needs at least {MIN_FIT_POINTS} and half of them",
                 a_pts.len(),
                 n_reference,
                 reference_path.display()

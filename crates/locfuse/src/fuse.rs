@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use locfuse_core::estimator::Secs;
 use locfuse_core::estimator::{ClockRestart, Outputs, StreamParams};
-use locfuse_core::stream::{REST_BIAS_MAX_RAD_PER_S, REST_SPREAD_RMS, RestRefusal};
+use locfuse_core::stream::{REST_SPREAD_RMS, REST_WHEEL_TRAVEL_M, RestRefusal};
 use locfuse_core::{Measurement, Rejection, SensorKind, SensorSet, StepOutput, Stream};
 
 use crate::log::BATCH;
@@ -662,12 +662,11 @@ impl Fusion {
                     "the gyro's {} spread by {spread_rad_per_s:.4} rad/s in it, more than {REST_SPREAD_RMS} times its RMS",
                     axis(a)
                 ),
-                RestRefusal::Turning { axis: a, mean_rad_per_s } => format!(
-                    "the gyro's {} read {mean_rad_per_s:.4} rad/s on average in it, beyond {REST_BIAS_MAX_RAD_PER_S} rad/s: a turn",
-                    axis(a)
-                ),
                 RestRefusal::WheelsMoved { t_nanos } => {
-                    format!("the wheels moved in it (at {} s)", Secs(t_nanos))
+                    format!(
+                        "the wheels moved more than {REST_WHEEL_TRAVEL_M} m in it (by {} s)",
+                        Secs(t_nanos)
+                    )
                 }
             };
             summary.warnings.push(format!(

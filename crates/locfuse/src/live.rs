@@ -122,7 +122,8 @@ enum LineEnd {
     Newline,
     /// Without one: the input ended within it.
     CutOff,
-    /// Longer than [`MAX_LINE_BYTES`]: its length (bytes), the line read and dropped.
+    /// Longer than [`MAX_LINE_BYTES`]: its length (bytes), the rest of it read and dropped
+    /// (`bytes` holds its first [`MAX_LINE_BYTES`]).
     TooLong(u64),
     /// No line: the end of the input.
     Eof,
@@ -142,13 +143,16 @@ fn read_line(input: &mut dyn BufRead, bytes: &mut Vec<u8>) -> std::io::Result<Li
     if (n as u64) < MAX_LINE_BYTES {
         return Ok(LineEnd::CutOff);
     }
-    let mut total = n as u64;
+    let (mut total, mut rest) = (n as u64, Vec::new());
     loop {
-        bytes.clear();
-        let m = std::io::Read::take(&mut *input, MAX_LINE_BYTES).read_until(b'\n', bytes)?;
+        rest.clear();
+        let m = std::io::Read::take(&mut *input, MAX_LINE_BYTES).read_until(b'\n', &mut rest)?;
+        if m == 0 && total == n as u64 {
+            // Exactly MAX_LINE_BYTES, then the end of the input.
+            return Ok(LineEnd::CutOff);
+        }
         total += m as u64;
-        if m == 0 || bytes.ends_with(b"\n") {
-            bytes.clear();
+        if m == 0 || rest.ends_with(b"\n") {
             return Ok(LineEnd::TooLong(total));
         }
     }
@@ -218,6 +222,8 @@ pub fn live(
         s.lines += 1;
         let bad = |reason: String| LogError::Row { path: stdin.clone(), line: s.lines, reason };
         match line_end {
+            // A comment may be as long as it likes.
+            LineEnd::TooLong(_) if bytes.trim_ascii_start().starts_with(b"#") => continue,
             LineEnd::TooLong(n) => {
                 let e = bad(format!("a line of {n} bytes, longer than {MAX_LINE_BYTES}: not a sample"));
                 if !skip_bad {
@@ -288,7 +294,7 @@ fn line(
     conv: &mut crate::log::Converter,
 ) -> Result<Option<(i64, locfuse_core::Measurement)>, LogError> {
     let text = text.trim_end_matches(['\n', '\r']);
-    if text.trim().is_empty() || text.starts_with('#') {
+    if text.trim().is_empty() || text.trim_start().starts_with('#') {
         return Ok(None);
     }
     let row_error = |reason: String| LogError::Row { path: stdin.to_path_buf(), line: number, reason };

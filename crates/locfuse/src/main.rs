@@ -1156,9 +1156,10 @@ fn eval(truth: &Path, estimate: &Path, json: bool) -> Result<()> {
         100.0 * m.overlap_fraction,
         if m.samples_in_gaps > 0 {
             format!(
-                "; {} in gaps of the estimate longer than {} s not compared",
+                "; {} in gaps of the estimate (longer than {} s and {} of its usual intervals) not compared",
                 m.samples_in_gaps,
-                locfuse::eval::MAX_GAP_S
+                locfuse::eval::MAX_GAP_S,
+                locfuse::eval::GAP_INTERVALS
             )
         } else {
             String::new()

@@ -731,7 +731,7 @@ fn eval_counts_only_what_the_estimate_covers_and_reads_every_truth_row() {
     // The first and last rows only: every truth sample between them lies in a gap.
     let ends = write("ends.csv", &[lines[0], lines[1], lines[lines.len() - 1]]);
     let err = fails(&["eval", "--truth", p(&truth), "--estimate", p(&ends)]);
-    assert!(err.contains("1999 more fall in gaps of the estimate longer than 1 s"), "{err}");
+    assert!(err.contains("1999 more fall in gaps of the estimate, longer than 1 s"), "{err}");
     // A gap of 1.5 s in the middle: its samples are not compared, the rest is.
     let gapped: Vec<&str> =
         lines.iter().enumerate().filter(|(i, _)| !(1000..1300).contains(i)).map(|(_, l)| *l).collect();
@@ -739,6 +739,20 @@ fn eval_counts_only_what_the_estimate_covers_and_reads_every_truth_row() {
     let m = eval_json(&truth, &gapped);
     assert_eq!(m["samples_in_gaps"], 300, "{m}");
     assert_eq!(m["samples"].as_u64().unwrap() + 300, m["truth_samples"].as_u64().unwrap(), "{m}");
+    // Estimates at 1 Hz with jitter (1.005 s apart) and of keyframes every 2 s: interpolated,
+    // no gap (a fixed limit of 1 s refused them).
+    for every in [201, 400] {
+        let sparse: Vec<&str> = lines
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i == 0 || (i - 1) % every == 0)
+            .map(|(_, l)| *l)
+            .collect();
+        let sparse = write("sparse.csv", &sparse);
+        let m = eval_json(&truth, &sparse);
+        assert_eq!(m["samples_in_gaps"], 0, "every {every}: {m}");
+        assert!(m["overlap_fraction"].as_f64().unwrap() > 0.9, "every {every}: {m}");
+    }
     // A malformed truth row after the estimate's end is an error (it was never read).
     let truth_text = fs::read_to_string(&truth).unwrap();
     let bad_truth = d.join("bad_truth.csv");

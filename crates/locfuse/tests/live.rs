@@ -108,6 +108,16 @@ fn a_bad_line_is_an_error_naming_stdin_the_line_and_the_column() {
         assert!(err.contains(want), "{bad}: {err}");
         assert!(!err.contains("panicked") && !out.contains("NaN"), "{err}");
     }
+    // A comment longer than the line limit is a comment too.
+    let long_comment = format!("{good}#{}\nimu,1,0,0,0,0,0,-9.81\n", "c".repeat(70_000));
+    let (code, _, err) = with_stdin(&["fuse", "--live", "--robot", robot], &long_comment);
+    assert_eq!(code, Some(0), "{err}");
+    // A comment after spaces is a comment (it was a bad line: "unknown sensor `# note`").
+    let (code, _, err) = with_stdin(
+        &["fuse", "--live", "--robot", robot],
+        &format!("{good}   # a note\nimu,1,0,0,0,0,0,-9.81\n"),
+    );
+    assert_eq!(code, Some(0), "{err}");
     // --skip-bad reports the line and goes on.
     let input = format!("{good}imu,0.005,0,abc,0,0,0,-9.81\nimu,0.01,0,0,0,0,0,-9.81\nodometry,0.01,0,0\n");
     let (code, out, err) = with_stdin(&["fuse", "--live", "--skip-bad", "--robot", robot], &input);

@@ -660,8 +660,14 @@ impl CsvFile {
     fn leave_plain(&mut self) -> Result<(), LogError> {
         let records = self.plain.take().map_or(0, |p| p.records);
         let mut record = std::mem::take(&mut self.record);
-        for _ in 0..records {
+        for k in 0..records {
             record = self.read_ahead_into(record)?.1;
+            // The line ends of the rows skipped are counted as they go, not kept (they grew
+            // with the file: 130 MB for 4 M rows before a quoted field).
+            if k % 4096 == 4095 || k + 1 == records {
+                let at = self.reader.position().byte();
+                self.reader.get_mut().line_at(at);
+            }
         }
         self.record = record;
         Ok(())

@@ -701,16 +701,48 @@ fn core_error(e: ParamError, c: &Check<'_>) -> LogError {
     c.err(section, key, reason.to_owned())
 }
 
+/// The lines of `text` (0-based index, text) that are not inside a value spread over lines (the
+/// rows of a multi-line array such as `soft_iron = [`, which start with `[` too).
+fn top_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    let mut depth = 0i32;
+    text.lines().enumerate().filter(move |(_, l)| {
+        let outside = depth == 0;
+        // The value's brackets, outside strings and comments (a header's are not a value's).
+        if outside && header_of(l).is_some() {
+            return true;
+        }
+        let mut quote = None;
+        for c in l.chars() {
+            match (quote, c) {
+                (None, '#') => break,
+                (None, '"' | '\'') => quote = Some(c),
+                (Some(q), c) if c == q => quote = None,
+                (None, '[') => depth += 1,
+                (None, ']') => depth = (depth - 1).max(0),
+                _ => {}
+            }
+        }
+        outside
+    })
+}
+
 /// The table a header line names (`[gyro]`, `[[marks]]`, `[ gyro ]   # a comment`), with
-/// whether it is an entry of an array of tables; `None` for any other line.
+/// whether it is an entry of an array of tables; `None` for any other line (also a row of a
+/// multi-line array: its `]` is followed by more than a comment, or its name is not a key).
 fn header_of(line: &str) -> Option<(&str, bool)> {
     let l = line.trim_start();
     let (rest, array) = match l.strip_prefix("[[") {
         Some(r) => (r, true),
         None => (l.strip_prefix('[')?, false),
     };
-    let name = rest.split(']').next()?.trim();
-    Some((name.trim_matches(|c| c == '"' || c == '\''), array))
+    let (name, after) = rest.split_once(if array { "]]" } else { "]" })?;
+    let after = after.trim_start();
+    if !(after.is_empty() || after.starts_with('#')) {
+        return None;
+    }
+    let name = name.trim().trim_matches(|c| c == '"' || c == '\'');
+    let key_like = !name.is_empty() && name.chars().all(|c| c.is_alphanumeric() || "_-.".contains(c));
+    key_like.then_some((name, array))
 }
 
 /// The key a line assigns (`rms_rad_per_s = 0.02`, `"rms_rad_per_s" = 0.02`); `None` for a
@@ -726,25 +758,34 @@ fn key_of(line: &str) -> Option<&str> {
 
 /// The 1-based line of the header of the `k`-th (0-based) `[[section]]` entry.
 fn find_nth_entry_line(text: &str, section: &str, k: usize) -> Option<usize> {
-    text.lines().enumerate().filter(|(_, l)| header_of(l) == Some((section, true))).nth(k).map(|(i, _)| i + 1)
+    top_lines(text).filter(|(_, l)| header_of(l) == Some((section, true))).nth(k).map(|(i, _)| i + 1)
 }
 
 /// `section.key` of the assignment on 1-based `line`; the table's name on a header line (a
 /// duplicated table is reported there); empty otherwise.
 fn key_at_line(text: &str, line: usize) -> String {
     let mut section = "";
-    for (i, l) in text.lines().enumerate() {
+    // The key of the last assignment: a line inside its value (a row of a multi-line array)
+    // is that key's.
+    let mut last = String::new();
+    for (i, l) in top_lines(text) {
+        if i + 1 > line {
+            return last;
+        }
         if let Some((name, _)) = header_of(l) {
             section = name;
+            last.clear();
             if i + 1 == line {
                 return name.to_owned();
             }
+            continue;
         }
+        last = key_of(l).map_or_else(String::new, |k| format!("{section}.{k}"));
         if i + 1 == line {
-            return key_of(l).map_or_else(String::new, |k| format!("{section}.{k}"));
+            return last;
         }
     }
-    String::new()
+    last
 }
 
 /// The 1-based line of `key = …` inside `[section]` (or the first `[[section]]` entry), if
@@ -758,7 +799,7 @@ fn find_key_line(text: &str, section: &str, key: &str) -> Option<usize> {
 fn find_key_line_in(text: &str, section: &str, key: &str, entry: usize) -> Option<usize> {
     let mut seen = 0;
     let mut in_section = false;
-    for (i, line) in text.lines().enumerate() {
+    for (i, line) in top_lines(text) {
         if let Some((name, _)) = header_of(line) {
             in_section = name == section && {
                 seen += 1;
@@ -1113,6 +1154,16 @@ mod tests {
             (
                 "[gyro]\nrms_rad_per_s = 0.02\n[gyro]\nrms_rad_per_s = 0.02\n",
                 "robot.toml:3: key `gyro`: duplicate key",
+            ),
+            // A multi-line array: its rows are not headers (`[0.0, 1.0, "x"],` was the table
+            // `0.0, 1.0, "x`), an error inside it is the array's, and a key after it is found.
+            (
+                "[magnetometer]\nrms_ut = 1.5\ninclination_rad = 1.0\ndeclination_rad = 0.0\nsoft_iron = [\n  [1.0, 0.0, 0.0],\n  [0.0, 1.0, \"x\"],\n  [0.0, 0.0, 1.0],\n]\n",
+                "robot.toml:7: key `magnetometer.soft_iron`: invalid type",
+            ),
+            (
+                "[magnetometer]\nrms_ut = 1.5\ninclination_rad = 1.0\ndeclination_rad = 0.0\nsoft_iron = [\n  [1.0, 0.0, 0.0],\n  [0.0, 1.0, 0.0],\n  [0.0, 0.0, 1.0],\n]\nrms_utx = 3\n",
+                "robot.toml:10: key `magnetometer.rms_utx`: unknown field `rms_utx`",
             ),
         ];
         for (section, want) in cases {
