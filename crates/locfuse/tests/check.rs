@@ -837,6 +837,33 @@ fn a_gyro_that_does_not_see_the_turns_is_named() {
     assert!(!r.findings.iter().any(|f| f.check == "gyro_bias"), "{:#?}", problems(&r));
 }
 
+/// Fixes in another frame than the map's NED are named: their heading negated, or x and y
+/// swapped (the position RMSE of fuse went from 1 mm to 42 mm), passed with exit 0.
+#[test]
+fn fixes_in_another_frame_are_named() {
+    for scenario in [Scenario::Flat, Scenario::Hills] {
+        let clean = sim(scenario, 40.0, 1, |_| ());
+        let r = run(clean.path(), false);
+        assert!(!r.findings.iter().any(|f| f.check == "landmark_frame"), "{scenario:?}: {:#?}", problems(&r));
+        let c = &r.estimates["landmarks.frame"];
+        assert!(c["axial_coherence"].as_f64().unwrap() > 0.7, "{scenario:?}: {c}");
+        assert!((c["heading_slope"].as_f64().unwrap() - 1.0).abs() < 0.1, "{scenario:?}: {c}");
+        let negated = copy(clean.path());
+        cols(negated.path(), "landmarks.csv", &["yaw"], |x| -x);
+        let swapped = copy(clean.path());
+        rewrite(swapped.path(), "landmarks.csv", None, |_, v| v.swap(1, 2));
+        for (dir, what) in [(negated, "yaw negated"), (swapped, "x and y swapped")] {
+            let r = run(dir.path(), false);
+            let f = r.findings.iter().find(|f| f.check == "landmark_frame");
+            let f = f.unwrap_or_else(|| {
+                panic!("{scenario:?} {what}: {:#?} {}", problems(&r), r.estimates["landmarks.frame"])
+            });
+            assert_eq!(f.severity, Severity::Error);
+            assert!(f.file.ends_with("landmarks.csv"), "{}", f.file);
+        }
+    }
+}
+
 /// Stamp mistakes and truncation are named on the file that has them: an IMU in ms named the
 /// odometry and the magnetometer too (their spans against the IMU's), an IMU cut to 25 samples
 /// the same, and one of 19 samples passed with exit 0.

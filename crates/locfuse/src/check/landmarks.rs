@@ -14,7 +14,9 @@ use nalgebra::{Rotation2, Vector2, Vector3};
 use serde_json::json;
 
 use super::stats::Cumulative;
-use super::{Data, Imu, Odo, Report, SIGNIFICANCE, Series, best_lag, clock_finding, est, none, num};
+use super::{
+    Data, Imu, Odo, Report, SIGNIFICANCE, Series, Severity, best_lag, clock_finding, est, none, num,
+};
 
 /// The dead-reckoned heading (`x` of the first; `y` integrates `cos θ`) on the IMU's samples,
 /// and the horizontal path with that heading at the odometry's stamps put on the IMU's clock.
@@ -134,3 +136,84 @@ pub(super) fn clock_offset_landmarks(
         clock_finding(r, &lm.path, "landmarks_s", what, (tau, se, old), json!({}));
     }
 }
+
+/// The fixes' frame against the robot's motion (`landmarks.csv`): between consecutive fixes
+/// their heading must turn as the gyro does (slope +1 against the dead-reckoned heading; −1 if
+/// the heading is negated, or if x and y are swapped, which mirrors the map), and a wheeled robot
+/// moves along its heading (forward or back), so the fixes' displacement must point along their
+/// heading: the axial coherence `mean cos 2(α − ψ)` of its direction `α` against `ψ` is near 1,
+/// near 0 or below with the heading negated or the axes swapped. `fuse` would weigh such fixes
+/// against the gyro and the odometry (a swap took the position RMSE from 1 mm to 42 mm).
+pub(super) fn fix_frame(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>, lm: &Series<3>) {
+    if !d.landmark_fixes || lm.t_s.len() < 16 {
+        return;
+    }
+    let (yaw, _) = dead_reckoning(imu, odo, 0.0);
+    // A step's direction is known to about 0.24 rad beyond six times the fixes' position RMS.
+    let min_step = MIN_FIX_STEP_RMS * d.robot.landmarks.map_or(0.005, |l| l.position_rms_m);
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    let (mut coherence, mut moves) = (0.0, 0usize);
+    for i in 0..lm.t_s.len() - 1 {
+        let (a, b) = (lm.t_s[i], lm.t_s[i + 1]);
+        if b - a > MAX_FIX_PAIR_S {
+            continue;
+        }
+        if let Some(dr) = yaw.delta(a, b) {
+            let turn = wrap_angle(lm.v[i + 1][2] - lm.v[i][2]);
+            sxy += turn * dr.x;
+            sxx += dr.x * dr.x;
+        }
+        let step = Vector2::new(lm.v[i + 1][0] - lm.v[i][0], lm.v[i + 1][1] - lm.v[i][1]);
+        if step.norm() > min_step {
+            let psi = 0.5 * (lm.v[i][2] + lm.v[i][2] + wrap_angle(lm.v[i + 1][2] - lm.v[i][2]));
+            coherence += (2.0 * (step.y.atan2(step.x) - psi)).cos();
+            moves += 1;
+        }
+    }
+    let turned = sxx.sqrt();
+    let slope = (turned > 1.0).then(|| sxy / sxx);
+    let coherence = (moves >= 10).then(|| coherence / moves as f64);
+    r.estimate(
+        "landmarks.frame",
+        json!({"heading_slope": slope.map(num), "turned_rad": num(turned), "axial_coherence": coherence.map(num), "steps": moves}),
+    );
+    let negated = slope.is_some_and(|k| k < 0.0);
+    let off_axis = coherence.is_some_and(|c| c < MIN_AXIAL_COHERENCE);
+    if !(negated || off_axis) {
+        return;
+    }
+    let mut what = Vec::new();
+    if let Some(k) = slope.filter(|_| negated) {
+        what.push(format!(
+            "their heading turns against the gyro's (slope {k:.2} over {turned:.1} rad of turns, where +1)"
+        ));
+    }
+    if let Some(c) = coherence.filter(|_| off_axis) {
+        what.push(format!(
+            "their displacement does not point along their heading (axial coherence {c:.2} over {moves} steps, where about 1 for a wheeled robot)"
+        ));
+    }
+    r.add(
+        "landmark_frame",
+        Severity::Error,
+        &lm.path,
+        format!(
+            "the fixes disagree with the robot's motion: {}: the heading is negated or in another convention, or x and y are swapped (another map frame: NED, x north, y east, yaw from north towards east)",
+            what.join("; and ")
+        ),
+        json!({"heading_slope": slope, "axial_coherence": coherence, "steps": moves, "turned_rad": turned}),
+        "write the fixes in the map's NED frame: x north, y east, yaw positive towards east (docs/log-format.md)".into(),
+    );
+}
+
+/// The least axial coherence of the fixes' steps with their heading: about 0.9 on simulated
+/// drives with fixes of 5 mm (flat, hills, slope30, seeds 2–4), −0.1 to 0.4 with x and y swapped
+/// (`check::fixes_in_another_frame_are_named`). A robot driving along one diagonal only (north-east)
+/// cannot show a swap: its steps are their own mirror images.
+const MIN_AXIAL_COHERENCE: f64 = 0.6;
+
+/// Fixes farther apart than this (s) are not compared as a pair.
+const MAX_FIX_PAIR_S: f64 = 5.0;
+/// A displacement between fixes shorter than this many position RMSs (`[landmarks]
+/// position_rms_m`) has too uncertain a direction to compare.
+const MIN_FIX_STEP_RMS: f64 = 6.0;

@@ -716,6 +716,9 @@ fn check_data(d: &Data, opts: &Options) -> Report {
         {
             landmarks::clock_offset_landmarks(&mut r, d, i, o, odo_offset, l);
         }
+        if let (Some(o), Some(l)) = (&odo, &d.landmarks) {
+            landmarks::fix_frame(&mut r, d, i, o, l);
+        }
     }
     if let Some(m) = &d.mag {
         mag_field(&mut r, d, m, imu.as_ref(), gravity.as_ref());
