@@ -551,6 +551,14 @@ pub enum RestRefusal {
         /// Its standard deviation in the window (rad/s).
         spread_rad_per_s: Real,
     },
+    /// No odometry sample in the window (no wheels to say the robot stood still), and the mean
+    /// reading of an axis beyond [`REST_TURN_RAD_PER_S`]: a steady turn (rad/s).
+    Turning {
+        /// The axis.
+        axis: usize,
+        /// Its mean in the window (rad/s).
+        mean_rad_per_s: Real,
+    },
     /// The wheels moved more than [`REST_WHEEL_TRAVEL_M`] from where they were at the window's
     /// first odometry sample, at the odometry sample stamped `t_nanos`.
     WheelsMoved {
@@ -562,6 +570,10 @@ pub enum RestRefusal {
 /// How many times the gyro's RMS an axis may spread in a rest window: at rest the spread is
 /// the noise, about the RMS.
 pub const REST_SPREAD_RMS: Real = 4.0;
+
+/// Without odometry in the window, the largest mean gyro reading taken for a bias (rad/s):
+/// 29 °/s, several times any MEMS gyro's turn-on bias (which the calibration is for).
+pub const REST_TURN_RAD_PER_S: Real = 0.5;
 
 /// The samples of a rest window from which on it is judged as they come.
 const REST_JUDGED_FROM: u32 = 20;
@@ -1156,10 +1168,17 @@ impl<E: Estimator> Stream<E> {
         let k = crate::math::real_of_u32(n);
         let mean = sum / k;
         let rms = self.estimator.robot().gyro.rms_rad_per_s;
+        let no_wheels = self.rest_wheels0.is_none();
         (0..3).find_map(|axis| {
             let var = ((self.gyro_rest_sq[axis] - k * mean[axis] * mean[axis]) / (k - 1.0)).max(0.0);
             let spread = crate::math::sqrt(var);
-            (spread > REST_SPREAD_RMS * rms).then_some(RestRefusal::Spread { axis, spread_rad_per_s: spread })
+            if spread > REST_SPREAD_RMS * rms {
+                Some(RestRefusal::Spread { axis, spread_rad_per_s: spread })
+            } else if no_wheels && mean[axis].abs() > REST_TURN_RAD_PER_S {
+                Some(RestRefusal::Turning { axis, mean_rad_per_s: mean[axis] })
+            } else {
+                None
+            }
         })
     }
 
@@ -1445,6 +1464,19 @@ mod tests {
         let (r, b, _) = run(&|k| Vector3::new(0.0, 0.0, 0.01 + noise(k)), &|_| 0.0);
         assert_eq!(r, None);
         assert!((b.z - 0.01).abs() < 1e-4, "{b}");
+        // Without wheels, a steady turn of 0.8 rad/s is not taken for a bias.
+        let params = StreamParams { gyro_rest_calibration_secs: 1.0, ..StreamParams::default() };
+        let mut s = Stream::new(LastInput::default(), params);
+        for k in 0..400i64 {
+            let imu =
+                Measurement::Imu { gyro_rad_per_s: Some(Vector3::new(0.0, 0.0, 0.8)), accel_m_per_s2: None };
+            s.push(k * 5_000_000, &imu, |_| ()).unwrap();
+        }
+        assert!(
+            matches!(s.rest_refusal(), Some(RestRefusal::Turning { axis: 2, .. })),
+            "{:?}",
+            s.rest_refusal()
+        );
         // A large bias (0.15 rad/s, a consumer MEMS gyro's) at rest is learned.
         let (r, b, _) = run(&|k| Vector3::new(0.0, 0.0, 0.15 + noise(k)), &|_| 0.0);
         assert_eq!(r, None);

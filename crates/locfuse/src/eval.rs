@@ -126,7 +126,7 @@ impl PoseReader {
 
 /// The longest interval between two estimate rows across which the estimate is always
 /// interpolated (s); a longer one is a gap if it is also more than [`GAP_INTERVALS`] of the
-/// estimate's usual intervals (the shortest of the last [`RECENT_INTERVALS`] and the next):
+/// estimate's usual intervals (the upper quartile of the last [`RECENT_INTERVALS`] and the next):
 /// truth samples in a gap are not compared. So an estimate at 1 Hz, with jitter, or of keyframes
 /// every 2 s is interpolated; a 200 Hz estimate with a pause of 1.5 s, or two rows 20 s apart, is
 /// not.
@@ -291,14 +291,14 @@ impl EstimateCursor {
         if a.t_nanos > t_nanos {
             return Ok(At::Before);
         }
-        // The interval after `b` counts too (the first interval has no earlier one).
+        // The interval after `b` counts too (the first interval has no earlier one). The upper
+        // quartile: one short interval (a row 5 ms after another, prediction and update rows in
+        // pairs) must not make the next normal ones gaps, as their least did.
         let next = self.b.as_ref().zip(self.ahead.as_ref()).map(|(b, n)| n.t_nanos - b.t_nanos);
-        let usual_s = self.recent[..self.n_recent.min(RECENT_INTERVALS)]
-            .iter()
-            .copied()
-            .chain(next)
-            .min()
-            .map(|d| d as f64 * 1e-9);
+        let mut usual: Vec<i64> =
+            self.recent[..self.n_recent.min(RECENT_INTERVALS)].iter().copied().chain(next).collect();
+        usual.sort_unstable();
+        let usual_s = usual.get(usual.len().saturating_sub(1) * 3 / 4).map(|&d| d as f64 * 1e-9);
         let gap = |d_s: f64| d_s > MAX_GAP_S && usual_s.is_none_or(|u| d_s > GAP_INTERVALS * u);
         Ok(match self.b.as_ref() {
             _ if a.t_nanos == t_nanos => At::Pose(*a),

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use locfuse_core::estimator::Secs;
 use locfuse_core::estimator::{ClockRestart, Outputs, StreamParams};
-use locfuse_core::stream::{REST_SPREAD_RMS, REST_WHEEL_TRAVEL_M, RestRefusal};
+use locfuse_core::stream::{REST_SPREAD_RMS, REST_TURN_RAD_PER_S, REST_WHEEL_TRAVEL_M, RestRefusal};
 use locfuse_core::{Measurement, Rejection, SensorKind, SensorSet, StepOutput, Stream};
 
 use crate::log::BATCH;
@@ -660,6 +660,10 @@ impl Fusion {
             let why = match r {
                 RestRefusal::Spread { axis: a, spread_rad_per_s } => format!(
                     "the gyro's {} spread by {spread_rad_per_s:.4} rad/s in it, more than {REST_SPREAD_RMS} times its RMS",
+                    axis(a)
+                ),
+                RestRefusal::Turning { axis: a, mean_rad_per_s } => format!(
+                    "without odometry in it, the gyro's {} read {mean_rad_per_s:.4} rad/s on average, beyond {REST_TURN_RAD_PER_S} rad/s: a turn",
                     axis(a)
                 ),
                 RestRefusal::WheelsMoved { t_nanos } => {

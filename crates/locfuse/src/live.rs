@@ -235,7 +235,9 @@ pub fn live(
             }
             LineEnd::CutOff => {
                 // The input ended within a line: its last number may be cut (`-10.0` read as `-1`).
-                if !bytes.iter().all(u8::is_ascii_whitespace) {
+                // A comment is a comment, ended or not.
+                let comment = bytes.trim_ascii_start().starts_with(b"#");
+                if !comment && !bytes.iter().all(u8::is_ascii_whitespace) {
                     warn(&bad("the input ended within this line (it has no line end): it may be cut off, \
                                so it is not used"
                         .into()));

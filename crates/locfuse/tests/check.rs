@@ -879,6 +879,19 @@ fn stamp_and_span_findings_name_the_file_at_fault() {
         std::fs::write(dir.path().join("imu.csv"), kept.join("\n") + "\n").unwrap();
         dir
     };
+    // Two files only, one cut short: which is wrong cannot be told; both are named, in one
+    // finding (the complete odometry was blamed).
+    let two = cut(25);
+    std::fs::remove_file(two.path().join("magnetometer.csv")).unwrap();
+    edit_robot(two.path(), |t| {
+        let start = t.find("[magnetometer]").unwrap();
+        let end = t[start + 1..].find("\n[").map_or(t.len(), |e| start + 1 + e + 1);
+        format!("{}{}", &t[..start], &t[end..])
+    });
+    let r = run(two.path(), false);
+    let f: Vec<_> = r.findings.iter().filter(|f| f.check == "stamp_units").collect();
+    assert_eq!(f.len(), 1, "{:#?}", problems(&r));
+    assert!(f[0].message.contains("imu.csv") && f[0].message.contains("odometry.csv"), "{}", f[0].message);
     for (dir, what) in [(ms, "in ms"), (cut(25), "25 samples"), (cut(19), "19 samples")] {
         let r = run(dir.path(), false);
         let named: Vec<&str> = r

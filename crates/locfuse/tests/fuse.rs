@@ -753,6 +753,17 @@ fn eval_counts_only_what_the_estimate_covers_and_reads_every_truth_row() {
         assert_eq!(m["samples_in_gaps"], 0, "every {every}: {m}");
         assert!(m["overlap_fraction"].as_f64().unwrap() > 0.9, "every {every}: {m}");
     }
+    // Keyframes every 1.005 s, each with a second row 5 ms after it (prediction and update):
+    // no gap (the least of the recent intervals, 5 ms, made every keyframe interval one).
+    let paired: Vec<&str> = lines
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i == 0 || (i - 1) % 201 == 0 || (i - 1) % 201 == 1)
+        .map(|(_, l)| *l)
+        .collect();
+    let paired = write("paired.csv", &paired);
+    let m = eval_json(&truth, &paired);
+    assert_eq!(m["samples_in_gaps"], 0, "{m}");
     // A malformed truth row after the estimate's end is an error (it was never read).
     let truth_text = fs::read_to_string(&truth).unwrap();
     let bad_truth = d.join("bad_truth.csv");

@@ -205,6 +205,11 @@ fn a_cut_off_last_line_is_not_used_and_a_late_line_is_no_gap() {
     assert!(err.contains(&format!("stdin:{lines}: the input ended within this line")), "{err}");
     assert!(err.contains("not used"), "{err}");
     assert_eq!(out, whole, "the cut line gave a row");
+    // A last comment without its line end is a comment.
+    let (code, out, err) = with_stdin(&["fuse", "--live", "--robot", robot], &format!("{input}# end of log"));
+    assert_eq!(code, Some(0), "{err}");
+    assert!(!err.contains("not used") && !err.contains("bad line"), "{err}");
+    assert_eq!(out, whole);
 }
 
 #[test]

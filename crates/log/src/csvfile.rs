@@ -683,6 +683,15 @@ impl CsvFile {
         mut record: csv::StringRecord,
     ) -> Result<(bool, csv::StringRecord), LogError> {
         let more = self.reader.read_record(&mut record).map_err(|e| {
+            if let csv::ErrorKind::Io(io) = e.kind() {
+                // The input failed (a gzip stream cut short), not a line: named after the last
+                // line read (it named the line after the file's last).
+                return LogError::Row {
+                    path: self.path.clone(),
+                    line: self.line,
+                    reason: format!("after this line, {io}"),
+                };
+            }
             let line = match e.position() {
                 Some(p) => self.reader.get_mut().line_at(p.byte()),
                 None => self.line + 1,
@@ -786,6 +795,23 @@ mod tests {
             let e = std::iter::from_fn(|| Some(f.next_row())).find_map(Result::err).unwrap();
             assert!(e.to_string().contains("g.csv:4:"), "{end:?}: {e}");
         }
+    }
+
+    /// A gzip file cut in its trailer (every line read, the end of the stream missing) is
+    /// named after its last line, not at the line after it (`:8003` of an 8 002-line file).
+    #[test]
+    fn a_cut_gzip_stream_is_named_after_the_last_line() {
+        use std::io::Write as _;
+        let dir = tempfile::tempdir().unwrap();
+        let rows = (0..999).map(|i| format!("{i}.0,{i}")).collect::<Vec<_>>().join("\n") + "\n";
+        let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+        enc.write_all(format!("t,a\n{rows}").as_bytes()).unwrap();
+        let z = enc.finish().unwrap();
+        let path = dir.path().join("f.csv.gz");
+        std::fs::write(&path, &z[..z.len() - 4]).unwrap();
+        let (mut f, _) = super::CsvFile::open(&path, &[&["t", "a"]]).unwrap();
+        let e = std::iter::from_fn(|| Some(f.next_row())).find_map(Result::err).unwrap().to_string();
+        assert!(e.contains("f.csv.gz:1000: after this line, the gzip data is truncated or corrupt"), "{e}");
     }
 
     /// A long field is named short in its error (a 400-digit number was echoed whole, and a

@@ -712,8 +712,15 @@ fn top_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
             return true;
         }
         let mut quote = None;
+        let mut escaped = false;
         for c in l.chars() {
             match (quote, c) {
+                // `\` escapes the next character in a basic string ("a \"[x").
+                (Some('"'), '\\') if !escaped => {
+                    escaped = true;
+                    continue;
+                }
+                (Some(_), _) if escaped => {}
                 (None, '#') => break,
                 (None, '"' | '\'') => quote = Some(c),
                 (Some(q), c) if c == q => quote = None,
@@ -721,6 +728,7 @@ fn top_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
                 (None, ']') => depth = (depth - 1).max(0),
                 _ => {}
             }
+            escaped = false;
         }
         outside
     })
@@ -740,9 +748,11 @@ fn header_of(line: &str) -> Option<(&str, bool)> {
     if !(after.is_empty() || after.starts_with('#')) {
         return None;
     }
-    let name = name.trim().trim_matches(|c| c == '"' || c == '\'');
-    let key_like = !name.is_empty() && name.chars().all(|c| c.is_alphanumeric() || "_-.".contains(c));
-    key_like.then_some((name, array))
+    let name = name.trim();
+    // A bare or dotted key (spaces around its dots), or a quoted one (anything inside); not a
+    // row of values (`0.0, 1.0`).
+    let key_like = !name.is_empty() && name.chars().all(|c| c.is_alphanumeric() || "_-. \"'".contains(c));
+    key_like.then_some((name.trim_matches(|c| c == '"' || c == '\''), array))
 }
 
 /// The key a line assigns (`rms_rad_per_s = 0.02`, `"rms_rad_per_s" = 0.02`); `None` for a

@@ -849,14 +849,32 @@ fn spans(r: &mut Report, d: &Data, unit_flagged: &[&Path]) -> bool {
         ratio > 1.0 / 30.0 && ratio < 30.0
     };
     let is_imu = |p: &Path| d.imu.as_ref().is_some_and(|s| s.path == p);
-    let Some(&(ref_path, a0, a1, _)) = files
-        .iter()
-        .max_by_key(|f| (files.iter().filter(|g| g.0 != f.0 && agree(f, g)).count(), is_imu(f.0)))
-    else {
+    let agreeing = |f: &(&Path, f64, f64, usize)| files.iter().filter(|g| g.0 != f.0 && agree(f, g)).count();
+    let Some(reference) = files.iter().max_by_key(|f| (agreeing(f), is_imu(f.0))) else {
         return true;
     };
-    let mut ok = true;
+    let (ref_path, a0, a1, _) = *reference;
     coverage(r, &files.iter().map(|f| (f.0, f.1, f.2)).collect::<Vec<_>>());
+    if files.len() >= 2 && agreeing(reference) == 0 {
+        // No two files agree (two files that disagree): which one is wrong cannot be told.
+        let spans: Vec<String> = files
+            .iter()
+            .map(|f| format!("{:.3} s ({} samples) in {}", f.2 - f.1, f.3, f.0.display()))
+            .collect();
+        r.add(
+            "stamp_units",
+            Severity::Error,
+            ref_path,
+            format!(
+                "the files' stamps span different times: {}: one of them is cut short, or its stamps are not in seconds (ms, µs or ns?)",
+                spans.join(", ")
+            ),
+            json!({"spans_s": files.iter().map(|f| f.2 - f.1).collect::<Vec<_>>(), "files": files.iter().map(|f| f.0.display().to_string()).collect::<Vec<_>>()}),
+            "write t in seconds in every file, and log the whole run in each".into(),
+        );
+        return false;
+    }
+    let mut ok = true;
     for &(p, b0, b1, n) in &files {
         if p == ref_path {
             continue;
