@@ -134,7 +134,7 @@ pub const MAX_GAP_S: f64 = 1.0;
 /// See [`MAX_GAP_S`].
 pub const GAP_INTERVALS: f64 = 5.0;
 /// See [`MAX_GAP_S`].
-const RECENT_INTERVALS: usize = 8;
+pub const RECENT_INTERVALS: usize = 8;
 
 /// The result of an evaluation (the `--json` object).
 #[derive(Clone, Debug, Default, Serialize)]
