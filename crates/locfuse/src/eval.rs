@@ -7,8 +7,8 @@
 //! row at the very same stamp is used as is; of rows with the same stamp, the last). Truth
 //! samples outside the span are not compared, nor those in a gap of the estimate (longer than
 //! [`MAX_GAP_S`] and than [`GAP_INTERVALS`] of its usual intervals: interpolation across it
-//! would make up the poses). Both files are read once, in
-//! step and to their ends, so memory does not grow with their length and every row is checked.
+//! would make up the poses). Both files are read once, in step and to their ends, so memory
+//! does not grow with their length and every row is checked.
 //!
 //! ## Metrics
 //! - `rmse_xyz_m`: Eq. (82); `rmse_roll_rad`, `rmse_pitch_rad`, `rmse_yaw_rad`: the same with
@@ -143,8 +143,8 @@ pub struct Metrics {
     pub samples: u64,
     /// Truth samples in the file.
     pub truth_samples: u64,
-    /// Truth samples within the estimate's time span that fall in a gap of the estimate longer
-    /// than [`MAX_GAP_S`], not compared.
+    /// Truth samples within the estimate's time span that fall in a gap of the estimate (see
+    /// [`MAX_GAP_S`]), not compared.
     pub samples_in_gaps: u64,
     /// The share of the truth's time span (its first to its last sample) that the compared
     /// samples cover: the intervals between consecutive truth samples that were both compared
@@ -227,7 +227,7 @@ enum At {
     Before,
     /// Interpolated between the two rows around the stamp.
     Pose(PoseSample),
-    /// Between two rows more than [`MAX_GAP_S`] apart.
+    /// Between two rows a gap apart (see [`MAX_GAP_S`]).
     Gap,
     /// After its last row.
     After,
