@@ -295,10 +295,17 @@ impl EstimateCursor {
         // quartile: one short interval (a row 5 ms after another, prediction and update rows in
         // pairs) must not make the next normal ones gaps, as their least did.
         let next = self.b.as_ref().zip(self.ahead.as_ref()).map(|(b, n)| n.t_nanos - b.t_nanos);
-        let mut usual: Vec<i64> =
-            self.recent[..self.n_recent.min(RECENT_INTERVALS)].iter().copied().chain(next).collect();
+        // On the stack: this runs for every truth sample.
+        let mut buf = [0i64; RECENT_INTERVALS + 1];
+        let k = self.n_recent.min(RECENT_INTERVALS);
+        buf[..k].copy_from_slice(&self.recent[..k]);
+        let n = k + usize::from(next.is_some());
+        if let Some(d) = next {
+            buf[k] = d;
+        }
+        let usual = &mut buf[..n];
         usual.sort_unstable();
-        let usual_s = usual.get(usual.len().saturating_sub(1) * 3 / 4).map(|&d| d as f64 * 1e-9);
+        let usual_s = usual.get(n.saturating_sub(1) * 3 / 4).map(|&d| d as f64 * 1e-9);
         let gap = |d_s: f64| d_s > MAX_GAP_S && usual_s.is_none_or(|u| d_s > GAP_INTERVALS * u);
         Ok(match self.b.as_ref() {
             _ if a.t_nanos == t_nanos => At::Pose(*a),

@@ -1513,9 +1513,9 @@ fn geometry(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>, tau: f64) {
     }
 }
 
-/// How many times its configured RMS a gyro axis may spread while the wheels stand still before
-/// the robot is taken to be moving (at rest the spread is the noise, about the RMS).
-const REST_SPREAD_RMS: f64 = 4.0;
+// How many times its configured RMS a gyro axis may spread while the wheels stand still before
+// the robot is taken to be moving: the stream's rule for a rest calibration, the same here.
+use locfuse_core::stream::REST_SPREAD_RMS;
 
 /// Gyro bias from the stretches where both wheels stand still for at least 1 s.
 fn gyro_bias_at_rest(r: &mut Report, d: &Data, imu: &Imu<'_>, odo: &Odo<'_>) {
